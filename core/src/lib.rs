@@ -1,0 +1,22 @@
+//! perch-core: the `no_std`, allocation-free heart of perch.
+//!
+//! Principle (after heapless): every capacity and every shape is in a type, nothing
+//! allocates, and anything that can run out or be malformed returns a [`Result`] with
+//! the crate's one [`Error`] enum. Nothing here panics on any input.
+//!
+//! - [`mlp`]: fixed-size dense layers and the deployed [`mlp::Actor`].
+//! - [`replay`]: ring storage plus an indexed max-heap, rank-based and uniform sampling.
+//! - [`noise`]: the Ornstein–Uhlenbeck exploration process.
+//! - [`blob`]: the exported weight-blob format (postcard, CRC-32).
+#![no_std]
+
+#[cfg(test)]
+extern crate std;
+
+pub mod blob;
+pub mod error;
+pub mod mlp;
+pub mod noise;
+pub mod replay;
+
+pub use error::Error;

@@ -1,0 +1,1 @@
+//! (placeholder: MuJoCo tasks, filled by the foundation work)

@@ -1,0 +1,2 @@
+//! The `perch` command line.
+fn main() {}

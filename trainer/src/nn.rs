@@ -1,0 +1,1 @@
+//! (placeholder: batched network engine, filled by the trainer work)
