@@ -1,0 +1,2 @@
+//! (placeholder benchmark, filled by the perch-core work)
+fn main() {}
