@@ -1,2 +1,23 @@
 //! perch-deploy: runs an exported policy in a fixed-timestep control loop.
+//!
+//! The default build is `no_std` and allocation-free: a [`ControlLoop`] holds only
+//! fixed-size arrays, so its memory is static and known at compile time. Each tick it
+//! reads a [`Plant`], guards the observation, asks a [`Policy`] (a perch-core actor
+//! decoded from a blob) for an action, clamps it to the action bounds and writes it
+//! back, timing the work with a [`Clock`]. Nothing here panics on any input: bad
+//! observations, failing plants and late ticks are counted in [`Stats`] and reported
+//! in every [`TickRecord`].
 #![no_std]
+
+#[cfg(any(test, feature = "std"))]
+extern crate std;
+
+pub mod control;
+pub mod error;
+pub mod plant;
+pub mod stats;
+
+pub use control::{ControlLoop, Fault, LoopConfig, SafeAction, TickRecord};
+pub use error::Error;
+pub use plant::{Clock, Plant, Policy};
+pub use stats::Stats;

@@ -1,0 +1,63 @@
+//! The crate's one error type. Only configuration can fail: once a [`crate::ControlLoop`]
+//! exists, every tick completes, and trouble at run time is a counted
+//! [`crate::Fault`], not an error.
+
+use core::fmt;
+
+/// What can go wrong when setting up a control loop.
+#[non_exhaustive]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Error {
+    /// The control period is zero clock ticks.
+    ConfigZeroPeriod,
+    /// Observation bound `index` is NaN or has `low > high`.
+    ConfigObservationBounds {
+        /// The offending observation dimension.
+        index: usize,
+    },
+    /// Action bound `index` is not finite or has `low > high`.
+    ConfigActionBounds {
+        /// The offending action dimension.
+        index: usize,
+    },
+    /// The weight blob could not be decoded into the loop's actor.
+    Blob(perch_core::Error),
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Error::ConfigZeroPeriod => {
+                f.write_str("config: the control period must be at least one clock tick")
+            }
+            Error::ConfigObservationBounds { index } => {
+                write!(
+                    f,
+                    "config: observation bound {index} is NaN or has low > high"
+                )
+            }
+            Error::ConfigActionBounds { index } => {
+                write!(
+                    f,
+                    "config: action bound {index} is not finite or has low > high"
+                )
+            }
+            Error::Blob(e) => write!(f, "blob: {e}"),
+        }
+    }
+}
+
+impl core::error::Error for Error {
+    fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
+        match self {
+            Error::Blob(e) => Some(e),
+            _ => None,
+        }
+    }
+}
+
+impl From<perch_core::Error> for Error {
+    fn from(e: perch_core::Error) -> Self {
+        Error::Blob(e)
+    }
+}

@@ -1,1 +1,0 @@
-//! (placeholder: MuJoCo tasks, filled by the foundation work)

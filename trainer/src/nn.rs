@@ -1,1 +1,0 @@
-//! (placeholder: batched network engine, filled by the trainer work)
