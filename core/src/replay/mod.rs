@@ -1,0 +1,574 @@
+//! Prioritized experience replay: ring storage plus an indexed max-heap over
+//! priorities, sampled by rank (Schaul et al. 2016, rank-based variant; as used for
+//! DDPG by Hou et al. 2017) or uniformly (the DDPG baseline).
+//!
+//! # Structure
+//!
+//! - **Ring** ([`ReplayBuffer::push`]): `N` transition slots written in order; once full,
+//!   a push overwrites the oldest slot. The capacity `N` is a const generic, and the
+//!   arrays live in a [`Storage`]: [`Inline`] (`[T; N]`, `const fn new`, fits a
+//!   `static`) or [`Boxed`] (feature `alloc`; host trainers at 10^6 slots).
+//! - **Heap** (`heap`): an indexed binary max-heap of [`HeapEntry`] `(priority, slot)`
+//!   with a position map `pos`, invariant `pos[heap[k].slot] == k` for `k < len` (and
+//!   so `heap[pos[s]].slot == s`), plus heap order `heap[parent(k)].priority >=
+//!   heap[k].priority`. [`ReplayBuffer::update_priority`] is `O(log N)`.
+//! - **Rank sampler** (`rank`): rank `i` = heap position `i - 1`; `P(i) = i^-alpha /
+//!   sum_{k<=n} k^-alpha` over the fill `n`, drawn exactly (inverse CDF on an `f64`
+//!   prefix table, `K` stratified draws `u_k = (k + U_k) / K`) for every `n >= 1`,
+//!   including `n < K`. [`ReplayBuffer::rebalance`] sorts the heap so ranks are exact.
+//! - **Uniform sampler** (`uniform`): the same call and [`Sample`] shape, IS weights 1.
+//!
+//! # Priorities
+//!
+//! A new transition enters with the current maximum priority (the heap root; `1.0` when
+//! the buffer is empty) and, on a tie, is moved above the equal entries, so it takes
+//! rank 1 and is likely replayed soon (Schaul et al. §3.3). Priorities given to
+//! [`ReplayBuffer::update_priority`] are meant to be `|td_error|` (plus the trainer's
+//! epsilon, if any). They must be finite and non-negative: `0` and subnormals are kept
+//! as they are (ranks only need an order, and rank `n` still has positive probability),
+//! `-0.0` is stored as `+0.0`, and negative, NaN or infinite values return
+//! [`Error::ReplayBadPriority`] and change nothing.
+//!
+//! # Importance-sampling weights
+//!
+//! `w_j = (n * P(j))^-beta`, divided by the largest weight of the batch
+//! ([`WeightNorm::Batch`], Schaul's choice) or of the whole buffer
+//! ([`WeightNorm::Buffer`], the weight of rank `n`), with `P(j)` the probability the
+//! sampler realised. `beta` is passed per call (the trainer anneals it).
+//!
+//! # Determinism, failures, checkpoints
+//!
+//! The RNG is passed in; the same buffer contents and the same RNG state give the same
+//! samples, bit for bit. Nothing panics on any input: an empty buffer, a bad batch
+//! size, slot, priority, alpha or beta return an [`Error`]. The full state is
+//! [`ReplayBuffer::pushes`], [`ReplayBuffer::transitions`] and
+//! [`ReplayBuffer::heap_entries`] (all serde-able), and [`ReplayBuffer::restore`] puts
+//! it back after validating it; the ring head, the fill and every age follow from
+//! `pushes`.
+
+mod heap;
+mod rank;
+pub(crate) mod serde_array;
+mod storage;
+mod uniform;
+
+pub use heap::HeapEntry;
+#[cfg(feature = "alloc")]
+pub use storage::Boxed;
+pub use storage::{Inline, Storage};
+
+use crate::Error;
+use rand_core::RngCore;
+use serde::{Deserialize, Serialize};
+
+/// One environment step `(s, a, r, s', terminated)`.
+///
+/// Only `terminated` masks the bootstrap; a time-limit truncation is stored with
+/// `terminated == false`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Transition<const OBS: usize, const ACT: usize> {
+    /// Observation `s` before the action.
+    #[serde(with = "serde_array")]
+    pub obs: [f32; OBS],
+    /// Action `a` taken (including exploration noise).
+    #[serde(with = "serde_array")]
+    pub action: [f32; ACT],
+    /// Reward `r` received.
+    pub reward: f32,
+    /// Observation `s'` after the action.
+    #[serde(with = "serde_array")]
+    pub next_obs: [f32; OBS],
+    /// Whether `s'` is terminal (the episode ended by the task, not by a time limit).
+    pub terminated: bool,
+}
+
+impl<const OBS: usize, const ACT: usize> Transition<OBS, ACT> {
+    /// All zeros, not terminated; fills unused slots.
+    pub const ZERO: Self = Self {
+        obs: [0.0; OBS],
+        action: [0.0; ACT],
+        reward: 0.0,
+        next_obs: [0.0; OBS],
+        terminated: false,
+    };
+}
+
+impl<const OBS: usize, const ACT: usize> Default for Transition<OBS, ACT> {
+    fn default() -> Self {
+        Self::ZERO
+    }
+}
+
+/// How [`ReplayBuffer::sample`] chooses transitions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum ReplayKind {
+    /// Rank-based prioritized replay (Schaul et al. 2016; Hou et al. 2017).
+    #[default]
+    Rank,
+    /// Uniform replay (DDPG baseline); IS weights are all `1`.
+    Uniform,
+}
+
+/// What the importance-sampling weights are divided by.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum WeightNorm {
+    /// The largest weight in the batch (Schaul et al. 2016).
+    #[default]
+    Batch,
+    /// The largest weight over the whole buffer (that of rank `n`).
+    Buffer,
+}
+
+/// Replay hyperparameters fixed at construction.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ReplayParams {
+    /// Rank-based or uniform sampling.
+    pub kind: ReplayKind,
+    /// Rank exponent `alpha` in `[0, 1]`; `0` is uniform over ranks. Default `0.7`
+    /// (Schaul et al., rank-based).
+    pub alpha: f32,
+    /// Normalisation of the importance-sampling weights. Default [`WeightNorm::Batch`].
+    pub weight_norm: WeightNorm,
+}
+
+impl ReplayParams {
+    /// Rank-based, `alpha = 0.7`, batch-normalised weights.
+    pub const DEFAULT: Self = Self {
+        kind: ReplayKind::Rank,
+        alpha: 0.7,
+        weight_norm: WeightNorm::Batch,
+    };
+
+    /// Checks `alpha` is finite and in `[0, 1]` (the bound keeps every rank's mass
+    /// resolvable in the `f64` prefix table up to `2^32` slots).
+    pub const fn validate(&self) -> Result<(), Error> {
+        if self.alpha.is_finite() && self.alpha >= 0.0 && self.alpha <= 1.0 {
+            Ok(())
+        } else {
+            Err(Error::ReplayBadAlpha)
+        }
+    }
+}
+
+impl Default for ReplayParams {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
+/// One sampled transition and what the trainer needs to know about it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample<const OBS: usize, const ACT: usize> {
+    /// Ring slot; pass it back to [`ReplayBuffer::update_priorities`].
+    pub slot: usize,
+    /// Rank at sampling time, `1..=len` (heap position plus one).
+    pub rank: usize,
+    /// Probability with which this rank was drawn.
+    pub probability: f64,
+    /// Normalised importance-sampling weight in `(0, 1]`.
+    pub is_weight: f32,
+    /// Pushes since this transition was inserted (`0` for the newest).
+    pub age: usize,
+    /// A copy of the transition.
+    pub transition: Transition<OBS, ACT>,
+}
+
+impl<const OBS: usize, const ACT: usize> Sample<OBS, ACT> {
+    /// Placeholder to initialise output arrays (`[Sample::EMPTY; K]`).
+    pub const EMPTY: Self = Self {
+        slot: 0,
+        rank: 0,
+        probability: 0.0,
+        is_weight: 0.0,
+        age: 0,
+        transition: Transition::ZERO,
+    };
+}
+
+impl<const OBS: usize, const ACT: usize> Default for Sample<OBS, ACT> {
+    fn default() -> Self {
+        Self::EMPTY
+    }
+}
+
+/// A replay buffer of capacity `N` over [`Transition<OBS, ACT>`], arrays in `S`.
+///
+/// Invariants (see the module doc): slots `0..len` are filled; `heap[..len]` is a
+/// max-heap naming each filled slot once, with `pos[heap[k].slot] == k`; `prefix[i] =
+/// sum_{k<=i+1} k^-alpha` for `i < len`; `next == pushes mod N` is the slot the next push
+/// writes, which once full is the oldest.
+pub struct ReplayBuffer<const OBS: usize, const ACT: usize, const N: usize, S: Storage = Inline> {
+    params: ReplayParams,
+    transitions: S::Buf<Transition<OBS, ACT>, N>,
+    heap: S::Buf<HeapEntry, N>,
+    pos: S::Buf<u32, N>,
+    prefix: S::Buf<f64, N>,
+    len: usize,
+    next: usize,
+    pushes: u64,
+}
+
+/// A heap-backed buffer for host trainers (feature `alloc`).
+#[cfg(feature = "alloc")]
+pub type BoxedReplay<const OBS: usize, const ACT: usize, const N: usize> =
+    ReplayBuffer<OBS, ACT, N, Boxed>;
+
+/// `Some(p)` with `-0.0` made `+0.0` if `p` is a valid priority (finite, `>= 0`).
+#[inline]
+const fn valid_priority(p: f32) -> Option<f32> {
+    if p.is_finite() && p >= 0.0 {
+        Some(if p == 0.0 { 0.0 } else { p })
+    } else {
+        None
+    }
+}
+
+impl<const OBS: usize, const ACT: usize, const N: usize> ReplayBuffer<OBS, ACT, N, Inline> {
+    /// An empty inline buffer; `const`, so it can initialise a `static`.
+    ///
+    /// `N` must be in `1..=u32::MAX` (checked at compile time).
+    pub const fn new(params: ReplayParams) -> Result<Self, Error> {
+        const {
+            assert!(
+                N >= 1 && N as u64 <= u32::MAX as u64,
+                "capacity must be in 1..=u32::MAX"
+            )
+        };
+        if let Err(e) = params.validate() {
+            return Err(e);
+        }
+        Ok(Self {
+            params,
+            transitions: [Transition::ZERO; N],
+            heap: [HeapEntry::ZERO; N],
+            pos: [0; N],
+            prefix: [0.0; N],
+            len: 0,
+            next: 0,
+            pushes: 0,
+        })
+    }
+}
+
+impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffer<OBS, ACT, N, S> {
+    /// An empty buffer in any storage (for [`Boxed`], allocated in place).
+    ///
+    /// `N` must be in `1..=u32::MAX` (checked at compile time).
+    pub fn with_storage(params: ReplayParams) -> Result<Self, Error> {
+        const {
+            assert!(
+                N >= 1 && N as u64 <= u32::MAX as u64,
+                "capacity must be in 1..=u32::MAX"
+            )
+        };
+        params.validate()?;
+        Ok(Self {
+            params,
+            transitions: S::filled(Transition::ZERO),
+            heap: S::filled(HeapEntry::ZERO),
+            pos: S::filled(0),
+            prefix: S::filled(0.0),
+            len: 0,
+            next: 0,
+            pushes: 0,
+        })
+    }
+
+    /// The parameters given at construction.
+    pub fn params(&self) -> &ReplayParams {
+        &self.params
+    }
+
+    /// The capacity `N`.
+    pub const fn capacity(&self) -> usize {
+        N
+    }
+
+    /// Number of filled slots, `min(pushes, N)`.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether nothing has been pushed since construction or [`clear`](Self::clear).
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Total pushes since construction or [`clear`](Self::clear).
+    pub fn pushes(&self) -> u64 {
+        self.pushes
+    }
+
+    /// The current maximum priority (the heap root), `1.0` when empty; the priority a
+    /// push assigns. Log it as `per/max_priority`.
+    pub fn max_priority(&self) -> f32 {
+        match self.heap.as_ref().get(..self.len).and_then(|h| h.first()) {
+            Some(root) => root.priority,
+            None => 1.0,
+        }
+    }
+
+    /// Stores `transition` with the current maximum priority, overwriting the oldest
+    /// slot once full; returns the slot written. `O(log N)`.
+    pub fn push(&mut self, transition: Transition<OBS, ACT>) -> usize {
+        let slot = self.next;
+        let entry = HeapEntry {
+            priority: self.max_priority(),
+            slot: slot as u32,
+        };
+        // `slot = next < N` (ring invariant), and every Buf has length N.
+        self.transitions.as_mut()[slot] = transition;
+        let heap = self.heap.as_mut();
+        let pos = self.pos.as_mut();
+        if self.len < N {
+            // Filling: slots are written in order, so the new slot is `len`.
+            debug_assert_eq!(slot, self.len);
+            let k = self.len;
+            rank::grow(self.prefix.as_mut(), k, f64::from(self.params.alpha));
+            self.len += 1;
+            heap::sift_up(&mut heap[..k + 1], &mut pos[..k + 1], k, entry, true);
+        } else {
+            // Full: replace the oldest slot's heap entry in place. The new priority is
+            // the maximum, so it can only move up.
+            let k = pos[slot] as usize;
+            heap::sift_up(heap, pos, k, entry, true);
+        }
+        self.next = if slot + 1 == N { 0 } else { slot + 1 };
+        self.pushes = self.pushes.saturating_add(1);
+        slot
+    }
+
+    fn check_slot(&self, slot: usize) -> Result<(), Error> {
+        if slot < self.len {
+            Ok(())
+        } else {
+            Err(Error::ReplaySlotOutOfRange {
+                slot,
+                len: self.len,
+            })
+        }
+    }
+
+    /// Pushes since `slot` was written, for `slot < len`.
+    fn age_of(&self, slot: usize) -> usize {
+        if slot < self.next {
+            self.next - 1 - slot
+        } else {
+            // Only when full: the slots from `next` on are the older half of the ring.
+            N - 1 - slot + self.next
+        }
+    }
+
+    /// The transition in `slot`.
+    pub fn get(&self, slot: usize) -> Result<&Transition<OBS, ACT>, Error> {
+        self.check_slot(slot)?;
+        Ok(&self.transitions.as_ref()[slot])
+    }
+
+    /// The priority of `slot`.
+    pub fn priority(&self, slot: usize) -> Result<f32, Error> {
+        self.check_slot(slot)?;
+        Ok(self.heap.as_ref()[self.pos.as_ref()[slot] as usize].priority)
+    }
+
+    /// The current rank of `slot` (heap position plus one).
+    pub fn rank(&self, slot: usize) -> Result<usize, Error> {
+        self.check_slot(slot)?;
+        Ok(self.pos.as_ref()[slot] as usize + 1)
+    }
+
+    /// Pushes since `slot` was written (`0` for the newest).
+    pub fn age(&self, slot: usize) -> Result<usize, Error> {
+        self.check_slot(slot)?;
+        Ok(self.age_of(slot))
+    }
+
+    /// Sets the priority of `slot` (normally `|td_error|`). `O(log N)`.
+    ///
+    /// Errors: [`Error::ReplaySlotOutOfRange`], [`Error::ReplayBadPriority`] (negative,
+    /// NaN, infinite); on error nothing changes.
+    pub fn update_priority(&mut self, slot: usize, priority: f32) -> Result<(), Error> {
+        self.check_slot(slot)?;
+        let p = valid_priority(priority).ok_or(Error::ReplayBadPriority { index: 0 })?;
+        let len = self.len;
+        let k = self.pos.as_ref()[slot] as usize;
+        heap::set_priority_at(
+            &mut self.heap.as_mut()[..len],
+            &mut self.pos.as_mut()[..len],
+            k,
+            p,
+        );
+        Ok(())
+    }
+
+    /// Sets `priorities[i]` for `slots[i]`, in order (a slot listed twice keeps the
+    /// last). Everything is validated first: on error nothing changes.
+    pub fn update_priorities(&mut self, slots: &[usize], priorities: &[f32]) -> Result<(), Error> {
+        if slots.len() != priorities.len() {
+            return Err(Error::ReplayLengthMismatch {
+                slots: slots.len(),
+                priorities: priorities.len(),
+            });
+        }
+        for (index, (&slot, &p)) in slots.iter().zip(priorities).enumerate() {
+            self.check_slot(slot)?;
+            if valid_priority(p).is_none() {
+                return Err(Error::ReplayBadPriority { index });
+            }
+        }
+        let len = self.len;
+        let heap = &mut self.heap.as_mut()[..len];
+        let pos = &mut self.pos.as_mut()[..len];
+        for (&slot, &p) in slots.iter().zip(priorities) {
+            // Validated above: `slot < len`, `p` valid.
+            let k = pos[slot] as usize;
+            heap::set_priority_at(heap, pos, k, if p == 0.0 { 0.0 } else { p });
+        }
+        Ok(())
+    }
+
+    /// Sorts the heap by priority, descending (a sorted array is a valid heap), so
+    /// that ranks are exact; ties put the newer transition first. `O(n log n)`; the
+    /// trainer calls it every `M` updates (Schaul et al.).
+    pub fn rebalance(&mut self) {
+        let len = self.len;
+        let next = self.next;
+        let age = |slot: u32| {
+            let slot = slot as usize;
+            if slot < next {
+                next - 1 - slot
+            } else {
+                N - 1 - slot + next
+            }
+        };
+        let heap = &mut self.heap.as_mut()[..len];
+        heap.sort_unstable_by(|a, b| {
+            b.priority
+                .total_cmp(&a.priority)
+                .then_with(|| age(a.slot).cmp(&age(b.slot)))
+        });
+        let pos = self.pos.as_mut();
+        for (k, entry) in heap.iter().enumerate() {
+            pos[entry.slot as usize] = k as u32;
+        }
+        debug_assert_eq!(heap::first_violation(heap, &pos[..len]), None);
+    }
+
+    /// Draws `out.len()` samples (the batch size `K`) by the buffer's [`ReplayKind`],
+    /// with importance-sampling exponent `beta`.
+    ///
+    /// Errors: [`Error::ReplayBadBeta`] (`beta` not finite in `[0, 1]`),
+    /// [`Error::ReplayBatchSize`] (`K == 0` or `K > N`), [`Error::ReplayEmpty`].
+    /// `K` may exceed the fill: samples are drawn with replacement.
+    pub fn sample(
+        &self,
+        rng: &mut impl RngCore,
+        beta: f32,
+        out: &mut [Sample<OBS, ACT>],
+    ) -> Result<(), Error> {
+        if !(beta.is_finite() && (0.0..=1.0).contains(&beta)) {
+            return Err(Error::ReplayBadBeta);
+        }
+        if out.is_empty() || out.len() > N {
+            return Err(Error::ReplayBatchSize {
+                requested: out.len(),
+                capacity: N,
+            });
+        }
+        let n = self.len;
+        if n == 0 {
+            return Err(Error::ReplayEmpty);
+        }
+        let heap = &self.heap.as_ref()[..n];
+        match self.params.kind {
+            ReplayKind::Rank => rank::sample(
+                &self.prefix.as_ref()[..n],
+                heap,
+                rng,
+                f64::from(beta),
+                self.params.weight_norm,
+                out,
+            ),
+            ReplayKind::Uniform => uniform::sample(heap, &self.pos.as_ref()[..n], rng, out),
+        }
+        let transitions = self.transitions.as_ref();
+        for s in out.iter_mut() {
+            // The samplers return slots `< n`.
+            s.transition = transitions[s.slot];
+            s.age = self.age_of(s.slot);
+        }
+        Ok(())
+    }
+
+    /// Empties the buffer (the counters restart at zero; storage is kept).
+    pub fn clear(&mut self) {
+        self.len = 0;
+        self.next = 0;
+        self.pushes = 0;
+    }
+
+    /// The filled slots `0..len`, by slot (checkpoint state).
+    pub fn transitions(&self) -> &[Transition<OBS, ACT>] {
+        &self.transitions.as_ref()[..self.len]
+    }
+
+    /// The heap `0..len` in heap order: `(priority, slot)` (checkpoint state).
+    pub fn heap_entries(&self) -> &[HeapEntry] {
+        &self.heap.as_ref()[..self.len]
+    }
+
+    /// Restores a state read by [`pushes`](Self::pushes),
+    /// [`transitions`](Self::transitions) and [`heap_entries`](Self::heap_entries)
+    /// (with the same `N`; parameters are this buffer's). The fill is `min(pushes, N)`;
+    /// `heap` must name each slot once, with valid priorities in heap order.
+    ///
+    /// Errors: [`Error::ReplayStateLength`] (nothing changed), [`Error::ReplayStateHeap`]
+    /// (the buffer is left empty). `O(n)`, including the prefix table.
+    pub fn restore(
+        &mut self,
+        pushes: u64,
+        transitions: &[Transition<OBS, ACT>],
+        heap: &[HeapEntry],
+    ) -> Result<(), Error> {
+        let n = if pushes >= N as u64 {
+            N
+        } else {
+            pushes as usize
+        };
+        for found in [transitions.len(), heap.len()] {
+            if found != n {
+                return Err(Error::ReplayStateLength { expected: n, found });
+            }
+        }
+        self.clear();
+        let own_heap = &mut self.heap.as_mut()[..n];
+        let pos = &mut self.pos.as_mut()[..n];
+        pos.fill(u32::MAX);
+        for (k, (dst, src)) in own_heap.iter_mut().zip(heap).enumerate() {
+            let slot = src.slot as usize;
+            let priority = valid_priority(src.priority);
+            match (pos.get_mut(slot), priority) {
+                (Some(p), Some(priority)) if *p == u32::MAX => {
+                    *p = k as u32;
+                    *dst = HeapEntry {
+                        priority,
+                        slot: src.slot,
+                    };
+                }
+                _ => return Err(Error::ReplayStateHeap { index: k }),
+            }
+        }
+        if let Some(index) = heap::first_violation(own_heap, pos) {
+            return Err(Error::ReplayStateHeap { index });
+        }
+        self.transitions.as_mut()[..n].copy_from_slice(transitions);
+        rank::rebuild(self.prefix.as_mut(), n, f64::from(self.params.alpha));
+        self.len = n;
+        self.pushes = pushes;
+        self.next = (pushes % N as u64) as usize;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests;
