@@ -9,6 +9,80 @@ use core::fmt;
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Error {
     // ---- blob (owned by `blob`; add variants here) ----
+    /// `blob::encode`: the output buffer is smaller than the blob.
+    BlobBufferTooSmall {
+        /// Bytes the blob needs.
+        needed: usize,
+        /// Bytes the buffer has.
+        available: usize,
+    },
+    /// `blob::encode`: a slice of the `BlobSpec` does not have the length its shape implies.
+    BlobSpecLength {
+        /// The offending field.
+        field: crate::blob::Field,
+        /// The length the shape implies.
+        expected: usize,
+        /// The slice's length.
+        found: usize,
+    },
+    /// A shape with a zero dimension, a dimension over `u32::MAX`, or a size that
+    /// overflows `usize`.
+    BlobInvalidShape {
+        /// The rejected shape.
+        shape: crate::mlp::Shape,
+    },
+    /// A task name longer than `blob::MAX_TASK_LEN` bytes.
+    BlobTaskTooLong {
+        /// The name's length in bytes.
+        len: usize,
+        /// The maximum allowed.
+        max: usize,
+    },
+    /// The input does not start with `blob::MAGIC`: not a perch blob.
+    BlobBadMagic,
+    /// The blob's format version is not one this reader supports.
+    BlobUnsupportedVersion {
+        /// The version in the blob.
+        found: u16,
+        /// The version this reader supports.
+        supported: u16,
+    },
+    /// The input ends before the blob does (prefix, header or body cut short).
+    BlobTruncated,
+    /// The CRC is valid but the body is longer than the header's shape implies.
+    BlobTrailingBytes {
+        /// Bytes beyond the last field.
+        extra: usize,
+    },
+    /// The CRC-32 stored in the last four bytes does not match the content.
+    BlobBadCrc {
+        /// The CRC found in the blob.
+        stored: u32,
+        /// The CRC computed over the content.
+        computed: u32,
+    },
+    /// The header is not valid postcard for this version (bad varint, activation
+    /// discriminant, bool or UTF-8).
+    BlobMalformedHeader,
+    /// The blob's shape differs from the destination actor's const generics.
+    BlobShapeMismatch {
+        /// The destination's shape.
+        expected: crate::mlp::Shape,
+        /// The blob's shape.
+        found: crate::mlp::Shape,
+    },
+    /// A weight, bias, mean, std, scale or offset is NaN or infinite.
+    BlobNonFinite {
+        /// The field holding it.
+        field: crate::blob::Field,
+        /// Its index within the field.
+        index: usize,
+    },
+    /// A normalisation std is zero or negative.
+    BlobNonPositiveStd {
+        /// Its index within the std.
+        index: usize,
+    },
     // ---- replay (owned by `replay`; add variants here) ----
     /// Sampling was asked of a replay buffer that holds no transition yet.
     ReplayEmpty,
@@ -69,6 +143,47 @@ pub enum Error {
 impl fmt::Display for Error {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {
+            // ---- blob ----
+            Error::BlobBufferTooSmall { needed, available } => write!(
+                f,
+                "blob: buffer of {available} bytes too small, {needed} needed"
+            ),
+            Error::BlobSpecLength {
+                field,
+                expected,
+                found,
+            } => write!(f, "blob: {field} has {found} values, shape implies {expected}"),
+            Error::BlobInvalidShape { shape } => write!(
+                f,
+                "blob: invalid shape {shape} (zero or oversized dimension)"
+            ),
+            Error::BlobTaskTooLong { len, max } => {
+                write!(f, "blob: task name of {len} bytes, at most {max} allowed")
+            }
+            Error::BlobBadMagic => f.write_str("blob: bad magic, not a perch blob"),
+            Error::BlobUnsupportedVersion { found, supported } => write!(
+                f,
+                "blob: format version {found} unsupported (this reader reads {supported})"
+            ),
+            Error::BlobTruncated => f.write_str("blob: truncated"),
+            Error::BlobTrailingBytes { extra } => {
+                write!(f, "blob: {extra} trailing bytes after the last field")
+            }
+            Error::BlobBadCrc { stored, computed } => write!(
+                f,
+                "blob: CRC mismatch (stored {stored:#010x}, computed {computed:#010x})"
+            ),
+            Error::BlobMalformedHeader => f.write_str("blob: malformed header"),
+            Error::BlobShapeMismatch { expected, found } => write!(
+                f,
+                "blob: shape {found} does not match the actor's shape {expected}"
+            ),
+            Error::BlobNonFinite { field, index } => {
+                write!(f, "blob: {field}[{index}] is not finite")
+            }
+            Error::BlobNonPositiveStd { index } => {
+                write!(f, "blob: normalisation std[{index}] is not > 0")
+            }
             // ---- replay ----
             Error::ReplayEmpty => f.write_str("replay: sampling from an empty buffer"),
             Error::ReplayBatchSize { requested, capacity } => write!(
