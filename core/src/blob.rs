@@ -585,3 +585,658 @@ pub fn decode_into<const OBS: usize, const H1: usize, const H2: usize, const ACT
     fill(&mut actor.action_offset, offset);
     Ok(parsed.header)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mlp::Dense;
+    use rand::{Rng, SeedableRng};
+    use rand_pcg::Pcg64;
+    use std::boxed::Box;
+    use std::format;
+    use std::string::ToString;
+    use std::vec;
+    use std::vec::Vec;
+
+    type Tiny = Actor<2, 3, 3, 1>;
+
+    /// The golden actor: 2-3-3-1 with small dyadic weights (exact in f32), normalised.
+    fn tiny() -> Tiny {
+        Tiny {
+            normalisation: Some(Normalisation {
+                mean: [0.5, -0.25],
+                std: [2.0, 0.125],
+            }),
+            layer1: Dense {
+                weights: [[1.0, -1.0], [0.5, 0.25], [-2.0, 0.0]],
+                bias: [0.0, 1.0, -0.5],
+            },
+            layer2: Dense {
+                weights: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]],
+                bias: [0.125, 0.0, 0.0],
+            },
+            layer3: Dense {
+                weights: [[0.5, -0.5, 1.5]],
+                bias: [0.0],
+            },
+            activations: Tiny::DDPG_ACTIVATIONS,
+            action_scale: [2.0],
+            action_offset: [-1.0],
+        }
+    }
+
+    fn tiny_meta() -> Meta {
+        Meta::new("pendulum", 7, 1000).unwrap()
+    }
+
+    fn tiny_blob() -> Vec<u8> {
+        let mut buf = [0u8; max_encoded_len(Tiny::SHAPE)];
+        let n = encode_actor(&tiny(), &tiny_meta(), &mut buf).unwrap();
+        buf[..n].to_vec()
+    }
+
+    /// Recomputes the CRC of a (deliberately altered) blob so that the check behind it is
+    /// reached.
+    fn reseal(b: &mut [u8]) {
+        let n = b.len() - CRC_LEN;
+        let crc = CRC32.checksum(&b[..n]);
+        b[n..].copy_from_slice(&crc.to_le_bytes());
+    }
+
+    /// A blob with an arbitrary header and body, built by hand (bypasses `encode`'s
+    /// validation) and correctly sealed.
+    fn raw_blob(header: &WireHeader<'_>, body: &[f32]) -> Vec<u8> {
+        let mut b = MAGIC.to_vec();
+        b.extend_from_slice(&VERSION.to_le_bytes());
+        let mut scratch = [0u8; 256];
+        b.extend_from_slice(postcard::to_slice(header, &mut scratch).unwrap());
+        for v in body {
+            b.extend_from_slice(&v.to_le_bytes());
+        }
+        b.extend_from_slice(&[0; CRC_LEN]);
+        reseal(&mut b);
+        b
+    }
+
+    fn tiny_wire(task: &str) -> WireHeader<'_> {
+        WireHeader {
+            obs: 2,
+            h1: 3,
+            h2: 3,
+            act: 1,
+            activations: Tiny::DDPG_ACTIVATIONS,
+            normalised: false,
+            task,
+            seed: 0,
+            training_steps: 0,
+        }
+    }
+
+    /// Bit patterns of every value of an actor, in wire order (with a marker for
+    /// normalisation presence), so equality is bit-for-bit (distinguishes −0.0, NaNs).
+    fn bits<const O: usize, const H1: usize, const H2: usize, const A: usize>(
+        a: &Actor<O, H1, H2, A>,
+    ) -> Vec<u32> {
+        let mut v = Vec::new();
+        match &a.normalisation {
+            Some(n) => {
+                v.push(1);
+                v.extend(n.mean.iter().chain(&n.std).map(|x| x.to_bits()));
+            }
+            None => v.push(0),
+        }
+        for s in [
+            a.layer1.weights.as_flattened(),
+            &a.layer1.bias,
+            a.layer2.weights.as_flattened(),
+            &a.layer2.bias,
+            a.layer3.weights.as_flattened(),
+            &a.layer3.bias,
+            &a.action_scale,
+            &a.action_offset,
+        ] {
+            v.extend(s.iter().map(|x| x.to_bits()));
+        }
+        v
+    }
+
+    /// Golden bytes of `tiny_blob()`, derived once from this implementation and checked
+    /// independently (field by field against docs/blob-format.md, and the CRC with
+    /// Python's `zlib.crc32`). They ARE the format: if this test fails, the wire format
+    /// changed, which requires bumping `VERSION` and documenting the change, not editing
+    /// these bytes.
+    #[rustfmt::skip]
+    const GOLDEN: &[u8] = &[
+        0x50, 0x52, 0x43, 0x48,             // magic "PRCH"
+        0x01, 0x00,                         // version 1, u16 LE
+        0x02, 0x03, 0x03, 0x01,             // shape 2-3-3-1 (varint u32)
+        0x01, 0x01, 0x02,                   // activations Relu, Relu, Tanh
+        0x01,                               // normalised = true
+        0x08, b'p', b'e', b'n', b'd', b'u', b'l', b'u', b'm', // task: len 8 + UTF-8
+        0x07,                               // seed 7 (varint)
+        0xe8, 0x07,                         // training_steps 1000 (varint)
+        0x00, 0x00, 0x00, 0x3f, 0x00, 0x00, 0x80, 0xbe, // mean [0.5, -0.25]
+        0x00, 0x00, 0x00, 0x40, 0x00, 0x00, 0x00, 0x3e, // std [2, 0.125]
+        0x00, 0x00, 0x80, 0x3f, 0x00, 0x00, 0x80, 0xbf, // W1 row 0 [1, -1]
+        0x00, 0x00, 0x00, 0x3f, 0x00, 0x00, 0x80, 0x3e, // W1 row 1 [0.5, 0.25]
+        0x00, 0x00, 0x00, 0xc0, 0x00, 0x00, 0x00, 0x00, // W1 row 2 [-2, 0]
+        0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x80, 0x3f, 0x00, 0x00, 0x00, 0xbf, // b1
+        0x00, 0x00, 0x80, 0x3f, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, // W2 row 0
+        0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x80, 0x3f, 0x00, 0x00, 0x00, 0x00, // W2 row 1
+        0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x80, 0xbf, // W2 row 2
+        0x00, 0x00, 0x00, 0x3e, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x00, // b2
+        0x00, 0x00, 0x00, 0x3f, 0x00, 0x00, 0x00, 0xbf, 0x00, 0x00, 0xc0, 0x3f, // W3
+        0x00, 0x00, 0x00, 0x00,             // b3 [0]
+        0x00, 0x00, 0x00, 0x40,             // action scale [2]
+        0x00, 0x00, 0x80, 0xbf,             // action offset [-1]
+        0x13, 0xb4, 0x3c, 0xd4,             // CRC-32/ISO-HDLC 0xd43cb413, LE
+    ];
+
+    #[test]
+    fn golden_bytes() {
+        let b = tiny_blob();
+        assert_eq!(b, GOLDEN);
+        assert_eq!(
+            encoded_len(&BlobSpec::from_actor(&tiny(), &tiny_meta())),
+            Ok(154)
+        );
+        let h = decode_header(GOLDEN).unwrap();
+        assert_eq!(h.shape, Shape::new(2, 3, 3, 1));
+        assert_eq!(h.meta, tiny_meta());
+        assert!(h.normalised);
+    }
+
+    #[test]
+    fn postcard_f32_is_little_endian_ieee() {
+        // The body is written with to_le_bytes, claimed to equal postcard's f32 encoding.
+        for v in [0.0f32, -0.0, 1.5, -3.25e-7, f32::MAX, f32::MIN_POSITIVE] {
+            let mut buf = [0u8; 4];
+            assert_eq!(postcard::to_slice(&v, &mut buf).unwrap(), &v.to_le_bytes());
+        }
+    }
+
+    fn random_actor<const O: usize, const H1: usize, const H2: usize, const A: usize>(
+        rng: &mut Pcg64,
+        a: &mut Actor<O, H1, H2, A>,
+        normalised: bool,
+    ) {
+        let mut fill = |s: &mut [f32]| {
+            for v in s {
+                // Random bit patterns of finite values, including subnormals and −0.0.
+                *v = loop {
+                    let x = f32::from_bits(rng.random());
+                    if x.is_finite() {
+                        break x;
+                    }
+                };
+            }
+        };
+        fill(a.layer1.weights.as_flattened_mut());
+        fill(&mut a.layer1.bias);
+        fill(a.layer2.weights.as_flattened_mut());
+        fill(&mut a.layer2.bias);
+        fill(a.layer3.weights.as_flattened_mut());
+        fill(&mut a.layer3.bias);
+        fill(&mut a.action_scale);
+        fill(&mut a.action_offset);
+        a.normalisation = if normalised {
+            let mut n = Normalisation::identity();
+            fill(&mut n.mean);
+            fill(&mut n.std);
+            for s in &mut n.std {
+                *s = s.abs().max(f32::MIN_POSITIVE);
+            }
+            Some(n)
+        } else {
+            None
+        };
+        a.activations = [Activation::Tanh, Activation::Identity, Activation::Relu];
+    }
+
+    #[test]
+    fn round_trip_is_bit_exact_and_deterministic() {
+        let mut rng = Pcg64::seed_from_u64(3);
+        for case in 0..20 {
+            let mut a = Actor::<3, 5, 4, 2>::zeroed();
+            random_actor(&mut rng, &mut a, case % 2 == 0);
+            let meta = Meta::new("case", case, u64::MAX - case).unwrap();
+            let mut buf = [0u8; max_encoded_len(Actor::<3, 5, 4, 2>::SHAPE)];
+            let n = encode_actor(&a, &meta, &mut buf).unwrap();
+            // Decode into a destination that starts with the opposite normalisation state.
+            let mut back = Actor::<3, 5, 4, 2>::zeroed();
+            if case % 2 == 1 {
+                back.normalisation = Some(Normalisation::identity());
+            }
+            let h = decode_into(&buf[..n], &mut back).unwrap();
+            assert_eq!(bits(&back), bits(&a), "case {case}");
+            assert_eq!(back.activations, a.activations);
+            assert_eq!(h.meta, meta);
+            assert_eq!(h.version, VERSION);
+            // Deterministic: re-encoding either gives the same bytes.
+            let mut again = [0u8; max_encoded_len(Actor::<3, 5, 4, 2>::SHAPE)];
+            assert_eq!(encode_actor(&back, &meta, &mut again), Ok(n));
+            assert_eq!(buf[..n], again[..n]);
+        }
+    }
+
+    #[test]
+    fn runtime_spec_encodes_like_the_actor() {
+        // What the host trainer does: hidden sizes known only at run time, Vec storage.
+        let (obs, h1, h2, act) = (2usize, 3usize, 3usize, 1usize);
+        let a = tiny();
+        let n = a.normalisation.as_ref().unwrap();
+        let w1: Vec<f32> = a.layer1.weights.as_flattened().to_vec();
+        let w2: Vec<f32> = a.layer2.weights.as_flattened().to_vec();
+        let w3: Vec<f32> = a.layer3.weights.as_flattened().to_vec();
+        let meta = tiny_meta();
+        let spec = BlobSpec {
+            shape: Shape::new(obs, h1, h2, act),
+            activations: Tiny::DDPG_ACTIVATIONS,
+            normalisation: Some(NormalisationSpec {
+                mean: &n.mean,
+                std: &n.std,
+            }),
+            layers: [
+                LayerSpec {
+                    weights: &w1,
+                    bias: &a.layer1.bias,
+                },
+                LayerSpec {
+                    weights: &w2,
+                    bias: &a.layer2.bias,
+                },
+                LayerSpec {
+                    weights: &w3,
+                    bias: &a.layer3.bias,
+                },
+            ],
+            action_scale: &a.action_scale,
+            action_offset: &a.action_offset,
+            meta: &meta,
+        };
+        let mut out = vec![0u8; encoded_len(&spec).unwrap()];
+        assert_eq!(encode(&spec, &mut out), Ok(GOLDEN.len()));
+        assert_eq!(out, GOLDEN);
+    }
+
+    #[test]
+    fn paper_actor_round_trips_in_place_on_the_heap() {
+        type Paper = Actor<4, 400, 300, 1>;
+        let mut rng = Pcg64::seed_from_u64(11);
+        let mut a: Box<Paper> = Box::default();
+        random_actor(&mut rng, &mut a, true);
+        let meta = Meta::new("InvertedPendulum-v5", 1, 1_000_000).unwrap();
+        let mut buf = vec![0u8; max_encoded_len(Paper::SHAPE)];
+        let n = encode_actor(&*a, &meta, &mut buf).unwrap();
+        assert!(n <= buf.len() && n > 490_000, "{n}");
+        let mut back: Box<Paper> = Box::default();
+        decode_into(&buf[..n], &mut *back).unwrap();
+        assert!(bits(&*back) == bits(&*a));
+    }
+
+    #[test]
+    fn every_truncation_is_an_error() {
+        let b = tiny_blob();
+        for len in 0..b.len() {
+            let mut dst = tiny();
+            let before = bits(&dst);
+            assert!(decode_header(&b[..len]).is_err(), "len {len}");
+            assert!(decode_into(&b[..len], &mut dst).is_err(), "len {len}");
+            assert_eq!(bits(&dst), before);
+        }
+        assert_eq!(decode_header(&b[..3]), Err(Error::BlobTruncated));
+        assert_eq!(decode_header(&b[..5]), Err(Error::BlobTruncated));
+        assert_eq!(decode_header(&b[..9]), Err(Error::BlobTruncated));
+    }
+
+    #[test]
+    fn every_single_bit_flip_is_an_error() {
+        let b = tiny_blob();
+        for byte in 0..b.len() {
+            for bit in 0..8 {
+                let mut c = b.clone();
+                c[byte] ^= 1 << bit;
+                let e = decode_header(&c).unwrap_err();
+                let mut dst = Tiny::zeroed();
+                assert_eq!(decode_into(&c, &mut dst), Err(e));
+                assert_eq!(dst, Tiny::zeroed());
+                let expected_kind = match byte {
+                    0..4 => matches!(e, Error::BlobBadMagic),
+                    4..6 => matches!(e, Error::BlobUnsupportedVersion { .. }),
+                    _ => matches!(e, Error::BlobBadCrc { .. }),
+                };
+                assert!(expected_kind, "byte {byte} bit {bit}: {e:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn appended_bytes_are_an_error() {
+        let mut b = tiny_blob();
+        b.push(0);
+        assert!(matches!(decode_header(&b), Err(Error::BlobBadCrc { .. })));
+    }
+
+    #[test]
+    fn bad_magic_and_version() {
+        let mut b = tiny_blob();
+        b[0] = b'X';
+        assert_eq!(decode_header(&b), Err(Error::BlobBadMagic));
+        assert_eq!(decode_header(b"PR"), Err(Error::BlobTruncated));
+        assert_eq!(decode_header(b"XY"), Err(Error::BlobTruncated));
+        let mut b = tiny_blob();
+        b[4] = 2;
+        reseal(&mut b);
+        assert_eq!(
+            decode_header(&b),
+            Err(Error::BlobUnsupportedVersion {
+                found: 2,
+                supported: 1
+            })
+        );
+    }
+
+    #[test]
+    fn bad_crc_reports_both_values() {
+        let mut b = tiny_blob();
+        let last = b.len() - 1;
+        b[last] ^= 0xff;
+        assert_eq!(
+            decode_header(&b),
+            Err(Error::BlobBadCrc {
+                stored: 0x2b3c_b413,
+                computed: 0xd43c_b413
+            })
+        );
+    }
+
+    #[test]
+    fn sealed_but_truncated_or_padded_body() {
+        let body = [0.5f32; 26]; // 2-3-3-1 without normalisation needs 27 values
+        let short = raw_blob(&tiny_wire(""), &body);
+        assert_eq!(decode_header(&short), Err(Error::BlobTruncated));
+        let long = raw_blob(&tiny_wire(""), &[0.5f32; 28]);
+        assert_eq!(
+            decode_header(&long),
+            Err(Error::BlobTrailingBytes { extra: 4 })
+        );
+        let exact = raw_blob(&tiny_wire(""), &[0.5f32; 27]);
+        assert!(decode_header(&exact).is_ok());
+        // A header cut inside the postcard part (here: inside the task name).
+        let mut cut = raw_blob(&tiny_wire("pendulum"), &[]);
+        cut.truncate(PREFIX_LEN + 4 + 3 + 1 + 3);
+        cut.extend_from_slice(&[0; CRC_LEN]);
+        reseal(&mut cut);
+        assert_eq!(decode_header(&cut), Err(Error::BlobTruncated));
+    }
+
+    #[test]
+    fn malformed_header() {
+        // Activation discriminant 7 does not exist.
+        let mut b = tiny_blob();
+        b[PREFIX_LEN + 4] = 7;
+        reseal(&mut b);
+        assert_eq!(decode_header(&b), Err(Error::BlobMalformedHeader));
+        // normalised flag must be 0 or 1.
+        let mut b = tiny_blob();
+        b[PREFIX_LEN + 7] = 2;
+        reseal(&mut b);
+        assert_eq!(decode_header(&b), Err(Error::BlobMalformedHeader));
+        // Task name not UTF-8.
+        let mut b = tiny_blob();
+        b[PREFIX_LEN + 9] = 0xff;
+        reseal(&mut b);
+        assert_eq!(decode_header(&b), Err(Error::BlobMalformedHeader));
+    }
+
+    #[test]
+    fn task_name_length_is_bounded() {
+        let long = "x".repeat(MAX_TASK_LEN + 1);
+        assert_eq!(
+            Meta::new(&long, 0, 0),
+            Err(Error::BlobTaskTooLong { len: 33, max: 32 })
+        );
+        assert!(Meta::new(&long[1..], 0, 0).is_ok());
+        let b = raw_blob(&tiny_wire(&long), &[0.5; 27]);
+        assert_eq!(
+            decode_header(&b),
+            Err(Error::BlobTaskTooLong { len: 33, max: 32 })
+        );
+    }
+
+    #[test]
+    fn invalid_shapes() {
+        let mut w = tiny_wire("");
+        w.h2 = 0;
+        let b = raw_blob(&w, &[]);
+        let zero = Shape::new(2, 3, 0, 1);
+        assert_eq!(
+            decode_header(&b),
+            Err(Error::BlobInvalidShape { shape: zero })
+        );
+        // A shape whose size overflows is rejected before any length arithmetic.
+        let mut w = tiny_wire("");
+        (w.obs, w.h1, w.h2) = (u32::MAX, u32::MAX, u32::MAX);
+        let b = raw_blob(&w, &[]);
+        assert!(matches!(
+            decode_header(&b),
+            Err(Error::BlobInvalidShape { .. })
+        ));
+        // Encoding a spec with a zero dimension.
+        let meta = Meta::default();
+        let spec = BlobSpec {
+            shape: Shape::new(0, 1, 1, 1),
+            activations: Tiny::DDPG_ACTIVATIONS,
+            normalisation: None,
+            layers: [LayerSpec {
+                weights: &[],
+                bias: &[],
+            }; 3],
+            action_scale: &[1.0],
+            action_offset: &[0.0],
+            meta: &meta,
+        };
+        assert_eq!(
+            encoded_len(&spec),
+            Err(Error::BlobInvalidShape { shape: spec.shape })
+        );
+    }
+
+    #[test]
+    fn shape_mismatch_names_both_shapes_and_leaves_actor_untouched() {
+        let b = tiny_blob();
+        let mut dst = Box::new(Actor::<4, 64, 64, 1>::zeroed());
+        dst.layer2.bias[5] = 3.0;
+        let before = dst.clone();
+        let e = decode_into(&b, &mut *dst).unwrap_err();
+        assert_eq!(
+            e,
+            Error::BlobShapeMismatch {
+                expected: Shape::new(4, 64, 64, 1),
+                found: Shape::new(2, 3, 3, 1)
+            }
+        );
+        let msg = e.to_string();
+        assert!(
+            msg.contains("2-3-3-1") && msg.contains("4-64-64-1"),
+            "{msg}"
+        );
+        assert_eq!(*dst, *before);
+    }
+
+    /// Index of body value `k` in `tiny_blob()` (normalised, so mean starts the body).
+    fn tiny_value_offset(k: usize) -> usize {
+        GOLDEN.len() - CRC_LEN - 31 * 4 + 4 * k
+    }
+
+    #[test]
+    fn non_finite_and_non_positive_values_are_rejected_on_decode() {
+        let cases: [(usize, f32, Error); 6] = [
+            (
+                0,
+                f32::NAN,
+                Error::BlobNonFinite {
+                    field: Field::NormMean,
+                    index: 0,
+                },
+            ),
+            (
+                3,
+                f32::INFINITY,
+                Error::BlobNonFinite {
+                    field: Field::NormStd,
+                    index: 1,
+                },
+            ),
+            (2, 0.0, Error::BlobNonPositiveStd { index: 0 }),
+            (3, -1.0, Error::BlobNonPositiveStd { index: 1 }),
+            (
+                4 + 6 + 3 + 9 + 3 + 1,
+                f32::NEG_INFINITY,
+                Error::BlobNonFinite {
+                    field: Field::Weights(3),
+                    index: 1,
+                },
+            ),
+            (
+                30,
+                f32::NAN,
+                Error::BlobNonFinite {
+                    field: Field::ActionOffset,
+                    index: 0,
+                },
+            ),
+        ];
+        for (k, v, want) in cases {
+            let mut b = tiny_blob();
+            let at = tiny_value_offset(k);
+            b[at..at + 4].copy_from_slice(&v.to_le_bytes());
+            reseal(&mut b);
+            assert_eq!(decode_header(&b), Err(want), "value {k}");
+            let mut dst = Tiny::zeroed();
+            assert_eq!(decode_into(&b, &mut dst), Err(want));
+            assert_eq!(dst, Tiny::zeroed(), "destination touched");
+        }
+        // Scale is index 29.
+        let mut b = tiny_blob();
+        let at = tiny_value_offset(29);
+        b[at..at + 4].copy_from_slice(&f32::INFINITY.to_le_bytes());
+        reseal(&mut b);
+        assert_eq!(
+            decode_header(&b),
+            Err(Error::BlobNonFinite {
+                field: Field::ActionScale,
+                index: 0
+            })
+        );
+    }
+
+    #[test]
+    fn encode_validates_and_writes_nothing_on_error() {
+        let meta = tiny_meta();
+        let mut a = tiny();
+        a.layer2.weights[1][2] = f32::NAN;
+        let mut out = [0xaau8; 200];
+        assert_eq!(
+            encode_actor(&a, &meta, &mut out),
+            Err(Error::BlobNonFinite {
+                field: Field::Weights(2),
+                index: 5
+            })
+        );
+        assert!(out.iter().all(|b| *b == 0xaa));
+        let mut a = tiny();
+        a.normalisation.as_mut().unwrap().std[1] = -0.0;
+        assert_eq!(
+            encode_actor(&a, &meta, &mut out),
+            Err(Error::BlobNonPositiveStd { index: 1 })
+        );
+        let mut a = tiny();
+        a.action_scale[0] = f32::INFINITY;
+        assert_eq!(
+            encode_actor(&a, &meta, &mut out),
+            Err(Error::BlobNonFinite {
+                field: Field::ActionScale,
+                index: 0
+            })
+        );
+        // Buffer one byte short.
+        let mut short = [0xaau8; 153];
+        assert_eq!(
+            encode_actor(&tiny(), &meta, &mut short),
+            Err(Error::BlobBufferTooSmall {
+                needed: 154,
+                available: 153
+            })
+        );
+        assert!(short.iter().all(|b| *b == 0xaa));
+        // A spec slice of the wrong length.
+        let a = tiny();
+        let mut spec = BlobSpec::from_actor(&a, &meta);
+        spec.layers[1].bias = &a.layer2.bias[..2];
+        assert_eq!(
+            encoded_len(&spec),
+            Err(Error::BlobSpecLength {
+                field: Field::Bias(2),
+                expected: 3,
+                found: 2
+            })
+        );
+    }
+
+    #[test]
+    fn max_encoded_len_bounds_every_blob() {
+        let a = tiny();
+        let meta = Meta::new(&"é".repeat(16), u64::MAX, u64::MAX).unwrap();
+        let n = encoded_len(&BlobSpec::from_actor(&a, &meta)).unwrap();
+        assert!(n <= max_encoded_len(Tiny::SHAPE));
+        // The only slack left is the u32 varints of a tiny shape (1 byte used of 5).
+        assert_eq!(max_encoded_len(Tiny::SHAPE) - n, 4 * 4);
+        assert_eq!(max_encoded_len(Shape::new(usize::MAX, 2, 2, 2)), usize::MAX);
+    }
+
+    #[test]
+    fn every_error_displays() {
+        // Display arms exist and say which phase failed.
+        let all = [
+            Error::BlobBufferTooSmall {
+                needed: 2,
+                available: 1,
+            },
+            Error::BlobSpecLength {
+                field: Field::Bias(1),
+                expected: 3,
+                found: 2,
+            },
+            Error::BlobInvalidShape {
+                shape: Shape::new(0, 1, 1, 1),
+            },
+            Error::BlobTaskTooLong { len: 40, max: 32 },
+            Error::BlobBadMagic,
+            Error::BlobUnsupportedVersion {
+                found: 9,
+                supported: 1,
+            },
+            Error::BlobTruncated,
+            Error::BlobTrailingBytes { extra: 3 },
+            Error::BlobBadCrc {
+                stored: 1,
+                computed: 2,
+            },
+            Error::BlobMalformedHeader,
+            Error::BlobShapeMismatch {
+                expected: Tiny::SHAPE,
+                found: Tiny::SHAPE,
+            },
+            Error::BlobNonFinite {
+                field: Field::NormMean,
+                index: 0,
+            },
+            Error::BlobNonPositiveStd { index: 0 },
+        ];
+        for e in all {
+            let s = format!("{e}");
+            assert!(s.starts_with("blob: "), "{s}");
+        }
+    }
+}

@@ -20,8 +20,8 @@
 //!
 //! - [`dot`]: element `k` of the product is accumulated into accumulator `k % LANES`
 //!   (`LANES` = 8), in increasing `k`, starting from `0.0`; each step is
-//!   `acc = w * x + acc` as a separate IEEE-754 single-precision multiply and add (no
-//!   fused multiply-add). The eight accumulators are then combined by the fixed tree
+//!   `acc += w * x`, a separate IEEE-754 single-precision multiply and add (no fused
+//!   multiply-add). The eight accumulators are then combined by the fixed tree
 //!   `((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7))`, and the bias is added last.
 //!   Rust never reassociates or contracts float operations, so the host may compute the
 //!   eight lanes with SIMD (the lanes are independent) and the microcontroller one by one,
@@ -95,27 +95,34 @@ pub fn tanh(x: f32) -> f32 {
     }
 }
 
-/// Maximum absolute error of [`tanh_fast`] against `libm::tanhf`, over all finite `f32`.
+/// Maximum absolute error of [`tanh_fast`] against `libm::tanhf`, over all `f32`.
 ///
-/// Derivation: micromath's `exp` has relative error at most about 7e-4 (a degree-4 Taylor
-/// polynomial on the fractional part of `x·log2 e`; micromath's own tests use a 1e-3
-/// bound). With `t = exp(−2|x|)(1 + ε)`, `tanh|x| = (1 − t)/(1 + t)` moves by at most
-/// `2tε/(1 + t)² ≤ ε/2`, so about 3.5e-4. The test `fast_tanh_bound` measures the error on
-/// a dense grid over [−12, 12] and asserts this bound (the measured maximum is printed).
+/// Derivation: micromath's `exp` evaluates a degree-4 Taylor polynomial on the fractional
+/// part of `x·log2 e`; for `x ≥ 0` that part is in [0, 1), so its relative error is at most
+/// `(ln 2)^5/5! / 2 ≈ 6.7e-4` (micromath's own tests use a 1e-3 bound; for negative
+/// arguments the error is about four times larger, which is why [`tanh_fast`] only calls
+/// it on `2|x|`). With `E = exp(2|x|)(1 + ε)`, `tanh|x| = 1 − 2/(E + 1)` moves by at most
+/// `2Eε/(E + 1)² ≤ ε/2 ≈ 3.4e-4`. The test `fast_tanh_bound` measures the error on a
+/// dense grid over [−12, 12] (2^21 points) and at the extremes, and asserts this bound;
+/// the measured maximum is printed.
 #[cfg(feature = "fast-tanh")]
 pub const FAST_TANH_MAX_ERROR: f32 = 4.0e-4;
 
 /// Fast tanh built on micromath's `exp` approximation (feature `fast-tanh`).
 ///
-/// Computes `sign(x) · (1 − t)/(1 + t)` with `t = exp(−2|x|)`, which never overflows and
-/// is exactly `±1` for large `|x|`. Maximum absolute error: [`FAST_TANH_MAX_ERROR`].
+/// Computes `sign(x) · (1 − 2/(E + 1))` with `E = exp(2|x|)`; for large `|x|`, `E` is
+/// infinite and the result exactly `±1`. Maximum absolute error: [`FAST_TANH_MAX_ERROR`].
 /// NaN in gives NaN out.
 #[cfg(feature = "fast-tanh")]
 #[inline]
 pub fn tanh_fast(x: f32) -> f32 {
+    if x.is_nan() {
+        // micromath's exp does not propagate NaN; keep the fault visible downstream.
+        return x;
+    }
     let ax = libm::fabsf(x);
-    let t = micromath::F32(-2.0 * ax).exp().0;
-    let y = (1.0 - t) / (1.0 + t);
+    let e = micromath::F32(2.0 * ax).exp().0;
+    let y = 1.0 - 2.0 / (e + 1.0);
     libm::copysignf(y, x)
 }
 
@@ -128,11 +135,11 @@ pub fn dot<const N: usize>(w: &[f32; N], x: &[f32; N]) -> f32 {
     let (x_chunks, x_tail) = x.as_chunks::<LANES>();
     for (wc, xc) in w_chunks.iter().zip(x_chunks) {
         for ((a, wi), xi) in acc.iter_mut().zip(wc).zip(xc) {
-            *a = *wi * *xi + *a;
+            *a += *wi * *xi;
         }
     }
     for ((a, wi), xi) in acc.iter_mut().zip(w_tail).zip(x_tail) {
-        *a = *wi * *xi + *a;
+        *a += *wi * *xi;
     }
     let [a0, a1, a2, a3, a4, a5, a6, a7] = acc;
     ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7))
@@ -594,7 +601,7 @@ mod tests {
         assert!(mcu >= mcu_params * 4 && mcu < mcu_params * 4 + 128);
         // The paper actor is built on the heap here; the value never needs a big stack
         // in an optimised build.
-        let boxed: Box<Actor<4, 400, 300, 1>> = Box::new(Actor::zeroed());
+        let boxed: Box<Actor<4, 400, 300, 1>> = Box::default();
         assert_eq!(boxed.forward(&[0.0; 4]), [0.0]);
     }
 
