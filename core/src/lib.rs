@@ -8,15 +8,22 @@
 //! - [`replay`]: ring storage plus an indexed max-heap, rank-based and uniform sampling.
 //! - [`noise`]: the Ornstein–Uhlenbeck exploration process.
 //! - [`blob`]: the exported weight-blob format (postcard, CRC-32).
+//! - `shipped` (feature `alloc`): decoding a blob into whichever of the shipped actor
+//!   sizes its header names, for host tools.
 #![no_std]
 
 #[cfg(test)]
 extern crate std;
+
+#[cfg(feature = "alloc")]
+extern crate alloc;
 
 pub mod blob;
 pub mod error;
 pub mod mlp;
 pub mod noise;
 pub mod replay;
+#[cfg(feature = "alloc")]
+pub mod shipped;
 
 pub use error::Error;

@@ -1,0 +1,1 @@
+//! (placeholder: the shipped actor sizes, filled by the deploy work)
