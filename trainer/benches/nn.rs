@@ -1,0 +1,333 @@
+//! The network work of one DDPG update (Lillicrap et al. 2015, 400-300 networks,
+//! InvertedPendulum's 4-d observation and 1-d action) at minibatch 32 and 64, beside the
+//! bare single-thread sgemm calls the same update makes, so the two throughputs compare
+//! directly.
+//!
+//! Throughput is reported as criterion "elements" = floating-point operations: each
+//! matrix product `m×k · k×n` counts `2·m·n·k`; element-wise work (bias, activations,
+//! Adam, soft updates) is not counted, so the update's figure is the GEMM FLOPs it
+//! achieves including that overhead.
+//!
+//! `cargo bench -p perch-trainer --bench nn -- --warm-up-time 1 --measurement-time 3`
+
+use std::hint::black_box;
+
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use perch_trainer::nn::{
+    Actor, ActorSpec, Adam, AdamConfig, Critic, CriticSpec, HiddenSizes, Optimizer, TdBatch,
+    Workspace, actor_loss_backward, soft_update,
+};
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64Mcg;
+
+const OBS: usize = 4;
+const ACT: usize = 1;
+
+/// How a product reads its operands, mirroring the layers' calls.
+#[derive(Clone, Copy)]
+enum Kind {
+    /// `Y (m×n) = X (m×k) · Wᵀ`, `W` row-major `n×k`.
+    Forward,
+    /// `dW (m×n) = dYᵀ · X`, `dY` row-major `k×m`, `X` row-major `k×n`.
+    WeightGrad,
+    /// `dX (m×n) = dY (m×k) · W[:, cols]`, `W` row-major `k×ld`.
+    InputGrad { ld: usize },
+}
+
+#[derive(Clone, Copy)]
+struct Product {
+    m: usize,
+    n: usize,
+    k: usize,
+    kind: Kind,
+}
+
+impl Product {
+    fn flops(&self) -> u64 {
+        2 * (self.m * self.n * self.k) as u64
+    }
+}
+
+/// The products of one update, in the order the update makes them.
+fn update_products(batch: usize, h: HiddenSizes) -> Vec<Product> {
+    use Kind::*;
+    let HiddenSizes { h1, h2 } = h;
+    let p = |m, n, k, kind| Product { m, n, k, kind };
+    let actor_fwd = [
+        p(batch, h1, OBS, Forward),
+        p(batch, h2, h1, Forward),
+        p(batch, ACT, h2, Forward),
+    ];
+    let critic_fwd = [
+        p(batch, h1, OBS, Forward),
+        p(batch, h2, h1 + ACT, Forward),
+        p(batch, 1, h2, Forward),
+    ];
+    let mut v = Vec::new();
+    // Targets on s'.
+    v.extend(actor_fwd);
+    v.extend(critic_fwd);
+    // Critic: forward, then dW/dX for layer 3, dW and the H1 part of dX for layer 2, dW
+    // for layer 1.
+    v.extend(critic_fwd);
+    v.extend([
+        p(1, h2, batch, WeightGrad),
+        p(batch, h2, 1, InputGrad { ld: h2 }),
+        p(h2, h1 + ACT, batch, WeightGrad),
+        p(batch, h1, h2, InputGrad { ld: h1 + ACT }),
+        p(h1, OBS, batch, WeightGrad),
+    ]);
+    // Actor: forward, critic forward, dQ/da (layer 3 dX, layer 2 action-column dX), then
+    // the actor's backward.
+    v.extend(actor_fwd);
+    v.extend(critic_fwd);
+    v.extend([
+        p(batch, h2, 1, InputGrad { ld: h2 }),
+        p(batch, ACT, h2, InputGrad { ld: h1 + ACT }),
+        p(ACT, h2, batch, WeightGrad),
+        p(batch, h2, ACT, InputGrad { ld: h2 }),
+        p(h2, h1, batch, WeightGrad),
+        p(batch, h1, h2, InputGrad { ld: h1 }),
+        p(h1, OBS, batch, WeightGrad),
+    ]);
+    v
+}
+
+/// Buffers for one bare product.
+struct Bare {
+    p: Product,
+    a: Vec<f32>,
+    b: Vec<f32>,
+    c: Vec<f32>,
+}
+
+impl Bare {
+    fn new(p: Product, rng: &mut impl Rng) -> Self {
+        let (a_len, b_len) = match p.kind {
+            Kind::Forward => (p.m * p.k, p.n * p.k),
+            Kind::WeightGrad => (p.k * p.m, p.k * p.n),
+            Kind::InputGrad { ld } => (p.m * p.k, p.k * ld),
+        };
+        let mut fill = |n| {
+            (0..n)
+                .map(|_| rng.random_range(-1.0f32..1.0))
+                .collect::<Vec<_>>()
+        };
+        Self {
+            p,
+            a: fill(a_len),
+            b: fill(b_len),
+            c: vec![0.0; p.m * p.n],
+        }
+    }
+
+    fn run(&mut self) {
+        let Product { m, n, k, kind } = self.p;
+        // (lhs col stride, lhs row stride, rhs col stride, rhs row stride)
+        let (a_cs, a_rs, b_cs, b_rs) = match kind {
+            Kind::Forward => (1, k, k, 1),
+            Kind::WeightGrad => (m, 1, 1, n),
+            Kind::InputGrad { ld } => (1, k, 1, ld),
+        };
+        // SAFETY: the buffers were sized in `Bare::new` for exactly these strides.
+        unsafe {
+            gemm::gemm(
+                m,
+                n,
+                k,
+                self.c.as_mut_ptr(),
+                1,
+                n as isize,
+                false,
+                self.a.as_ptr(),
+                a_cs as isize,
+                a_rs as isize,
+                self.b.as_ptr(),
+                b_cs as isize,
+                b_rs as isize,
+                1.0,
+                1.0,
+                false,
+                false,
+                false,
+                gemm::Parallelism::None,
+            );
+        }
+    }
+}
+
+/// Everything one update touches.
+struct Agent {
+    actor: Actor,
+    actor_target: Actor,
+    critic: Critic,
+    critic_target: Critic,
+    actor_opt: Adam,
+    critic_opt: Adam,
+    actor_grad: perch_trainer::nn::ActorGrad,
+    critic_grad: perch_trainer::nn::CriticGrad,
+    ws: Workspace,
+    target_q: Vec<f32>,
+}
+
+struct Minibatch {
+    obs: Vec<f32>,
+    action: Vec<f32>,
+    reward: Vec<f32>,
+    next_obs: Vec<f32>,
+    terminated: Vec<bool>,
+    is_weights: Vec<f32>,
+}
+
+impl Agent {
+    fn new(hidden: HiddenSizes, rng: &mut impl Rng) -> Self {
+        let actor = Actor::new(
+            &ActorSpec {
+                obs_dim: OBS,
+                hidden,
+                action_low: vec![-3.0],
+                action_high: vec![3.0],
+            },
+            rng,
+        );
+        let critic = Critic::new(
+            &CriticSpec {
+                obs_dim: OBS,
+                act_dim: ACT,
+                hidden,
+            },
+            rng,
+        );
+        let critic_cfg = AdamConfig {
+            lr: 1e-3,
+            weight_decay: 1e-2,
+            ..AdamConfig::default()
+        };
+        let actor_cfg = AdamConfig {
+            lr: 1e-4,
+            ..AdamConfig::default()
+        };
+        Self {
+            actor_opt: Adam::new(actor_cfg, &actor),
+            critic_opt: Adam::new(critic_cfg, &critic),
+            actor_grad: actor.zero_grad(),
+            critic_grad: critic.zero_grad(),
+            actor_target: actor.clone(),
+            critic_target: critic.clone(),
+            actor,
+            critic,
+            ws: Workspace::new(),
+            target_q: Vec::new(),
+        }
+    }
+
+    /// The network work of one DDPG update; returns the critic loss.
+    fn update(&mut self, b: &Minibatch, gamma: f32, tau: f32) -> f32 {
+        // 1. TD targets y = r + γ (1 − terminated) Q'(s', μ'(s')).
+        let next_action = self.actor_target.forward(&b.next_obs, &mut self.ws.actor);
+        let next_q = self
+            .critic_target
+            .forward(&b.next_obs, next_action, &mut self.ws.critic);
+        self.target_q.clear();
+        self.target_q.extend(
+            next_q
+                .iter()
+                .zip(&b.reward)
+                .zip(&b.terminated)
+                .map(|((q, r), done)| r + if *done { 0.0 } else { gamma * q }),
+        );
+        // 2. Critic: weighted TD loss, gradient, Adam.
+        let batch = TdBatch {
+            obs: &b.obs,
+            action: &b.action,
+            target_q: &self.target_q,
+            is_weights: Some(&b.is_weights),
+        };
+        let loss = self
+            .critic
+            .td_loss_backward(&batch, &mut self.ws.critic, &mut self.critic_grad);
+        black_box(self.ws.critic.td_error());
+        self.critic_opt.step(&mut self.critic, &self.critic_grad);
+        // 3. Actor: gradient through the (updated) critic, Adam.
+        actor_loss_backward(
+            &self.actor,
+            &self.critic,
+            &b.obs,
+            &mut self.ws,
+            &mut self.actor_grad,
+        );
+        self.actor_opt.step(&mut self.actor, &self.actor_grad);
+        // 4. Soft target updates.
+        soft_update(&mut self.critic_target, &self.critic, tau);
+        soft_update(&mut self.actor_target, &self.actor, tau);
+        loss
+    }
+}
+
+fn minibatch(k: usize, rng: &mut impl Rng) -> Minibatch {
+    let mut fill = |n, r: f32| {
+        (0..n)
+            .map(|_| rng.random_range(-r..r))
+            .collect::<Vec<f32>>()
+    };
+    Minibatch {
+        obs: fill(k * OBS, 1.0),
+        action: fill(k * ACT, 3.0),
+        reward: fill(k, 1.0),
+        next_obs: fill(k * OBS, 1.0),
+        terminated: (0..k).map(|j| j % 17 == 0).collect(),
+        is_weights: fill(k, 1.0).iter().map(|w| 0.5 + w.abs() / 2.0).collect(),
+    }
+}
+
+fn bench_update(c: &mut Criterion) {
+    for (label, hidden) in [
+        ("400-300", HiddenSizes::PAPER),
+        ("64-64", HiddenSizes::SMALL),
+    ] {
+        for batch in [32usize, 64] {
+            if label == "64-64" && batch == 64 {
+                continue;
+            }
+            let mut rng = Pcg64Mcg::seed_from_u64(1);
+            let products = update_products(batch, hidden);
+            let flops: u64 = products.iter().map(Product::flops).sum();
+            let mut group = c.benchmark_group(format!("ddpg_update/{label}/batch{batch}"));
+            group.throughput(Throughput::Elements(flops));
+
+            let mut agent = Agent::new(hidden, &mut rng);
+            let b = minibatch(batch, &mut rng);
+            group.bench_function("networks", |bench| {
+                bench.iter(|| black_box(agent.update(&b, 0.99, 1e-3)))
+            });
+            assert!(agent.critic.is_finite() && agent.actor.is_finite());
+
+            let mut bare: Vec<Bare> = products.iter().map(|p| Bare::new(*p, &mut rng)).collect();
+            group.bench_function("bare_sgemm", |bench| {
+                bench.iter(|| {
+                    for p in &mut bare {
+                        p.run();
+                    }
+                    black_box(&bare[0].c);
+                })
+            });
+
+            // Where the time goes outside the products: one Adam step and one soft
+            // update of the critic (the actor's cost the same).
+            let mut critic = agent.critic.clone();
+            let grad = agent.critic_grad.clone();
+            let mut opt = agent.critic_opt.clone();
+            group.bench_function("adam_step_critic", |bench| {
+                bench.iter(|| opt.step(&mut critic, &grad))
+            });
+            let mut target = agent.critic_target.clone();
+            group.bench_function("soft_update_critic", |bench| {
+                bench.iter(|| soft_update(&mut target, black_box(&critic), 1e-3))
+            });
+            group.finish();
+        }
+    }
+}
+
+criterion_group!(benches, bench_update);
+criterion_main!(benches);

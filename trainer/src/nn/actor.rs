@@ -1,0 +1,283 @@
+//! The deterministic policy `μ(s)`: obs → H1 (ReLU) → H2 (ReLU) → act, with the output
+//! mapped onto the action bounds by `a = offset + scale · tanh(z)`.
+//!
+//! Shape contract: observations are `batch × obs_dim` row-major, actions
+//! `batch × act_dim`; the batch size is read from the observation length and may change
+//! between calls. Layer `k` of [`Actor::layers`] is `layers[0]: obs_dim → h1`,
+//! `layers[1]: h1 → h2`, `layers[2]: h2 → act_dim`, each row-major `[out][in]` like
+//! perch-core's `Actor` (export copies the three layers and the scale and offset).
+//!
+//! Initialisation (Lillicrap et al. 2015, §7): hidden layers `U[±1/√fan_in]` for weights
+//! and biases, the output layer `U[±3·10⁻³]` for weights and biases, drawn in layer order
+//! from the caller's RNG.
+//!
+//! Buffers: [`ActorWorkspace`] holds the activations of the last forward and the
+//! backward temporaries; it grows to the largest batch seen and then never allocates.
+
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use super::activation::{ScaledTanh, relu, relu_backward};
+use super::dense::{Dense, DenseGrad};
+use super::params::{ParamKind, ParamView, ParamViewMut};
+
+/// Bound of the final layers' uniform initialisation (Lillicrap et al. 2015, §7).
+pub const FINAL_LAYER_INIT: f32 = 3e-3;
+
+/// Widths of the two hidden layers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct HiddenSizes {
+    /// First hidden layer width (paper: 400).
+    pub h1: usize,
+    /// Second hidden layer width (paper: 300).
+    pub h2: usize,
+}
+
+impl HiddenSizes {
+    /// Lillicrap et al.'s low-dimensional networks: 400-300.
+    pub const PAPER: Self = Self { h1: 400, h2: 300 };
+    /// A microcontroller-sized network: 64-64.
+    pub const SMALL: Self = Self { h1: 64, h2: 64 };
+}
+
+impl Default for HiddenSizes {
+    fn default() -> Self {
+        Self::PAPER
+    }
+}
+
+/// What an [`Actor`] is built from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ActorSpec {
+    /// Observation dimension.
+    pub obs_dim: usize,
+    /// Hidden layer widths.
+    pub hidden: HiddenSizes,
+    /// Lower action bound per dimension (its length is the action dimension).
+    pub action_low: Vec<f32>,
+    /// Upper action bound per dimension.
+    pub action_high: Vec<f32>,
+}
+
+/// The actor network (shape contract in the module doc).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "ActorRepr")]
+pub struct Actor {
+    layers: [Dense; 3],
+    output: ScaledTanh,
+}
+
+#[derive(Deserialize)]
+struct ActorRepr {
+    layers: [Dense; 3],
+    output: ScaledTanh,
+}
+
+impl TryFrom<ActorRepr> for Actor {
+    type Error = String;
+
+    fn try_from(r: ActorRepr) -> Result<Self, String> {
+        let [l1, l2, l3] = &r.layers;
+        if l1.out_dim() != l2.in_dim()
+            || l2.out_dim() != l3.in_dim()
+            || l3.out_dim() != r.output.dim()
+            || r.output.offset.len() != r.output.dim()
+        {
+            return Err("actor layer shapes do not chain".into());
+        }
+        Ok(Self {
+            layers: r.layers,
+            output: r.output,
+        })
+    }
+}
+
+impl Actor {
+    /// A freshly initialised actor (see the module doc for the initialisation).
+    ///
+    /// # Panics
+    /// If a dimension is zero or the bounds are invalid (see [`ScaledTanh::from_bounds`]).
+    pub fn new(spec: &ActorSpec, rng: &mut impl Rng) -> Self {
+        let output = ScaledTanh::from_bounds(&spec.action_low, &spec.action_high);
+        let HiddenSizes { h1, h2 } = spec.hidden;
+        let l1 = Dense::fan_in(spec.obs_dim, h1, rng);
+        let l2 = Dense::fan_in(h1, h2, rng);
+        let l3 = Dense::uniform(h2, output.dim(), FINAL_LAYER_INIT, FINAL_LAYER_INIT, rng);
+        Self {
+            layers: [l1, l2, l3],
+            output,
+        }
+    }
+
+    /// The three dense layers, input side first.
+    pub fn layers(&self) -> &[Dense; 3] {
+        &self.layers
+    }
+
+    /// The three dense layers, mutably (shapes cannot change through slices).
+    pub fn layers_mut(&mut self) -> &mut [Dense; 3] {
+        &mut self.layers
+    }
+
+    /// The output map onto the action bounds.
+    pub fn output_map(&self) -> &ScaledTanh {
+        &self.output
+    }
+
+    /// Observation dimension.
+    pub fn obs_dim(&self) -> usize {
+        self.layers[0].in_dim()
+    }
+
+    /// Action dimension.
+    pub fn act_dim(&self) -> usize {
+        self.output.dim()
+    }
+
+    /// Hidden layer widths.
+    pub fn hidden(&self) -> HiddenSizes {
+        HiddenSizes {
+            h1: self.layers[0].out_dim(),
+            h2: self.layers[1].out_dim(),
+        }
+    }
+
+    /// `true` when no parameter is NaN or infinite (same as [`ParamView::is_finite`],
+    /// callable without importing the trait).
+    pub fn is_finite(&self) -> bool {
+        ParamView::is_finite(self)
+    }
+
+    /// A zero gradient of this network's shape.
+    pub fn zero_grad(&self) -> ActorGrad {
+        ActorGrad {
+            layers: self.layers.each_ref().map(Dense::zero_grad),
+        }
+    }
+
+    /// `μ(obs)` for a batch; the actions live in `ws` until its next use.
+    ///
+    /// # Panics
+    /// If `obs.len()` is not a multiple of `obs_dim`.
+    pub fn forward<'w>(&self, obs: &[f32], ws: &'w mut ActorWorkspace) -> &'w [f32] {
+        let obs_dim = self.obs_dim();
+        assert!(
+            obs.len().is_multiple_of(obs_dim),
+            "observation length {} not a multiple of {obs_dim}",
+            obs.len()
+        );
+        let batch = obs.len() / obs_dim;
+        ws.resize(self, batch);
+        let [l1, l2, l3] = &self.layers;
+        l1.forward(obs, &mut ws.h1);
+        relu(&mut ws.h1);
+        l2.forward(&ws.h1, &mut ws.h2);
+        relu(&mut ws.h2);
+        l3.forward(&ws.h2, &mut ws.tanh);
+        self.output.forward(&mut ws.tanh, &mut ws.action);
+        &ws.action
+    }
+
+    /// Backward through the actor: given `d_action = dL/da` for the batch whose forward
+    /// is in `ws` (the same `obs`), overwrites `grad` with `dL/dθ`.
+    ///
+    /// # Panics
+    /// If the lengths disagree with the last forward.
+    pub fn backward(
+        &self,
+        obs: &[f32],
+        ws: &mut ActorWorkspace,
+        d_action: &[f32],
+        grad: &mut ActorGrad,
+    ) {
+        assert_eq!(
+            obs.len(),
+            ws.batch * self.obs_dim(),
+            "backward needs the forward's batch"
+        );
+        assert_eq!(d_action.len(), ws.action.len(), "d_action shape");
+        let [l1, l2, l3] = &self.layers;
+        let [g1, g2, g3] = &mut grad.layers;
+        ws.d_z3.copy_from_slice(d_action);
+        self.output.backward(&ws.tanh, &mut ws.d_z3);
+        l3.backward(&ws.h2, &ws.d_z3, g3, Some(&mut ws.d_h2));
+        relu_backward(&ws.h2, &mut ws.d_h2);
+        l2.backward(&ws.h1, &ws.d_h2, g2, Some(&mut ws.d_h1));
+        relu_backward(&ws.h1, &mut ws.d_h1);
+        l1.backward(obs, &ws.d_h1, g1, None);
+    }
+}
+
+/// Activations and temporaries of [`Actor::forward`] / [`Actor::backward`].
+#[derive(Debug, Clone, Default)]
+pub struct ActorWorkspace {
+    batch: usize,
+    h1: Vec<f32>,
+    h2: Vec<f32>,
+    tanh: Vec<f32>,
+    action: Vec<f32>,
+    d_z3: Vec<f32>,
+    d_h2: Vec<f32>,
+    d_h1: Vec<f32>,
+}
+
+impl ActorWorkspace {
+    /// An empty workspace; it grows on first use.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Batch size of the last forward.
+    pub fn batch(&self) -> usize {
+        self.batch
+    }
+
+    /// Actions of the last forward (`batch × act_dim`).
+    pub fn action(&self) -> &[f32] {
+        &self.action
+    }
+
+    fn resize(&mut self, actor: &Actor, batch: usize) {
+        let HiddenSizes { h1, h2 } = actor.hidden();
+        let act = actor.act_dim();
+        self.batch = batch;
+        self.h1.resize(batch * h1, 0.0);
+        self.h2.resize(batch * h2, 0.0);
+        self.tanh.resize(batch * act, 0.0);
+        self.action.resize(batch * act, 0.0);
+        self.d_z3.resize(batch * act, 0.0);
+        self.d_h2.resize(batch * h2, 0.0);
+        self.d_h1.resize(batch * h1, 0.0);
+    }
+}
+
+/// Gradient of the actor's parameters, same order as [`Actor`]'s [`ParamView`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ActorGrad {
+    /// One gradient per dense layer, input side first.
+    pub layers: [DenseGrad; 3],
+}
+
+impl ParamView for Actor {
+    fn params(&self) -> impl Iterator<Item = (ParamKind, &[f32])> {
+        self.layers.iter().flat_map(|l| l.params())
+    }
+}
+
+impl ParamViewMut for Actor {
+    fn params_mut(&mut self) -> impl Iterator<Item = (ParamKind, &mut [f32])> {
+        self.layers.iter_mut().flat_map(|l| l.params_mut())
+    }
+}
+
+impl ParamView for ActorGrad {
+    fn params(&self) -> impl Iterator<Item = (ParamKind, &[f32])> {
+        self.layers.iter().flat_map(|l| l.params())
+    }
+}
+
+impl ParamViewMut for ActorGrad {
+    fn params_mut(&mut self) -> impl Iterator<Item = (ParamKind, &mut [f32])> {
+        self.layers.iter_mut().flat_map(|l| l.params_mut())
+    }
+}

@@ -1,0 +1,73 @@
+//! The flat parameter view: every network, layer and gradient lists its parameter slices
+//! in one fixed order, so soft target updates, L2 decay, Adam, finite-difference checks
+//! and NaN checks are written once, over slices, instead of once per network.
+//!
+//! Invariant: a network and its gradient type yield slices of the same lengths, kinds and
+//! order (layer by layer, weight then bias); the functions here assert the lengths.
+
+/// What a parameter slice is; L2 weight decay applies to [`ParamKind::Weight`] only.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ParamKind {
+    /// A weight matrix, row-major `[out][in]`.
+    Weight,
+    /// A bias vector, one per output unit.
+    Bias,
+}
+
+/// Read access to the parameter (or gradient) slices, in the fixed order.
+pub trait ParamView {
+    /// The slices with their kinds, layer by layer, weight before bias.
+    fn params(&self) -> impl Iterator<Item = (ParamKind, &[f32])>;
+
+    /// Total number of scalars.
+    fn num_params(&self) -> usize {
+        self.params().map(|(_, p)| p.len()).sum()
+    }
+
+    /// `true` when no parameter is NaN or infinite.
+    fn is_finite(&self) -> bool {
+        self.params().all(|(_, p)| p.iter().all(|x| x.is_finite()))
+    }
+}
+
+/// Write access to the same slices, in the same order as [`ParamView::params`].
+pub trait ParamViewMut: ParamView {
+    /// The slices with their kinds, mutably.
+    fn params_mut(&mut self) -> impl Iterator<Item = (ParamKind, &mut [f32])>;
+}
+
+/// Soft target update `θ' ← τ·θ + (1 − τ)·θ'` for every parameter, computed as
+/// `θ' + τ·(θ − θ')` (one rounding fewer; `τ = 1` gives `θ` exactly, `τ = 0` keeps
+/// `θ'` exactly).
+///
+/// # Panics
+/// If the two networks' slices differ in number or length, or `tau` is outside `[0, 1]`.
+pub fn soft_update(target: &mut impl ParamViewMut, source: &impl ParamView, tau: f32) {
+    assert!((0.0..=1.0).contains(&tau), "tau {tau} outside [0, 1]");
+    let mut src = source.params();
+    for (_, t) in target.params_mut() {
+        let (_, s) = src.next().expect("source has fewer parameter slices");
+        assert_eq!(t.len(), s.len(), "parameter slice lengths differ");
+        if tau == 1.0 {
+            t.copy_from_slice(s);
+        } else {
+            for (t, s) in t.iter_mut().zip(s) {
+                *t += tau * (*s - *t);
+            }
+        }
+    }
+    assert!(src.next().is_none(), "source has more parameter slices");
+}
+
+/// Copies every parameter of `source` into `target` (a hard update, `τ = 1`).
+pub fn copy_params(target: &mut impl ParamViewMut, source: &impl ParamView) {
+    soft_update(target, source, 1.0);
+}
+
+/// The largest `|x|` over all parameters (0 for none); a cheap health metric.
+pub fn max_abs(params: &impl ParamView) -> f32 {
+    params
+        .params()
+        .flat_map(|(_, p)| p.iter())
+        .fold(0.0f32, |m, x| m.max(x.abs()))
+}
