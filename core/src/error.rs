@@ -83,6 +83,13 @@ pub enum Error {
         /// Its index within the std.
         index: usize,
     },
+    /// `shipped::decode_boxed`: the blob's shape is not one of the shipped actor sizes.
+    BlobUnshippedShape {
+        /// The blob's shape.
+        found: crate::mlp::Shape,
+        /// The shapes this build can decode for the caller's observation/action sizes.
+        shipped: &'static [crate::mlp::Shape],
+    },
     // ---- replay (owned by `replay`; add variants here) ----
     /// Sampling was asked of a replay buffer that holds no transition yet.
     ReplayEmpty,
@@ -183,6 +190,13 @@ impl fmt::Display for Error {
             }
             Error::BlobNonPositiveStd { index } => {
                 write!(f, "blob: normalisation std[{index}] is not > 0")
+            }
+            Error::BlobUnshippedShape { found, shipped } => {
+                write!(f, "blob: actor shape {found} is not shipped; shipped:")?;
+                for (i, s) in shipped.iter().enumerate() {
+                    write!(f, "{} {s}", if i == 0 { "" } else { "," })?;
+                }
+                Ok(())
             }
             // ---- replay ----
             Error::ReplayEmpty => f.write_str("replay: sampling from an empty buffer"),
