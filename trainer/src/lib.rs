@@ -2,4 +2,7 @@
 //! engine ([`nn`]), and (to come) DDPG, the training loop, export and experiments.
 
 pub mod env;
+pub mod error;
 pub mod nn;
+
+pub use error::Error;

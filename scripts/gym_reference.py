@@ -1,0 +1,185 @@
+#!/usr/bin/env python3
+"""Record reference trajectories of Gymnasium's InvertedPendulum-v5 for perch's parity test.
+
+Writes tests/data/gym_inverted_pendulum_v5.jsonl, which trainer/tests/gym_parity.rs replays
+through perch's own environment (same initial state via set_state, same actions) and compares
+step by step: observations to 1e-9, reward/terminated/truncated exactly.
+
+Regenerate (from the repository root; the venv lives outside the repo):
+
+    python3 -m venv /tmp/gymvenv
+    /tmp/gymvenv/bin/pip install gymnasium imageio packaging mujoco==3.17.0  # envs.mujoco needs the two
+    /tmp/gymvenv/bin/python scripts/gym_reference.py            # or: ... --out PATH
+
+The output is deterministic for a given gymnasium/mujoco version (the header line records
+them; made with gymnasium 1.4.0 and mujoco 3.17.0).
+
+File format: JSON lines. Line 1 is a header {"kind": "header", ...}. Every further line is
+one episode:
+
+    {"kind": "episode", "name": str, "seed": int,
+     "qpos0": [2 floats], "qvel0": [2 floats],      # state after env.reset(seed=seed)
+     "actions": [float, ...],                         # one per step, applied as float64
+     "obs": [[4 floats], ...], "reward": [float, ...],
+     "terminated": [bool, ...], "truncated": [bool, ...]}
+
+Floats are written with Python's repr (shortest round-trip form), so they parse back to the
+same float64. Each episode runs until terminated or truncated. Episodes:
+
+- "uniform": actions uniform on [-5, 5], mostly outside the [-3, 3] control range, so
+  MuJoCo's clamping is exercised; terminates within a few dozen steps.
+- "extremes": a fixed cycle of out-of-range and boundary actions (+-5, +-3, +-10, 0, ...).
+- "zero": zero action; the tilted pole falls.
+- "lqr": a discrete LQR balancing controller (designed below from MuJoCo's own finite-
+  difference linearisation) plus small noise and a few +-5 kicks; runs to truncation at 1000.
+- "lqr-then-drift": the same controller for 300 steps, then a constant push of 0.4 until the
+  pole falls (a long episode that ends in termination).
+- "lqr-to-wall": the controller steering the cart slowly towards x = 1.5, beyond the slider's
+  limit, so the joint-limit constraint acts.
+"""
+
+import argparse
+import json
+import pathlib
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+ENV_ID = "InvertedPendulum-v5"
+SEEDS = [0, 1, 2]
+BALANCED_ANGLE = -0.0016667  # rest angle of the tilted pole (see the task notes)
+
+
+def lqr_gain(model: mujoco.MjModel, frame_skip: int) -> np.ndarray:
+    """Discrete LQR gain K (u = -K (s - s*)) for one env step of `frame_skip` MuJoCo steps.
+
+    The linearisation is by central differences of the env step itself
+    (mjd_transitionFD does not support RK4).
+    """
+    data = mujoco.MjData(model)
+    nq, nv = model.nq, model.nv
+    s_star = np.array([0.0, BALANCED_ANGLE, 0.0, 0.0])
+
+    def env_step(s, u):
+        mujoco.mj_resetData(model, data)
+        data.qpos[:] = s[:nq]
+        data.qvel[:] = s[nq:]
+        data.ctrl[:] = u
+        for _ in range(frame_skip):
+            mujoco.mj_step(model, data)
+        return np.concatenate([data.qpos, data.qvel])
+
+    n, eps = nq + nv, 1e-6
+    ak = np.zeros((n, n))
+    for i in range(n):
+        d = np.zeros(n)
+        d[i] = eps
+        ak[:, i] = (env_step(s_star + d, [0.0]) - env_step(s_star - d, [0.0])) / (2 * eps)
+    bk = ((env_step(s_star, [eps]) - env_step(s_star, [-eps])) / (2 * eps)).reshape(n, 1)
+    q = np.diag([1.0, 10.0, 0.1, 0.1])
+    r = np.array([[1.0]])
+    p = q.copy()
+    for _ in range(5000):  # Riccati iteration to convergence
+        k = np.linalg.solve(r + bk.T @ p @ bk, bk.T @ p @ ak)
+        p_next = q + ak.T @ p @ (ak - bk @ k)
+        if np.max(np.abs(p_next - p)) < 1e-12 * np.max(np.abs(p)):
+            p = p_next
+            break
+        p = p_next
+    return np.linalg.solve(r + bk.T @ p @ bk, bk.T @ p @ ak)
+
+
+def run_episode(env, seed, name, policy):
+    """Resets with `seed`, then applies policy(t, obs) until the episode ends."""
+    obs, _ = env.reset(seed=seed)
+    data = env.unwrapped.data
+    record = {
+        "kind": "episode",
+        "name": name,
+        "seed": seed,
+        "qpos0": [float(v) for v in data.qpos],
+        "qvel0": [float(v) for v in data.qvel],
+        "actions": [],
+        "obs": [],
+        "reward": [],
+        "terminated": [],
+        "truncated": [],
+    }
+    assert list(obs) == record["qpos0"] + record["qvel0"]
+    t = 0
+    while True:
+        action = float(policy(t, obs))
+        obs, reward, terminated, truncated, _ = env.step(np.array([action], dtype=np.float64))
+        record["actions"].append(action)
+        record["obs"].append([float(v) for v in obs])
+        record["reward"].append(float(reward))
+        record["terminated"].append(bool(terminated))
+        record["truncated"].append(bool(truncated))
+        t += 1
+        if terminated or truncated:
+            return record
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    root = pathlib.Path(__file__).resolve().parent.parent
+    parser.add_argument("--out", type=pathlib.Path,
+                        default=root / "tests" / "data" / "gym_inverted_pendulum_v5.jsonl")
+    args = parser.parse_args()
+
+    env = gym.make(ENV_ID)
+    frame_skip = env.unwrapped.frame_skip
+    gain = lqr_gain(env.unwrapped.model, frame_skip)
+    target = np.array([0.0, BALANCED_ANGLE, 0.0, 0.0])
+
+    def lqr(obs):
+        return -(gain @ (np.asarray(obs) - target))[0]
+
+    episodes = []
+    for seed in SEEDS:
+        rng = np.random.default_rng(1000 + seed)  # the actions' own stream, not the env's
+        episodes.append(run_episode(env, seed, "uniform", lambda t, o: rng.uniform(-5.0, 5.0)))
+        cycle = [5.0, -5.0, 3.0, -3.0, 10.0, -10.0, 0.0, 2.5, -2.5, 3.0000001, -1e6]
+        episodes.append(run_episode(env, seed, "extremes",
+                                    lambda t, o: cycle[(t + seed) % len(cycle)]))
+        episodes.append(run_episode(env, seed, "zero", lambda t, o: 0.0))
+
+    kicks = {100: 5.0, 400: -5.0, 700: 5.0}
+    for seed in SEEDS[:2]:
+        rng = np.random.default_rng(2000 + seed)
+        episodes.append(run_episode(
+            env, seed, "lqr",
+            lambda t, o: kicks.get(t, lqr(o) + rng.normal(0.0, 0.05))))
+    episodes.append(run_episode(
+        env, SEEDS[0], "lqr-then-drift", lambda t, o: lqr(o) if t < 300 else 0.4))
+    def to_wall(t, obs):  # set point ramping at 0.1 m/s to 1.5 m, beyond the 1 m limit
+        set_point = np.array([min(1.5, 0.004 * t), 0.0, 0.0, 0.0])
+        return lqr(np.asarray(obs) - set_point)
+
+    episodes.append(run_episode(env, SEEDS[1], "lqr-to-wall", to_wall))
+
+    for ep in episodes:
+        last = len(ep["actions"])
+        kind = "truncated" if ep["truncated"][-1] else "terminated"
+        print(f"{ep['name']:>15} seed {ep['seed']}: {last:4d} steps, {kind}, "
+              f"return {sum(ep['reward'])}")
+    assert any(ep["truncated"][-1] and not ep["terminated"][-1] for ep in episodes)
+    assert any(ep["terminated"][-1] and len(ep["actions"]) > 300 for ep in episodes)
+
+    header = {
+        "kind": "header",
+        "env": ENV_ID,
+        "gymnasium": gym.__version__,
+        "mujoco": mujoco.__version__,
+        "generator": "scripts/gym_reference.py",
+    }
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    with args.out.open("w") as f:
+        for line in [header] + episodes:
+            f.write(json.dumps(line, separators=(",", ":")) + "\n")
+    print(f"wrote {args.out} ({args.out.stat().st_size} bytes)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,255 @@
+//! The `perch` command line: argument definitions (clap derive) and the subcommands' code.
+//!
+//! One [`Command`] variant per subcommand; [`run`] dispatches. This is the binary edge, so
+//! errors are `anyhow` here; the library below returns `perch_trainer::Error`.
+//!
+//! `perch rollout` contract:
+//! - the start state is `reset(seed)` (`--seed N`) or exactly `--qpos A,B --qvel C,D`;
+//! - actions come from `--actions FILE` (or `-` for stdin): one action per line, a bare
+//!   number or a JSON array (`[0.5]`; required when a task has several actuators); every line
+//!   is parsed and checked (count, finiteness; blank lines are errors) before the first step,
+//!   so bad input prints no steps;
+//! - without `--actions` the zero action is applied;
+//! - one JSON object per step goes to stdout,
+//!   `{"t":0,"obs":[...],"reward":1.0,"terminated":false,"truncated":false}`, where `t`
+//!   counts steps from 0 and floats use the shortest representation that parses back to the
+//!   same `f64`;
+//! - it stops after the step that terminates or truncates the episode, or when the actions
+//!   run out (remaining actions after the episode ends are ignored); exit status 0.
+//! - Any bad input is reported on stderr with a non-zero exit status.
+
+use std::io::{self, BufRead, Write};
+use std::path::PathBuf;
+
+use anyhow::{Context, bail, ensure};
+use clap::{ArgGroup, Args, Parser, Subcommand};
+use perch_trainer::env::make_env;
+use serde::Serialize;
+
+/// perch: DDPG with prioritized replay on MuJoCo tasks, deployable to microcontrollers.
+#[derive(Debug, Parser)]
+#[command(name = "perch", version, about, long_about = None)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Replay actions through a task, printing one JSON object per step.
+    Rollout(RolloutArgs),
+}
+
+/// Arguments of `perch rollout`.
+#[derive(Debug, Args)]
+#[command(group(ArgGroup::new("start").required(true).args(["seed", "qpos"])))]
+pub struct RolloutArgs {
+    /// Task name, e.g. `inverted-pendulum`.
+    #[arg(long)]
+    pub task: String,
+
+    /// Start from the task's noisy reset state drawn with this seed.
+    #[arg(long, conflicts_with_all = ["qpos", "qvel"])]
+    pub seed: Option<u64>,
+
+    /// Start from these exact positions (comma-separated; needs --qvel).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        requires = "qvel"
+    )]
+    pub qpos: Option<Vec<f64>>,
+
+    /// Start from these exact velocities (comma-separated; needs --qpos).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        requires = "qpos"
+    )]
+    pub qvel: Option<Vec<f64>>,
+
+    /// File of actions, one per line (`-` reads stdin). Default: the zero action until the
+    /// episode ends.
+    #[arg(long, value_name = "FILE|-")]
+    pub actions: Option<PathBuf>,
+}
+
+/// Runs the parsed command line.
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Rollout(args) => {
+            let stdout = io::stdout().lock();
+            match rollout(&args, &mut io::BufWriter::new(stdout)) {
+                // `perch rollout | head` closes the pipe early: that is not a failure.
+                Err(e) if is_broken_pipe(&e) => Ok(()),
+                other => other,
+            }
+        }
+    }
+}
+
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain()
+        .filter_map(|cause| cause.downcast_ref::<io::Error>())
+        .any(|io| io.kind() == io::ErrorKind::BrokenPipe)
+}
+
+/// One line of `perch rollout` output.
+#[derive(Serialize)]
+struct StepRecord<'a> {
+    t: usize,
+    obs: &'a [f64],
+    reward: f64,
+    terminated: bool,
+    truncated: bool,
+}
+
+/// `perch rollout`: writes one JSON line per step to `out`.
+fn rollout(args: &RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
+    let mut env = make_env(&args.task, args.seed.unwrap_or(0))?;
+    match (&args.qpos, &args.qvel) {
+        (Some(qpos), Some(qvel)) => {
+            env.reset(Some(0));
+            env.set_state(qpos, qvel).context("invalid --qpos/--qvel")?;
+        }
+        _ => {
+            env.reset(args.seed);
+        }
+    }
+
+    let actions = match &args.actions {
+        None => None,
+        Some(path) => {
+            let text = read_actions_source(path)?;
+            let source = path.display();
+            Some(parse_actions(&text, env.action_dim()).with_context(|| format!("in {source}"))?)
+        }
+    };
+
+    let zero = vec![0.0; env.action_dim()];
+    let mut t = 0;
+    loop {
+        let action = match &actions {
+            None => &zero,
+            Some(actions) => match actions.get(t) {
+                Some(action) => action,
+                None => break,
+            },
+        };
+        let step = env.step(action).with_context(|| format!("step {t}"))?;
+        let record = StepRecord {
+            t,
+            obs: &step.obs,
+            reward: step.reward,
+            terminated: step.terminated,
+            truncated: step.truncated,
+        };
+        serde_json::to_writer(&mut *out, &record)?;
+        out.write_all(b"\n")?;
+        t += 1;
+        if step.done() {
+            break;
+        }
+    }
+    out.flush()?;
+    Ok(())
+}
+
+fn read_actions_source(path: &std::path::Path) -> anyhow::Result<String> {
+    if path.as_os_str() == "-" {
+        let mut text = String::new();
+        for line in io::stdin().lock().lines() {
+            text.push_str(&line.context("cannot read actions from stdin")?);
+            text.push('\n');
+        }
+        Ok(text)
+    } else {
+        std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read actions file {}", path.display()))
+    }
+}
+
+/// Parses one action per line: a bare number (single-actuator tasks) or a JSON array of
+/// `action_dim` numbers. Every entry must be finite; blank lines are rejected.
+fn parse_actions(text: &str, action_dim: usize) -> anyhow::Result<Vec<Vec<f64>>> {
+    text.lines()
+        .enumerate()
+        .map(|(i, line)| {
+            let line_no = i + 1;
+            parse_action(line.trim(), action_dim).with_context(|| format!("line {line_no}"))
+        })
+        .collect()
+}
+
+fn parse_action(line: &str, action_dim: usize) -> anyhow::Result<Vec<f64>> {
+    ensure!(!line.is_empty(), "blank line; expected one action per line");
+    let action: Vec<f64> = if line.starts_with('[') {
+        serde_json::from_str(line)
+            .with_context(|| format!("`{line}` is not a JSON array of numbers"))?
+    } else {
+        ensure!(
+            action_dim == 1,
+            "`{line}`: this task has {action_dim} actuators; write the action as a JSON array"
+        );
+        let value = line
+            .parse::<f64>()
+            .with_context(|| format!("`{line}` is not a number"))?;
+        vec![value]
+    };
+    if action.len() != action_dim {
+        bail!(
+            "`{line}` has {} entries; the task takes {action_dim}",
+            action.len()
+        );
+    }
+    if let Some(bad) = action.iter().find(|a| !a.is_finite()) {
+        bail!("`{line}`: action entry {bad} is not finite");
+    }
+    Ok(action)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bare_numbers_and_arrays_parse() {
+        let parsed = parse_actions("0.5\n-3\n[1e-3]\n  2.5  \n", 1).unwrap();
+        assert_eq!(parsed, vec![vec![0.5], vec![-3.0], vec![1e-3], vec![2.5]]);
+        let two = parse_actions("[1, -2.5]\n[0,0]\n", 2).unwrap();
+        assert_eq!(two, vec![vec![1.0, -2.5], vec![0.0, 0.0]]);
+    }
+
+    #[test]
+    fn shortest_repr_round_trips_exactly() {
+        let x = 0.1_f64 + 0.2;
+        let parsed = parse_actions(&format!("{x}\n[{x}]\n"), 1).unwrap();
+        assert_eq!(parsed[0][0].to_bits(), x.to_bits());
+        assert_eq!(parsed[1][0].to_bits(), x.to_bits());
+    }
+
+    fn error_of(text: &str, dim: usize) -> String {
+        format!("{:#}", parse_actions(text, dim).unwrap_err())
+    }
+
+    #[test]
+    fn bad_lines_name_the_line_and_the_problem() {
+        assert_eq!(
+            error_of("1\n\n2\n", 1),
+            "line 2: blank line; expected one action per line"
+        );
+        assert!(error_of("1\nabc\n", 1).starts_with("line 2: `abc` is not a number"));
+        assert_eq!(
+            error_of("NaN\n", 1),
+            "line 1: `NaN`: action entry NaN is not finite"
+        );
+        assert_eq!(error_of("[1, inf]\n", 2).split(':').next(), Some("line 1"));
+        assert!(error_of("[1, 2]\n", 1).contains("has 2 entries; the task takes 1"));
+        assert!(error_of("1\n", 2).contains("write the action as a JSON array"));
+        assert!(error_of("[1,\n", 1).contains("not a JSON array"));
+    }
+}

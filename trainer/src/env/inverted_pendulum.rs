@@ -1,0 +1,555 @@
+//! Cart-pole balancing on MuJoCo: perch's reproduction of Gymnasium's `InvertedPendulum-v5`.
+//!
+//! The model (`trainer/assets/inverted_pendulum.xml`, embedded in the binary) compiles to
+//! numbers identical to Gymnasium's. The environment rules, from
+//! `gymnasium/envs/mujoco/inverted_pendulum_v5.py` (gymnasium 1.4.0) and its `TimeLimit`
+//! wrapper:
+//!
+//! - **action** `[u]`: written unchanged into `ctrl`; MuJoCo clamps it to `[-3, 3]` because the
+//!   motor is ctrl-limited (force on the cart `100 * clamp(u, -3, 3)` N). Non-finite actions
+//!   are rejected with [`Error::NonFiniteAction`] instead (Gymnasium would pass them on).
+//! - **step**: [`FRAME_SKIP`] = 2 MuJoCo steps of 0.02 s, so [`CONTROL_DT`] = 0.04 s.
+//!   (Gymnasium then calls `mj_rnePostConstraint`, which only fills force diagnostics; we
+//!   skip it, nothing here reads them.)
+//! - **observation** `[x, theta, x_dot, theta_dot]` = `qpos ++ qvel`, `f64`, unclipped.
+//! - **terminated** iff some observation entry is non-finite or `|theta| > 0.2` (strictly).
+//! - **reward** 1 if the step did not terminate, else 0 (the v5 rule).
+//! - **truncated** once [`MAX_EPISODE_STEPS`] = 1000 steps have been taken since the last
+//!   reset, whatever `terminated` says (as `TimeLimit` does).
+//! - **reset**: `mj_resetData`; `qpos = qpos0 + U[-0.01, 0.01)^2`, then
+//!   `qvel = U[-0.01, 0.01)^2` (position noise drawn first); `mj_forward`. The draws come from
+//!   a [`Pcg64`] seeded with [`SeedableRng::seed_from_u64`]: same bounds, order and
+//!   determinism as Gymnasium, not numpy's exact stream.
+//!
+//! The pole capsule leans 1 mm towards +x at its top, so `(0, 0)` is not an equilibrium; the
+//! pole balances at about `theta = -0.0016667` rad.
+
+use core::fmt;
+
+use mujoco_rs::prelude::{MjData, MjModel};
+use rand::{Rng, SeedableRng};
+use rand_pcg::Pcg64;
+
+use super::{ActionBounds, Env, Step};
+use crate::Error;
+
+/// The task's MJCF model, embedded so that the binary runs from anywhere.
+pub const MJCF: &str = include_str!("../../assets/inverted_pendulum.xml");
+
+/// MuJoCo steps per environment step.
+pub const FRAME_SKIP: usize = 2;
+
+/// Simulated seconds per environment step (`FRAME_SKIP` times the 0.02 s model timestep).
+pub const CONTROL_DT: f64 = 0.04;
+
+/// Steps after which an episode is truncated.
+pub const MAX_EPISODE_STEPS: usize = 1000;
+
+/// The episode terminates once `|theta|` exceeds this angle, in radians.
+pub const ANGLE_LIMIT: f64 = 0.2;
+
+/// Half-width of the uniform noise added to each `qpos` and `qvel` entry on reset.
+pub const RESET_NOISE_SCALE: f64 = 0.01;
+
+const NQ: usize = 2;
+const NV: usize = 2;
+const NU: usize = 1;
+
+/// The cart-pole environment (Gymnasium `InvertedPendulum-v5`). See the module docs.
+pub struct InvertedPendulum {
+    data: MjData<Box<MjModel>>,
+    rng: Pcg64,
+    elapsed_steps: usize,
+}
+
+impl InvertedPendulum {
+    /// Compiles the embedded model and seeds the reset RNG with `seed`.
+    ///
+    /// The simulator starts at the model's rest state `qpos = qvel = 0`; call
+    /// [`Env::reset`] to start a (noisy) episode.
+    ///
+    /// # Errors
+    /// [`Error::ModelLoad`] if MuJoCo rejects the embedded model.
+    pub fn new(seed: u64) -> Result<Self, Error> {
+        let model = MjModel::from_xml_string(MJCF).map_err(|e| Error::ModelLoad {
+            task: "inverted-pendulum",
+            message: e.to_string(),
+        })?;
+        let data = MjData::new(Box::new(model));
+        let env = Self {
+            data,
+            rng: Pcg64::seed_from_u64(seed),
+            elapsed_steps: 0,
+        };
+        debug_assert_eq!(env.data.qpos().len(), NQ);
+        debug_assert_eq!(env.data.qvel().len(), NV);
+        debug_assert_eq!(env.data.ctrl().len(), NU);
+        Ok(env)
+    }
+
+    /// Current generalised positions `[x, theta]`.
+    pub fn qpos(&self) -> &[f64] {
+        self.data.qpos()
+    }
+
+    /// Current generalised velocities `[x_dot, theta_dot]`.
+    pub fn qvel(&self) -> &[f64] {
+        self.data.qvel()
+    }
+
+    /// Steps taken since the last reset (or since construction).
+    pub fn elapsed_steps(&self) -> usize {
+        self.elapsed_steps
+    }
+
+    /// Simulated time in seconds since the last reset.
+    pub fn time(&self) -> f64 {
+        self.data.time()
+    }
+
+    fn observation(&self) -> Vec<f64> {
+        let mut obs = Vec::with_capacity(NQ + NV);
+        obs.extend_from_slice(self.data.qpos());
+        obs.extend_from_slice(self.data.qvel());
+        obs
+    }
+}
+
+impl fmt::Debug for InvertedPendulum {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("InvertedPendulum")
+            .field("qpos", &self.qpos())
+            .field("qvel", &self.qvel())
+            .field("elapsed_steps", &self.elapsed_steps)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Checks that `values` has `expected` entries, all finite.
+fn check_state(part: &'static str, values: &[f64], expected: usize) -> Result<(), Error> {
+    if values.len() != expected {
+        return Err(Error::WrongStateLength {
+            part,
+            expected,
+            found: values.len(),
+        });
+    }
+    match values.iter().position(|v| !v.is_finite()) {
+        Some(index) => Err(Error::NonFiniteState {
+            part,
+            index,
+            value: values[index],
+        }),
+        None => Ok(()),
+    }
+}
+
+/// The termination rule on an observation `[x, theta, x_dot, theta_dot]`: some entry is
+/// non-finite, or `|theta|` is strictly greater than [`ANGLE_LIMIT`].
+fn is_terminated(obs: &[f64]) -> bool {
+    obs.iter().any(|v| !v.is_finite()) || obs[1].abs() > ANGLE_LIMIT
+}
+
+impl Env for InvertedPendulum {
+    fn obs_dim(&self) -> usize {
+        NQ + NV
+    }
+
+    fn action_dim(&self) -> usize {
+        NU
+    }
+
+    fn action_bounds(&self) -> ActionBounds {
+        let ranges = self.data.model().actuator_ctrlrange();
+        ActionBounds {
+            low: ranges.iter().map(|r| r[0]).collect(),
+            high: ranges.iter().map(|r| r[1]).collect(),
+        }
+    }
+
+    fn max_episode_steps(&self) -> usize {
+        MAX_EPISODE_STEPS
+    }
+
+    fn control_dt(&self) -> f64 {
+        CONTROL_DT
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> Vec<f64> {
+        if let Some(seed) = seed {
+            self.rng = Pcg64::seed_from_u64(seed);
+        }
+        self.data.reset();
+        let s = RESET_NOISE_SCALE;
+        // Position noise first, then velocity noise: Gymnasium's draw order.
+        let mut qpos = [0.0; NQ];
+        for (q, q0) in qpos.iter_mut().zip(self.data.model().qpos0()) {
+            *q = q0 + self.rng.random_range(-s..s);
+        }
+        let mut qvel = [0.0; NV];
+        for v in &mut qvel {
+            *v = self.rng.random_range(-s..s);
+        }
+        self.data.qpos_mut().copy_from_slice(&qpos);
+        self.data.qvel_mut().copy_from_slice(&qvel);
+        self.data.forward();
+        self.elapsed_steps = 0;
+        self.observation()
+    }
+
+    fn step(&mut self, action: &[f64]) -> Result<Step, Error> {
+        if action.len() != NU {
+            return Err(Error::WrongActionLength {
+                expected: NU,
+                found: action.len(),
+            });
+        }
+        if let Some(index) = action.iter().position(|a| !a.is_finite()) {
+            return Err(Error::NonFiniteAction {
+                index,
+                value: action[index],
+            });
+        }
+        // Unclamped on purpose: MuJoCo applies the ctrl-limit, as under Gymnasium.
+        self.data.ctrl_mut().copy_from_slice(action);
+        for _ in 0..FRAME_SKIP {
+            self.data.step();
+        }
+        self.elapsed_steps += 1;
+
+        let obs = self.observation();
+        let terminated = is_terminated(&obs);
+        Ok(Step {
+            reward: if terminated { 0.0 } else { 1.0 },
+            terminated,
+            truncated: self.elapsed_steps >= MAX_EPISODE_STEPS,
+            obs,
+        })
+    }
+
+    fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), Error> {
+        check_state("qpos", qpos, NQ)?;
+        check_state("qvel", qvel, NV)?;
+        self.data.qpos_mut().copy_from_slice(qpos);
+        self.data.qvel_mut().copy_from_slice(qvel);
+        self.data.forward();
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn env() -> InvertedPendulum {
+        InvertedPendulum::new(7).unwrap()
+    }
+
+    /// Steps with zero action from an exact state and returns the first step.
+    fn step_from(qpos: [f64; 2], qvel: [f64; 2], action: f64) -> Step {
+        let mut env = env();
+        env.reset(Some(0));
+        env.set_state(&qpos, &qvel).unwrap();
+        env.step(&[action]).unwrap()
+    }
+
+    #[test]
+    fn compiled_model_matches_gymnasium() {
+        let env = env();
+        let m = env.data.model();
+        // Reference: compiled masses of Gymnasium's InvertedPendulum-v5 model under MuJoCo
+        // 3.17.0 (world, cart, pole). Exact: both are computed from the same geoms.
+        assert_eq!(m.body_mass(), &[0.0, 10.47197551196598, 5.018591641363306]);
+        assert_eq!(m.opt().timestep, 0.02);
+        assert_eq!(m.opt().gravity, [0.0, 0.0, -9.81]);
+        assert_eq!(m.dof_damping(), &[1.0, 1.0]);
+        assert_eq!(m.jnt_range()[0], [-1.0, 1.0]);
+        assert_eq!(
+            m.jnt_range()[1],
+            [-core::f64::consts::FRAC_PI_2, core::f64::consts::FRAC_PI_2]
+        );
+        assert_eq!(m.actuator_ctrlrange(), &[[-3.0, 3.0]]);
+        assert_eq!(m.actuator_gear()[0][0], 100.0);
+        // Pole capsule: radius, half-length of the 0.6 m segment leaning 1 mm towards +x.
+        let half = (0.6_f64 * 0.6 + 0.001 * 0.001).sqrt() / 2.0;
+        assert!((m.geom_size()[2][1] - half).abs() < 1e-15);
+        assert_eq!(m.geom_size()[2][0], 0.049);
+    }
+
+    #[test]
+    fn dimensions_bounds_and_timing() {
+        let env = env();
+        assert_eq!((env.obs_dim(), env.action_dim()), (4, 1));
+        assert_eq!(
+            env.action_bounds(),
+            ActionBounds {
+                low: vec![-3.0],
+                high: vec![3.0]
+            }
+        );
+        assert_eq!(env.control_dt(), 0.04);
+        assert_eq!(env.max_episode_steps(), 1000);
+    }
+
+    #[test]
+    fn a_step_advances_time_by_control_dt() {
+        let mut env = env();
+        env.reset(Some(1));
+        env.step(&[0.0]).unwrap();
+        env.step(&[0.0]).unwrap();
+        assert!((env.time() - 2.0 * CONTROL_DT).abs() < 1e-12);
+        assert_eq!(env.elapsed_steps(), 2);
+    }
+
+    #[test]
+    fn termination_rule_is_strict_at_the_angle_limit() {
+        assert!(!is_terminated(&[0.0, 0.2, 0.0, 0.0]));
+        assert!(!is_terminated(&[0.0, -0.2, 0.0, 0.0]));
+        assert!(is_terminated(&[0.0, 0.2_f64.next_up(), 0.0, 0.0]));
+        assert!(is_terminated(&[0.0, (-0.2_f64).next_down(), 0.0, 0.0]));
+        // Any non-finite entry terminates, whatever the angle.
+        assert!(is_terminated(&[f64::NAN, 0.0, 0.0, 0.0]));
+        assert!(is_terminated(&[0.0, 0.0, 0.0, f64::INFINITY]));
+        // The cart position has no limit of its own.
+        assert!(!is_terminated(&[0.99, 0.0, 5.0, 0.0]));
+    }
+
+    #[test]
+    fn terminates_just_above_the_angle_limit() {
+        // At rest and leaning out, the pole only falls further: terminal, with reward 0.
+        let out = step_from([0.0, 0.2 + 1e-9], [0.0, 0.0], 0.0);
+        assert!(
+            out.obs[1] > 0.2 && out.terminated && out.reward == 0.0,
+            "{out:?}"
+        );
+        let out = step_from([0.0, -0.2 - 1e-9], [0.0, 0.0], 0.0);
+        assert!(
+            out.obs[1] < -0.2 && out.terminated && out.reward == 0.0,
+            "{out:?}"
+        );
+        // Starting at exactly 0.2 but swinging back stays healthy, with reward 1.
+        let inside = step_from([0.0, 0.2], [0.0, -0.5], 0.0);
+        assert!(inside.obs[1] <= 0.2 && !inside.terminated && inside.reward == 1.0);
+        assert!(!inside.truncated);
+    }
+
+    #[test]
+    fn the_step_applies_the_limit_at_its_boundary() {
+        // Bisect on the starting angle (at rest) for the boundary between starts whose
+        // next angle is at most 0.2 and starts whose next angle exceeds it. The two ends
+        // become adjacent floats, so the next angles straddle 0.2 as tightly as the
+        // dynamics allow, and the step must classify each by the strict rule.
+        let (mut lo, mut hi) = (0.19_f64, 0.21_f64);
+        while lo.next_up() < hi {
+            let mid = 0.5 * (lo + hi);
+            if step_from([0.0, mid], [0.0, 0.0], 0.0).obs[1] > 0.2 {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        let at = step_from([0.0, lo], [0.0, 0.0], 0.0);
+        let above = step_from([0.0, hi], [0.0, 0.0], 0.0);
+        assert!(
+            at.obs[1] <= 0.2 && !at.terminated && at.reward == 1.0,
+            "{at:?}"
+        );
+        assert!(
+            above.obs[1] > 0.2 && above.terminated && above.reward == 0.0,
+            "{above:?}"
+        );
+        assert!(
+            above.obs[1] - 0.2 < 1e-15 && 0.2 - at.obs[1] < 1e-15,
+            "{at:?} {above:?}"
+        );
+    }
+
+    #[test]
+    fn out_of_range_actions_are_clamped_like_mujoco_does() {
+        let start = ([0.1, 0.05], [0.2, -0.1]);
+        let at_limit = step_from(start.0, start.1, 3.0);
+        assert_eq!(step_from(start.0, start.1, 5.0), at_limit);
+        assert_eq!(step_from(start.0, start.1, 1e300), at_limit);
+        let at_low = step_from(start.0, start.1, -3.0);
+        assert_eq!(step_from(start.0, start.1, -5.0), at_low);
+        // ...while inside the range the action matters.
+        assert_ne!(step_from(start.0, start.1, 2.9), at_limit);
+        assert_ne!(at_low, at_limit);
+    }
+
+    #[test]
+    fn bad_actions_are_rejected_and_change_nothing() {
+        let mut env = env();
+        env.reset(Some(3));
+        let before = (env.qpos().to_vec(), env.qvel().to_vec(), env.time());
+        assert!(matches!(
+            env.step(&[f64::NAN]),
+            Err(Error::NonFiniteAction { index: 0, .. })
+        ));
+        assert!(matches!(
+            env.step(&[f64::NEG_INFINITY]),
+            Err(Error::NonFiniteAction { index: 0, value }) if value == f64::NEG_INFINITY
+        ));
+        assert_eq!(
+            env.step(&[0.0, 0.0]).unwrap_err(),
+            Error::WrongActionLength {
+                expected: 1,
+                found: 2
+            }
+        );
+        assert_eq!(
+            env.step(&[]).unwrap_err(),
+            Error::WrongActionLength {
+                expected: 1,
+                found: 0
+            }
+        );
+        assert_eq!(
+            (env.qpos().to_vec(), env.qvel().to_vec(), env.time()),
+            before
+        );
+        assert_eq!(env.elapsed_steps(), 0);
+    }
+
+    #[test]
+    fn bad_states_are_rejected_and_change_nothing() {
+        let mut env = env();
+        env.reset(Some(3));
+        let before = (env.qpos().to_vec(), env.qvel().to_vec());
+        assert_eq!(
+            env.set_state(&[0.0], &[0.0, 0.0]).unwrap_err(),
+            Error::WrongStateLength {
+                part: "qpos",
+                expected: 2,
+                found: 1
+            }
+        );
+        assert_eq!(
+            env.set_state(&[0.0, 0.0], &[0.0, 0.0, 0.0]).unwrap_err(),
+            Error::WrongStateLength {
+                part: "qvel",
+                expected: 2,
+                found: 3
+            }
+        );
+        assert!(matches!(
+            env.set_state(&[0.0, f64::NAN], &[0.0, 0.0]),
+            Err(Error::NonFiniteState {
+                part: "qpos",
+                index: 1,
+                ..
+            })
+        ));
+        assert_eq!(
+            env.set_state(&[0.0, 0.0], &[f64::INFINITY, 0.0])
+                .unwrap_err(),
+            Error::NonFiniteState {
+                part: "qvel",
+                index: 0,
+                value: f64::INFINITY
+            }
+        );
+        assert_eq!((env.qpos().to_vec(), env.qvel().to_vec()), before);
+    }
+
+    #[test]
+    fn reset_noise_is_bounded_and_seeded() {
+        let mut env = env();
+        let first = env.reset(Some(42));
+        assert_eq!(first.len(), 4);
+        assert!(
+            first.iter().all(|v| v.abs() < RESET_NOISE_SCALE),
+            "{first:?}"
+        );
+        assert!(first.iter().all(|v| *v != 0.0));
+        // Same seed, same start; also on a fresh environment built with another seed.
+        assert_eq!(env.reset(Some(42)), first);
+        let mut other = InvertedPendulum::new(1234).unwrap();
+        assert_eq!(other.reset(Some(42)), first);
+        // Different seed, different start; None continues the stream (no repeat).
+        assert_ne!(env.reset(Some(43)), first);
+        env.reset(Some(42));
+        assert_ne!(env.reset(None), first);
+        // The constructor seed fixes the stream that reset(None) draws from.
+        let a = InvertedPendulum::new(5).unwrap().reset(None);
+        let b = InvertedPendulum::new(5).unwrap().reset(None);
+        let c = InvertedPendulum::new(6).unwrap().reset(None);
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+    }
+
+    #[test]
+    fn reset_noise_covers_its_range() {
+        let mut env = env();
+        env.reset(Some(0));
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for _ in 0..2000 {
+            for v in env.reset(None) {
+                assert!((-RESET_NOISE_SCALE..RESET_NOISE_SCALE).contains(&v));
+                lo = lo.min(v);
+                hi = hi.max(v);
+            }
+        }
+        assert!(lo < -0.0099 && hi > 0.0099, "noise spans only [{lo}, {hi}]");
+    }
+
+    #[test]
+    fn reset_restarts_time_and_the_step_counter() {
+        let mut env = env();
+        env.reset(Some(9));
+        for _ in 0..5 {
+            env.step(&[1.0]).unwrap();
+        }
+        env.reset(None);
+        assert_eq!(env.elapsed_steps(), 0);
+        assert_eq!(env.time(), 0.0);
+    }
+
+    #[test]
+    fn zero_action_from_rest_falls_after_30_steps() {
+        // The tilted pole is not balanced at theta = 0 (reference fact: terminates after 30).
+        let mut env = env();
+        env.reset(Some(0));
+        env.set_state(&[0.0, 0.0], &[0.0, 0.0]).unwrap();
+        let mut rewards = 0.0;
+        let mut length = 0;
+        loop {
+            let step = env.step(&[0.0]).unwrap();
+            rewards += step.reward;
+            length += 1;
+            if step.done() {
+                assert!(step.terminated && !step.truncated && step.obs[1] > 0.2);
+                break;
+            }
+        }
+        assert_eq!(length, 30);
+        assert_eq!(rewards, 29.0);
+    }
+
+    /// A stabilising state feedback for the linearised cart-pole (gains hand-tuned; it
+    /// balances from small starts with actions well inside [-3, 3]).
+    fn balance(obs: &[f64]) -> f64 {
+        let target = -0.001_666_7;
+        1.0 * obs[0] + 20.0 * (obs[1] - target) + 1.0 * obs[2] + 3.0 * obs[3]
+    }
+
+    #[test]
+    fn truncates_at_1000_steps_without_terminating() {
+        let mut env = env();
+        let mut obs = env.reset(Some(11));
+        env.set_state(&[0.0, -0.001_666_7], &[0.0, 0.0]).unwrap();
+        obs.copy_from_slice(&[0.0, -0.001_666_7, 0.0, 0.0]);
+        let mut total = 0.0;
+        for t in 1..=MAX_EPISODE_STEPS {
+            let step = env.step(&[balance(&obs)]).unwrap();
+            assert!(!step.terminated, "fell at step {t}: {step:?}");
+            assert_eq!(step.truncated, t == MAX_EPISODE_STEPS, "step {t}");
+            total += step.reward;
+            obs = step.obs;
+        }
+        assert_eq!(total, 1000.0);
+        assert!((obs[1] + 0.001_666_7).abs() < 1e-3, "not balanced: {obs:?}");
+        // Stepping on past the limit is allowed and keeps reporting truncation.
+        assert!(env.step(&[balance(&obs)]).unwrap().truncated);
+    }
+}

@@ -1,0 +1,207 @@
+//! MuJoCo tasks behind one [`Env`] trait, and the [`Task`] registry that builds them by name.
+//!
+//! Each task reproduces a Gymnasium MuJoCo environment (same compiled model, same step,
+//! reward, termination, truncation and reset rules) so that returns are comparable with
+//! published results; `tests/gym_parity.rs` holds [`InvertedPendulum`] to Gymnasium's
+//! trajectories.
+//!
+//! Invariants every implementation keeps:
+//! - state is MuJoCo's own `f64` `qpos`/`qvel`; observations are `f64` and the caller decides
+//!   when to narrow them;
+//! - a method that returns an [`Error`] has changed nothing (inputs are validated first), and
+//!   non-finite actions or states never reach MuJoCo;
+//! - the environment's randomness comes only from its own RNG, seeded at construction and
+//!   re-seeded by `reset(Some(seed))`, so a seed fixes the whole trajectory.
+
+mod inverted_pendulum;
+
+pub use inverted_pendulum::InvertedPendulum;
+
+use crate::Error;
+
+/// What one environment step returns: the observation after the step and its outcome.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Step {
+    /// Observation after the step, length [`Env::obs_dim`].
+    pub obs: Vec<f64>,
+    /// Reward earned by this step.
+    pub reward: f64,
+    /// The task reached a terminal state (the bootstrap must be masked).
+    pub terminated: bool,
+    /// The episode hit the time limit (the bootstrap must *not* be masked). Set, as
+    /// Gymnasium's `TimeLimit` does, whenever the step count reaches
+    /// [`Env::max_episode_steps`], independently of `terminated`.
+    pub truncated: bool,
+}
+
+impl Step {
+    /// Whether the episode is over for either reason.
+    pub fn done(&self) -> bool {
+        self.terminated || self.truncated
+    }
+}
+
+/// Per-dimension bounds of the action space (`low[i] <= high[i]`).
+///
+/// These are the actuators' control ranges: actions outside them are legal and are clamped
+/// by MuJoCo, exactly as in Gymnasium.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ActionBounds {
+    /// Lower bound of each action entry.
+    pub low: Vec<f64>,
+    /// Upper bound of each action entry.
+    pub high: Vec<f64>,
+}
+
+/// A simulated control task with Gymnasium's `reset`/`step` semantics.
+///
+/// An episode starts with [`reset`](Env::reset); [`step`](Env::step) may also be called after
+/// the episode has ended (the simulation simply continues and `truncated` stays set), but
+/// training code should reset once [`Step::done`] is true.
+pub trait Env: Send {
+    /// Number of observation entries.
+    fn obs_dim(&self) -> usize;
+
+    /// Number of action entries.
+    fn action_dim(&self) -> usize;
+
+    /// Bounds of the action space (the actuators' control ranges).
+    fn action_bounds(&self) -> ActionBounds;
+
+    /// Length of an episode before it is truncated.
+    fn max_episode_steps(&self) -> usize;
+
+    /// Simulated time covered by one [`step`](Env::step), in seconds.
+    fn control_dt(&self) -> f64;
+
+    /// Starts a new episode and returns its first observation.
+    ///
+    /// `Some(seed)` re-seeds the environment's RNG first (like Gymnasium's
+    /// `reset(seed=...)`); `None` continues the current RNG stream.
+    fn reset(&mut self, seed: Option<u64>) -> Vec<f64>;
+
+    /// Applies `action` for [`control_dt`](Env::control_dt) seconds.
+    ///
+    /// # Errors
+    /// [`Error::WrongActionLength`] or [`Error::NonFiniteAction`]; the state is untouched then.
+    fn step(&mut self, action: &[f64]) -> Result<Step, Error>;
+
+    /// Overwrites the simulator's positions and velocities (and recomputes derived
+    /// quantities), like Gymnasium's `set_state`. The step counter is left alone.
+    ///
+    /// # Errors
+    /// [`Error::WrongStateLength`] or [`Error::NonFiniteState`]; the state is untouched then.
+    fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), Error>;
+}
+
+/// The registry of tasks this crate can build.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum Task {
+    /// Cart-pole balancing, Gymnasium's `InvertedPendulum-v5` (see [`InvertedPendulum`]).
+    InvertedPendulum,
+}
+
+impl Task {
+    /// Every task, in registry order.
+    pub const ALL: &'static [Task] = &[Task::InvertedPendulum];
+
+    /// The command-line names of [`Task::ALL`], in the same order.
+    pub const NAMES: &'static [&'static str] = &["inverted-pendulum"];
+
+    /// The task's command-line name, e.g. `"inverted-pendulum"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Task::InvertedPendulum => "inverted-pendulum",
+        }
+    }
+
+    /// The Gymnasium environment id this task reproduces.
+    pub fn gymnasium_id(self) -> &'static str {
+        match self {
+            Task::InvertedPendulum => "InvertedPendulum-v5",
+        }
+    }
+
+    /// Looks a task up by its command-line name.
+    ///
+    /// # Errors
+    /// [`Error::UnknownTask`], listing the known names.
+    pub fn from_name(name: &str) -> Result<Task, Error> {
+        Task::ALL
+            .iter()
+            .copied()
+            .find(|task| task.name() == name)
+            .ok_or_else(|| Error::UnknownTask {
+                name: name.to_owned(),
+                known: Task::NAMES,
+            })
+    }
+
+    /// Builds the task's environment with its RNG seeded from `seed`.
+    ///
+    /// # Errors
+    /// [`Error::ModelLoad`] if MuJoCo rejects the embedded model.
+    pub fn make(self, seed: u64) -> Result<Box<dyn Env>, Error> {
+        match self {
+            Task::InvertedPendulum => Ok(Box::new(InvertedPendulum::new(seed)?)),
+        }
+    }
+}
+
+impl core::fmt::Display for Task {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl core::str::FromStr for Task {
+    type Err = Error;
+
+    fn from_str(name: &str) -> Result<Self, Self::Err> {
+        Task::from_name(name)
+    }
+}
+
+/// Builds the environment registered under `name`, its RNG seeded from `seed`.
+///
+/// # Errors
+/// [`Error::UnknownTask`] (listing the known names) or [`Error::ModelLoad`].
+pub fn make_env(name: &str, seed: u64) -> Result<Box<dyn Env>, Error> {
+    Task::from_name(name)?.make(seed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_and_all_agree() {
+        assert_eq!(Task::ALL.len(), Task::NAMES.len());
+        for (task, name) in Task::ALL.iter().zip(Task::NAMES) {
+            assert_eq!(task.name(), *name);
+            assert_eq!(Task::from_name(name), Ok(*task));
+            assert_eq!(name.parse::<Task>(), Ok(*task));
+        }
+    }
+
+    #[test]
+    fn make_env_builds_the_pendulum() {
+        let env = make_env("inverted-pendulum", 0).unwrap();
+        assert_eq!((env.obs_dim(), env.action_dim()), (4, 1));
+        assert_eq!(env.max_episode_steps(), 1000);
+    }
+
+    #[test]
+    fn unknown_task_is_a_typed_error_listing_known_tasks() {
+        let err = make_env("InvertedPendulum-v5", 0).err().expect("must fail");
+        assert_eq!(
+            err,
+            Error::UnknownTask {
+                name: "InvertedPendulum-v5".into(),
+                known: &["inverted-pendulum"]
+            }
+        );
+        assert!(err.to_string().contains("inverted-pendulum"));
+    }
+}
