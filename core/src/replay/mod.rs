@@ -433,20 +433,19 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
     pub fn rebalance(&mut self) {
         let len = self.len;
         let next = self.next;
-        let age = |slot: u32| {
-            let slot = slot as usize;
-            if slot < next {
-                next - 1 - slot
+        // Sort key: priority bits (priorities are finite and `>= +0.0`, so their bit
+        // patterns order like the values), then recency `N - 1 - age`; descending.
+        let key = |e: &HeapEntry| {
+            let slot = e.slot as usize;
+            let recency = if slot < next {
+                N - next + slot
             } else {
-                N - 1 - slot + next
-            }
+                slot - next
+            };
+            core::cmp::Reverse((u64::from(e.priority.to_bits()) << 32) | recency as u64)
         };
         let heap = &mut self.heap.as_mut()[..len];
-        heap.sort_unstable_by(|a, b| {
-            b.priority
-                .total_cmp(&a.priority)
-                .then_with(|| age(a.slot).cmp(&age(b.slot)))
-        });
+        heap.sort_unstable_by_key(key);
         let pos = self.pos.as_mut();
         for (k, entry) in heap.iter().enumerate() {
             pos[entry.slot as usize] = k as u32;
@@ -485,7 +484,8 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
                 &self.prefix.as_ref()[..n],
                 heap,
                 rng,
-                f64::from(beta),
+                f64::from(self.params.alpha),
+                beta,
                 self.params.weight_norm,
                 out,
             ),

@@ -13,6 +13,14 @@
 //! sample picked at random from the batch has exactly the distribution above, for any
 //! `n >= 1` and any `K >= 1` (including `K > n`). Nothing loops or fails.
 //!
+//! The search is exact and cheap at 10^6 slots: an analytic guess of the answer (the
+//! midpoint-rule approximation `prefix[i - 1] ~ ((i + 1/2)^(1-alpha)) / (1 - alpha) + Z`,
+//! or `ln(i + 1/2) + Z` at `alpha = 1`, with `Z` fitted at `i = n`; off by about one
+//! rank) is refined by galloping outwards and binary search in the table, so a draw
+//! touches one or two cache lines of the table instead of `log2 n` scattered ones. The
+//! table alone decides the result; a poor guess only costs time (`O(log n)` at worst).
+//! Below [`GUESS_MIN_FILL`] slots a plain binary search is used.
+//!
 //! The probability reported (and used for the IS weight) is the one the search
 //! realises: `(prefix[r] - prefix[r - 1]) / prefix[n - 1]`, which equals the formula up
 //! to `f64` rounding (relative error below about `1e-9` for `n <= 10^7`).
@@ -56,6 +64,113 @@ fn mass(prefix: &[f64], r: usize) -> f64 {
     }
 }
 
+/// Fill from which draws start from the analytic guess (below it the table is small
+/// enough to stay in cache and a plain binary search is as fast).
+pub(crate) const GUESS_MIN_FILL: usize = 2048;
+
+/// The analytic inverse of the prefix table for one fill `n` (see the module doc).
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Guess {
+    /// `alpha < 1`: `prefix[i - 1] ~ (i + 1/2)^e / e + z` with `e = 1 - alpha`.
+    Power {
+        /// `e = 1 - alpha > 0`.
+        e: f64,
+        /// The fitted constant `z`.
+        z: f64,
+    },
+    /// `alpha = 1`: `prefix[i - 1] ~ ln(i + 1/2) + z`.
+    Log {
+        /// The fitted constant `z`.
+        z: f64,
+    },
+}
+
+impl Guess {
+    /// The guess for fill `n = prefix.len() >= 1`, fitted to `prefix[n - 1]`.
+    pub(crate) fn new(prefix: &[f64], alpha: f64) -> Self {
+        let n = prefix.len();
+        let total = prefix[n - 1];
+        let x = n as f64 + 0.5;
+        let e = 1.0 - alpha;
+        if e > 0.0 {
+            Guess::Power {
+                e,
+                z: total - libm::pow(x, e) / e,
+            }
+        } else {
+            Guess::Log {
+                z: total - libm::log(x),
+            }
+        }
+    }
+
+    /// Guessed index (0-based rank) of the first prefix entry above `target`, in
+    /// `0..n`.
+    #[inline]
+    pub(crate) fn index(self, target: f64, n: usize) -> usize {
+        let x = match self {
+            Guess::Power { e, z } => libm::pow(((target - z) * e).max(0.0), 1.0 / e),
+            Guess::Log { z } => libm::exp(target - z),
+        };
+        // `as` saturates: negative and NaN give 0, huge values usize::MAX.
+        ((x - 0.5) as usize).min(n - 1)
+    }
+}
+
+/// The first index `r` with `prefix[r] > target`, clamped to `n - 1`, searching
+/// outwards from `guess < n`. Exact whatever the guess.
+#[inline]
+pub(crate) fn locate_from(prefix: &[f64], target: f64, guess: usize) -> usize {
+    let n = prefix.len();
+    // Invariant: every index < lo has prefix <= target; every index >= hi has
+    // prefix > target (or hi == n). All probes are < n.
+    let (lo, hi);
+    let mut step = 1;
+    if prefix[guess] > target {
+        let mut h = guess;
+        loop {
+            if h < step {
+                lo = 0;
+                break;
+            }
+            let probe = h - step;
+            if prefix[probe] <= target {
+                lo = probe + 1;
+                break;
+            }
+            h = probe;
+            step *= 2;
+        }
+        hi = h;
+    } else {
+        let mut l = guess + 1;
+        loop {
+            let probe = l + step - 1;
+            if probe >= n {
+                hi = n;
+                break;
+            }
+            if prefix[probe] > target {
+                hi = probe;
+                break;
+            }
+            l = probe + 1;
+            step *= 2;
+        }
+        lo = l;
+    }
+    (lo + prefix[lo..hi].partition_point(|&c| c <= target)).min(n - 1)
+}
+
+/// The first index `r` with `prefix[r] > target`, clamped to `n - 1` (plain binary
+/// search; the reference for [`locate_from`]).
+#[inline]
+pub(crate) fn locate(prefix: &[f64], target: f64) -> usize {
+    prefix
+        .partition_point(|&c| c <= target)
+        .min(prefix.len() - 1)
+}
+
 /// Fills `slot`, `rank`, `probability` and `is_weight` of every sample in `out`.
 ///
 /// `prefix` and `heap` are cut to the fill `n >= 1`; `out` is non-empty.
@@ -63,7 +178,8 @@ pub(crate) fn sample<const OBS: usize, const ACT: usize>(
     prefix: &[f64],
     heap: &[HeapEntry],
     rng: &mut impl RngCore,
-    beta: f64,
+    alpha: f64,
+    beta: f32,
     norm: WeightNorm,
     out: &mut [Sample<OBS, ACT>],
 ) {
@@ -71,6 +187,7 @@ pub(crate) fn sample<const OBS: usize, const ACT: usize>(
     debug_assert!(n >= 1 && prefix.len() == n && !out.is_empty());
     let total = prefix[n - 1];
     let k_count = out.len() as f64;
+    let guess = (n >= GUESS_MIN_FILL).then(|| Guess::new(prefix, alpha));
     // w_j / w_max = (n P_j)^-beta / (n P_min)^-beta = (P_min / P_j)^beta, with P_min the
     // smallest probability of the batch or of the buffer (that of rank n).
     let mut p_min = match norm {
@@ -80,9 +197,12 @@ pub(crate) fn sample<const OBS: usize, const ACT: usize>(
     for (k, s) in out.iter_mut().enumerate() {
         let u = (k as f64 + unit_f64(rng)) / k_count;
         let target = u * total;
-        // First index whose cumulative mass exceeds the target; `min` covers a target
-        // rounded up to `total`.
-        let r = prefix.partition_point(|&c| c <= target).min(n - 1);
+        // First index whose cumulative mass exceeds the target; the clamp covers a
+        // target rounded up to `total`.
+        let r = match guess {
+            Some(g) => locate_from(prefix, target, g.index(target, n)),
+            None => locate(prefix, target),
+        };
         let probability = mass(prefix, r) / total;
         p_min = p_min.min(probability);
         s.slot = heap[r].slot as usize;
@@ -90,6 +210,7 @@ pub(crate) fn sample<const OBS: usize, const ACT: usize>(
         s.probability = probability;
     }
     for s in out.iter_mut() {
-        s.is_weight = libm::pow(p_min / s.probability, beta) as f32;
+        // In f32: the weight is stored as f32 anyway (`powf` error about 1 ulp).
+        s.is_weight = libm::powf((p_min / s.probability) as f32, beta).min(1.0);
     }
 }

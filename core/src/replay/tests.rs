@@ -86,7 +86,12 @@ fn chi_square_crit(df: usize) -> f64 {
 
 /// A buffer of capacity 256 filled with `n` pushes and scrambled priorities.
 fn filled(n: usize, p: ReplayParams, seed: u64) -> ReplayBuffer<1, 1, 256> {
-    let mut b = ReplayBuffer::<1, 1, 256>::new(p).unwrap();
+    filled_n::<256>(n, p, seed)
+}
+
+/// A buffer of capacity `N` filled with `n` pushes and scrambled priorities.
+fn filled_n<const N: usize>(n: usize, p: ReplayParams, seed: u64) -> ReplayBuffer<1, 1, N> {
+    let mut b = ReplayBuffer::<1, 1, N>::new(p).unwrap();
     let mut rng = Pcg64::seed_from_u64(seed);
     for i in 0..n as u64 {
         b.push(tr(i));
@@ -98,7 +103,7 @@ fn filled(n: usize, p: ReplayParams, seed: u64) -> ReplayBuffer<1, 1, 256> {
 }
 
 /// Rank counts over `batches` batches of 32.
-fn rank_counts(b: &ReplayBuffer<1, 1, 256>, batches: usize, seed: u64) -> Vec<u64> {
+fn rank_counts<const N: usize>(b: &ReplayBuffer<1, 1, N>, batches: usize, seed: u64) -> Vec<u64> {
     let mut rng = Pcg64::seed_from_u64(seed);
     let mut counts = vec![0u64; b.len()];
     let mut out = [Sample::EMPTY; 32];
@@ -144,6 +149,68 @@ fn rank_sampling_matches_the_distribution_at_every_fill() {
         let stat = chi_square(&counts, &probs);
         let crit = chi_square_crit(n - 1);
         assert!(stat < crit, "n={n} alpha={alpha}: chi2 {stat} >= {crit}");
+    }
+}
+
+#[test]
+fn rank_sampling_is_exact_on_the_guessed_search_path() {
+    // Fills at and above rank::GUESS_MIN_FILL take the analytic-guess + gallop search.
+    // 10 000 batches of 32 = 320 000 draws; smallest expected count ~14 (n = 6000,
+    // alpha = 1). Same p = 1e-4 threshold.
+    assert!(rank::GUESS_MIN_FILL <= 2100);
+    for &(n, alpha) in &[(2100, 0.7), (6000, 1.0), (4096, 0.0), (3000, 0.999)] {
+        let b = filled_n::<6000>(n, params(ReplayKind::Rank, alpha, WeightNorm::Batch), 3);
+        let counts = rank_counts(&b, 10_000, 17);
+        let probs = rank_probs(n, f64::from(alpha));
+        let stat = chi_square(&counts, &probs);
+        let crit = chi_square_crit(n - 1);
+        assert!(stat < crit, "n={n} alpha={alpha}: chi2 {stat} >= {crit}");
+    }
+}
+
+fn prefix_table(n: usize, alpha: f32) -> Vec<f64> {
+    let mut prefix = vec![0.0; n];
+    rank::rebuild(&mut prefix, n, f64::from(alpha));
+    prefix
+}
+
+proptest! {
+    #[test]
+    fn guessed_search_equals_binary_search(
+        n in 1usize..30_000,
+        alpha in prop_oneof![Just(0.0f32), Just(0.7f32), Just(1.0f32), Just(0.99999994f32), 0.0f32..=1.0],
+        u in 0.0f64..1.0,
+        any_guess in any::<usize>(),
+    ) {
+        let prefix = prefix_table(n, alpha);
+        let target = u * prefix[n - 1];
+        let exact = rank::locate(&prefix, target);
+        let guess = rank::Guess::new(&prefix, f64::from(alpha));
+        prop_assert_eq!(rank::locate_from(&prefix, target, guess.index(target, n)), exact);
+        // Any starting point gives the same answer.
+        prop_assert_eq!(rank::locate_from(&prefix, target, any_guess % n), exact);
+        // Exact table hits and the ends.
+        for t in [0.0, prefix[exact], prefix[n - 1], prefix[n / 2]] {
+            prop_assert_eq!(rank::locate_from(&prefix, t, guess.index(t, n)), rank::locate(&prefix, t));
+        }
+    }
+}
+
+#[test]
+fn analytic_guess_is_close() {
+    // The guess is what makes a draw cheap at 10^6 slots: within 2 ranks of the answer
+    // for every target tried, at several alpha.
+    for alpha in [0.0f32, 0.3, 0.7, 0.9, 0.99999994, 1.0] {
+        let n = 100_000;
+        let prefix = prefix_table(n, alpha);
+        let guess = rank::Guess::new(&prefix, f64::from(alpha));
+        let mut worst = 0;
+        for j in 0..10_000 {
+            let target = (j as f64 + 0.5) / 10_000.0 * prefix[n - 1];
+            let exact = rank::locate(&prefix, target);
+            worst = worst.max(exact.abs_diff(guess.index(target, n)));
+        }
+        assert!(worst <= 2, "alpha {alpha}: off by {worst}");
     }
 }
 
