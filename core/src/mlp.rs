@@ -19,18 +19,21 @@
 //! in the code, independent of what a target's auto-vectoriser does:
 //!
 //! - [`dot`]: element `k` of the product is accumulated into accumulator `k % LANES`
-//!   (`LANES` = 8), in increasing `k`, starting from `0.0`; each step is
+//!   (see [`LANES`]), in increasing `k`, starting from `−0.0`; each step is
 //!   `acc += w * x`, a separate IEEE-754 single-precision multiply and add (no fused
-//!   multiply-add). The eight accumulators are then combined by the fixed tree
-//!   `((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7))`, and the bias is added last.
-//!   Rust never reassociates or contracts float operations, so the host may compute the
-//!   eight lanes with SIMD (the lanes are independent) and the microcontroller one by one,
-//!   and both get the same bits.
+//!   multiply-add). The accumulators are then summed left to right
+//!   (`((a0 + a1) + a2) + …`), and the bias is added last. Rust never reassociates or
+//!   contracts float operations, so the host may compute the lanes with SIMD (they are
+//!   independent) and the microcontroller one by one, and both get the same bits.
 //! - Plain `a * b + c`, not `mul_add`: on targets without a hardware FMA (x86-64 baseline)
 //!   `mul_add` is a slow software routine, and it rounds once instead of twice, so it
 //!   would give different bits from the Cortex-M4F's `vmul`+`vadd`. On the Cortex-M4F
-//!   separate `vmul.f32`/`vadd.f32` take one cycle each, no slower than `vfma.f32`
-//!   (three cycles), and its non-fused `vmla` rounds exactly like the separate pair.
+//!   LLVM compiles `acc += w * x` to `vmla.f32`, which rounds the product before the
+//!   accumulation (ARMv7-M ARM, VMLA), i.e. exactly like the separate pair, so it is a
+//!   legal and bit-identical choice; `vfma.f32` (fused) would not be.
+//! - [`Dense::forward_into`] runs two rows at a time ([`dot2`]) so each `x` load serves
+//!   two rows; on the Cortex-M4F the sixteen accumulators stay in `s` registers (checked
+//!   in the generated assembly: loads, `vmla`, no spills in the inner loop).
 //! - Normalisation is `(x − mean) / std` (a true division, not a multiply by a stored
 //!   reciprocal); ReLU is `if v > 0 { v } else { 0 }`; the output is
 //!   `action_scale * y + action_offset`.
@@ -127,10 +130,13 @@ pub fn tanh_fast(x: f32) -> f32 {
 }
 
 /// The dot product of `w` and `x` in the fixed order of the numerical contract (module
-/// doc): lane `k % LANES` accumulates `w[k] * x[k]`, then a fixed pairwise tree.
+/// doc): lane `k % LANES` accumulates `w[k] * x[k]` from `−0.0`, then the lanes are summed
+/// left to right.
 #[inline(always)]
 pub fn dot<const N: usize>(w: &[f32; N], x: &[f32; N]) -> f32 {
-    let mut acc = [0.0f32; LANES];
+    // −0.0 is the exact additive identity (−0.0 + p == p for every p, signed zeros
+    // included), so lanes a short row never touches fold away at compile time.
+    let mut acc = [-0.0f32; LANES];
     let (w_chunks, w_tail) = w.as_chunks::<LANES>();
     let (x_chunks, x_tail) = x.as_chunks::<LANES>();
     for (wc, xc) in w_chunks.iter().zip(x_chunks) {
@@ -141,8 +147,44 @@ pub fn dot<const N: usize>(w: &[f32; N], x: &[f32; N]) -> f32 {
     for ((a, wi), xi) in acc.iter_mut().zip(w_tail).zip(x_tail) {
         *a += *wi * *xi;
     }
-    let [a0, a1, a2, a3, a4, a5, a6, a7] = acc;
-    ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7))
+    // A left-to-right chain, not a pairwise tree: with a tree, LLVM's SLP vectoriser
+    // follows the tree's two-wide top and uses half-empty SIMD registers for the whole
+    // loop (measured 5x slower on x86-64); the chain costs LANES − 1 scalar adds per row.
+    let [first, rest @ ..] = acc;
+    rest.iter().fold(first, |sum, a| sum + *a)
+}
+
+/// Two dot products sharing `x`: `(dot(w0, x), dot(w1, x))`, bit for bit, with each `x`
+/// chunk loaded once for both rows.
+#[inline(always)]
+pub fn dot2<const N: usize>(w0: &[f32; N], w1: &[f32; N], x: &[f32; N]) -> (f32, f32) {
+    let mut acc0 = [-0.0f32; LANES];
+    let mut acc1 = [-0.0f32; LANES];
+    let (w0_chunks, w0_tail) = w0.as_chunks::<LANES>();
+    let (w1_chunks, w1_tail) = w1.as_chunks::<LANES>();
+    let (x_chunks, x_tail) = x.as_chunks::<LANES>();
+    for ((c0, c1), xc) in w0_chunks.iter().zip(w1_chunks).zip(x_chunks) {
+        for ((((a0, a1), v0), v1), xi) in acc0.iter_mut().zip(&mut acc1).zip(c0).zip(c1).zip(xc) {
+            *a0 += *v0 * *xi;
+            *a1 += *v1 * *xi;
+        }
+    }
+    for ((((a0, a1), v0), v1), xi) in acc0
+        .iter_mut()
+        .zip(&mut acc1)
+        .zip(w0_tail)
+        .zip(w1_tail)
+        .zip(x_tail)
+    {
+        *a0 += *v0 * *xi;
+        *a1 += *v1 * *xi;
+    }
+    let [first0, rest0 @ ..] = acc0;
+    let [first1, rest1 @ ..] = acc1;
+    (
+        rest0.iter().fold(first0, |sum, a| sum + *a),
+        rest1.iter().fold(first1, |sum, a| sum + *a),
+    )
 }
 
 /// A fully connected layer with `IN` inputs and `OUT` outputs (shape contract in the
@@ -166,9 +208,19 @@ impl<const IN: usize, const OUT: usize> Dense<IN, OUT> {
     }
 
     /// Computes `out[j] = act(dot(weights[j], x) + bias[j])`.
+    ///
+    /// Rows are processed two at a time ([`dot2`]) so each load of `x` serves two rows;
+    /// each row's arithmetic is exactly [`dot`]'s, so the result is the same bits.
     #[inline]
     pub fn forward_into(&self, x: &[f32; IN], act: Activation, out: &mut [f32; OUT]) {
-        for ((o, row), b) in out.iter_mut().zip(&self.weights).zip(&self.bias) {
+        let (row_pairs, last_row) = self.weights.as_chunks::<2>();
+        let (out_pairs, last_out) = out.as_chunks_mut::<2>();
+        let (bias_pairs, last_bias) = self.bias.as_chunks::<2>();
+        for ((o, [r0, r1]), [b0, b1]) in out_pairs.iter_mut().zip(row_pairs).zip(bias_pairs) {
+            let (d0, d1) = dot2(r0, r1, x);
+            *o = [act.apply(d0 + *b0), act.apply(d1 + *b1)];
+        }
+        for ((o, row), b) in last_out.iter_mut().zip(last_row).zip(last_bias) {
             *o = act.apply(dot(row, x) + *b);
         }
     }
@@ -389,7 +441,7 @@ mod tests {
     }
 
     /// Checks an identity-activation layer against an f64 reference with the rigorous
-    /// bound |ŷ − y| ≤ γ_k (Σ|w x| + |b|), k = ⌈IN/LANES⌉ + 3 (tree) + 1 (bias) + 1.
+    /// bound |ŷ − y| ≤ γ_k (Σ|w x| + |b|), k = ⌈IN/LANES⌉ + (LANES − 1) + 1 (bias) + 1.
     fn check_dense<const IN: usize, const OUT: usize>(seed: u64) {
         let mut rng = Pcg64::seed_from_u64(seed);
         for _ in 0..20 {
@@ -409,7 +461,7 @@ mod tests {
                     .map(|(w, x)| (f64::from(*w) * f64::from(*x)).abs())
                     .sum::<f64>()
                     + f64::from(*b).abs();
-                let bound = gamma(IN.div_ceil(LANES) + 5) * magnitude;
+                let bound = gamma(IN.div_ceil(LANES) + LANES + 1) * magnitude;
                 let err = (f64::from(*yj) - exact).abs();
                 assert!(err <= bound, "{IN}x{OUT}: err {err:e} > bound {bound:e}");
             }
@@ -446,6 +498,25 @@ mod tests {
         assert_ne!(
             sequential, 7.0,
             "test values no longer discriminate the order"
+        );
+    }
+
+    #[test]
+    fn dot2_is_dot_bit_for_bit() {
+        let mut rng = Pcg64::seed_from_u64(9);
+        for _ in 0..200 {
+            let w0: [f32; 37] = random_vec(&mut rng, 2.0);
+            let w1: [f32; 37] = random_vec(&mut rng, 2.0);
+            let x: [f32; 37] = random_vec(&mut rng, 2.0);
+            let (d0, d1) = dot2(&w0, &w1, &x);
+            assert_eq!(d0.to_bits(), dot(&w0, &x).to_bits());
+            assert_eq!(d1.to_bits(), dot(&w1, &x).to_bits());
+        }
+        // −0.0 start: an all-(−0.0) product stays −0.0; a short row equals its plain sum.
+        assert_eq!(dot(&[-0.0f32; 3], &[1.0; 3]).to_bits(), (-0.0f32).to_bits());
+        assert_eq!(
+            dot(&[1.5f32, -2.0, 0.25], &[2.0, 1.0, 4.0]),
+            (3.0 - 2.0) + 1.0
         );
     }
 
