@@ -85,7 +85,8 @@ impl Activation {
 /// The hyperbolic tangent used by [`Activation::Tanh`].
 ///
 /// Without the `fast-tanh` feature this is `libm::tanhf` (accurate to about one ulp).
-/// With it, it is [`tanh_fast`]; see [`FAST_TANH_MAX_ERROR`] for its bound.
+/// With it, it is `tanh_fast` (see `FAST_TANH_MAX_ERROR` for its bound; both exist only
+/// with that feature).
 #[inline]
 pub fn tanh(x: f32) -> f32 {
     #[cfg(feature = "fast-tanh")]
