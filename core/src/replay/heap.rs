@@ -120,12 +120,10 @@ pub(crate) fn first_violation(heap: &[HeapEntry], pos: &[u32]) -> Option<usize> 
         if pos.get(slot).map(|&p| p as usize) != Some(k) {
             return Some(k);
         }
-        if k > 0 {
-            if let Some(parent) = heap.get((k - 1) / 2) {
-                if parent.priority < entry.priority {
-                    return Some(k);
-                }
-            }
+        if let Some(parent) = k.checked_sub(1).and_then(|p| heap.get(p / 2))
+            && parent.priority < entry.priority
+        {
+            return Some(k);
         }
     }
     None

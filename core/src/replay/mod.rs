@@ -203,6 +203,7 @@ pub struct ReplayBuffer<const OBS: usize, const ACT: usize, const N: usize, S: S
     heap: S::Buf<HeapEntry, N>,
     pos: S::Buf<u32, N>,
     prefix: S::Buf<f64, N>,
+    cap: usize,
     len: usize,
     next: usize,
     pushes: u64,
@@ -212,6 +213,14 @@ pub struct ReplayBuffer<const OBS: usize, const ACT: usize, const N: usize, S: S
 #[cfg(feature = "alloc")]
 pub type BoxedReplay<const OBS: usize, const ACT: usize, const N: usize> =
     ReplayBuffer<OBS, ACT, N, Boxed>;
+
+/// The largest capacity any buffer can have (slots are indexed by `u32`).
+pub const MAX_CAPACITY: usize = u32::MAX as usize;
+
+/// A heap-backed buffer whose capacity is chosen at run time (feature `alloc`): the
+/// host trainer's `--buffer-size`. Its arrays hold exactly the capacity asked for.
+#[cfg(feature = "alloc")]
+pub type HostReplay<const OBS: usize, const ACT: usize> = ReplayBuffer<OBS, ACT, MAX_CAPACITY, Boxed>;
 
 /// `Some(p)` with `-0.0` made `+0.0` if `p` is a valid priority (finite, `>= 0`).
 #[inline]
@@ -243,6 +252,7 @@ impl<const OBS: usize, const ACT: usize, const N: usize> ReplayBuffer<OBS, ACT, 
             heap: [HeapEntry::ZERO; N],
             pos: [0; N],
             prefix: [0.0; N],
+            cap: N,
             len: 0,
             next: 0,
             pushes: 0,
@@ -251,23 +261,37 @@ impl<const OBS: usize, const ACT: usize, const N: usize> ReplayBuffer<OBS, ACT, 
 }
 
 impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffer<OBS, ACT, N, S> {
-    /// An empty buffer in any storage (for [`Boxed`], allocated in place).
+    /// An empty buffer of capacity `N` in any storage (for [`Boxed`], allocated in place).
     ///
     /// `N` must be in `1..=u32::MAX` (checked at compile time).
     pub fn with_storage(params: ReplayParams) -> Result<Self, Error> {
+        Self::with_capacity(params, N)
+    }
+
+    /// An empty buffer that uses `capacity` slots, `1 <= capacity <= N`. [`Boxed`]
+    /// storage allocates exactly `capacity` slots (so `N` may be [`MAX_CAPACITY`] and the
+    /// capacity a run-time choice); [`Inline`] storage keeps its `N` and uses the first
+    /// `capacity`.
+    ///
+    /// Errors: [`Error::ReplayBadCapacity`], [`Error::ReplayBadAlpha`].
+    pub fn with_capacity(params: ReplayParams, capacity: usize) -> Result<Self, Error> {
         const {
             assert!(
                 N >= 1 && N as u64 <= u32::MAX as u64,
                 "capacity must be in 1..=u32::MAX"
             )
         };
+        if capacity == 0 || capacity > N {
+            return Err(Error::ReplayBadCapacity { requested: capacity, max: N });
+        }
         params.validate()?;
         Ok(Self {
             params,
-            transitions: S::filled(Transition::ZERO),
-            heap: S::filled(HeapEntry::ZERO),
-            pos: S::filled(0),
-            prefix: S::filled(0.0),
+            transitions: S::filled(Transition::ZERO, capacity),
+            heap: S::filled(HeapEntry::ZERO, capacity),
+            pos: S::filled(0, capacity),
+            prefix: S::filled(0.0, capacity),
+            cap: capacity,
             len: 0,
             next: 0,
             pushes: 0,
@@ -279,12 +303,12 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
         &self.params
     }
 
-    /// The capacity `N`.
+    /// The capacity (`N`, unless chosen smaller by [`Self::with_capacity`]).
     pub const fn capacity(&self) -> usize {
-        N
+        self.cap
     }
 
-    /// Number of filled slots, `min(pushes, N)`.
+    /// Number of filled slots, `min(pushes, capacity)`.
     pub fn len(&self) -> usize {
         self.len
     }
@@ -320,7 +344,7 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
         self.transitions.as_mut()[slot] = transition;
         let heap = self.heap.as_mut();
         let pos = self.pos.as_mut();
-        if self.len < N {
+        if self.len < self.cap {
             // Filling: slots are written in order, so the new slot is `len`.
             debug_assert_eq!(slot, self.len);
             let k = self.len;
@@ -333,7 +357,7 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
             let k = pos[slot] as usize;
             heap::sift_up(heap, pos, k, entry, true);
         }
-        self.next = if slot + 1 == N { 0 } else { slot + 1 };
+        self.next = if slot + 1 == self.cap { 0 } else { slot + 1 };
         self.pushes = self.pushes.saturating_add(1);
         slot
     }
@@ -355,7 +379,7 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
             self.next - 1 - slot
         } else {
             // Only when full: the slots from `next` on are the older half of the ring.
-            N - 1 - slot + self.next
+            self.cap - 1 - slot + self.next
         }
     }
 
@@ -433,12 +457,13 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
     pub fn rebalance(&mut self) {
         let len = self.len;
         let next = self.next;
+        let cap = self.cap;
         // Sort key: priority bits (priorities are finite and `>= +0.0`, so their bit
         // patterns order like the values), then recency `N - 1 - age`; descending.
         let key = |e: &HeapEntry| {
             let slot = e.slot as usize;
             let recency = if slot < next {
-                N - next + slot
+                cap - next + slot
             } else {
                 slot - next
             };
@@ -468,10 +493,10 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
         if !(beta.is_finite() && (0.0..=1.0).contains(&beta)) {
             return Err(Error::ReplayBadBeta);
         }
-        if out.is_empty() || out.len() > N {
+        if out.is_empty() || out.len() > self.cap {
             return Err(Error::ReplayBatchSize {
                 requested: out.len(),
-                capacity: N,
+                capacity: self.cap,
             });
         }
         let n = self.len;
@@ -530,8 +555,8 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
         transitions: &[Transition<OBS, ACT>],
         heap: &[HeapEntry],
     ) -> Result<(), Error> {
-        let n = if pushes >= N as u64 {
-            N
+        let n = if pushes >= self.cap as u64 {
+            self.cap
         } else {
             pushes as usize
         };
@@ -565,10 +590,49 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
         rank::rebuild(self.prefix.as_mut(), n, f64::from(self.params.alpha));
         self.len = n;
         self.pushes = pushes;
-        self.next = (pushes % N as u64) as usize;
+        self.next = (pushes % self.cap as u64) as usize;
         Ok(())
     }
 }
 
 #[cfg(test)]
 mod tests;
+
+#[cfg(all(test, feature = "alloc"))]
+mod capacity_tests {
+    use super::*;
+    use rand_core::SeedableRng;
+
+    fn t(i: usize) -> Transition<1, 1> {
+        Transition { obs: [i as f32], ..Transition::ZERO }
+    }
+
+    #[test]
+    fn a_run_time_capacity_wraps_at_that_capacity() {
+        let mut b = HostReplay::<1, 1>::with_capacity(ReplayParams::DEFAULT, 3).unwrap();
+        assert_eq!(b.capacity(), 3);
+        let slots: std::vec::Vec<usize> = (0..5).map(|i| b.push(t(i))).collect();
+        assert_eq!(slots, [0, 1, 2, 0, 1]);
+        assert_eq!(b.len(), 3);
+        assert_eq!(b.get(0).unwrap().obs, [3.0]);
+        assert_eq!(b.age(2).unwrap(), 2, "slot 2 holds push 2, the oldest of pushes 2..5");
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
+        let mut out = [Sample::EMPTY; 4];
+        assert_eq!(
+            b.sample(&mut rng, 0.5, &mut out),
+            Err(Error::ReplayBatchSize { requested: 4, capacity: 3 })
+        );
+        assert!(b.sample(&mut rng, 0.5, &mut out[..3]).is_ok());
+        assert!(out[..3].iter().all(|s| s.slot < 3));
+    }
+
+    #[test]
+    fn capacities_outside_one_to_n_are_rejected() {
+        let zero = ReplayBuffer::<1, 1, 8, Inline>::with_capacity(ReplayParams::DEFAULT, 0);
+        assert_eq!(zero.err(), Some(Error::ReplayBadCapacity { requested: 0, max: 8 }));
+        let big = ReplayBuffer::<1, 1, 8, Inline>::with_capacity(ReplayParams::DEFAULT, 9);
+        assert_eq!(big.err(), Some(Error::ReplayBadCapacity { requested: 9, max: 8 }));
+        let small = ReplayBuffer::<1, 1, 8, Inline>::with_capacity(ReplayParams::DEFAULT, 2).unwrap();
+        assert_eq!(small.capacity(), 2);
+    }
+}

@@ -109,6 +109,13 @@ impl Guess {
     #[inline]
     pub(crate) fn index(self, target: f64, n: usize) -> usize {
         let x = match self {
+            // The exponent 1/e amplifies rounding in the base by 1/e: f32 (`powf`, about
+            // 4x cheaper) is precise enough to a fraction of a rank at 10^6 for
+            // e >= 1/16; smaller e (alpha > 0.9375) takes the f64 route.
+            Guess::Power { e, z } if e >= 0.0625 => {
+                let base = ((target - z) * e).max(0.0) as f32;
+                f64::from(libm::powf(base, (1.0 / e) as f32))
+            }
             Guess::Power { e, z } => libm::pow(((target - z) * e).max(0.0), 1.0 / e),
             Guess::Log { z } => libm::exp(target - z),
         };

@@ -1,13 +1,14 @@
 //! Where a replay buffer keeps its `N`-element arrays.
 //!
-//! A [`Storage`] names one array type per element type, always of exactly `N`
-//! elements: [`Inline`] is `[T; N]` (the buffer can live in a `static` on a
-//! microcontroller); [`Boxed`] (feature `alloc`) is a `Box<[T]>` of length `N`, filled
-//! in place on the heap, so a host trainer can hold 10^6 transitions without the stack
-//! ever seeing them. The capacity is the const generic `N` in both cases.
+//! A [`Storage`] names one array type per element type: [`Inline`] is `[T; N]` (the
+//! buffer can live in a `static` on a microcontroller); [`Boxed`] (feature `alloc`) is a
+//! `Box<[T]>` of the buffer's run-time capacity (at most `N`), filled in place on the
+//! heap, so a host trainer can hold 10^6 transitions without the stack ever seeing them
+//! and choose the capacity from a flag.
 //!
-//! Invariant: every `Buf<T, N>` a `Storage` hands out has length exactly `N`; the
-//! buffer's index arithmetic relies on it (and is still bounds-checked).
+//! Invariant: every `Buf<T, N>` a `Storage` hands out has length at least the buffer's
+//! capacity (`N` for `Inline`, exactly the capacity for `Boxed`); the buffer's index
+//! arithmetic stays below the capacity (and is still bounds-checked).
 
 #[cfg(feature = "alloc")]
 extern crate alloc;
@@ -17,8 +18,9 @@ pub trait Storage {
     /// An array of exactly `N` values of `T`.
     type Buf<T: Copy, const N: usize>: AsRef<[T]> + AsMut<[T]>;
 
-    /// A new array of `N` copies of `value`.
-    fn filled<T: Copy, const N: usize>(value: T) -> Self::Buf<T, N>;
+    /// A new array of copies of `value`: exactly `N` for fixed-size storage, exactly
+    /// `len` (`<= N`) for run-time-sized storage.
+    fn filled<T: Copy, const N: usize>(value: T, len: usize) -> Self::Buf<T, N>;
 }
 
 /// Arrays held inline, `[T; N]`: no allocator, `const` construction, fits a `static`.
@@ -28,7 +30,7 @@ pub struct Inline;
 impl Storage for Inline {
     type Buf<T: Copy, const N: usize> = [T; N];
 
-    fn filled<T: Copy, const N: usize>(value: T) -> [T; N] {
+    fn filled<T: Copy, const N: usize>(value: T, _len: usize) -> [T; N] {
         [value; N]
     }
 }
@@ -44,7 +46,7 @@ pub struct Boxed;
 impl Storage for Boxed {
     type Buf<T: Copy, const N: usize> = alloc::boxed::Box<[T]>;
 
-    fn filled<T: Copy, const N: usize>(value: T) -> alloc::boxed::Box<[T]> {
-        alloc::vec![value; N].into_boxed_slice()
+    fn filled<T: Copy, const N: usize>(value: T, len: usize) -> alloc::boxed::Box<[T]> {
+        alloc::vec![value; len.min(N)].into_boxed_slice()
     }
 }

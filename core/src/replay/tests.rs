@@ -17,7 +17,7 @@ fn tr(i: u64) -> Transition<1, 1> {
         action: [0.5],
         reward: i as f32,
         next_obs: [i as f32 + 1.0],
-        terminated: i % 7 == 0,
+        terminated: i.is_multiple_of(7),
     }
 }
 
@@ -157,7 +157,7 @@ fn rank_sampling_is_exact_on_the_guessed_search_path() {
     // Fills at and above rank::GUESS_MIN_FILL take the analytic-guess + gallop search.
     // 10 000 batches of 32 = 320 000 draws; smallest expected count ~14 (n = 6000,
     // alpha = 1). Same p = 1e-4 threshold.
-    assert!(rank::GUESS_MIN_FILL <= 2100);
+    const { assert!(rank::GUESS_MIN_FILL <= 2100) };
     for &(n, alpha) in &[(2100, 0.7), (6000, 1.0), (4096, 0.0), (3000, 0.999)] {
         let b = filled_n::<6000>(n, params(ReplayKind::Rank, alpha, WeightNorm::Batch), 3);
         let counts = rank_counts(&b, 10_000, 17);
@@ -200,13 +200,13 @@ proptest! {
 fn analytic_guess_is_close() {
     // The guess is what makes a draw cheap at 10^6 slots: within 2 ranks of the answer
     // for every target tried, at several alpha.
-    for alpha in [0.0f32, 0.3, 0.7, 0.9, 0.99999994, 1.0] {
-        let n = 100_000;
+    for alpha in [0.0f32, 0.3, 0.7, 0.9, 0.9375, 0.95, 0.99999994, 1.0] {
+        let n = 1_000_000;
         let prefix = prefix_table(n, alpha);
         let guess = rank::Guess::new(&prefix, f64::from(alpha));
         let mut worst = 0;
-        for j in 0..10_000 {
-            let target = (j as f64 + 0.5) / 10_000.0 * prefix[n - 1];
+        for j in 0..20_000 {
+            let target = (j as f64 + 0.5) / 20_000.0 * prefix[n - 1];
             let exact = rank::locate(&prefix, target);
             worst = worst.max(exact.abs_diff(guess.index(target, n)));
         }
