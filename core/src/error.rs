@@ -93,6 +93,13 @@ pub enum Error {
     // ---- replay (owned by `replay`; add variants here) ----
     /// Sampling was asked of a replay buffer that holds no transition yet.
     ReplayEmpty,
+    /// A replay capacity of zero, or above the type's bound `N`, was requested.
+    ReplayBadCapacity {
+        /// The capacity asked for.
+        requested: usize,
+        /// The largest capacity this buffer type allows.
+        max: usize,
+    },
     /// A batch size of zero, or larger than the buffer's capacity, was requested.
     ReplayBatchSize {
         /// The batch size asked for.
@@ -200,6 +207,9 @@ impl fmt::Display for Error {
             }
             // ---- replay ----
             Error::ReplayEmpty => f.write_str("replay: sampling from an empty buffer"),
+            Error::ReplayBadCapacity { requested, max } => {
+                write!(f, "replay: capacity {requested} not in 1..={max}")
+            }
             Error::ReplayBatchSize { requested, capacity } => write!(
                 f,
                 "replay: batch size {requested} not in 1..={capacity} (the capacity)"

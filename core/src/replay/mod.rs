@@ -7,7 +7,7 @@
 //! - **Ring** ([`ReplayBuffer::push`]): `N` transition slots written in order; once full,
 //!   a push overwrites the oldest slot. The capacity `N` is a const generic, and the
 //!   arrays live in a [`Storage`]: [`Inline`] (`[T; N]`, `const fn new`, fits a
-//!   `static`) or [`Boxed`] (feature `alloc`; host trainers at 10^6 slots).
+//!   `static`) or `Boxed` (feature `alloc`; host trainers at 10^6 slots).
 //! - **Heap** (`heap`): an indexed binary max-heap of [`HeapEntry`] `(priority, slot)`
 //!   with a position map `pos`, invariant `pos[heap[k].slot] == k` for `k < len` (and
 //!   so `heap[pos[s]].slot == s`), plus heap order `heap[parent(k)].priority >=
@@ -220,7 +220,8 @@ pub const MAX_CAPACITY: usize = u32::MAX as usize;
 /// A heap-backed buffer whose capacity is chosen at run time (feature `alloc`): the
 /// host trainer's `--buffer-size`. Its arrays hold exactly the capacity asked for.
 #[cfg(feature = "alloc")]
-pub type HostReplay<const OBS: usize, const ACT: usize> = ReplayBuffer<OBS, ACT, MAX_CAPACITY, Boxed>;
+pub type HostReplay<const OBS: usize, const ACT: usize> =
+    ReplayBuffer<OBS, ACT, MAX_CAPACITY, Boxed>;
 
 /// `Some(p)` with `-0.0` made `+0.0` if `p` is a valid priority (finite, `>= 0`).
 #[inline]
@@ -261,14 +262,14 @@ impl<const OBS: usize, const ACT: usize, const N: usize> ReplayBuffer<OBS, ACT, 
 }
 
 impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffer<OBS, ACT, N, S> {
-    /// An empty buffer of capacity `N` in any storage (for [`Boxed`], allocated in place).
+    /// An empty buffer of capacity `N` in any storage (for `Boxed`, allocated in place).
     ///
     /// `N` must be in `1..=u32::MAX` (checked at compile time).
     pub fn with_storage(params: ReplayParams) -> Result<Self, Error> {
         Self::with_capacity(params, N)
     }
 
-    /// An empty buffer that uses `capacity` slots, `1 <= capacity <= N`. [`Boxed`]
+    /// An empty buffer that uses `capacity` slots, `1 <= capacity <= N`. `Boxed`
     /// storage allocates exactly `capacity` slots (so `N` may be [`MAX_CAPACITY`] and the
     /// capacity a run-time choice); [`Inline`] storage keeps its `N` and uses the first
     /// `capacity`.
@@ -282,7 +283,10 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
             )
         };
         if capacity == 0 || capacity > N {
-            return Err(Error::ReplayBadCapacity { requested: capacity, max: N });
+            return Err(Error::ReplayBadCapacity {
+                requested: capacity,
+                max: N,
+            });
         }
         params.validate()?;
         Ok(Self {
@@ -604,7 +608,10 @@ mod capacity_tests {
     use rand_core::SeedableRng;
 
     fn t(i: usize) -> Transition<1, 1> {
-        Transition { obs: [i as f32], ..Transition::ZERO }
+        Transition {
+            obs: [i as f32],
+            ..Transition::ZERO
+        }
     }
 
     #[test]
@@ -615,12 +622,19 @@ mod capacity_tests {
         assert_eq!(slots, [0, 1, 2, 0, 1]);
         assert_eq!(b.len(), 3);
         assert_eq!(b.get(0).unwrap().obs, [3.0]);
-        assert_eq!(b.age(2).unwrap(), 2, "slot 2 holds push 2, the oldest of pushes 2..5");
+        assert_eq!(
+            b.age(2).unwrap(),
+            2,
+            "slot 2 holds push 2, the oldest of pushes 2..5"
+        );
         let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
         let mut out = [Sample::EMPTY; 4];
         assert_eq!(
             b.sample(&mut rng, 0.5, &mut out),
-            Err(Error::ReplayBatchSize { requested: 4, capacity: 3 })
+            Err(Error::ReplayBatchSize {
+                requested: 4,
+                capacity: 3
+            })
         );
         assert!(b.sample(&mut rng, 0.5, &mut out[..3]).is_ok());
         assert!(out[..3].iter().all(|s| s.slot < 3));
@@ -629,10 +643,23 @@ mod capacity_tests {
     #[test]
     fn capacities_outside_one_to_n_are_rejected() {
         let zero = ReplayBuffer::<1, 1, 8, Inline>::with_capacity(ReplayParams::DEFAULT, 0);
-        assert_eq!(zero.err(), Some(Error::ReplayBadCapacity { requested: 0, max: 8 }));
+        assert_eq!(
+            zero.err(),
+            Some(Error::ReplayBadCapacity {
+                requested: 0,
+                max: 8
+            })
+        );
         let big = ReplayBuffer::<1, 1, 8, Inline>::with_capacity(ReplayParams::DEFAULT, 9);
-        assert_eq!(big.err(), Some(Error::ReplayBadCapacity { requested: 9, max: 8 }));
-        let small = ReplayBuffer::<1, 1, 8, Inline>::with_capacity(ReplayParams::DEFAULT, 2).unwrap();
+        assert_eq!(
+            big.err(),
+            Some(Error::ReplayBadCapacity {
+                requested: 9,
+                max: 8
+            })
+        );
+        let small =
+            ReplayBuffer::<1, 1, 8, Inline>::with_capacity(ReplayParams::DEFAULT, 2).unwrap();
         assert_eq!(small.capacity(), 2);
     }
 }
