@@ -7,17 +7,30 @@
 //! back, timing the work with a [`Clock`]. Nothing here panics on any input: bad
 //! observations, failing plants and late ticks are counted in [`Stats`] and reported
 //! in every [`TickRecord`].
+//!
+//! - [`policy`]: perch-core actors as policies, [`decode_loop`] from a blob.
+//! - [`pendulum`]: the inverted pendulum's bounds and period, shared by host and device.
+//! - `demo` (feature `std`): hand-made stabilising demo actors and their blobs.
+//! - `sim` (feature `sim`): the MuJoCo host simulator behind the `perch-deploy` binary.
+//! - The Cortex-M4F firmware example is its own package in `deploy/firmware/`.
 #![no_std]
 
 #[cfg(any(test, feature = "std"))]
 extern crate std;
 
 pub mod control;
+#[cfg(feature = "std")]
+pub mod demo;
 pub mod error;
+pub mod pendulum;
 pub mod plant;
+pub mod policy;
+#[cfg(feature = "sim")]
+pub mod sim;
 pub mod stats;
 
 pub use control::{ControlLoop, Fault, LoopConfig, SafeAction, TickRecord};
 pub use error::Error;
 pub use plant::{Clock, Plant, Policy};
+pub use policy::decode_loop;
 pub use stats::Stats;

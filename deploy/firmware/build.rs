@@ -1,0 +1,75 @@
+//! Build script: picks the embedded blob and observation file and names the actor type.
+//!
+//! Inputs (paths relative to this crate, overridable for measurements):
+//! - `PERCH_FIRMWARE_BLOB`, default `data/policy.blob`: the weight blob;
+//! - `PERCH_FIRMWARE_OBS`, default `data/obs.bin`: observations to replay, raw
+//!   little-endian f32, `obs` values per tick;
+//! - `PERCH_FIRMWARE_BENCH`, default 0: extra back-to-back inferences for instruction
+//!   counting (`scripts/firmware-measure.sh`).
+//!
+//! Outputs in `OUT_DIR`: `policy.blob`, `obs.bin` (copies, so `include_bytes!` has fixed
+//! paths) and `config.rs` with `type FwActor = Actor<obs, h1, h2, act>` read from the
+//! blob's header. A blob that does not decode fails the build with perch-core's message.
+
+use std::env;
+use std::fs;
+use std::path::{Path, PathBuf};
+
+fn main() {
+    let manifest = PathBuf::from(env::var_os("CARGO_MANIFEST_DIR").expect("set by cargo"));
+    let out = PathBuf::from(env::var_os("OUT_DIR").expect("set by cargo"));
+    for var in [
+        "PERCH_FIRMWARE_BLOB",
+        "PERCH_FIRMWARE_OBS",
+        "PERCH_FIRMWARE_BENCH",
+    ] {
+        println!("cargo::rerun-if-env-changed={var}");
+    }
+    println!("cargo::rerun-if-changed=memory.x");
+    let pick = |var: &str, default: &str| -> PathBuf {
+        let p = env::var_os(var).map_or_else(|| PathBuf::from(default), PathBuf::from);
+        let p = if p.is_absolute() { p } else { manifest.join(p) };
+        println!("cargo::rerun-if-changed={}", p.display());
+        p
+    };
+    let blob_path = pick("PERCH_FIRMWARE_BLOB", "data/policy.blob");
+    let obs_path = pick("PERCH_FIRMWARE_OBS", "data/obs.bin");
+    let bench: u32 = match env::var("PERCH_FIRMWARE_BENCH") {
+        Ok(s) => s
+            .trim()
+            .parse()
+            .unwrap_or_else(|e| panic!("PERCH_FIRMWARE_BENCH={s:?} is not a count: {e}")),
+        Err(_) => 0,
+    };
+
+    let blob = read(&blob_path);
+    let header = perch_core::blob::decode_header(&blob)
+        .unwrap_or_else(|e| panic!("{}: {e}", blob_path.display()));
+    let obs = read(&obs_path);
+    let row = 4 * header.shape.obs;
+    if obs.is_empty() || obs.len() % row != 0 {
+        panic!(
+            "{}: {} bytes is not a whole number of {}-value f32 rows",
+            obs_path.display(),
+            obs.len(),
+            header.shape.obs
+        );
+    }
+    fs::write(out.join("policy.blob"), &blob).expect("write OUT_DIR/policy.blob");
+    fs::write(out.join("obs.bin"), &obs).expect("write OUT_DIR/obs.bin");
+    let s = header.shape;
+    let config = format!(
+        "/// The actor type the embedded blob decodes into (its header's shape).\n\
+         pub type FwActor = perch_core::mlp::Actor<{}, {}, {}, {}>;\n\
+         /// Observation entries per tick.\npub const OBS: usize = {};\n\
+         /// Action entries per tick.\npub const ACT: usize = {};\n\
+         /// Extra back-to-back inferences after the replay (0: none).\n\
+         pub const BENCH: u32 = {bench};\n",
+        s.obs, s.h1, s.h2, s.act, s.obs, s.act
+    );
+    fs::write(out.join("config.rs"), config).expect("write OUT_DIR/config.rs");
+}
+
+fn read(path: &Path) -> Vec<u8> {
+    fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}

@@ -1,0 +1,243 @@
+//! perch's Cortex-M4F firmware example, for QEMU's `mps2-an386` board.
+//!
+//! At reset (cortex-m-rt has already enabled the FPU): decode the embedded weight blob
+//! with perch-core into a `static` actor (no allocator; on a decode error print it and
+//! exit with status 1), then run perch-deploy's [`ControlLoop`] against a plant that
+//! replays the embedded observation sequence, print one line per tick, print the loop's
+//! statistics and exit with status 0 through semihosting.
+//!
+//! Output lines (so that the host can compare bit for bit):
+//! - per tick: the action entries as 8-digit hex f32 bits, then the fault code
+//!   (`ok`, `read`, `nonfinite<i>`, `range<i>`, `action<i>`), e.g. `3f7ae148 ok`;
+//! - lines starting with `#` are information (shape, statistics), not data.
+//!
+//! Timing: the [`Clock`] is SysTick (the core clock, 25 MHz on this board) extended to 64
+//! bits by counting its wraps in the SysTick exception; QEMU does not emulate the DWT
+//! cycle counter. The replayed plant has no physical time, so ticks run back to back:
+//! the schedule is re-anchored before every tick (as the host simulator's default mode
+//! does), and no tick is late. Compute times are QEMU's, not a real chip's.
+//!
+//! With `PERCH_FIRMWARE_BENCH=N` at build time the firmware skips the replay and runs `N`
+//! inferences back to back, for `scripts/firmware-measure.sh` to count instructions.
+#![no_std]
+#![no_main]
+
+use core::fmt::Write as _;
+use core::sync::atomic::{AtomicU32, Ordering};
+
+use cortex_m::peripheral::SCB;
+use cortex_m::peripheral::syst::SystClkSource;
+use cortex_m_rt::{ExceptionFrame, entry, exception};
+use cortex_m_semihosting::{debug, hio, hprintln};
+use perch_deploy::plant::PlantFailure;
+use perch_deploy::{Clock, ControlLoop, Fault, Plant, pendulum};
+
+include!(concat!(env!("OUT_DIR"), "/config.rs"));
+
+/// The weight blob (see `build.rs`; default `data/policy.blob`).
+static BLOB: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/policy.blob"));
+
+/// The observations to replay, raw little-endian f32 (default `data/obs.bin`).
+static OBSERVATIONS: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/obs.bin"));
+
+/// SysTick reload value: the full 24-bit range.
+const SYST_RELOAD: u32 = 0x00ff_ffff;
+
+/// Core clock of the mps2-an386 board in Hz (QEMU's model), SysTick's rate.
+const CORE_HZ: u64 = 25_000_000;
+
+/// SysTick wraps so far (incremented by the SysTick exception).
+static SYST_WRAPS: AtomicU32 = AtomicU32::new(0);
+
+/// Replays `OBSERVATIONS` row by row; a read past the end fails (counted by the loop).
+struct Replay {
+    rows: core::slice::ChunksExact<'static, u8>,
+}
+
+impl Plant<OBS, ACT> for Replay {
+    fn read(&mut self) -> Result<[f32; OBS], PlantFailure> {
+        let row = self.rows.next().ok_or(PlantFailure)?;
+        let mut obs = [0.0f32; OBS];
+        for (o, b) in obs.iter_mut().zip(row.chunks_exact(4)) {
+            *o = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+        }
+        Ok(obs)
+    }
+
+    fn write(&mut self, _action: &[f32; ACT]) -> Result<(), PlantFailure> {
+        Ok(())
+    }
+}
+
+/// SysTick extended to 64 bits, in core clock cycles.
+struct SysTickClock;
+
+impl SysTickClock {
+    fn start(mut syst: cortex_m::peripheral::SYST) -> Self {
+        syst.set_clock_source(SystClkSource::Core);
+        syst.set_reload(SYST_RELOAD);
+        syst.clear_current();
+        syst.enable_interrupt();
+        syst.enable_counter();
+        Self
+    }
+}
+
+impl Clock for SysTickClock {
+    fn now(&mut self) -> u64 {
+        loop {
+            let before = SYST_WRAPS.load(Ordering::Acquire);
+            let value = cortex_m::peripheral::SYST::get_current();
+            let after = SYST_WRAPS.load(Ordering::Acquire);
+            if before != after {
+                continue; // the exception ran in between: read again
+            }
+            let mut wraps = u64::from(before);
+            let elapsed = u64::from(SYST_RELOAD - value);
+            // The counter reloaded but its exception is not taken yet: count the wrap
+            // here (an elapsed time this small can only belong to the new period).
+            if SCB::is_pendst_pending() && elapsed < u64::from(SYST_RELOAD / 2) {
+                wraps += 1;
+            }
+            return wraps * (u64::from(SYST_RELOAD) + 1) + elapsed;
+        }
+    }
+}
+
+#[exception]
+fn SysTick() {
+    SYST_WRAPS.fetch_add(1, Ordering::AcqRel);
+}
+
+/// Writes the fault code of a tick.
+fn fault_code(w: &mut impl core::fmt::Write, fault: Option<Fault>) -> core::fmt::Result {
+    match fault {
+        None => w.write_str("ok"),
+        Some(Fault::ReadFailed) => w.write_str("read"),
+        Some(Fault::NonFinite { index }) => write!(w, "nonfinite{index}"),
+        Some(Fault::OutOfRange { index }) => write!(w, "range{index}"),
+        Some(Fault::BadAction { index }) => write!(w, "action{index}"),
+    }
+}
+
+/// Exits QEMU through semihosting with `ok`'s status; spins if no debugger listens.
+fn exit(ok: bool) -> ! {
+    debug::exit(if ok {
+        debug::EXIT_SUCCESS
+    } else {
+        debug::EXIT_FAILURE
+    });
+    loop {
+        cortex_m::asm::wfi();
+    }
+}
+
+/// Runs the actor `n` times back to back on a fixed observation (instruction counting).
+#[inline(never)]
+fn bench(actor: &FwActor, n: u32) -> f32 {
+    let obs = [0.01f32; OBS];
+    let mut sum = 0.0;
+    for _ in 0..n {
+        let a = actor.forward(core::hint::black_box(&obs));
+        sum += core::hint::black_box(a)[0];
+    }
+    sum
+}
+
+#[entry]
+fn main() -> ! {
+    // A `static mut` in the entry function is handed out as `&'static mut` by
+    // cortex-m-rt (safe: `main` runs once). It starts as `Actor::zeroed()` in .data.
+    static mut ACTOR: FwActor = FwActor::zeroed();
+
+    let Ok(mut out) = hio::hstdout() else {
+        exit(false)
+    };
+    let Some(core) = cortex_m::Peripherals::take() else {
+        exit(false)
+    };
+    let header = match perch_core::blob::decode_into(BLOB, ACTOR) {
+        Ok(h) => h,
+        Err(e) => {
+            hprintln!("# decode error: {}", e);
+            exit(false)
+        }
+    };
+    let actor: &FwActor = ACTOR;
+    let _ = writeln!(
+        out,
+        "# actor {} task {:?} ({} blob bytes, {} observation rows)",
+        header.shape,
+        header.meta.task.as_str(),
+        BLOB.len(),
+        OBSERVATIONS.len() / (4 * OBS)
+    );
+    if BENCH > 0 {
+        let s = bench(actor, BENCH);
+        let _ = writeln!(
+            out,
+            "# bench {} inferences, checksum {:08x}",
+            BENCH,
+            s.to_bits()
+        );
+        exit(true)
+    }
+
+    let period = CORE_HZ * pendulum::CONTROL_PERIOD_US / 1_000_000;
+    let mut lp = match ControlLoop::new(actor, pendulum::loop_config(period)) {
+        Ok(lp) => lp,
+        Err(e) => {
+            hprintln!("# config error: {}", e);
+            exit(false)
+        }
+    };
+    let mut clock = SysTickClock::start(core.SYST);
+    let mut plant = Replay {
+        rows: OBSERVATIONS.chunks_exact(4 * OBS),
+    };
+    let ticks = OBSERVATIONS.len() / (4 * OBS);
+    for _ in 0..ticks {
+        lp.start(clock.now());
+        let r = lp.tick(&mut plant, &mut clock);
+        for (i, a) in r.action.iter().enumerate() {
+            let sep = if i == 0 { "" } else { " " };
+            let _ = write!(out, "{sep}{:08x}", a.to_bits());
+        }
+        let _ = out.write_str(" ");
+        let _ = fault_code(&mut out, r.fault);
+        let _ = out.write_str("\n");
+    }
+    let s = lp.stats();
+    let _ = writeln!(
+        out,
+        "# stats ticks {} faults {} nonfinite {} range {} late {} overruns {} compute_cycles min {} mean {} max {}",
+        s.ticks,
+        s.faults,
+        s.nonfinite,
+        s.out_of_range,
+        s.late,
+        s.overruns,
+        s.compute_min,
+        s.compute_mean(),
+        s.compute_max
+    );
+    exit(true)
+}
+
+#[exception]
+unsafe fn HardFault(frame: &ExceptionFrame) -> ! {
+    hprintln!("# hard fault at pc {:#010x}", frame.pc());
+    exit(false)
+}
+
+#[exception]
+unsafe fn DefaultHandler(irqn: i16) {
+    hprintln!("# unexpected exception {}", irqn);
+    exit(false)
+}
+
+#[panic_handler]
+fn panic(info: &core::panic::PanicInfo<'_>) -> ! {
+    hprintln!("# panic: {}", info);
+    exit(false)
+}

@@ -1,0 +1,200 @@
+//! `perch-deploy`: the host side of deployment.
+//!
+//! - `perch-deploy sim BLOB --task inverted-pendulum [--seconds T] [--seed N] [--realtime]
+//!   [--log FILE.csv] [--obs-out FILE]` runs the blob's actor in perch-deploy's control loop
+//!   with MuJoCo as the plant (see `perch_deploy::sim`) and prints time balanced, falls,
+//!   faults, overruns and compute-time percentiles.
+//! - `perch-deploy demo-blob OUT [--hidden H1,H2] [--seed N] [--noise X]` writes the
+//!   hand-made stabilising demo actor (see `perch_deploy::demo`) as a blob.
+//!
+//! anyhow is used only here, at the edge; the library returns typed errors.
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, Subcommand};
+use perch_deploy::sim::{self, MujocoPlant, Outputs, Pacing, RunConfig, WallClock};
+use perch_deploy::{ControlLoop, pendulum};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(
+    name = "perch-deploy",
+    version,
+    about = "Run exported perch policies on the host"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a blob's actor in the control loop against the MuJoCo simulator.
+    Sim {
+        /// The weight blob (a shipped shape, e.g. 4-64-64-1).
+        blob: PathBuf,
+        /// The task to run the plant for.
+        #[arg(long, default_value = "inverted-pendulum")]
+        task: String,
+        /// Simulated seconds to run.
+        #[arg(long, default_value_t = 60.0)]
+        seconds: f64,
+        /// Seed of the first episode (episode k after k falls uses seed + k).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Pace ticks by the wall clock (one per 40 ms) instead of as fast as possible.
+        #[arg(long)]
+        realtime: bool,
+        /// Write a CSV row per tick (t, observation, action, fault flags) to this file.
+        #[arg(long)]
+        log: Option<PathBuf>,
+        /// Write the observations as read (raw little-endian f32) to this file.
+        #[arg(long)]
+        obs_out: Option<PathBuf>,
+    },
+    /// Write the hand-made stabilising demo actor as a blob.
+    DemoBlob {
+        /// Output file.
+        out: PathBuf,
+        /// Hidden sizes, one of the shipped ones.
+        #[arg(long, default_value = "64,64")]
+        hidden: String,
+        /// Seed of the extra units' weights.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Scale of the extra units' weights into the output.
+        #[arg(long, default_value_t = 1e-3)]
+        noise: f32,
+    },
+}
+
+fn main() -> Result<()> {
+    match Cli::parse().command {
+        Command::Sim {
+            blob,
+            task,
+            seconds,
+            seed,
+            realtime,
+            log,
+            obs_out,
+        } => sim_command(&blob, &task, seconds, seed, realtime, log, obs_out),
+        Command::DemoBlob {
+            out,
+            hidden,
+            seed,
+            noise,
+        } => {
+            let (h1, h2) = hidden
+                .split_once(',')
+                .and_then(|(a, b)| Some((a.trim().parse().ok()?, b.trim().parse().ok()?)))
+                .with_context(|| format!("--hidden {hidden:?}: expected H1,H2"))?;
+            let Some(bytes) = perch_deploy::demo::pendulum_blob(h1, h2, noise, seed) else {
+                bail!("--hidden {h1},{h2} is not a shipped size (or --noise is not finite)");
+            };
+            std::fs::write(&out, &bytes).with_context(|| format!("writing {}", out.display()))?;
+            println!(
+                "wrote {} ({} bytes, 4-{h1}-{h2}-1)",
+                out.display(),
+                bytes.len()
+            );
+            Ok(())
+        }
+    }
+}
+
+fn sim_command(
+    blob: &std::path::Path,
+    task: &str,
+    seconds: f64,
+    seed: u64,
+    realtime: bool,
+    log: Option<PathBuf>,
+    obs_out: Option<PathBuf>,
+) -> Result<()> {
+    if task != "inverted-pendulum" {
+        bail!("--task {task}: the simulator's guards are set up for inverted-pendulum only");
+    }
+    if !(seconds.is_finite() && seconds > 0.0) {
+        bail!("--seconds {seconds}: must be a positive number");
+    }
+    let bytes = std::fs::read(blob).with_context(|| format!("reading {}", blob.display()))?;
+    let header = perch_core::blob::decode_header(&bytes)
+        .with_context(|| format!("decoding {}", blob.display()))?;
+    let actor = perch_core::shipped::decode_boxed::<{ pendulum::OBS }, { pendulum::ACT }>(&bytes)
+        .with_context(|| format!("decoding {}", blob.display()))?;
+    let mut plant = MujocoPlant::<{ pendulum::OBS }, { pendulum::ACT }>::new(task, seed)
+        .map_err(anyhow::Error::msg)?;
+    let period = plant.period_ns();
+    let mut lp = ControlLoop::new(actor, pendulum::loop_config(period))?;
+    let ticks = (seconds * 1e9 / period as f64).round() as u64;
+    let mut log_file = match &log {
+        Some(p) => Some(BufWriter::new(
+            File::create(p).with_context(|| format!("creating {}", p.display()))?,
+        )),
+        None => None,
+    };
+    let mut obs_file = match &obs_out {
+        Some(p) => Some(BufWriter::new(
+            File::create(p).with_context(|| format!("creating {}", p.display()))?,
+        )),
+        None => None,
+    };
+    let config = RunConfig {
+        ticks,
+        dt: period as f64 * 1e-9,
+        pacing: if realtime {
+            Pacing::Realtime
+        } else {
+            Pacing::Fast
+        },
+    };
+    let outputs = Outputs {
+        log: log_file.as_mut().map(|w| w as &mut dyn std::io::Write),
+        observations: obs_file.as_mut().map(|w| w as &mut dyn std::io::Write),
+    };
+    let r = sim::run(&mut lp, &mut plant, &mut WallClock::new(), config, outputs)?;
+    if let Some(mut w) = obs_file {
+        std::io::Write::flush(&mut w)?;
+    }
+    let s = &r.stats;
+    println!(
+        "actor {} (task {:?}, seed {}, {} training steps), {} mode",
+        header.shape,
+        header.meta.task.as_str(),
+        header.meta.seed,
+        header.meta.training_steps,
+        if realtime { "realtime" } else { "fast" }
+    );
+    println!(
+        "simulated {:.2} s in {} ticks of {} ms: balanced {:.2} s (longest {:.2} s), {} falls",
+        r.sim_seconds,
+        r.ticks,
+        period / 1_000_000,
+        r.balanced_seconds,
+        r.longest_balanced_seconds,
+        r.falls
+    );
+    println!(
+        "faults {} (non-finite {}, out of range {}, read {}, bad action {}, write {}), \
+         overruns {}, late {} (missed slots {})",
+        s.faults,
+        s.nonfinite,
+        s.out_of_range,
+        s.read_failures,
+        s.bad_actions,
+        s.write_failures,
+        s.overruns,
+        s.late,
+        s.missed_slots
+    );
+    let us = |ns: u64| ns as f64 / 1000.0;
+    println!(
+        "compute per tick (read + actor + write, incl. MuJoCo step): p50 {:.1} us, p99 {:.1} us, max {:.1} us",
+        us(r.compute.p50),
+        us(r.compute.p99),
+        us(r.compute.max)
+    );
+    Ok(())
+}

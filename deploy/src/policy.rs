@@ -1,0 +1,154 @@
+//! perch-core actors as [`Policy`]s, and building a [`ControlLoop`] straight from a blob.
+//!
+//! An [`Actor`] is a policy as it stands: [`Policy::act`] is [`Actor::forward`], so the
+//! loop's actions are bit for bit the actor's (perch-core's numerical contract makes them
+//! the same on the host and on a Cortex-M4F). The actor is never moved or copied here:
+//! [`decode_loop`] fills a caller-provided actor in place (a `static`, a `Box`, a local
+//! in a big enough stack) and the loop borrows it, so a 490 KB paper actor never passes
+//! through a small stack.
+//!
+//! Invariant: on any decode error the caller's actor is untouched (perch-core's
+//! [`perch_core::blob::decode_into`] guarantees it) and no loop is built.
+
+use crate::control::{ControlLoop, LoopConfig};
+use crate::error::Error;
+use crate::plant::Policy;
+use perch_core::blob::{self, Header};
+use perch_core::mlp::Actor;
+
+impl<const OBS: usize, const H1: usize, const H2: usize, const ACT: usize> Policy<OBS, ACT>
+    for Actor<OBS, H1, H2, ACT>
+{
+    #[inline]
+    fn act(&self, obs: &[f32; OBS]) -> [f32; ACT] {
+        self.forward(obs)
+    }
+}
+
+/// Any of perch-core's shipped host actors (decoded by `perch_core::shipped`).
+#[cfg(feature = "std")]
+impl<const OBS: usize, const ACT: usize> Policy<OBS, ACT>
+    for dyn perch_core::shipped::ShippedActor<OBS, ACT>
+{
+    #[inline]
+    fn act(&self, obs: &[f32; OBS]) -> [f32; ACT] {
+        self.forward(obs)
+    }
+}
+
+/// A boxed policy is the policy it holds (e.g. `Box<dyn ShippedActor<..>>`).
+#[cfg(feature = "std")]
+impl<const OBS: usize, const ACT: usize, P: Policy<OBS, ACT> + ?Sized> Policy<OBS, ACT>
+    for std::boxed::Box<P>
+{
+    #[inline]
+    fn act(&self, obs: &[f32; OBS]) -> [f32; ACT] {
+        (**self).act(obs)
+    }
+}
+
+/// Decodes `bytes` into `actor` in place and builds a loop that borrows it.
+///
+/// The configuration is checked first, so a bad `config` leaves `actor` untouched too.
+/// Returns the loop and the blob's header (task name, seed, training steps).
+///
+/// # Errors
+/// [`Error::Blob`] with perch-core's reason (bad magic, CRC, shape mismatch naming both
+/// shapes, non-finite value, ...), or a `Config…` error for `config`.
+pub fn decode_loop<'a, const OBS: usize, const H1: usize, const H2: usize, const ACT: usize>(
+    bytes: &[u8],
+    actor: &'a mut Actor<OBS, H1, H2, ACT>,
+    config: LoopConfig<OBS, ACT>,
+) -> Result<(ControlLoop<&'a Actor<OBS, H1, H2, ACT>, OBS, ACT>, Header), Error> {
+    // Validate the configuration before touching the actor.
+    ControlLoop::new(Unit, config)?;
+    let header = blob::decode_into(bytes, actor)?;
+    let lp = ControlLoop::new(&*actor, config)?;
+    Ok((lp, header))
+}
+
+/// A policy that is never run: lets [`decode_loop`] check a configuration up front.
+struct Unit;
+
+impl<const OBS: usize, const ACT: usize> Policy<OBS, ACT> for Unit {
+    fn act(&self, _obs: &[f32; OBS]) -> [f32; ACT] {
+        [0.0; ACT]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use perch_core::blob::{Meta, encode_actor, max_encoded_len};
+    use std::vec;
+
+    type Small = Actor<2, 3, 3, 1>;
+
+    fn small() -> Small {
+        let mut a = Small::zeroed();
+        a.layer1.weights = [[1.0, -0.5], [0.25, 0.75], [-1.0, 0.5]];
+        a.layer2.weights = [[0.5, 0.0, 1.0], [0.0, 1.0, 0.0], [1.0, 1.0, -1.0]];
+        a.layer3.weights = [[0.5, -0.25, 1.0]];
+        a.action_scale = [3.0];
+        a
+    }
+
+    fn blob_of(a: &Small) -> std::vec::Vec<u8> {
+        let meta = Meta::new("test", 7, 0).unwrap();
+        let mut buf = vec![0u8; max_encoded_len(Small::SHAPE)];
+        let n = encode_actor(a, &meta, &mut buf).unwrap();
+        buf.truncate(n);
+        buf
+    }
+
+    #[test]
+    fn the_actor_policy_is_its_forward_pass() {
+        let a = small();
+        for obs in [[0.5, -1.0], [2.0, 0.25], [-3.0, 7.0]] {
+            let want = a.forward(&obs);
+            assert_eq!(Policy::act(&a, &obs), want);
+            assert_eq!(Policy::act(&&a, &obs), want);
+        }
+    }
+
+    #[test]
+    fn decode_loop_fills_the_actor_and_runs_it() {
+        let src = small();
+        let bytes = blob_of(&src);
+        let mut dst = Small::zeroed();
+        let (lp, header) =
+            decode_loop(&bytes, &mut dst, LoopConfig::new(10, [-3.0], [3.0])).expect("valid blob");
+        assert_eq!(header.meta.seed, 7);
+        assert_eq!(lp.policy().act(&[0.5, -1.0]), src.forward(&[0.5, -1.0]));
+        assert_eq!(**lp.policy(), src);
+    }
+
+    #[test]
+    fn decode_errors_leave_the_actor_untouched() {
+        let bytes = blob_of(&small());
+        // Wrong shape.
+        let mut other = Actor::<2, 4, 3, 1>::zeroed();
+        other.layer2.bias[1] = 9.0;
+        let before = other.clone();
+        let e = decode_loop(&bytes, &mut other, LoopConfig::new(10, [-3.0], [3.0])).err();
+        assert!(matches!(
+            e,
+            Some(Error::Blob(perch_core::Error::BlobShapeMismatch { .. }))
+        ));
+        assert_eq!(other, before);
+        // Corrupted byte.
+        let mut bad = bytes.clone();
+        bad[20] ^= 1;
+        let mut dst = Small::zeroed();
+        let e = decode_loop(&bad, &mut dst, LoopConfig::new(10, [-3.0], [3.0])).err();
+        assert!(matches!(
+            e,
+            Some(Error::Blob(perch_core::Error::BlobBadCrc { .. }))
+        ));
+        assert_eq!(dst, Small::zeroed());
+        // Bad configuration: checked before the actor is written.
+        let e = decode_loop(&bytes, &mut dst, LoopConfig::new(0, [-3.0], [3.0])).err();
+        assert_eq!(e, Some(Error::ConfigZeroPeriod));
+        assert_eq!(dst, Small::zeroed());
+    }
+}

@@ -1,0 +1,399 @@
+//! The host simulator: a [`ControlLoop`] driving a MuJoCo task from perch-trainer.
+//!
+//! - [`MujocoPlant`] is the plant: it narrows MuJoCo's `f64` observation to `f32` on
+//!   read and widens the loop's `f32` action to `f64` on write; each write advances the
+//!   simulation by the task's control period (0.04 s for the inverted pendulum). A
+//!   terminated step is a *fall*: the runner counts it and resets the task with the next
+//!   seed (`seed + falls`), and the run goes on. Gymnasium's time-limit truncation is a
+//!   training artefact and is ignored: a deployed controller runs until it is stopped.
+//! - Time: the loop's [`Clock`] is a monotonic clock in nanoseconds ([`WallClock`] in the
+//!   binary), so compute times are real. By default ([`Pacing::Fast`]) the simulation
+//!   runs as fast as possible: before each tick the schedule is re-anchored at "now",
+//!   so no tick is ever late and overruns still mean a compute time over the period.
+//!   With [`Pacing::Realtime`] the runner sleeps until each release, and late ticks and
+//!   missed slots are real. The simulated time of tick `k` is `k · period`, independent
+//!   of the wall clock. Tests drive the same runner with a virtual clock (any [`Pace`]).
+//! - The CSV log has one row per tick, written whatever happened (guarded faults
+//!   included), with no wall-clock column: the same blob and seed give the same bytes
+//!   (with the wall clock, the `late` and `overrun` columns stay 0 unless a tick really
+//!   overran the 40 ms period).
+//!
+//! Invariant: [`run`] writes exactly one log row per tick and its report's counters are
+//! the loop's [`Stats`]; nothing here panics (I/O errors are returned).
+
+use crate::control::{ControlLoop, Fault, TickRecord};
+use crate::plant::{Clock, Plant, PlantFailure, Policy};
+use crate::stats::Stats;
+use perch_trainer::env::Env;
+use std::boxed::Box;
+use std::io::{self, Write};
+use std::string::{String, ToString};
+use std::time::{Duration, Instant};
+use std::vec::Vec;
+
+/// A task the runner can restart after a fall.
+pub trait Episodic {
+    /// Whether the last write ended the episode by termination (a fall).
+    fn fell(&self) -> bool;
+    /// Starts the next episode (the next seed), clearing [`Episodic::fell`].
+    fn restart(&mut self);
+    /// Episodes started so far, minus one (0 during the first).
+    fn episode(&self) -> u64;
+}
+
+/// A MuJoCo environment as a plant (module doc). `OBS`/`ACT` must match the task's.
+pub struct MujocoPlant<const OBS: usize, const ACT: usize> {
+    env: Box<dyn Env>,
+    obs: Vec<f64>,
+    seed: u64,
+    episode: u64,
+    fell: bool,
+}
+
+impl<const OBS: usize, const ACT: usize> MujocoPlant<OBS, ACT> {
+    /// Builds task `task` (e.g. `"inverted-pendulum"`) and resets it with `seed`.
+    ///
+    /// # Errors
+    /// perch-trainer's error for an unknown task or a model that fails to load, or a
+    /// message if the task's dimensions are not `OBS` and `ACT`.
+    pub fn new(task: &str, seed: u64) -> Result<Self, String> {
+        let mut env = perch_trainer::env::make_env(task, seed).map_err(|e| e.to_string())?;
+        if env.obs_dim() != OBS || env.action_dim() != ACT {
+            return Err(std::format!(
+                "task {task} has {} observations and {} actions, this build runs {OBS} and {ACT}",
+                env.obs_dim(),
+                env.action_dim()
+            ));
+        }
+        let obs = env.reset(Some(seed));
+        Ok(Self {
+            env,
+            obs,
+            seed,
+            episode: 0,
+            fell: false,
+        })
+    }
+
+    /// The task's control period in nanoseconds (rounded).
+    pub fn period_ns(&self) -> u64 {
+        (self.env.control_dt() * 1e9).round() as u64
+    }
+
+    /// The current observation as MuJoCo has it (`f64`).
+    pub fn observation(&self) -> &[f64] {
+        &self.obs
+    }
+}
+
+impl<const OBS: usize, const ACT: usize> Plant<OBS, ACT> for MujocoPlant<OBS, ACT> {
+    fn read(&mut self) -> Result<[f32; OBS], PlantFailure> {
+        if self.obs.len() != OBS {
+            return Err(PlantFailure);
+        }
+        let mut out = [0.0f32; OBS];
+        for (o, x) in out.iter_mut().zip(&self.obs) {
+            *o = *x as f32; // round to nearest: the sensor's f32 reading
+        }
+        Ok(out)
+    }
+
+    fn write(&mut self, action: &[f32; ACT]) -> Result<(), PlantFailure> {
+        let wide = action.map(f64::from);
+        let step = self.env.step(&wide).map_err(|_| PlantFailure)?;
+        self.obs = step.obs;
+        self.fell = step.terminated;
+        Ok(())
+    }
+}
+
+impl<const OBS: usize, const ACT: usize> Episodic for MujocoPlant<OBS, ACT> {
+    fn fell(&self) -> bool {
+        self.fell
+    }
+    fn restart(&mut self) {
+        self.episode = self.episode.saturating_add(1);
+        self.obs = self.env.reset(Some(self.seed.wrapping_add(self.episode)));
+        self.fell = false;
+    }
+    fn episode(&self) -> u64 {
+        self.episode
+    }
+}
+
+/// A clock the runner can wait on.
+pub trait Pace: Clock {
+    /// Returns once `now() >= t` (a real clock sleeps; a virtual one jumps).
+    fn sleep_until(&mut self, t: u64);
+}
+
+/// Monotonic wall-clock time in nanoseconds since construction ([`Instant`]).
+#[derive(Debug, Clone, Copy)]
+pub struct WallClock {
+    origin: Instant,
+}
+
+impl WallClock {
+    /// A clock reading 0 now.
+    pub fn new() -> Self {
+        Self {
+            origin: Instant::now(),
+        }
+    }
+}
+
+impl Default for WallClock {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Clock for WallClock {
+    fn now(&mut self) -> u64 {
+        u64::try_from(self.origin.elapsed().as_nanos()).unwrap_or(u64::MAX)
+    }
+}
+
+impl Pace for WallClock {
+    fn sleep_until(&mut self, t: u64) {
+        let now = self.now();
+        if t > now {
+            std::thread::sleep(Duration::from_nanos(t - now));
+        }
+    }
+}
+
+/// How ticks are released.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pacing {
+    /// Back to back, the schedule re-anchored before each tick (never late).
+    Fast,
+    /// At `t0 + k·period` on the clock, sleeping in between.
+    Realtime,
+}
+
+/// What to run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunConfig {
+    /// Ticks to run (`seconds / period`).
+    pub ticks: u64,
+    /// Simulated seconds per tick (the task's control period), for the log and report.
+    pub dt: f64,
+    /// How ticks are released.
+    pub pacing: Pacing,
+}
+
+/// Nearest-rank percentiles of the compute times, in clock ticks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Percentiles {
+    /// Median.
+    pub p50: u64,
+    /// 99th percentile.
+    pub p99: u64,
+    /// Maximum.
+    pub max: u64,
+}
+
+impl Percentiles {
+    /// The percentiles of `values` (sorted in place); all zero for no values.
+    pub fn of(values: &mut [u64]) -> Self {
+        values.sort_unstable();
+        let rank = |p: usize| -> u64 {
+            // Nearest rank: the smallest value with at least p% of values <= it.
+            let n = values.len();
+            let k = (p * n).div_ceil(100).max(1);
+            values.get(k - 1).copied().unwrap_or(0)
+        };
+        Self {
+            p50: rank(50),
+            p99: rank(99),
+            max: values.last().copied().unwrap_or(0),
+        }
+    }
+}
+
+/// What a run did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Report {
+    /// Ticks run.
+    pub ticks: u64,
+    /// Simulated seconds (`ticks · dt`).
+    pub sim_seconds: f64,
+    /// Simulated seconds of ticks that did not end in a fall.
+    pub balanced_seconds: f64,
+    /// Longest run of ticks without a fall, in simulated seconds.
+    pub longest_balanced_seconds: f64,
+    /// Terminations (each followed by a reset with the next seed).
+    pub falls: u64,
+    /// The loop's statistics (faults by kind, late ticks, overruns, ...).
+    pub stats: Stats,
+    /// Compute-time percentiles, in clock ticks (nanoseconds for [`WallClock`]).
+    pub compute: Percentiles,
+}
+
+/// The log's header row for `OBS` observations and `ACT` actions.
+pub fn log_header<const OBS: usize, const ACT: usize>() -> String {
+    let mut h = String::from("tick,episode,t");
+    for i in 0..OBS {
+        h.push_str(&std::format!(",obs{i}"));
+    }
+    for i in 0..ACT {
+        h.push_str(&std::format!(",action{i}"));
+    }
+    h.push_str(",fault,write_failed,late,overrun");
+    h
+}
+
+/// A tick's fault as a short code: `ok`, `read`, `nonfinite<i>`, `range<i>`,
+/// `action<i>` (the firmware prints the same codes).
+pub fn fault_code(fault: Option<Fault>) -> String {
+    match fault {
+        None => "ok".into(),
+        Some(Fault::ReadFailed) => "read".into(),
+        Some(Fault::NonFinite { index }) => std::format!("nonfinite{index}"),
+        Some(Fault::OutOfRange { index }) => std::format!("range{index}"),
+        Some(Fault::BadAction { index }) => std::format!("action{index}"),
+    }
+}
+
+/// Writes one log row. Floats use Rust's shortest round-trip formatting, so the `f32`
+/// values read back to the same bits.
+fn log_row<const OBS: usize, const ACT: usize>(
+    w: &mut dyn Write,
+    r: &TickRecord<OBS, ACT>,
+    episode: u64,
+    dt: f64,
+) -> io::Result<()> {
+    write!(w, "{},{},{:.3}", r.tick, episode, r.tick as f64 * dt)?;
+    for x in &r.obs {
+        write!(w, ",{x}")?;
+    }
+    for a in &r.action {
+        write!(w, ",{a}")?;
+    }
+    writeln!(
+        w,
+        ",{},{},{},{}",
+        fault_code(r.fault),
+        u8::from(r.write_failed),
+        u8::from(r.late),
+        u8::from(r.overrun)
+    )
+}
+
+/// Where [`run`] writes: the CSV log and the raw observations (little-endian `f32`s as
+/// read, one row of `OBS` per tick: the firmware's replay format). Either may be absent.
+#[derive(Default)]
+pub struct Outputs<'a> {
+    /// The CSV log (header first).
+    pub log: Option<&'a mut dyn Write>,
+    /// The raw observation record.
+    pub observations: Option<&'a mut dyn Write>,
+}
+
+/// Runs `lp` against `plant` for `config.ticks` ticks, timed by `clock` (module doc).
+///
+/// # Errors
+/// An I/O error from one of the outputs; the run stops there.
+pub fn run<A, P, C, const OBS: usize, const ACT: usize>(
+    lp: &mut ControlLoop<A, OBS, ACT>,
+    plant: &mut P,
+    clock: &mut C,
+    config: RunConfig,
+    mut out: Outputs<'_>,
+) -> io::Result<Report>
+where
+    A: Policy<OBS, ACT>,
+    P: Plant<OBS, ACT> + Episodic,
+    C: Pace,
+{
+    if let Some(log) = out.log.as_deref_mut() {
+        writeln!(log, "{}", log_header::<OBS, ACT>())?;
+    }
+    let mut compute = Vec::with_capacity(usize::try_from(config.ticks).unwrap_or(0));
+    let (mut falls, mut balanced, mut streak, mut longest) = (0u64, 0u64, 0u64, 0u64);
+    if config.pacing == Pacing::Realtime {
+        lp.start(clock.now());
+    }
+    for _ in 0..config.ticks {
+        match config.pacing {
+            Pacing::Fast => lp.start(clock.now()),
+            Pacing::Realtime => {
+                if let Some(t) = lp.next_release() {
+                    clock.sleep_until(t);
+                }
+            }
+        }
+        let episode = plant.episode();
+        let r = lp.tick(plant, clock);
+        compute.push(r.compute);
+        if let Some(log) = out.log.as_deref_mut() {
+            log_row(log, &r, episode, config.dt)?;
+        }
+        if let Some(o) = out.observations.as_deref_mut() {
+            for x in &r.obs {
+                o.write_all(&x.to_le_bytes())?;
+            }
+        }
+        if plant.fell() {
+            falls += 1;
+            streak = 0;
+            plant.restart();
+            lp.reset_action();
+        } else {
+            balanced += 1;
+            streak += 1;
+            longest = longest.max(streak);
+        }
+    }
+    if let Some(log) = out.log.as_deref_mut() {
+        log.flush()?;
+    }
+    let seconds = |n: u64| n as f64 * config.dt;
+    Ok(Report {
+        ticks: config.ticks,
+        sim_seconds: seconds(config.ticks),
+        balanced_seconds: seconds(balanced),
+        longest_balanced_seconds: seconds(longest),
+        falls,
+        stats: *lp.stats(),
+        compute: Percentiles::of(&mut compute),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_use_the_nearest_rank() {
+        let mut v: Vec<u64> = (1..=200).rev().collect();
+        assert_eq!(
+            Percentiles::of(&mut v),
+            Percentiles {
+                p50: 100,
+                p99: 198,
+                max: 200
+            }
+        );
+        assert_eq!(Percentiles::of(&mut []), Percentiles::default());
+        assert_eq!(
+            Percentiles::of(&mut [7]),
+            Percentiles {
+                p50: 7,
+                p99: 7,
+                max: 7
+            }
+        );
+    }
+
+    #[test]
+    fn fault_codes_and_header() {
+        assert_eq!(fault_code(None), "ok");
+        assert_eq!(fault_code(Some(Fault::OutOfRange { index: 2 })), "range2");
+        assert_eq!(
+            log_header::<2, 1>(),
+            "tick,episode,t,obs0,obs1,action0,fault,write_failed,late,overrun"
+        );
+    }
+}
