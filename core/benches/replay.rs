@@ -1,6 +1,6 @@
 //! Replay benchmarks at capacity 10^4, 10^5 and 10^6 (OBS = 4, ACT = 1, heap-backed
 //! storage): one push into a full buffer, one rank-based sample of K = 32 followed by
-//! 32 priority updates, and `rebalance` (from a heap left by 100 sample+update rounds,
+//! 32 priority updates (and each half alone: `sample32`, `update32_random_slots`), and `rebalance` (from a heap left by 100 sample+update rounds,
 //! as the trainer calls it every M updates, and from a freshly scrambled heap).
 //!
 //! Run: `cargo bench -p perch-core --bench replay -- --warm-up-time 1 --measurement-time 3`
