@@ -39,6 +39,11 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Replay actions through a task, printing one JSON object per step.
+    ///
+    /// Each stdout line is `{"t":0,"obs":[...],"reward":1.0,"terminated":false,
+    /// "truncated":false}`. The rollout stops after the step that ends the episode, or when
+    /// the actions run out. Actions: one per line, a number or a JSON array; all lines are
+    /// checked before the first step (blank, non-numeric or non-finite lines are errors).
     Rollout(RolloutArgs),
 }
 
@@ -125,7 +130,11 @@ fn rollout(args: &RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
         None => None,
         Some(path) => {
             let text = read_actions_source(path)?;
-            let source = path.display();
+            let source = if path.as_os_str() == "-" {
+                "stdin".to_owned()
+            } else {
+                path.display().to_string()
+            };
             Some(parse_actions(&text, env.action_dim()).with_context(|| format!("in {source}"))?)
         }
     };

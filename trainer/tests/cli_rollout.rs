@@ -168,6 +168,25 @@ fn actions_from_stdin_stop_at_termination() {
 }
 
 #[test]
+fn bad_stdin_is_reported_as_stdin() {
+    let args = [
+        "rollout",
+        "--task",
+        "inverted-pendulum",
+        "--seed",
+        "1",
+        "--actions",
+        "-",
+    ];
+    let out = perch(&args, Some("0.5\ninf\n"));
+    assert_fails(
+        &out,
+        1,
+        "in stdin: line 2: `inf`: action entry inf is not finite",
+    );
+}
+
+#[test]
 fn unknown_task_lists_the_known_ones() {
     let out = perch(&["rollout", "--task", "hopper", "--seed", "0"], None);
     assert_fails(
