@@ -19,5 +19,13 @@ step "perch-core no_std build for thumbv7em-none-eabihf (Cortex-M4F)"
 cargo build -p perch-core --target thumbv7em-none-eabihf --locked
 cargo build -p perch-core --target thumbv7em-none-eabihf --features fast-tanh --locked
 
+# deploy: the Cortex-M4F firmware is its own package, excluded from the workspace (own
+# Cargo.lock, target/firmware), so fmt/clippy/build it here; tests/tests/firmware_qemu.rs
+# (in `cargo test` below) runs it under QEMU and compares with the host bit for bit.
+step "firmware (deploy/firmware): fmt, clippy, release build for thumbv7em-none-eabihf"
+(cd deploy/firmware && cargo fmt -- --check \
+  && env -u CARGO_TARGET_DIR cargo clippy --release --locked -- -D warnings \
+  && env -u CARGO_TARGET_DIR cargo build --release --locked)
+
 step "cargo test (workspace)"
 cargo test --workspace --locked

@@ -47,7 +47,7 @@ fn main() {
         .unwrap_or_else(|e| panic!("{}: {e}", blob_path.display()));
     let obs = read(&obs_path);
     let row = 4 * header.shape.obs;
-    if obs.is_empty() || obs.len() % row != 0 {
+    if obs.is_empty() || !obs.len().is_multiple_of(row) {
         panic!(
             "{}: {} bytes is not a whole number of {}-value f32 rows",
             obs_path.display(),

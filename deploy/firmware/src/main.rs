@@ -172,7 +172,7 @@ fn main() -> ! {
         BLOB.len(),
         OBSERVATIONS.len() / (4 * OBS)
     );
-    if BENCH > 0 {
+    if BENCH != 0 {
         let s = bench(actor, BENCH);
         let _ = writeln!(
             out,

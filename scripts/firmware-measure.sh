@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# Firmware figures: flash/RAM use (arm-none-eabi-size) and the exact number of
+# instructions one actor inference takes on the Cortex-M4F, counted under QEMU.
+#
+# Counting: the firmware is built with PERCH_FIRMWARE_BENCH=N (skip the replay, run N
+# inferences back to back) and run under `qemu-system-arm -singlestep -d nochain,exec`,
+# which logs one "Trace" line per executed instruction (one instruction per translation
+# block, no chaining, so every execution is logged). The difference between the runs
+# with 2N and N inferences, divided by N, is the cost of one inference (plus its few loop
+# instructions); decoding and start-up cancel out. Debian's QEMU 7.2 ships no
+# qemu-plugin.h, hence the trace rather than a TCG plugin.
+#
+# Usage: bash scripts/firmware-measure.sh [N]   (default N=4; needs scripts/setup.sh --qemu)
+set -euo pipefail
+root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+cd "$root"
+n=${1:-4}
+out="$root/target/firmware-measure"
+mkdir -p "$out"
+export CARGO_TARGET_DIR="$root/target/firmware"
+elf="$CARGO_TARGET_DIR/thumbv7em-none-eabihf/release/perch-firmware"
+
+say() { printf '%s\n' "$*" >&2; }
+
+# Demo blobs of the two sizes (host binary with the MuJoCo-free demo-blob subcommand).
+( unset CARGO_TARGET_DIR; cargo build -q -p perch-deploy --features sim --bin perch-deploy --locked )
+host_bin="$root/target/debug/perch-deploy"
+"$host_bin" demo-blob "$out/demo64.blob" --hidden 64,64 >&2
+"$host_bin" demo-blob "$out/demo400.blob" --hidden 400,300 >&2
+
+build() { # blob bench
+  ( cd deploy/firmware && PERCH_FIRMWARE_BLOB="$1" PERCH_FIRMWARE_BENCH="$2" \
+      cargo build -q --release --locked )
+}
+
+count() { # -> executed instructions of the current $elf
+  timeout 600 qemu-system-arm -M mps2-an386 -nographic \
+    -semihosting-config enable=on,target=native -singlestep -d nochain,exec \
+    -D /dev/stderr -kernel "$elf" 2>&1 >/dev/null | grep -c '^Trace'
+}
+
+say "== default firmware (committed 4-64-64-1 fixture), release"
+( cd deploy/firmware && env -u PERCH_FIRMWARE_BLOB -u PERCH_FIRMWARE_BENCH cargo build -q --release --locked )
+arm-none-eabi-size -A "$elf" | grep -E '^(section|\.vector_table|\.text|\.rodata|\.data|\.bss|\.uninit|Total)'
+arm-none-eabi-size "$elf"
+
+for shape in 64 400; do
+  blob="$out/demo$shape.blob"
+  case $shape in
+    64) macs=$((4 * 64 + 64 * 64 + 64 * 1)); name=4-64-64-1 ;;
+    400) macs=$((4 * 400 + 400 * 300 + 300 * 1)); name=4-400-300-1 ;;
+  esac
+  build "$blob" "$n"; one=$(count)
+  [ "$shape" = 400 ] && { say "== $name firmware size"; arm-none-eabi-size "$elf"; }
+  build "$blob" $((2 * n)); two=$(count)
+  per=$(( (two - one) / n ))
+  printf '%s: %d instructions per inference (%d MACs): %s per MAC  [N=%d: %d, 2N: %d]\n' \
+    "$name" "$per" "$macs" "$(awk -v a="$per" -v b="$macs" 'BEGIN { printf "%.3f", a / b }')" \
+    "$n" "$one" "$two"
+done
+# Leave the default firmware built.
+( cd deploy/firmware && env -u PERCH_FIRMWARE_BLOB -u PERCH_FIRMWARE_BENCH cargo build -q --release --locked )
