@@ -38,6 +38,10 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
+    /// Train DDPG with rank-based prioritized (or uniform) replay until solved or a limit.
+    Train(TrainArgs),
+    /// Evaluate an exported blob through perch-core's deployed actor, without noise.
+    Eval(EvalArgs),
     /// Replay actions through a task, printing one JSON object per step.
     ///
     /// Each stdout line is `{"t":0,"obs":[...],"reward":1.0,"terminated":false,
@@ -45,6 +49,37 @@ pub enum Command {
     /// the actions run out. Actions: one per line, a number or a JSON array; all lines are
     /// checked before the first step (blank, non-numeric or non-finite lines are errors).
     Rollout(RolloutArgs),
+}
+
+/// Arguments of `perch train`.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// Continue the run in this folder from its checkpoint (its config.json settings win;
+    /// other flags are ignored).
+    #[arg(long, value_name = "DIR")]
+    pub resume: Option<PathBuf>,
+    /// The run's configuration.
+    #[command(flatten)]
+    pub config: perch_trainer::config::TrainConfig,
+}
+
+/// Arguments of `perch eval`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// The weight blob (`policy.perch`, `best.perch`).
+    pub blob: PathBuf,
+    /// Task to evaluate on.
+    #[arg(long, default_value = "inverted-pendulum")]
+    pub task: String,
+    /// Episodes to run.
+    #[arg(long, default_value_t = 100)]
+    pub episodes: u64,
+    /// Seed of the episodes' reset noise.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Arguments of `perch rollout`.
@@ -86,6 +121,33 @@ pub struct RolloutArgs {
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Train(args) => {
+            let (dir, summary) = perch_trainer::train::train(args.config, args.resume.as_deref())?;
+            ensure!(summary.episodes > 0, "no episode ran in {}", dir.display());
+            Ok(())
+        }
+        Command::Eval(args) => {
+            let bytes = std::fs::read(&args.blob)
+                .with_context(|| format!("reading {}", args.blob.display()))?;
+            ensure!(args.episodes > 0, "--episodes must be at least 1");
+            let (report, _) =
+                perch_trainer::eval::evaluate(&bytes, &args.task, args.episodes, args.seed)
+                    .with_context(|| format!("evaluating {}", args.blob.display()))?;
+            if args.json {
+                println!("{}", serde_json::to_string(&report)?);
+            } else {
+                println!(
+                    "{} episodes: return {:.1} ± {:.1} (min {:.1}, max {:.1}), mean length {:.1}",
+                    report.episodes,
+                    report.mean_return,
+                    report.std_return,
+                    report.min_return,
+                    report.max_return,
+                    report.mean_length
+                );
+            }
+            Ok(())
+        }
         Command::Rollout(args) => {
             let stdout = io::stdout().lock();
             match rollout(&args, &mut io::BufWriter::new(stdout)) {

@@ -61,6 +61,42 @@ pub enum Error {
         /// Its value.
         value: f64,
     },
+    // ---- training (config, train, export, eval) ----
+    /// A `perch train` setting is out of its range; raised before any work starts.
+    InvalidConfig {
+        /// The flag at fault, e.g. `--tau`.
+        flag: &'static str,
+        /// What is wrong with its value.
+        why: String,
+    },
+    /// A file of the run folder could not be read or written.
+    Io {
+        /// The file or folder.
+        path: std::path::PathBuf,
+        /// The operating system's message.
+        message: String,
+    },
+    /// A checkpoint could not be encoded, decoded or restored.
+    Checkpoint {
+        /// The checkpoint file.
+        path: std::path::PathBuf,
+        /// What is wrong with it.
+        why: String,
+    },
+    /// An update produced a non-finite loss or parameter; training stopped before
+    /// writing anything, so the last checkpoint and blobs are intact.
+    NonFinite {
+        /// The update (from 1) that produced it.
+        update: u64,
+    },
+    /// perch-core rejected something (a blob, a replay operation, noise parameters).
+    Core(perch_core::Error),
+}
+
+impl From<perch_core::Error> for Error {
+    fn from(e: perch_core::Error) -> Self {
+        Error::Core(e)
+    }
 }
 
 impl fmt::Display for Error {
@@ -98,11 +134,28 @@ impl fmt::Display for Error {
             Self::NonFiniteAction { index, value } => {
                 write!(f, "action[{index}] is {value}; actions must be finite")
             }
+            Self::InvalidConfig { flag, why } => write!(f, "{flag}: {why}"),
+            Self::Io { path, message } => write!(f, "{}: {message}", path.display()),
+            Self::Checkpoint { path, why } => {
+                write!(f, "checkpoint {}: {why}", path.display())
+            }
+            Self::NonFinite { update } => write!(
+                f,
+                "update {update} produced a non-finite loss or weight; stopped, keeping the last checkpoint and blobs"
+            ),
+            Self::Core(e) => write!(f, "{e}"),
         }
     }
 }
 
-impl core::error::Error for Error {}
+impl core::error::Error for Error {
+    fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
+        match self {
+            Self::Core(e) => Some(e),
+            _ => None,
+        }
+    }
+}
 
 #[cfg(test)]
 mod tests {

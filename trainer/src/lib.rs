@@ -1,8 +1,17 @@
 //! perch-trainer: the host side of perch. MuJoCo tasks ([`env`]), the batched network
-//! engine ([`nn`]), and (to come) DDPG, the training loop, export and experiments.
+//! engine ([`nn`]), the DDPG agent ([`ddpg`]), the training loop ([`train`]) with its
+//! configuration ([`config`]) and logs ([`runlog`]), blob export ([`export`]) and
+//! evaluation through perch-core's deployed actor ([`eval`]).
 
+mod atomic;
+pub mod config;
+pub mod ddpg;
 pub mod env;
 pub mod error;
+pub mod eval;
+pub mod export;
 pub mod nn;
+pub mod runlog;
+pub mod train;
 
 pub use error::Error;

@@ -1,0 +1,263 @@
+//! Every hyperparameter of a training run, in one documented struct that is at once the
+//! `perch train` flags (clap) and the run's `config.json` (serde).
+//!
+//! Invariant: a [`TrainConfig`] that passed [`TrainConfig::validate`] can be trained
+//! without any further argument checks. Learning rates and L2 come from the preset
+//! unless a flag overrides them; [`TrainConfig::resolved`] fills them in, and the
+//! resolved values are what `config.json` records.
+
+use crate::error::Error;
+use crate::nn::HiddenSizes;
+use clap::{Args, ValueEnum};
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// Which replay buffer feeds the updates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReplayKind {
+    /// Rank-based prioritized replay (Schaul et al.), the paper's method.
+    Rank,
+    /// Uniform sampling, the paper's baseline.
+    Uniform,
+}
+
+impl ReplayKind {
+    /// The name used on the command line and in run-folder names.
+    pub fn name(self) -> &'static str {
+        match self {
+            ReplayKind::Rank => "rank",
+            ReplayKind::Uniform => "uniform",
+        }
+    }
+}
+
+/// Learning-rate presets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Preset {
+    /// Hou et al. (2017): critic 1e-4, actor 1e-3, no critic L2.
+    Paper,
+    /// Lillicrap et al. (2015): actor 1e-4, critic 1e-3, critic L2 1e-2.
+    Lillicrap,
+}
+
+/// Which maximum normalises the importance-sampling weights.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum IsNorm {
+    /// The largest weight in the minibatch (Schaul et al.).
+    Batch,
+    /// The largest weight any item of the buffer could get.
+    Buffer,
+}
+
+/// The `perch train` configuration.
+#[derive(Debug, Clone, PartialEq, Args, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// Task to learn.
+    #[arg(long, default_value = "inverted-pendulum")]
+    pub task: String,
+    /// Replay buffer: rank-based prioritized or uniform.
+    #[arg(long, value_enum, default_value_t = ReplayKind::Rank)]
+    pub replay: ReplayKind,
+    /// Seed of every random number in the run (networks, noise, replay, resets).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Run folder (default: runs/{task}__{replay}__{seed}__{unix_time}).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Stop after this many episodes if not solved.
+    #[arg(long, default_value_t = 3000)]
+    pub max_episodes: u64,
+    /// Stop after this many environment steps if not solved.
+    #[arg(long, default_value_t = 1_500_000)]
+    pub max_steps: u64,
+    /// Learning-rate preset; the flags below override single values.
+    #[arg(long, value_enum, default_value_t = Preset::Paper)]
+    pub preset: Preset,
+    /// Actor learning rate (Adam) [preset].
+    #[arg(long)]
+    pub actor_lr: Option<f64>,
+    /// Critic learning rate (Adam) [preset].
+    #[arg(long)]
+    pub critic_lr: Option<f64>,
+    /// L2 weight decay on the critic's weights [preset].
+    #[arg(long)]
+    pub critic_l2: Option<f64>,
+    /// Hidden layer sizes of actor and critic, `H1,H2` (microcontrollers: 64,64).
+    #[arg(long, value_parser = parse_hidden, default_value = "400,300")]
+    pub hidden: HiddenSizes,
+    /// Discount factor γ.
+    #[arg(long, default_value_t = 0.99)]
+    pub gamma: f64,
+    /// Soft target-update rate τ.
+    #[arg(long, default_value_t = 0.01)]
+    pub tau: f64,
+    /// Minibatch size (also the number K of rank segments).
+    #[arg(long, default_value_t = 32)]
+    pub batch_size: usize,
+    /// Replay capacity in transitions.
+    #[arg(long, default_value_t = 10_000)]
+    pub buffer_size: usize,
+    /// Transitions stored before the first update (then one update per step).
+    #[arg(long, default_value_t = 1_000)]
+    pub learning_starts: u64,
+    /// Ornstein–Uhlenbeck mean-reversion rate θ.
+    #[arg(long, default_value_t = 0.15)]
+    pub ou_theta: f64,
+    /// Ornstein–Uhlenbeck volatility σ (in units of the action scale).
+    #[arg(long, default_value_t = 0.2)]
+    pub ou_sigma: f64,
+    /// Ornstein–Uhlenbeck time step per environment step.
+    #[arg(long, default_value_t = 1e-2)]
+    pub ou_dt: f64,
+    /// Priority exponent α of rank-based replay.
+    #[arg(long, default_value_t = 0.7)]
+    pub alpha: f64,
+    /// Initial importance-sampling exponent β0, annealed linearly to 1.
+    #[arg(long, default_value_t = 0.5)]
+    pub beta0: f64,
+    /// Environment steps over which β goes from β0 to 1 (default: --max-steps).
+    #[arg(long)]
+    pub beta_steps: Option<u64>,
+    /// Added to |δ| when it becomes a priority.
+    #[arg(long, default_value_t = 1e-6)]
+    pub priority_eps: f64,
+    /// Sort the priority heap exactly every this many updates.
+    #[arg(long, default_value_t = 1_000)]
+    pub rebalance_every: u64,
+    /// Normaliser of the importance-sampling weights.
+    #[arg(long, value_enum, default_value_t = IsNorm::Batch)]
+    pub is_norm: IsNorm,
+    /// Average return over the last `--solve-window` episodes that counts as solved.
+    #[arg(long, default_value_t = 950.0)]
+    pub solve_threshold: f64,
+    /// Episodes averaged for the solve criterion.
+    #[arg(long, default_value_t = 100)]
+    pub solve_window: usize,
+    /// Write a checkpoint every this many episodes (0: only at the end).
+    #[arg(long, default_value_t = 25)]
+    pub checkpoint_every: u64,
+    /// Print a progress line every this many episodes when stdout is not a terminal.
+    #[arg(long, default_value_t = 10)]
+    pub log_every: u64,
+}
+
+fn parse_hidden(s: &str) -> Result<HiddenSizes, String> {
+    let parts: Vec<&str> = s.split(',').map(str::trim).collect();
+    let [a, b] = parts.as_slice() else {
+        return Err(format!("expected two sizes H1,H2, got '{s}'"));
+    };
+    let size = |t: &str| match t.parse::<usize>() {
+        Ok(n) if n > 0 => Ok(n),
+        _ => Err(format!("'{t}' is not a positive layer size")),
+    };
+    Ok(HiddenSizes {
+        h1: size(a)?,
+        h2: size(b)?,
+    })
+}
+
+impl TrainConfig {
+    /// The configuration with the preset's learning rates and L2 filled in.
+    pub fn resolved(mut self) -> Self {
+        let (actor, critic, l2) = match self.preset {
+            Preset::Paper => (1e-3, 1e-4, 0.0),
+            Preset::Lillicrap => (1e-4, 1e-3, 1e-2),
+        };
+        self.actor_lr.get_or_insert(actor);
+        self.critic_lr.get_or_insert(critic);
+        self.critic_l2.get_or_insert(l2);
+        self.beta_steps.get_or_insert(self.max_steps);
+        self
+    }
+
+    /// Checks every value before any work starts; the error names the flag.
+    pub fn validate(&self) -> Result<(), Error> {
+        let bad = |flag: &'static str, why: String| Err(Error::InvalidConfig { flag, why });
+        for (flag, lr) in [
+            ("--actor-lr", self.actor_lr),
+            ("--critic-lr", self.critic_lr),
+        ] {
+            if let Some(lr) = lr
+                && !(lr > 0.0 && lr.is_finite())
+            {
+                return bad(flag, format!("must be a positive number, got {lr}"));
+            }
+        }
+        if let Some(l2) = self.critic_l2
+            && !(l2 >= 0.0 && l2.is_finite())
+        {
+            return bad("--critic-l2", format!("must be >= 0, got {l2}"));
+        }
+        if !(self.tau > 0.0 && self.tau <= 1.0) {
+            return bad("--tau", format!("must be in (0, 1], got {}", self.tau));
+        }
+        if !(self.gamma >= 0.0 && self.gamma < 1.0) {
+            return bad("--gamma", format!("must be in [0, 1), got {}", self.gamma));
+        }
+        if !(0.0..=1.0).contains(&self.alpha) {
+            return bad("--alpha", format!("must be in [0, 1], got {}", self.alpha));
+        }
+        if !(0.0..=1.0).contains(&self.beta0) {
+            return bad("--beta0", format!("must be in [0, 1], got {}", self.beta0));
+        }
+        if !(self.priority_eps >= 0.0 && self.priority_eps.is_finite()) {
+            return bad(
+                "--priority-eps",
+                format!("must be >= 0, got {}", self.priority_eps),
+            );
+        }
+        if !(self.ou_theta >= 0.0 && self.ou_theta.is_finite()) {
+            return bad("--ou-theta", format!("must be >= 0, got {}", self.ou_theta));
+        }
+        if !(self.ou_dt > 0.0 && self.ou_dt.is_finite()) {
+            return bad("--ou-dt", format!("must be > 0, got {}", self.ou_dt));
+        }
+        if !(self.ou_sigma >= 0.0 && self.ou_sigma.is_finite()) {
+            return bad("--ou-sigma", format!("must be >= 0, got {}", self.ou_sigma));
+        }
+        if self.batch_size == 0 {
+            return bad("--batch-size", "must be at least 1".into());
+        }
+        if self.buffer_size == 0 {
+            return bad("--buffer-size", "must be at least 1".into());
+        }
+        if self.batch_size > self.buffer_size {
+            return bad(
+                "--batch-size",
+                format!(
+                    "{} is larger than the replay (--buffer-size {})",
+                    self.batch_size, self.buffer_size
+                ),
+            );
+        }
+        if self.solve_window == 0 {
+            return bad("--solve-window", "must be at least 1".into());
+        }
+        if !self.solve_threshold.is_finite() {
+            return bad("--solve-threshold", "must be a finite number".into());
+        }
+        if self.max_episodes == 0 && self.max_steps == 0 {
+            return bad(
+                "--max-episodes",
+                "the run must be allowed at least one episode".into(),
+            );
+        }
+        crate::env::Task::from_name(&self.task).map(drop)
+    }
+}
+
+impl Default for TrainConfig {
+    /// The `perch train` defaults: exactly what the command line gives with no flags.
+    fn default() -> Self {
+        use clap::Parser;
+        #[derive(Parser)]
+        struct Flags {
+            #[command(flatten)]
+            config: TrainConfig,
+        }
+        Flags::parse_from(["perch"]).config
+    }
+}

@@ -1,0 +1,238 @@
+//! The DDPG agent (Lillicrap et al. 2015): actor μ, critic Q, their target copies, two
+//! Adam optimisers, and the update that one minibatch of replayed transitions drives.
+//!
+//! The update, in order (each step is one short block in [`Agent::update`]):
+//! 1. gather the minibatch into row-major buffers;
+//! 2. TD targets `y_j = r_j + γ (1 − terminated_j) Q'(s'_j, μ'(s'_j))` — only
+//!    `terminated` masks the bootstrap, a time-limit truncation does not;
+//! 3. critic step on the importance-weighted loss `(1/K) Σ w_j δ_j²`, `δ_j = Q(s_j, a_j) − y_j`;
+//! 4. actor step along `∇a Q(s, a)|a=μ(s) · ∇θ μ(s)` through the just-updated critic;
+//! 5. soft target updates `θ' ← τ θ + (1 − τ) θ'`.
+//!
+//! Invariant: after [`Agent::update`], [`Agent::td_errors`] holds the batch's `δ_j` in
+//! sample order, for the caller to turn into priorities.
+
+use crate::nn::{
+    Actor, ActorGrad, ActorSpec, Adam, AdamConfig, Critic, CriticGrad, CriticSpec, HiddenSizes,
+    Optimizer, TdBatch, Workspace, actor_loss_backward, soft_update,
+};
+use perch_core::replay::Sample;
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// The agent's hyperparameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DdpgParams {
+    /// Discount γ.
+    pub gamma: f32,
+    /// Soft target-update rate τ.
+    pub tau: f32,
+    /// Actor optimiser (learning rate; no weight decay).
+    pub actor_opt: AdamConfig,
+    /// Critic optimiser (learning rate and L2 weight decay).
+    pub critic_opt: AdamConfig,
+}
+
+/// Everything learned: networks, targets and optimiser state (a checkpoint's core).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Networks {
+    /// The policy μ(s).
+    pub actor: Actor,
+    /// Its slowly tracking target μ'(s).
+    pub actor_target: Actor,
+    /// The action-value function Q(s, a).
+    pub critic: Critic,
+    /// Its slowly tracking target Q'(s, a).
+    pub critic_target: Critic,
+    /// Adam state of the actor.
+    pub actor_opt: Adam,
+    /// Adam state of the critic.
+    pub critic_opt: Adam,
+}
+
+/// What one update reports.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct UpdateOutcome {
+    /// Weighted critic loss before the step.
+    pub critic_loss: f32,
+    /// Actor loss −mean Q(s, μ(s)) before the step.
+    pub actor_loss: f32,
+    /// Mean |δ| over the batch.
+    pub mean_abs_td: f32,
+}
+
+/// Row-major minibatch buffers, reused across updates.
+#[derive(Debug, Clone, Default)]
+struct Batch {
+    obs: Vec<f32>,
+    action: Vec<f32>,
+    reward: Vec<f32>,
+    next_obs: Vec<f32>,
+    not_terminated: Vec<f32>,
+    is_weights: Vec<f32>,
+    target_q: Vec<f32>,
+    td_errors: Vec<f32>,
+}
+
+/// A DDPG learner with its reusable buffers.
+#[derive(Debug, Clone)]
+pub struct Agent {
+    nets: Networks,
+    params: DdpgParams,
+    ws: Workspace,
+    actor_grad: ActorGrad,
+    critic_grad: CriticGrad,
+    batch: Batch,
+}
+
+impl Agent {
+    /// A fresh agent: networks initialised from `rng`, targets copied from them.
+    pub fn new(
+        obs_dim: usize,
+        action_low: &[f32],
+        action_high: &[f32],
+        hidden: HiddenSizes,
+        params: DdpgParams,
+        rng: &mut impl Rng,
+    ) -> Self {
+        let actor_spec = ActorSpec {
+            obs_dim,
+            hidden,
+            action_low: action_low.to_vec(),
+            action_high: action_high.to_vec(),
+        };
+        let critic_spec = CriticSpec {
+            obs_dim,
+            act_dim: action_low.len(),
+            hidden,
+        };
+        let actor = Actor::new(&actor_spec, rng);
+        let critic = Critic::new(&critic_spec, rng);
+        let actor_target = actor.clone();
+        let critic_target = critic.clone();
+        let nets = Networks {
+            actor_opt: Adam::new(params.actor_opt, &actor),
+            critic_opt: Adam::new(params.critic_opt, &critic),
+            actor,
+            actor_target,
+            critic,
+            critic_target,
+        };
+        Self::from_networks(nets, params)
+    }
+
+    /// An agent around restored networks (from a checkpoint).
+    pub fn from_networks(nets: Networks, params: DdpgParams) -> Self {
+        Self {
+            actor_grad: nets.actor.zero_grad(),
+            critic_grad: nets.critic.zero_grad(),
+            nets,
+            params,
+            ws: Workspace::new(),
+            batch: Batch::default(),
+        }
+    }
+
+    /// The learned state, for checkpoints and export.
+    pub fn networks(&self) -> &Networks {
+        &self.nets
+    }
+
+    /// The current policy's action for one observation (no noise).
+    pub fn act(&mut self, obs: &[f32]) -> &[f32] {
+        self.nets.actor.forward(obs, &mut self.ws.actor)
+    }
+
+    /// The batch's TD errors `δ_j` from the last update, in sample order.
+    pub fn td_errors(&self) -> &[f32] {
+        &self.batch.td_errors
+    }
+
+    /// Whether every parameter of every network is finite.
+    pub fn is_finite(&self) -> bool {
+        let n = &self.nets;
+        n.actor.is_finite()
+            && n.critic.is_finite()
+            && n.actor_target.is_finite()
+            && n.critic_target.is_finite()
+    }
+
+    /// One DDPG update on `samples` (see the module doc for the steps).
+    pub fn update<const OBS: usize, const ACT: usize>(
+        &mut self,
+        samples: &[Sample<OBS, ACT>],
+    ) -> UpdateOutcome {
+        let DdpgParams { gamma, tau, .. } = self.params;
+        let Networks {
+            actor,
+            actor_target,
+            critic,
+            critic_target,
+            actor_opt,
+            critic_opt,
+        } = &mut self.nets;
+        let b = &mut self.batch;
+
+        // 1. Gather the minibatch.
+        for v in [
+            &mut b.obs,
+            &mut b.action,
+            &mut b.reward,
+            &mut b.next_obs,
+            &mut b.not_terminated,
+            &mut b.is_weights,
+        ] {
+            v.clear();
+        }
+        for s in samples {
+            let t = &s.transition;
+            b.obs.extend_from_slice(&t.obs);
+            b.action.extend_from_slice(&t.action);
+            b.reward.push(t.reward);
+            b.next_obs.extend_from_slice(&t.next_obs);
+            b.not_terminated.push(if t.terminated { 0.0 } else { 1.0 });
+            b.is_weights.push(s.is_weight);
+        }
+
+        // 2. TD targets from the target networks.
+        let next_action = actor_target.forward(&b.next_obs, &mut self.ws.actor);
+        let next_q = critic_target.forward(&b.next_obs, next_action, &mut self.ws.critic);
+        b.target_q.clear();
+        b.target_q.extend(
+            next_q
+                .iter()
+                .zip(&b.reward)
+                .zip(&b.not_terminated)
+                .map(|((q, r), nt)| r + gamma * nt * q),
+        );
+
+        // 3. Critic step on the importance-weighted TD loss.
+        let td_batch = TdBatch {
+            obs: &b.obs,
+            action: &b.action,
+            target_q: &b.target_q,
+            is_weights: Some(&b.is_weights),
+        };
+        let critic_loss =
+            critic.td_loss_backward(&td_batch, &mut self.ws.critic, &mut self.critic_grad);
+        b.td_errors.clear();
+        b.td_errors.extend_from_slice(self.ws.critic.td_error());
+        critic_opt.step(critic, &self.critic_grad);
+
+        // 4. Actor step through the updated critic.
+        let actor_loss =
+            actor_loss_backward(actor, critic, &b.obs, &mut self.ws, &mut self.actor_grad);
+        actor_opt.step(actor, &self.actor_grad);
+
+        // 5. Soft target updates.
+        soft_update(critic_target, &*critic, tau);
+        soft_update(actor_target, &*actor, tau);
+
+        let k = b.td_errors.len().max(1) as f32;
+        UpdateOutcome {
+            critic_loss,
+            actor_loss,
+            mean_abs_td: b.td_errors.iter().map(|d| d.abs()).sum::<f32>() / k,
+        }
+    }
+}

@@ -1,0 +1,250 @@
+//! What a training run leaves in its folder, besides blobs and the checkpoint:
+//! `config.json`, `episodes.csv`, `sampling.csv` and `summary.json`, and the progress
+//! line on the terminal.
+//!
+//! Invariants: `episodes.csv` is rewritten whole (atomically) from the episode history,
+//! so after a resume it holds exactly the episodes of the checkpoint plus those run
+//! since, never a torn or duplicated row. Every column but `wall_s` is a pure function of
+//! the seed and configuration.
+
+use crate::atomic;
+use serde::{Deserialize, Serialize};
+use std::fmt::Write as _;
+use std::io::{IsTerminal, Write};
+use std::path::Path;
+use std::time::Duration;
+
+/// One finished episode, as `episodes.csv` records it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeRow {
+    /// Episode number, from 1.
+    pub episode: u64,
+    /// Environment steps in the episode.
+    pub steps: u64,
+    /// Undiscounted return.
+    pub episode_return: f64,
+    /// Mean return of the last (up to) `solve_window` episodes, this one included.
+    pub avg100: f64,
+    /// Environment steps since the start of the run.
+    pub total_steps: u64,
+    /// Wall-clock seconds since the start of the run (the only non-deterministic column).
+    pub wall_s: f64,
+    /// Mean critic loss over the episode's updates (NaN before learning starts).
+    pub critic_loss: f64,
+    /// Mean actor loss −Q(s, μ(s)) over the episode's updates (NaN before learning starts).
+    pub actor_loss: f64,
+    /// Mean |δ| of the sampled transitions over the episode's updates.
+    pub mean_abs_td: f64,
+}
+
+/// The `episodes.csv` header.
+pub const EPISODES_HEADER: &str =
+    "episode,steps,return,avg100,total_steps,wall_s,critic_loss,actor_loss,mean_abs_td";
+
+/// Renders the episode history as CSV (floats in shortest round-trip form).
+pub fn episodes_csv(rows: &[EpisodeRow]) -> String {
+    let mut out = String::with_capacity(64 * (rows.len() + 1));
+    out.push_str(EPISODES_HEADER);
+    out.push('\n');
+    for r in rows {
+        let _ = writeln!(
+            out,
+            "{},{},{},{},{},{:.3},{},{},{}",
+            r.episode,
+            r.steps,
+            r.episode_return,
+            r.avg100,
+            r.total_steps,
+            r.wall_s,
+            r.critic_loss,
+            r.actor_loss,
+            r.mean_abs_td
+        );
+    }
+    out
+}
+
+/// Number of power-of-two bins for ranks and ages: bin `b` holds values in
+/// `[2^b, 2^(b+1))`, the last bin everything above.
+pub const LOG2_BINS: usize = 24;
+
+/// Histograms of the sampled ranks and ages over one window of updates.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SamplingWindow {
+    /// Environment steps at the end of the window.
+    pub total_steps: u64,
+    /// Updates in the window.
+    pub updates: u64,
+    /// Replay fill at the end of the window.
+    pub fill: u64,
+    /// Sampled ranks (1 = highest priority) per power-of-two bin.
+    pub rank_bins: Vec<u64>,
+    /// Sampled ages (transitions pushed since insertion) per power-of-two bin; age 0 is
+    /// counted in bin 0 with age 1.
+    pub age_bins: Vec<u64>,
+}
+
+impl SamplingWindow {
+    /// An empty window.
+    pub fn new() -> Self {
+        Self {
+            total_steps: 0,
+            updates: 0,
+            fill: 0,
+            rank_bins: vec![0; LOG2_BINS],
+            age_bins: vec![0; LOG2_BINS],
+        }
+    }
+
+    /// Counts one sampled transition.
+    pub fn record(&mut self, rank: u64, age: u64) {
+        bump_bin(&mut self.rank_bins, rank);
+        bump_bin(&mut self.age_bins, age);
+    }
+}
+
+impl Default for SamplingWindow {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+fn bump_bin(bins: &mut [u64], value: u64) {
+    let b = (63 - value.max(1).leading_zeros()) as usize;
+    if let Some(slot) = bins.get_mut(b.min(LOG2_BINS - 1)) {
+        *slot += 1;
+    }
+}
+
+/// Renders the sampling windows as CSV: `total_steps,updates,fill,rank_b0..,age_b0..`.
+pub fn sampling_csv(windows: &[SamplingWindow]) -> String {
+    let mut out = String::from("total_steps,updates,fill");
+    for prefix in ["rank", "age"] {
+        for b in 0..LOG2_BINS {
+            let _ = write!(out, ",{prefix}_2^{b}");
+        }
+    }
+    out.push('\n');
+    for w in windows {
+        let _ = write!(out, "{},{},{}", w.total_steps, w.updates, w.fill);
+        for v in w.rank_bins.iter().chain(&w.age_bins) {
+            let _ = write!(out, ",{v}");
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// `summary.json`: how the run ended.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// Whether the solve criterion was reached.
+    pub solved: bool,
+    /// Episode at which the average first reached the threshold.
+    pub solved_episode: Option<u64>,
+    /// Environment steps at that episode's end.
+    pub solved_steps: Option<u64>,
+    /// Average of the last `solve_window` returns at the end of the run.
+    pub final_avg100: f64,
+    /// Episodes run.
+    pub episodes: u64,
+    /// Environment steps run.
+    pub total_steps: u64,
+    /// Updates done.
+    pub updates: u64,
+    /// Wall-clock seconds of training (summed over resumed segments).
+    pub wall_s: f64,
+    /// Environment steps per wall-clock second.
+    pub steps_per_s: f64,
+    /// Best average return seen, the one `best.perch` holds.
+    pub best_avg100: f64,
+}
+
+/// Writes `value` as pretty JSON to `dir/name`, atomically.
+pub fn write_json<T: Serialize>(dir: &Path, name: &str, value: &T) -> std::io::Result<()> {
+    let mut text = serde_json::to_string_pretty(value).map_err(std::io::Error::other)?;
+    text.push('\n');
+    atomic::write(&dir.join(name), text.as_bytes())
+}
+
+/// Prints progress: a live line redrawn in place on a terminal, plain lines every
+/// `every` episodes otherwise.
+pub struct Progress {
+    live: bool,
+    every: u64,
+}
+
+impl Progress {
+    /// Progress on stdout; `every` is the plain-line period.
+    pub fn new(every: u64) -> Self {
+        Self {
+            live: std::io::stdout().is_terminal(),
+            every: every.max(1),
+        }
+    }
+
+    /// Reports an episode that just ended.
+    pub fn episode(&mut self, row: &EpisodeRow, elapsed: Duration, steps_per_s: f64) {
+        let line = format!(
+            "episode {:>5}  steps {:>8}  return {:>7.1}  avg100 {:>7.1}  {:>6.0} steps/s  {:>7.1}s",
+            row.episode,
+            row.total_steps,
+            row.episode_return,
+            row.avg100,
+            steps_per_s,
+            elapsed.as_secs_f64()
+        );
+        let mut out = std::io::stdout().lock();
+        if self.live {
+            let _ = write!(out, "\r\x1b[K{line}");
+            let _ = out.flush();
+        } else if row.episode % self.every == 0 {
+            let _ = writeln!(out, "{line}");
+        }
+    }
+
+    /// Prints a final message on its own line.
+    pub fn finish(&mut self, message: &str) {
+        let mut out = std::io::stdout().lock();
+        if self.live {
+            let _ = writeln!(out);
+        }
+        let _ = writeln!(out, "{message}");
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bins_are_powers_of_two_and_saturate() {
+        let mut w = SamplingWindow::new();
+        for v in [0, 1, 2, 3, 4, 7, 8, u64::MAX] {
+            w.record(v, v);
+        }
+        assert_eq!(&w.rank_bins[..4], &[2, 2, 2, 1]);
+        assert_eq!(w.rank_bins[LOG2_BINS - 1], 1);
+        assert_eq!(w.rank_bins, w.age_bins);
+    }
+
+    #[test]
+    fn csv_has_one_row_per_episode_with_round_trip_floats() {
+        let row = EpisodeRow {
+            episode: 1,
+            steps: 12,
+            episode_return: 11.0,
+            avg100: 11.0,
+            total_steps: 12,
+            wall_s: 0.5,
+            critic_loss: 0.1 + 0.2,
+            actor_loss: f64::NAN,
+            mean_abs_td: 1.5,
+        };
+        let csv = episodes_csv(&[row]);
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(lines[0], EPISODES_HEADER);
+        assert_eq!(lines[1], "1,12,11,11,12,0.500,0.30000000000000004,NaN,1.5");
+        assert_eq!(lines.len(), 2);
+    }
+}

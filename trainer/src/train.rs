@@ -1,0 +1,577 @@
+//! The training loop: episodes of exploration with Ornstein–Uhlenbeck noise, one DDPG
+//! update per environment step once `--learning-starts` transitions are stored, the
+//! solve criterion, logs, blobs and checkpoints.
+//!
+//! Invariants:
+//! - Determinism: every random number comes from the run's seed — network
+//!   initialisation, exploration noise and replay sampling each from their own PCG
+//!   stream, and episode `e` resets the task with seed `episode_seed(seed, e)` — so the
+//!   same seed and configuration give the same `episodes.csv` (but its `wall_s` column),
+//!   bit for bit, on the same machine.
+//! - Checkpoints are taken at episode boundaries, where the noise is reset and the next
+//!   reset seed is known, so a checkpoint holds everything else: networks, Adam state,
+//!   replay contents, both RNG states, counters and the history. Resuming from one gives
+//!   the same results as never stopping.
+//! - Every file that matters (blobs, checkpoint, CSVs, JSON) is written atomically; a
+//!   non-finite loss or parameter stops the run with [`Error::NonFinite`] before any of
+//!   them is overwritten, so the last good checkpoint and blobs survive.
+
+use crate::atomic;
+use crate::config::{IsNorm, ReplayKind, TrainConfig};
+use crate::ddpg::{Agent, DdpgParams, Networks};
+use crate::env::{Env, Task};
+use crate::error::Error;
+use crate::export;
+use crate::nn::{AdamConfig, HiddenSizes};
+use crate::runlog::{self, EpisodeRow, Progress, SamplingWindow, Summary};
+use perch_core::noise::{OrnsteinUhlenbeck, OuParams};
+use perch_core::replay::{
+    self, HeapEntry, HostReplay, ReplayParams, Sample, Transition, WeightNorm,
+};
+use rand::SeedableRng;
+use rand_pcg::Pcg64;
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Checkpoint file name inside a run folder.
+pub const CHECKPOINT: &str = "checkpoint.bin";
+/// Format version of [`CHECKPOINT`]; bumped whenever its layout changes.
+pub const CHECKPOINT_VERSION: u32 = 1;
+/// Updates per line of `sampling.csv`.
+pub const SAMPLING_WINDOW: u64 = 5_000;
+
+/// The seed with which episode `episode` (from 1) resets the task.
+pub fn episode_seed(seed: u64, episode: u64) -> u64 {
+    // SplitMix64's finaliser over (seed, episode): distinct, well-mixed seeds.
+    let mut z = seed
+        .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        .wrapping_add(episode);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Everything a run needs to continue exactly where it stopped.
+#[derive(Serialize, Deserialize)]
+struct Checkpoint<const OBS: usize, const ACT: usize> {
+    version: u32,
+    config: TrainConfig,
+    nets: Networks,
+    explore_rng: Pcg64,
+    replay_rng: Pcg64,
+    replay_pushes: u64,
+    replay_transitions: Vec<Transition<OBS, ACT>>,
+    replay_heap: Vec<HeapEntry>,
+    total_steps: u64,
+    updates: u64,
+    rows: Vec<EpisodeRow>,
+    windows: Vec<SamplingWindow>,
+    window: SamplingWindow,
+    solved_episode: Option<u64>,
+    solved_steps: Option<u64>,
+    best_avg: f64,
+    wall_s: f64,
+}
+
+/// The mutable state of a run.
+struct Run<const OBS: usize, const ACT: usize> {
+    config: TrainConfig,
+    dir: PathBuf,
+    env: Box<dyn Env>,
+    agent: Agent,
+    replay: HostReplay<OBS, ACT>,
+    noise: OrnsteinUhlenbeck<ACT>,
+    explore_rng: Pcg64,
+    replay_rng: Pcg64,
+    samples: Vec<Sample<OBS, ACT>>,
+    slots: Vec<usize>,
+    priorities: Vec<f32>,
+    action_low: [f32; ACT],
+    action_high: [f32; ACT],
+    total_steps: u64,
+    updates: u64,
+    rows: Vec<EpisodeRow>,
+    windows: Vec<SamplingWindow>,
+    window: SamplingWindow,
+    solved_episode: Option<u64>,
+    solved_steps: Option<u64>,
+    best_avg: f64,
+    wall_before: f64,
+}
+
+/// Trains according to `config` (validated first), or resumes the run in
+/// `resume` if given; returns the run folder and its summary.
+pub fn train(config: TrainConfig, resume: Option<&Path>) -> Result<(PathBuf, Summary), Error> {
+    let config = config.resolved();
+    config.validate()?;
+    match Task::from_name(&config.task)? {
+        Task::InvertedPendulum => train_task::<4, 1>(config, resume),
+    }
+}
+
+fn train_task<const OBS: usize, const ACT: usize>(
+    config: TrainConfig,
+    resume: Option<&Path>,
+) -> Result<(PathBuf, Summary), Error> {
+    let mut run = match resume {
+        Some(dir) => Run::<OBS, ACT>::resume(dir)?,
+        None => Run::<OBS, ACT>::start(config)?,
+    };
+    let summary = run.run()?;
+    Ok((run.dir, summary))
+}
+
+fn io_err(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
+    move |e| Error::Io {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+fn default_run_dir(config: &TrainConfig) -> PathBuf {
+    let unix = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    PathBuf::from("runs").join(format!(
+        "{}__{}__{}__{}",
+        config.task,
+        config.replay.name(),
+        config.seed,
+        unix
+    ))
+}
+
+fn replay_params(config: &TrainConfig) -> ReplayParams {
+    ReplayParams {
+        kind: match config.replay {
+            ReplayKind::Rank => replay::ReplayKind::Rank,
+            ReplayKind::Uniform => replay::ReplayKind::Uniform,
+        },
+        alpha: config.alpha as f32,
+        weight_norm: match config.is_norm {
+            IsNorm::Batch => WeightNorm::Batch,
+            IsNorm::Buffer => WeightNorm::Buffer,
+        },
+    }
+}
+
+fn ddpg_params(config: &TrainConfig) -> DdpgParams {
+    let adam = |lr: Option<f64>, l2: f64| AdamConfig {
+        lr: lr.unwrap_or(1e-3) as f32,
+        weight_decay: l2 as f32,
+        ..AdamConfig::default()
+    };
+    DdpgParams {
+        gamma: config.gamma as f32,
+        tau: config.tau as f32,
+        actor_opt: adam(config.actor_lr, 0.0),
+        critic_opt: adam(config.critic_lr, config.critic_l2.unwrap_or(0.0)),
+    }
+}
+
+fn ou_params(config: &TrainConfig) -> OuParams {
+    OuParams {
+        theta: config.ou_theta as f32,
+        sigma: config.ou_sigma as f32,
+        mu: 0.0,
+        dt: config.ou_dt as f32,
+    }
+}
+
+/// The run's three independent random streams, from its seed.
+fn streams(seed: u64) -> (Pcg64, Pcg64, Pcg64) {
+    let stream = |k: u64| Pcg64::seed_from_u64(episode_seed(seed, u64::MAX - k));
+    (stream(0), stream(1), stream(2))
+}
+
+fn to_array<const N: usize>(v: &[f64]) -> [f32; N] {
+    let mut out = [0.0f32; N];
+    for (o, x) in out.iter_mut().zip(v) {
+        *o = *x as f32;
+    }
+    out
+}
+
+impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
+    fn build(config: TrainConfig, dir: PathBuf, nets: Option<Networks>) -> Result<Self, Error> {
+        let env = Task::from_name(&config.task)?.make(config.seed)?;
+        if env.obs_dim() != OBS || env.action_dim() != ACT {
+            return Err(Error::InvalidConfig {
+                flag: "--task",
+                why: "dimension mismatch".into(),
+            });
+        }
+        let bounds = env.action_bounds();
+        let action_low: [f32; ACT] = to_array(&bounds.low);
+        let action_high: [f32; ACT] = to_array(&bounds.high);
+        let (mut init_rng, explore_rng, replay_rng) = streams(config.seed);
+        let hidden = HiddenSizes {
+            h1: config.hidden.h1,
+            h2: config.hidden.h2,
+        };
+        let params = ddpg_params(&config);
+        let agent = match nets {
+            Some(nets) => Agent::from_networks(nets, params),
+            None => Agent::new(
+                OBS,
+                &action_low,
+                &action_high,
+                hidden,
+                params,
+                &mut init_rng,
+            ),
+        };
+        let replay =
+            HostReplay::<OBS, ACT>::with_capacity(replay_params(&config), config.buffer_size)?;
+        let noise = OrnsteinUhlenbeck::new(ou_params(&config))?;
+        Ok(Self {
+            samples: vec![Sample::EMPTY; config.batch_size],
+            slots: Vec::with_capacity(config.batch_size),
+            priorities: Vec::with_capacity(config.batch_size),
+            config,
+            dir,
+            env,
+            agent,
+            replay,
+            noise,
+            explore_rng,
+            replay_rng,
+            action_low,
+            action_high,
+            total_steps: 0,
+            updates: 0,
+            rows: Vec::new(),
+            windows: Vec::new(),
+            window: SamplingWindow::new(),
+            solved_episode: None,
+            solved_steps: None,
+            best_avg: f64::NEG_INFINITY,
+            wall_before: 0.0,
+        })
+    }
+
+    fn start(config: TrainConfig) -> Result<Self, Error> {
+        let dir = config
+            .out
+            .clone()
+            .unwrap_or_else(|| default_run_dir(&config));
+        std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
+        if dir.join(CHECKPOINT).exists() {
+            return Err(Error::InvalidConfig {
+                flag: "--out",
+                why: format!(
+                    "{} already holds a run; use --resume {} to continue it",
+                    dir.display(),
+                    dir.display()
+                ),
+            });
+        }
+        #[derive(Serialize)]
+        struct ConfigFile<'a> {
+            perch_version: &'static str,
+            #[serde(flatten)]
+            config: &'a TrainConfig,
+        }
+        runlog::write_json(
+            &dir,
+            "config.json",
+            &ConfigFile {
+                perch_version: env!("CARGO_PKG_VERSION"),
+                config: &config,
+            },
+        )
+        .map_err(io_err(&dir))?;
+        Self::build(config, dir, None)
+    }
+
+    fn resume(dir: &Path) -> Result<Self, Error> {
+        let path = dir.join(CHECKPOINT);
+        let bytes = std::fs::read(&path).map_err(io_err(&path))?;
+        let bad = |why: String| Error::Checkpoint {
+            path: path.clone(),
+            why,
+        };
+        let ck: Checkpoint<OBS, ACT> =
+            postcard::from_bytes(&bytes).map_err(|e| bad(e.to_string()))?;
+        if ck.version != CHECKPOINT_VERSION {
+            return Err(bad(format!(
+                "version {} (this perch reads {CHECKPOINT_VERSION})",
+                ck.version
+            )));
+        }
+        let mut run = Self::build(ck.config, dir.to_path_buf(), Some(ck.nets))?;
+        run.replay
+            .restore(ck.replay_pushes, &ck.replay_transitions, &ck.replay_heap)?;
+        run.explore_rng = ck.explore_rng;
+        run.replay_rng = ck.replay_rng;
+        run.total_steps = ck.total_steps;
+        run.updates = ck.updates;
+        run.rows = ck.rows;
+        run.windows = ck.windows;
+        run.window = ck.window;
+        run.solved_episode = ck.solved_episode;
+        run.solved_steps = ck.solved_steps;
+        run.best_avg = ck.best_avg;
+        run.wall_before = ck.wall_s;
+        Ok(run)
+    }
+
+    fn checkpoint(&self, wall_s: f64) -> Result<(), Error> {
+        let ck = Checkpoint::<OBS, ACT> {
+            version: CHECKPOINT_VERSION,
+            config: self.config.clone(),
+            nets: self.agent.networks().clone(),
+            explore_rng: self.explore_rng.clone(),
+            replay_rng: self.replay_rng.clone(),
+            replay_pushes: self.replay.pushes(),
+            replay_transitions: self.replay.transitions().to_vec(),
+            replay_heap: self.replay.heap_entries().to_vec(),
+            total_steps: self.total_steps,
+            updates: self.updates,
+            rows: self.rows.clone(),
+            windows: self.windows.clone(),
+            window: self.window.clone(),
+            solved_episode: self.solved_episode,
+            solved_steps: self.solved_steps,
+            best_avg: self.best_avg,
+            wall_s,
+        };
+        let path = self.dir.join(CHECKPOINT);
+        let bytes = postcard::to_stdvec(&ck).map_err(|e| Error::Checkpoint {
+            path: path.clone(),
+            why: e.to_string(),
+        })?;
+        atomic::write(&path, &bytes).map_err(io_err(&path))
+    }
+
+    fn write_logs(&self) -> Result<(), Error> {
+        let csv = runlog::episodes_csv(&self.rows);
+        let path = self.dir.join("episodes.csv");
+        atomic::write(&path, csv.as_bytes()).map_err(io_err(&path))?;
+        let path = self.dir.join("sampling.csv");
+        atomic::write(&path, runlog::sampling_csv(&self.windows).as_bytes()).map_err(io_err(&path))
+    }
+
+    fn write_blob(&self, name: &str) -> Result<(), Error> {
+        let bytes = export::actor_blob(
+            &self.agent.networks().actor,
+            &self.config.task,
+            self.config.seed,
+            self.total_steps,
+        )?;
+        let path = self.dir.join(name);
+        atomic::write(&path, &bytes).map_err(io_err(&path))
+    }
+
+    /// β at the current step: linear from β0 to 1 over `beta_steps`.
+    fn beta(&self) -> f32 {
+        let steps = self
+            .config
+            .beta_steps
+            .unwrap_or(self.config.max_steps)
+            .max(1) as f64;
+        let frac = (self.total_steps as f64 / steps).min(1.0);
+        (self.config.beta0 + (1.0 - self.config.beta0) * frac) as f32
+    }
+
+    fn finished(&self) -> bool {
+        self.solved_episode.is_some()
+            || self.rows.len() as u64 >= self.config.max_episodes
+            || self.total_steps >= self.config.max_steps
+    }
+
+    fn run(&mut self) -> Result<Summary, Error> {
+        let started = Instant::now();
+        let wall = |before: f64| before + started.elapsed().as_secs_f64();
+        let mut progress = Progress::new(self.config.log_every);
+        let window = self.config.solve_window;
+        let mut recent: VecDeque<f64> = self
+            .rows
+            .iter()
+            .rev()
+            .take(window)
+            .map(|r| r.episode_return)
+            .rev()
+            .collect();
+        let steps_at_start = self.total_steps;
+        while !self.finished() {
+            let episode = self.rows.len() as u64 + 1;
+            let (steps, ret, losses) = self.episode(episode)?;
+            if recent.len() == window {
+                recent.pop_front();
+            }
+            recent.push_back(ret);
+            let avg = recent.iter().sum::<f64>() / recent.len() as f64;
+            let wall_s = wall(self.wall_before);
+            let row = EpisodeRow {
+                episode,
+                steps,
+                episode_return: ret,
+                avg100: avg,
+                total_steps: self.total_steps,
+                wall_s,
+                critic_loss: losses[0],
+                actor_loss: losses[1],
+                mean_abs_td: losses[2],
+            };
+            let sps = (self.total_steps - steps_at_start) as f64
+                / started.elapsed().as_secs_f64().max(1e-9);
+            progress.episode(&row, std::time::Duration::from_secs_f64(wall_s), sps);
+            self.rows.push(row);
+            if recent.len() == window && avg > self.best_avg {
+                self.best_avg = avg;
+                self.write_blob("best.perch")?;
+            }
+            if recent.len() == window
+                && avg >= self.config.solve_threshold
+                && self.solved_episode.is_none()
+            {
+                self.solved_episode = Some(episode);
+                self.solved_steps = Some(self.total_steps);
+            }
+            let every = self.config.checkpoint_every;
+            if every > 0 && episode % every == 0 && !self.finished() {
+                self.write_logs()?;
+                self.write_blob("policy.perch")?;
+                self.checkpoint(wall(self.wall_before))?;
+            }
+        }
+        if self.best_avg == f64::NEG_INFINITY {
+            // Fewer episodes than the window: the final policy is the best we know.
+            self.write_blob("best.perch")?;
+        }
+        self.write_blob("policy.perch")?;
+        self.write_logs()?;
+        let wall_s = wall(self.wall_before);
+        self.checkpoint(wall_s)?;
+        let summary = Summary {
+            solved: self.solved_episode.is_some(),
+            solved_episode: self.solved_episode,
+            solved_steps: self.solved_steps,
+            final_avg100: recent.iter().sum::<f64>() / recent.len().max(1) as f64,
+            episodes: self.rows.len() as u64,
+            total_steps: self.total_steps,
+            updates: self.updates,
+            wall_s,
+            steps_per_s: self.total_steps as f64 / wall_s.max(1e-9),
+            best_avg100: if self.best_avg.is_finite() {
+                self.best_avg
+            } else {
+                f64::NAN
+            },
+        };
+        runlog::write_json(&self.dir, "summary.json", &summary).map_err(io_err(&self.dir))?;
+        progress.finish(&match summary.solved_episode {
+            Some(e) => format!(
+                "solved at episode {e} ({} steps); run folder {}",
+                summary.solved_steps.unwrap_or(0),
+                self.dir.display()
+            ),
+            None => format!(
+                "not solved after {} episodes; run folder {}",
+                summary.episodes,
+                self.dir.display()
+            ),
+        });
+        Ok(summary)
+    }
+
+    /// Runs one episode; returns its steps, return and mean (critic loss, actor loss, |δ|).
+    fn episode(&mut self, episode: u64) -> Result<(u64, f64, [f64; 3]), Error> {
+        let mut obs: [f32; OBS] = to_array(
+            &self
+                .env
+                .reset(Some(episode_seed(self.config.seed, episode))),
+        );
+        self.noise.reset();
+        let (mut steps, mut ret) = (0u64, 0.0f64);
+        let mut sums = [0.0f64; 3];
+        let mut n_updates = 0u64;
+        loop {
+            // Act: μ(s) plus OU noise in units of the action half-range, clamped.
+            let noise = self.noise.sample(&mut self.explore_rng);
+            let mut action = [0.0f32; ACT];
+            let mu = self.agent.act(&obs);
+            for i in 0..ACT {
+                let half = 0.5 * (self.action_high[i] - self.action_low[i]);
+                action[i] =
+                    (mu[i] + half * noise[i]).clamp(self.action_low[i], self.action_high[i]);
+            }
+            let action_f64: Vec<f64> = action.iter().map(|&a| f64::from(a)).collect();
+            let step = self.env.step(&action_f64)?;
+            let next_obs: [f32; OBS] = to_array(&step.obs);
+            self.replay.push(Transition {
+                obs,
+                action,
+                reward: step.reward as f32,
+                next_obs,
+                terminated: step.terminated,
+            });
+            self.total_steps += 1;
+            steps += 1;
+            ret += step.reward;
+            obs = next_obs;
+
+            if self.replay.len() as u64
+                >= self
+                    .config
+                    .learning_starts
+                    .max(self.config.batch_size as u64)
+            {
+                let out = self.update()?;
+                sums[0] += f64::from(out.critic_loss);
+                sums[1] += f64::from(out.actor_loss);
+                sums[2] += f64::from(out.mean_abs_td);
+                n_updates += 1;
+            }
+            if step.done() || self.total_steps >= self.config.max_steps {
+                break;
+            }
+        }
+        let means = if n_updates == 0 {
+            [f64::NAN; 3]
+        } else {
+            sums.map(|s| s / n_updates as f64)
+        };
+        Ok((steps, ret, means))
+    }
+
+    fn update(&mut self) -> Result<crate::ddpg::UpdateOutcome, Error> {
+        let beta = self.beta();
+        self.replay
+            .sample(&mut self.replay_rng, beta, &mut self.samples)?;
+        let out = self.agent.update(&self.samples);
+        self.updates += 1;
+        if !(out.critic_loss.is_finite() && out.actor_loss.is_finite()) || !self.agent.is_finite() {
+            return Err(Error::NonFinite {
+                update: self.updates,
+            });
+        }
+        // New priorities |δ| + ε for the sampled slots.
+        self.slots.clear();
+        self.priorities.clear();
+        let eps = self.config.priority_eps as f32;
+        for (s, d) in self.samples.iter().zip(self.agent.td_errors()) {
+            self.slots.push(s.slot);
+            self.priorities.push(d.abs() + eps);
+            self.window.record(s.rank as u64, s.age as u64);
+        }
+        if self.config.replay == ReplayKind::Rank {
+            self.replay
+                .update_priorities(&self.slots, &self.priorities)?;
+            if self.config.rebalance_every > 0 && self.updates % self.config.rebalance_every == 0 {
+                self.replay.rebalance();
+            }
+        }
+        self.window.updates += 1;
+        if self.window.updates >= SAMPLING_WINDOW {
+            self.window.total_steps = self.total_steps;
+            self.window.fill = self.replay.len() as u64;
+            self.windows.push(std::mem::take(&mut self.window));
+        }
+        Ok(out)
+    }
+}
