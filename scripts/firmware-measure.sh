@@ -11,6 +11,7 @@
 # qemu-plugin.h, hence the trace rather than a TCG plugin.
 #
 # Usage: bash scripts/firmware-measure.sh [N]   (default N=4; needs scripts/setup.sh --qemu)
+# Takes a few minutes (the 4-400-300-1 runs trace ~9 million instructions each).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
@@ -23,8 +24,12 @@ elf="$CARGO_TARGET_DIR/thumbv7em-none-eabihf/release/perch-firmware"
 say() { printf '%s\n' "$*" >&2; }
 
 # Demo blobs of the two sizes (host binary with the MuJoCo-free demo-blob subcommand).
-( unset CARGO_TARGET_DIR; cargo build -q -p perch-deploy --features sim --bin perch-deploy --locked )
-host_bin="$root/target/debug/perch-deploy"
+# PERCH_DEPLOY_BIN may name an already built `perch-deploy` binary instead.
+host_bin=${PERCH_DEPLOY_BIN:-}
+if [ -z "$host_bin" ]; then
+  ( unset CARGO_TARGET_DIR; cargo build -q -p perch-deploy --features sim --bin perch-deploy --locked )
+  host_bin="$root/target/debug/perch-deploy"
+fi
 "$host_bin" demo-blob "$out/demo64.blob" --hidden 64,64 >&2
 "$host_bin" demo-blob "$out/demo400.blob" --hidden 400,300 >&2
 

@@ -58,6 +58,8 @@ impl<const OBS: usize, const ACT: usize> LoopConfig<OBS, ACT> {
         }
     }
 
+    // `!(lo <= hi)` is deliberate: it is true for NaN bounds, which must be rejected.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     fn validate(&self) -> Result<(), Error> {
         if self.period == 0 {
             return Err(Error::ConfigZeroPeriod);
