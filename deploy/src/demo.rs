@@ -16,8 +16,9 @@ use perch_core::mlp::Actor;
 use std::vec::Vec;
 
 /// State-feedback gains `K` over `[x, θ, ẋ, θ̇]` that keep the MuJoCo inverted pendulum
-/// up from Gymnasium's reset distribution (found by a grid search over the simulator,
-/// see `tests/tests/sim.rs`; positive action pushes the cart towards +x).
+/// up from Gymnasium's reset distribution (chosen by hand: a stiff angle gain, light
+/// position and damping terms; `tests/tests/sim.rs` checks 60 s without a fall from
+/// seeds 0–3; positive action pushes the cart towards +x).
 pub const PENDULUM_GAINS: [f32; 4] = [1.0, 12.0, 1.0, 1.0];
 
 /// Sebastiano Vigna's SplitMix64 generator: tiny, portable and fully determined by its
