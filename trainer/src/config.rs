@@ -103,15 +103,25 @@ pub struct TrainConfig {
     /// Transitions stored before the first update (then one update per step).
     #[arg(long, default_value_t = 1_000)]
     pub learning_starts: u64,
+    /// Act uniformly at random until learning starts (instead of the initial policy
+    /// plus noise), so the first updates see actions across the whole range.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    pub random_start: bool,
     /// Ornstein–Uhlenbeck mean-reversion rate θ.
     #[arg(long, default_value_t = 0.15)]
     pub ou_theta: f64,
-    /// Ornstein–Uhlenbeck volatility σ (in units of the action scale).
+    /// Ornstein–Uhlenbeck volatility σ (in action units).
     #[arg(long, default_value_t = 0.2)]
     pub ou_sigma: f64,
-    /// Ornstein–Uhlenbeck time step per environment step.
-    #[arg(long, default_value_t = 1e-2)]
+    /// Ornstein–Uhlenbeck time step per environment step (1: x ← x + θ(μ−x) + σ·N(0,1),
+    /// the form of Lillicrap et al.'s implementation).
+    #[arg(long, default_value_t = 1.0)]
     pub ou_dt: f64,
+    /// Don't normalise observations. By default the mean and standard deviation of the
+    /// observations stored before learning starts are frozen into a normalisation that
+    /// both networks see and the exported blob carries.
+    #[arg(long = "no-obs-norm", action = clap::ArgAction::SetFalse)]
+    pub obs_norm: bool,
     /// Priority exponent α of rank-based replay.
     #[arg(long, default_value_t = 0.7)]
     pub alpha: f64,
@@ -230,6 +240,19 @@ impl TrainConfig {
                 format!(
                     "{} is larger than the replay (--buffer-size {})",
                     self.batch_size, self.buffer_size
+                ),
+            );
+        }
+        let shipped = perch_core::shipped::SHIPPED_HIDDEN;
+        if !shipped.contains(&(self.hidden.h1, self.hidden.h2)) {
+            let list: Vec<String> = shipped.iter().map(|(a, b)| format!("{a},{b}")).collect();
+            return bad(
+                "--hidden",
+                format!(
+                    "{},{} is not a size the deployed actor ships; use one of {}",
+                    self.hidden.h1,
+                    self.hidden.h2,
+                    list.join(" ")
                 ),
             );
         }

@@ -2,7 +2,9 @@
 //! Adam optimisers, and the update that one minibatch of replayed transitions drives.
 //!
 //! The update, in order (each step is one short block in [`Agent::update`]):
-//! 1. gather the minibatch into row-major buffers;
+//! 1. gather the minibatch into row-major buffers, normalising observations if the
+//!    agent has an [`ObsNorm`] (frozen statistics, so the deployed actor applies the
+//!    very same map);
 //! 2. TD targets `y_j = r_j + γ (1 − terminated_j) Q'(s'_j, μ'(s'_j))` — only
 //!    `terminated` masks the bootstrap, a time-limit truncation does not;
 //! 3. critic step on the importance-weighted loss `(1/K) Σ w_j δ_j²`, `δ_j = Q(s_j, a_j) − y_j`;
@@ -61,6 +63,49 @@ pub struct UpdateOutcome {
     pub mean_abs_td: f32,
 }
 
+/// Observation normalisation `x ↦ (x − mean) / std`, computed as perch-core's deployed
+/// actor computes it, so the exported blob carries it unchanged.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObsNorm {
+    /// Per-dimension mean.
+    pub mean: Vec<f32>,
+    /// Per-dimension standard deviation (> 0).
+    pub std: Vec<f32>,
+}
+
+impl ObsNorm {
+    /// Statistics of `rows` (each `dim` long); a standard deviation below `floor` is
+    /// raised to it so near-constant inputs are not blown up.
+    pub fn from_rows<'a>(rows: impl Iterator<Item = &'a [f32]>, dim: usize, floor: f32) -> Self {
+        let (mut n, mut sum, mut sq) = (0.0f64, vec![0.0f64; dim], vec![0.0f64; dim]);
+        for r in rows {
+            n += 1.0;
+            for ((s, q), x) in sum.iter_mut().zip(sq.iter_mut()).zip(r) {
+                *s += f64::from(*x);
+                *q += f64::from(*x) * f64::from(*x);
+            }
+        }
+        let n = n.max(1.0);
+        let mean: Vec<f32> = sum.iter().map(|s| (s / n) as f32).collect();
+        let std = sum
+            .iter()
+            .zip(&sq)
+            .map(|(s, q)| ((q / n - (s / n) * (s / n)).max(0.0).sqrt() as f32).max(floor))
+            .collect();
+        Self { mean, std }
+    }
+
+    /// Appends the normalised `x` to `out`.
+    fn apply_into(&self, x: &[f32], out: &mut Vec<f32>) {
+        out.extend(
+            x.iter()
+                .zip(&self.mean)
+                .zip(&self.std)
+                .map(|((x, m), s)| (*x - *m) / *s),
+        );
+    }
+}
+
 /// Row-major minibatch buffers, reused across updates.
 #[derive(Debug, Clone, Default)]
 struct Batch {
@@ -78,6 +123,8 @@ struct Batch {
 #[derive(Debug, Clone)]
 pub struct Agent {
     nets: Networks,
+    norm: Option<ObsNorm>,
+    act_in: Vec<f32>,
     params: DdpgParams,
     ws: Workspace,
     actor_grad: ActorGrad,
@@ -127,6 +174,8 @@ impl Agent {
             actor_grad: nets.actor.zero_grad(),
             critic_grad: nets.critic.zero_grad(),
             nets,
+            norm: None,
+            act_in: Vec::new(),
             params,
             ws: Workspace::new(),
             batch: Batch::default(),
@@ -138,9 +187,24 @@ impl Agent {
         &self.nets
     }
 
-    /// The current policy's action for one observation (no noise).
+    /// The observation normalisation in force, if any.
+    pub fn obs_norm(&self) -> Option<&ObsNorm> {
+        self.norm.as_ref()
+    }
+
+    /// Sets (or removes) the observation normalisation applied before both networks.
+    pub fn set_obs_norm(&mut self, norm: Option<ObsNorm>) {
+        self.norm = norm;
+    }
+
+    /// The current policy's action for one raw observation (no noise).
     pub fn act(&mut self, obs: &[f32]) -> &[f32] {
-        self.nets.actor.forward(obs, &mut self.ws.actor)
+        self.act_in.clear();
+        match &self.norm {
+            Some(n) => n.apply_into(obs, &mut self.act_in),
+            None => self.act_in.extend_from_slice(obs),
+        }
+        self.nets.actor.forward(&self.act_in, &mut self.ws.actor)
     }
 
     /// The batch's TD errors `δ_j` from the last update, in sample order.
@@ -186,10 +250,18 @@ impl Agent {
         }
         for s in samples {
             let t = &s.transition;
-            b.obs.extend_from_slice(&t.obs);
+            match &self.norm {
+                Some(n) => {
+                    n.apply_into(&t.obs, &mut b.obs);
+                    n.apply_into(&t.next_obs, &mut b.next_obs);
+                }
+                None => {
+                    b.obs.extend_from_slice(&t.obs);
+                    b.next_obs.extend_from_slice(&t.next_obs);
+                }
+            }
             b.action.extend_from_slice(&t.action);
             b.reward.push(t.reward);
-            b.next_obs.extend_from_slice(&t.next_obs);
             b.not_terminated.push(if t.terminated { 0.0 } else { 1.0 });
             b.is_weights.push(s.is_weight);
         }

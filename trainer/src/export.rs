@@ -4,14 +4,16 @@
 //! layout, so export is a borrow of the slices plus the header; the blob's own checks
 //! (finite values, consistent shapes) run on the way out.
 
+use crate::ddpg::ObsNorm;
 use crate::error::Error;
 use crate::nn::Actor;
-use perch_core::blob::{self, BlobSpec, LayerSpec, Meta};
+use perch_core::blob::{self, BlobSpec, LayerSpec, Meta, NormalisationSpec};
 use perch_core::mlp::{Activation, Shape};
 
-/// The blob of `actor`, with the task, seed and training steps as metadata.
+/// The blob of `actor` (after the observation normalisation `norm`, if any), with the task, seed and training steps as metadata.
 pub fn actor_blob(
     actor: &Actor,
+    norm: Option<&ObsNorm>,
     task: &str,
     seed: u64,
     training_steps: u64,
@@ -23,7 +25,10 @@ pub fn actor_blob(
     let spec = BlobSpec {
         shape: Shape::new(actor.obs_dim(), hidden.h1, hidden.h2, actor.act_dim()),
         activations: [Activation::Relu, Activation::Relu, Activation::Tanh],
-        normalisation: None,
+        normalisation: norm.map(|n| NormalisationSpec {
+            mean: &n.mean,
+            std: &n.std,
+        }),
         layers: [l1, l2, l3].map(|l| LayerSpec {
             weights: l.weight(),
             bias: l.bias(),

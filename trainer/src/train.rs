@@ -18,7 +18,7 @@
 
 use crate::atomic;
 use crate::config::{IsNorm, ReplayKind, TrainConfig};
-use crate::ddpg::{Agent, DdpgParams, Networks};
+use crate::ddpg::{Agent, DdpgParams, Networks, ObsNorm};
 use crate::env::{Env, Task};
 use crate::error::Error;
 use crate::export;
@@ -28,7 +28,7 @@ use perch_core::noise::{OrnsteinUhlenbeck, OuParams};
 use perch_core::replay::{
     self, HeapEntry, HostReplay, ReplayParams, Sample, Transition, WeightNorm,
 };
-use rand::SeedableRng;
+use rand::{RngCore, SeedableRng};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -39,6 +39,8 @@ use std::time::Instant;
 pub const CHECKPOINT: &str = "checkpoint.bin";
 /// Format version of [`CHECKPOINT`]; bumped whenever its layout changes.
 pub const CHECKPOINT_VERSION: u32 = 1;
+/// Smallest standard deviation an observation normalisation divides by.
+pub const OBS_STD_FLOOR: f32 = 1e-3;
 /// Updates per line of `sampling.csv`.
 pub const SAMPLING_WINDOW: u64 = 5_000;
 
@@ -59,6 +61,7 @@ struct Checkpoint<const OBS: usize, const ACT: usize> {
     version: u32,
     config: TrainConfig,
     nets: Networks,
+    obs_norm: Option<ObsNorm>,
     explore_rng: Pcg64,
     replay_rng: Pcg64,
     replay_pushes: u64,
@@ -104,11 +107,64 @@ struct Run<const OBS: usize, const ACT: usize> {
 /// Trains according to `config` (validated first), or resumes the run in
 /// `resume` if given; returns the run folder and its summary.
 pub fn train(config: TrainConfig, resume: Option<&Path>) -> Result<(PathBuf, Summary), Error> {
-    let config = config.resolved();
-    config.validate()?;
+    let config = match resume {
+        // A resumed run keeps the configuration it was started with.
+        Some(dir) => peek(dir)?,
+        None => {
+            let config = config.resolved();
+            config.validate()?;
+            config
+        }
+    };
     match Task::from_name(&config.task)? {
         Task::InvertedPendulum => train_task::<4, 1>(config, resume),
     }
+}
+
+/// The networks and observation normalisation of the checkpoint in run folder `dir`.
+pub fn load_networks(dir: &Path) -> Result<(Networks, Option<ObsNorm>), Error> {
+    match Task::from_name(&peek(dir)?.task)? {
+        Task::InvertedPendulum => {
+            let ck = read_checkpoint::<4, 1>(dir)?;
+            Ok((ck.nets, ck.obs_norm))
+        }
+    }
+}
+
+/// The configuration recorded in `dir`'s checkpoint (its first fields).
+fn peek(dir: &Path) -> Result<TrainConfig, Error> {
+    let path = dir.join(CHECKPOINT);
+    let bytes = std::fs::read(&path).map_err(io_err(&path))?;
+    let ((version, config), _) =
+        postcard::take_from_bytes::<(u32, TrainConfig)>(&bytes).map_err(|e| Error::Checkpoint {
+            path: path.clone(),
+            why: e.to_string(),
+        })?;
+    if version != CHECKPOINT_VERSION {
+        return Err(Error::Checkpoint {
+            path,
+            why: format!("version {version} (this perch reads {CHECKPOINT_VERSION})"),
+        });
+    }
+    Ok(config)
+}
+
+fn read_checkpoint<const OBS: usize, const ACT: usize>(
+    dir: &Path,
+) -> Result<Checkpoint<OBS, ACT>, Error> {
+    let path = dir.join(CHECKPOINT);
+    let bytes = std::fs::read(&path).map_err(io_err(&path))?;
+    let ck: Checkpoint<OBS, ACT> = postcard::from_bytes(&bytes).map_err(|e| Error::Checkpoint {
+        path: path.clone(),
+        why: e.to_string(),
+    })?;
+    if ck.version != CHECKPOINT_VERSION {
+        return Err(Error::Checkpoint {
+            path,
+            why: format!("version {}", ck.version),
+        });
+    }
+    Ok(ck)
 }
 
 fn train_task<const OBS: usize, const ACT: usize>(
@@ -288,23 +344,11 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
     }
 
     fn resume(dir: &Path) -> Result<Self, Error> {
-        let path = dir.join(CHECKPOINT);
-        let bytes = std::fs::read(&path).map_err(io_err(&path))?;
-        let bad = |why: String| Error::Checkpoint {
-            path: path.clone(),
-            why,
-        };
-        let ck: Checkpoint<OBS, ACT> =
-            postcard::from_bytes(&bytes).map_err(|e| bad(e.to_string()))?;
-        if ck.version != CHECKPOINT_VERSION {
-            return Err(bad(format!(
-                "version {} (this perch reads {CHECKPOINT_VERSION})",
-                ck.version
-            )));
-        }
+        let ck = read_checkpoint::<OBS, ACT>(dir)?;
         let mut run = Self::build(ck.config, dir.to_path_buf(), Some(ck.nets))?;
         run.replay
             .restore(ck.replay_pushes, &ck.replay_transitions, &ck.replay_heap)?;
+        run.agent.set_obs_norm(ck.obs_norm);
         run.explore_rng = ck.explore_rng;
         run.replay_rng = ck.replay_rng;
         run.total_steps = ck.total_steps;
@@ -324,6 +368,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             version: CHECKPOINT_VERSION,
             config: self.config.clone(),
             nets: self.agent.networks().clone(),
+            obs_norm: self.agent.obs_norm().cloned(),
             explore_rng: self.explore_rng.clone(),
             replay_rng: self.replay_rng.clone(),
             replay_pushes: self.replay.pushes(),
@@ -358,6 +403,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
     fn write_blob(&self, name: &str) -> Result<(), Error> {
         let bytes = export::actor_blob(
             &self.agent.networks().actor,
+            self.agent.obs_norm(),
             &self.config.task,
             self.config.seed,
             self.total_steps,
@@ -375,6 +421,15 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             .max(1) as f64;
         let frac = (self.total_steps as f64 / steps).min(1.0);
         (self.config.beta0 + (1.0 - self.config.beta0) * frac) as f32
+    }
+
+    /// Whether enough transitions are stored for updates to run.
+    fn learning(&self) -> bool {
+        self.replay.len() as u64
+            >= self
+                .config
+                .learning_starts
+                .max(self.config.batch_size as u64)
     }
 
     fn finished(&self) -> bool {
@@ -491,14 +546,20 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         let mut sums = [0.0f64; 3];
         let mut n_updates = 0u64;
         loop {
-            // Act: μ(s) plus OU noise in units of the action half-range, clamped.
-            let noise = self.noise.sample(&mut self.explore_rng);
+            // Act: uniform random actions until learning starts (if --random-start),
+            // then μ(s) plus OU noise (in action units), clamped to the bounds.
             let mut action = [0.0f32; ACT];
-            let mu = self.agent.act(&obs);
-            for i in 0..ACT {
-                let half = 0.5 * (self.action_high[i] - self.action_low[i]);
-                action[i] =
-                    (mu[i] + half * noise[i]).clamp(self.action_low[i], self.action_high[i]);
+            if self.config.random_start && !self.learning() {
+                for (i, a) in action.iter_mut().enumerate() {
+                    let u = (self.explore_rng.next_u32() >> 8) as f32 / (1u32 << 24) as f32;
+                    *a = self.action_low[i] + u * (self.action_high[i] - self.action_low[i]);
+                }
+            } else {
+                let noise = self.noise.sample(&mut self.explore_rng);
+                let mu = self.agent.act(&obs);
+                for i in 0..ACT {
+                    action[i] = (mu[i] + noise[i]).clamp(self.action_low[i], self.action_high[i]);
+                }
             }
             let action_f64: Vec<f64> = action.iter().map(|&a| f64::from(a)).collect();
             let step = self.env.step(&action_f64)?;
@@ -515,12 +576,13 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             ret += step.reward;
             obs = next_obs;
 
-            if self.replay.len() as u64
-                >= self
-                    .config
-                    .learning_starts
-                    .max(self.config.batch_size as u64)
-            {
+            if self.learning() {
+                if self.config.obs_norm && self.agent.obs_norm().is_none() {
+                    // Freeze the statistics of everything stored so far (see --no-obs-norm).
+                    let rows = self.replay.transitions().iter().map(|t| &t.obs[..]);
+                    let norm = ObsNorm::from_rows(rows, OBS, OBS_STD_FLOOR);
+                    self.agent.set_obs_norm(Some(norm));
+                }
                 let out = self.update()?;
                 sums[0] += f64::from(out.critic_loss);
                 sums[1] += f64::from(out.actor_loss);

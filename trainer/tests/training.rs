@@ -1,0 +1,245 @@
+//! The training loop end to end on small networks: validation before any work,
+//! determinism, resume from a checkpoint, export parity with perch-core's actor.
+
+use perch_trainer::config::TrainConfig;
+use perch_trainer::nn::{ActorWorkspace, HiddenSizes};
+use perch_trainer::{Error, train};
+use std::path::{Path, PathBuf};
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("perch-training-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn small(out: &Path, seed: u64) -> TrainConfig {
+    TrainConfig {
+        out: Some(out.to_path_buf()),
+        seed,
+        hidden: HiddenSizes { h1: 16, h2: 16 },
+        max_steps: 1_500,
+        learning_starts: 300,
+        buffer_size: 1_000,
+        checkpoint_every: 10,
+        ..TrainConfig::default()
+    }
+}
+
+/// `episodes.csv` without its wall-clock column.
+fn deterministic_columns(dir: &Path) -> Vec<String> {
+    let csv = std::fs::read_to_string(dir.join("episodes.csv")).unwrap();
+    csv.lines()
+        .map(|l| {
+            let mut cols: Vec<&str> = l.split(',').collect();
+            cols.remove(5); // wall_s
+            cols.join(",")
+        })
+        .collect()
+}
+
+#[test]
+fn invalid_settings_are_rejected_before_any_file_is_written() {
+    let dir = scratch("invalid");
+    let cases: Vec<(&str, Box<dyn Fn(&mut TrainConfig)>)> = vec![
+        ("--tau", Box::new(|c| c.tau = 0.0)),
+        ("--tau", Box::new(|c| c.tau = 1.5)),
+        ("--gamma", Box::new(|c| c.gamma = 1.0)),
+        ("--actor-lr", Box::new(|c| c.actor_lr = Some(0.0))),
+        ("--critic-lr", Box::new(|c| c.critic_lr = Some(-1e-3))),
+        ("--alpha", Box::new(|c| c.alpha = -0.1)),
+        ("--beta0", Box::new(|c| c.beta0 = 1.5)),
+        ("--batch-size", Box::new(|c| c.batch_size = 2_000)),
+        (
+            "--hidden",
+            Box::new(|c| c.hidden = HiddenSizes { h1: 100, h2: 7 }),
+        ),
+    ];
+    for (flag, set) in cases {
+        let mut c = small(&dir, 0);
+        set(&mut c);
+        match train::train(c, None) {
+            Err(Error::InvalidConfig { flag: f, .. }) => assert_eq!(f, flag),
+            other => panic!("{flag}: expected InvalidConfig, got {other:?}"),
+        }
+    }
+    let mut c = small(&dir, 0);
+    c.task = "hopper".into();
+    assert!(matches!(
+        train::train(c, None),
+        Err(Error::UnknownTask { .. })
+    ));
+    assert!(
+        !dir.exists(),
+        "nothing may be written for an invalid configuration"
+    );
+}
+
+#[test]
+fn same_seed_gives_the_same_episodes_and_blob() {
+    let a = scratch("det-a");
+    let b = scratch("det-b");
+    let (_, sa) = train::train(small(&a, 7), None).unwrap();
+    let (_, sb) = train::train(small(&b, 7), None).unwrap();
+    assert!(sa.updates > 0, "the run must reach the learning phase");
+    assert_eq!(deterministic_columns(&a), deterministic_columns(&b));
+    assert_eq!(
+        std::fs::read(a.join("policy.perch")).unwrap(),
+        std::fs::read(b.join("policy.perch")).unwrap()
+    );
+    assert_eq!(
+        (sa.episodes, sa.total_steps, sa.updates),
+        (sb.episodes, sb.total_steps, sb.updates)
+    );
+
+    // A different seed gives a different run.
+    let c = scratch("det-c");
+    train::train(small(&c, 8), None).unwrap();
+    assert_ne!(deterministic_columns(&a), deterministic_columns(&c));
+
+    for d in [a, b, c] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
+fn exported_blob_matches_the_trainer_actor_through_perch_core() {
+    use perch_core::shipped::decode_boxed;
+    use rand::{Rng, SeedableRng};
+    let dir = scratch("parity");
+    train::train(small(&dir, 3), None).unwrap();
+    let bytes = std::fs::read(dir.join("policy.perch")).unwrap();
+    let deployed = decode_boxed::<4, 1>(&bytes).unwrap();
+    let (nets, norm) = train::load_networks(&dir).unwrap();
+    let norm = norm.expect("observation normalisation is on by default");
+    let mut ws = ActorWorkspace::new();
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
+    for _ in 0..500 {
+        let obs: [f32; 4] = std::array::from_fn(|_| rng.random_range(-1.0f32..1.0));
+        let x: Vec<f32> = obs
+            .iter()
+            .zip(&norm.mean)
+            .zip(&norm.std)
+            .map(|((x, m), s)| (x - m) / s)
+            .collect();
+        let host = nets.actor.forward(&x, &mut ws)[0];
+        let core = deployed.forward(&obs)[0];
+        let tol = 1e-5 * host.abs().max(1e-2);
+        assert!(
+            (host - core).abs() <= tol,
+            "host {host} vs perch-core {core} for {obs:?}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// The `perch train` flags of a small run that takes a few seconds.
+fn small_flags(out: &Path) -> Vec<String> {
+    [
+        "train",
+        "--seed",
+        "5",
+        "--hidden",
+        "16,16",
+        "--max-steps",
+        "12000",
+        "--learning-starts",
+        "500",
+        "--buffer-size",
+        "5000",
+        "--checkpoint-every",
+        "5",
+        "--log-every",
+        "1000",
+        "--out",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .chain([out.display().to_string()])
+    .collect()
+}
+
+#[test]
+fn a_run_killed_after_a_checkpoint_resumes_to_the_uninterrupted_result() {
+    use std::process::{Command, Stdio};
+    let exe = env!("CARGO_BIN_EXE_perch");
+    let whole = scratch("whole");
+    let status = Command::new(exe)
+        .args(small_flags(&whole))
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+
+    let killed = scratch("killed");
+    let mut child = Command::new(exe)
+        .args(small_flags(&killed))
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let ck = killed.join(train::CHECKPOINT);
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
+    while !ck.exists() && std::time::Instant::now() < deadline {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    assert!(ck.exists(), "the run wrote no checkpoint");
+    assert!(
+        !killed.join("summary.json").exists(),
+        "the run finished before it was killed"
+    );
+
+    let resumed = Command::new(exe)
+        .args(["train", "--resume", &killed.display().to_string()])
+        .stdout(Stdio::null())
+        .status()
+        .unwrap();
+    assert!(resumed.success());
+    assert_eq!(
+        deterministic_columns(&whole),
+        deterministic_columns(&killed)
+    );
+    for f in ["policy.perch", "best.perch", "sampling.csv"] {
+        assert_eq!(
+            std::fs::read(whole.join(f)).unwrap(),
+            std::fs::read(killed.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(whole);
+    let _ = std::fs::remove_dir_all(killed);
+}
+
+#[test]
+fn returns_rise_well_above_a_random_policy_on_small_networks() {
+    let dir = scratch("learn");
+    let config = TrainConfig {
+        out: Some(dir.clone()),
+        seed: 0,
+        hidden: HiddenSizes { h1: 64, h2: 64 },
+        preset: perch_trainer::config::Preset::Lillicrap,
+        max_steps: 9_000,
+        learning_starts: 2_000,
+        checkpoint_every: 0,
+        ..TrainConfig::default()
+    };
+    train::train(config, None).unwrap();
+    let csv = std::fs::read_to_string(dir.join("episodes.csv")).unwrap();
+    let returns: Vec<f64> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(2).unwrap().parse().unwrap())
+        .collect();
+    // The first episodes act uniformly at random (--random-start) before learning starts.
+    let first: f64 = returns[..20].iter().sum::<f64>() / 20.0;
+    let last: f64 = returns[returns.len() - 20..].iter().sum::<f64>() / 20.0;
+    assert!(
+        first < 15.0,
+        "random actions keep the pole up only a few steps, got {first}"
+    );
+    assert!(
+        last > 60.0 && last > 5.0 * first,
+        "last-20 average {last} vs random {first}"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
