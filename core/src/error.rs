@@ -166,7 +166,10 @@ impl fmt::Display for Error {
                 field,
                 expected,
                 found,
-            } => write!(f, "blob: {field} has {found} values, shape implies {expected}"),
+            } => write!(
+                f,
+                "blob: {field} has {found} values, shape implies {expected}"
+            ),
             Error::BlobInvalidShape { shape } => write!(
                 f,
                 "blob: invalid shape {shape} (zero or oversized dimension)"
@@ -210,27 +213,27 @@ impl fmt::Display for Error {
             Error::ReplayBadCapacity { requested, max } => {
                 write!(f, "replay: capacity {requested} not in 1..={max}")
             }
-            Error::ReplayBatchSize { requested, capacity } => write!(
+            Error::ReplayBatchSize {
+                requested,
+                capacity,
+            } => write!(
                 f,
                 "replay: batch size {requested} not in 1..={capacity} (the capacity)"
             ),
             Error::ReplaySlotOutOfRange { slot, len } => {
                 write!(f, "replay: slot {slot} out of range (fill {len})")
             }
-            Error::ReplayBadPriority { index } => write!(
-                f,
-                "replay: priority #{index} is negative, NaN or infinite"
-            ),
-            Error::ReplayLengthMismatch { slots, priorities } => write!(
-                f,
-                "replay: {slots} slots but {priorities} priorities"
-            ),
+            Error::ReplayBadPriority { index } => {
+                write!(f, "replay: priority #{index} is negative, NaN or infinite")
+            }
+            Error::ReplayLengthMismatch { slots, priorities } => {
+                write!(f, "replay: {slots} slots but {priorities} priorities")
+            }
             Error::ReplayBadAlpha => f.write_str("replay: alpha must be finite and in [0, 1]"),
             Error::ReplayBadBeta => f.write_str("replay: beta must be finite and in [0, 1]"),
-            Error::ReplayStateLength { expected, found } => write!(
-                f,
-                "replay state: length {found}, expected {expected}"
-            ),
+            Error::ReplayStateLength { expected, found } => {
+                write!(f, "replay state: length {found}, expected {expected}")
+            }
             Error::ReplayStateHeap { index } => {
                 write!(f, "replay state: invalid heap entry at position {index}")
             }
