@@ -139,7 +139,7 @@ mod tests {
 
     #[test]
     fn relu_gradient_matches_finite_differences_away_from_the_kink() {
-        let zs: Vec<f32> = (-20..=20).map(|i| i as f32 * 0.173 + 0.01).collect();
+        let zs: Vec<f32> = (-20..=20).map(|i| i as f32 * 0.173 + 0.05).collect();
         assert!(
             zs.iter().all(|z| z.abs() > 1e-2),
             "test points avoid the kink"

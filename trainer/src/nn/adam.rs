@@ -4,7 +4,9 @@
 //! Per scalar, at step `t` (counted from 1):
 //! `g ← g + λ·θ` (weights only, see below), `m ← β1·m + (1−β1)·g`,
 //! `v ← β2·v + (1−β2)·g²`, `θ ← θ − lr · (m / (1−β1ᵗ)) / (√(v / (1−β2ᵗ)) + ε)`.
-//! The bias corrections `1−βᵗ` are computed in f64 and rounded once.
+//! The bias corrections `1−βᵗ` are computed in f64 and rounded once. Moments that fall
+//! (and parameters) below the smallest normal f32 are flushed to 0 (see `flush_subnormal`: subnormal
+//! arithmetic made a step 25× slower once some gradients were exactly 0).
 //!
 //! Weight decay is classic L2 added to the gradient (so it passes through Adam's scaling;
 //! this is not AdamW), applied to [`ParamKind::Weight`] slices only: Lillicrap et al.
@@ -98,6 +100,19 @@ impl Adam {
     }
 }
 
+/// `x`, or 0 when `|x|` is below the smallest normal f32; applied to both moments and to
+/// the updated parameter (pure weight decay on a dead unit drives its weights toward 0
+/// geometrically). A parameter whose gradient is
+/// exactly 0 (a dead ReLU unit's weights, with no decay) has its moments decay
+/// geometrically into the subnormal range (`m` after ~800 steps at β1 = 0.9), where x86
+/// arithmetic is ~25× slower: measured, a 400-300 critic's step went from ~0.2 ms to
+/// ~5 ms. Flushing changes a moment by less than 1.2e-38 and keeps the result
+/// deterministic.
+#[inline]
+pub(crate) fn flush_subnormal(x: f32) -> f32 {
+    if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x }
+}
+
 impl Optimizer for Adam {
     type Config = AdamConfig;
 
@@ -143,9 +158,9 @@ impl Optimizer for Adam {
             let (m, v) = (&mut self.m[offset..end], &mut self.v[offset..end]);
             for (((p, g), m), v) in p.iter_mut().zip(g).zip(m).zip(v) {
                 let g = *g + decay * *p;
-                *m = beta1 * *m + (1.0 - beta1) * g;
-                *v = beta2 * *v + (1.0 - beta2) * g * g;
-                *p -= lr * (*m / bc1) / ((*v / bc2).sqrt() + eps);
+                *m = flush_subnormal(beta1 * *m + (1.0 - beta1) * g);
+                *v = flush_subnormal(beta2 * *v + (1.0 - beta2) * g * g);
+                *p = flush_subnormal(*p - lr * (*m / bc1) / ((*v / bc2).sqrt() + eps));
             }
             offset = end;
         }

@@ -38,7 +38,9 @@ pub trait ParamViewMut: ParamView {
 
 /// Soft target update `θ' ← τ·θ + (1 − τ)·θ'` for every parameter, computed as
 /// `θ' + τ·(θ − θ')` (one rounding fewer; `τ = 1` gives `θ` exactly, `τ = 0` keeps
-/// `θ'` exactly).
+/// `θ'` exactly). A result below the smallest normal f32 is flushed to 0, as in
+/// [`crate::nn::Adam`], so a parameter decaying towards 0 cannot slow every later update
+/// with subnormal arithmetic.
 ///
 /// # Panics
 /// If the two networks' slices differ in number or length, or `tau` is outside `[0, 1]`.
@@ -52,7 +54,7 @@ pub fn soft_update(target: &mut impl ParamViewMut, source: &impl ParamView, tau:
             t.copy_from_slice(s);
         } else {
             for (t, s) in t.iter_mut().zip(s) {
-                *t += tau * (*s - *t);
+                *t = super::adam::flush_subnormal(*t + tau * (*s - *t));
             }
         }
     }

@@ -7,9 +7,10 @@
 //! (cast exactly), so central differences with `ε = 1e-6` have truncation error
 //! ~ε²·|f'''| ≈ 1e-12 and rounding error ~1e-16/ε = 1e-10; what remains is the f32
 //! analytic gradient's own rounding. The bound is `|g − g_fd| ≤ 1e-3·|g_fd| + 1e-6`.
-//! ReLU kinks: every check asserts that no ReLU pre-activation at the base point is
-//! within `1e-4` of zero, which a perturbation of `ε = 1e-6` (on inputs of order 1)
-//! cannot cross.
+//! ReLU kinks: the small-network checks assert that no ReLU pre-activation at the base
+//! point is within `1e-4` of zero, which a perturbation of `ε = 1e-6` (on inputs of
+//! order 1) cannot cross; the paper-sized check, where some unit always sits near zero,
+//! skips a sample whose `±ε` evaluations switch any ReLU on or off.
 
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
@@ -63,20 +64,36 @@ fn ref_dense(theta: &[f64], at: &mut usize, (n_in, n_out): (usize, usize), x: &[
     y
 }
 
-fn ref_relu(z: &mut [f64], min_abs: &mut f64) {
+/// What the reference's ReLUs saw: the smallest |pre-activation| and the on/off pattern.
+struct Trace {
+    min_abs: f64,
+    mask: Vec<bool>,
+}
+
+impl Trace {
+    fn new() -> Self {
+        Self {
+            min_abs: f64::INFINITY,
+            mask: Vec::new(),
+        }
+    }
+}
+
+fn ref_relu(z: &mut [f64], trace: &mut Trace) {
     for v in z {
-        *min_abs = min_abs.min(v.abs());
+        trace.min_abs = trace.min_abs.min(v.abs());
+        trace.mask.push(*v > 0.0);
         *v = v.max(0.0);
     }
 }
 
-fn ref_actor(theta: &[f64], actor: &Actor, obs: &[f64], min_abs: &mut f64) -> Vec<f64> {
+fn ref_actor(theta: &[f64], actor: &Actor, obs: &[f64], trace: &mut Trace) -> Vec<f64> {
     let s = shapes(actor.layers());
     let mut at = 0;
     let mut h = ref_dense(theta, &mut at, s[0], obs);
-    ref_relu(&mut h, min_abs);
+    ref_relu(&mut h, trace);
     let mut h = ref_dense(theta, &mut at, s[1], &h);
-    ref_relu(&mut h, min_abs);
+    ref_relu(&mut h, trace);
     let z = ref_dense(theta, &mut at, s[2], &h);
     let map = actor.output_map();
     let d = map.dim();
@@ -91,27 +108,27 @@ fn ref_critic(
     critic: &Critic,
     obs: &[f64],
     action: &[f64],
-    min_abs: &mut f64,
+    trace: &mut Trace,
 ) -> Vec<f64> {
     let s = shapes(critic.layers());
     let (h1, act_dim) = (critic.hidden().h1, critic.act_dim());
     let mut at = 0;
     let mut h = ref_dense(theta, &mut at, s[0], obs);
-    ref_relu(&mut h, min_abs);
+    ref_relu(&mut h, trace);
     let x2: Vec<f64> = h
         .chunks_exact(h1)
         .zip(action.chunks_exact(act_dim))
         .flat_map(|(h, a)| h.iter().chain(a).copied())
         .collect();
     let mut h = ref_dense(theta, &mut at, s[1], &x2);
-    ref_relu(&mut h, min_abs);
+    ref_relu(&mut h, trace);
     ref_dense(theta, &mut at, s[2], &h)
 }
 
-fn ref_td_loss(theta: &[f64], critic: &Critic, b: &TdBatch<'_>, min_abs: &mut f64) -> f64 {
+fn ref_td_loss(theta: &[f64], critic: &Critic, b: &TdBatch<'_>, trace: &mut Trace) -> f64 {
     let obs: Vec<f64> = b.obs.iter().map(|&x| x.into()).collect();
     let act: Vec<f64> = b.action.iter().map(|&x| x.into()).collect();
-    let q = ref_critic(theta, critic, &obs, &act, min_abs);
+    let q = ref_critic(theta, critic, &obs, &act, trace);
     let k = q.len();
     (0..k)
         .map(|j| {
@@ -244,7 +261,7 @@ fn network_forwards_match_naive_reference() {
     let mut ws = Workspace::new();
     let a = actor.forward(&obs, &mut ws.actor).to_vec();
     let q = critic.forward(&obs, &a, &mut ws.critic).to_vec();
-    let mut sink = f64::INFINITY;
+    let mut sink = Trace::new();
     let a_ref = ref_actor(&flat(&actor), &actor, &to_f64(&obs), &mut sink);
     let q_ref = ref_critic(
         &flat(&critic),
@@ -287,21 +304,16 @@ fn critic_td_loss_gradient_matches_finite_differences() {
     let loss = critic.td_loss_backward(&batch, &mut ws, &mut grad);
 
     let theta = flat(&critic);
-    let mut min_abs = f64::INFINITY;
-    let loss_ref = ref_td_loss(&theta, &critic, &batch, &mut min_abs);
+    let mut trace = Trace::new();
+    let loss_ref = ref_td_loss(&theta, &critic, &batch, &mut trace);
     assert!(
-        min_abs > KINK_MARGIN,
-        "a ReLU pre-activation is {min_abs:e} from the kink"
+        trace.min_abs > KINK_MARGIN,
+        "a ReLU pre-activation is {:e} from the kink",
+        trace.min_abs
     );
     assert!((f64::from(loss) - loss_ref).abs() <= 1e-5 * loss_ref.abs().max(1.0));
     // δ_j = Q − y, per sample.
-    let q_ref = ref_critic(
-        &theta,
-        &critic,
-        &to_f64(&obs),
-        &to_f64(&action),
-        &mut min_abs,
-    );
+    let q_ref = ref_critic(&theta, &critic, &to_f64(&obs), &to_f64(&action), &mut trace);
     for ((d, q), y) in ws.td_error().iter().zip(&q_ref).zip(&target_q) {
         assert!((f64::from(*d) - (q - f64::from(*y))).abs() < 1e-5);
     }
@@ -312,8 +324,8 @@ fn critic_td_loss_gradient_matches_finite_differences() {
         let (mut p, mut m) = (theta.clone(), theta.clone());
         p[i] += FD_EPS;
         m[i] -= FD_EPS;
-        let n = (ref_td_loss(&p, &critic, &batch, &mut min_abs)
-            - ref_td_loss(&m, &critic, &batch, &mut min_abs))
+        let n = (ref_td_loss(&p, &critic, &batch, &mut trace)
+            - ref_td_loss(&m, &critic, &batch, &mut trace))
             / (2.0 * FD_EPS);
         assert_grad_close(analytic[i], n, &format!("critic param {i}"));
     }
@@ -355,13 +367,14 @@ fn paper_critic_gradient_matches_finite_differences_on_a_sample() {
             let (mut p, mut m) = (theta.clone(), theta.clone());
             p[i] += FD_EPS;
             m[i] -= FD_EPS;
-            let (mut min_p, mut min_m) = (f64::INFINITY, f64::INFINITY);
+            let (mut min_p, mut min_m) = (Trace::new(), Trace::new());
             let n = (ref_td_loss(&p, &critic, &batch, &mut min_p)
                 - ref_td_loss(&m, &critic, &batch, &mut min_m))
                 / (2.0 * FD_EPS);
-            // With 700 units some pre-activation may sit near a kink; skip such a
-            // sample rather than compare across it.
-            if min_p.min(min_m) <= KINK_MARGIN {
+            // With 700 units × 8 rows some pre-activation always sits near 0, so the
+            // margin test of the small nets cannot hold; instead skip a sample whose
+            // ±ε evaluations switch any ReLU (the difference would straddle a kink).
+            if min_p.mask != min_m.mask {
                 continue;
             }
             assert_grad_close(analytic[i], n, &format!("critic param {i} (slice {s})"));
@@ -388,17 +401,18 @@ fn actor_gradient_through_critic_matches_finite_differences() {
 
     let critic_theta = flat(&critic);
     let obs64 = to_f64(&obs);
-    let loss_ref = |theta: &[f64], min_abs: &mut f64| -> f64 {
-        let a = ref_actor(theta, &actor, &obs64, min_abs);
-        let q = ref_critic(&critic_theta, &critic, &obs64, &a, min_abs);
+    let loss_ref = |theta: &[f64], trace: &mut Trace| -> f64 {
+        let a = ref_actor(theta, &actor, &obs64, trace);
+        let q = ref_critic(&critic_theta, &critic, &obs64, &a, trace);
         -q.iter().sum::<f64>() / k as f64
     };
     let theta = flat(&actor);
-    let mut min_abs = f64::INFINITY;
-    let l0 = loss_ref(&theta, &mut min_abs);
+    let mut trace = Trace::new();
+    let l0 = loss_ref(&theta, &mut trace);
     assert!(
-        min_abs > KINK_MARGIN,
-        "a ReLU pre-activation is {min_abs:e} from the kink"
+        trace.min_abs > KINK_MARGIN,
+        "a ReLU pre-activation is {:e} from the kink",
+        trace.min_abs
     );
     assert!((f64::from(loss) - l0).abs() <= 1e-5);
     let analytic: Vec<f32> = grad.params().flat_map(|(_, g)| g.iter().copied()).collect();
@@ -406,7 +420,7 @@ fn actor_gradient_through_critic_matches_finite_differences() {
         let (mut p, mut m) = (theta.clone(), theta.clone());
         p[i] += FD_EPS;
         m[i] -= FD_EPS;
-        let n = (loss_ref(&p, &mut min_abs) - loss_ref(&m, &mut min_abs)) / (2.0 * FD_EPS);
+        let n = (loss_ref(&p, &mut trace) - loss_ref(&m, &mut trace)) / (2.0 * FD_EPS);
         assert_grad_close(analytic[i], n, &format!("actor param {i}"));
     }
     // The action gradient itself: dL/da_j = −(1/K) ∂Q/∂a.
@@ -416,10 +430,10 @@ fn actor_gradient_through_critic_matches_finite_differences() {
         let (mut p, mut m) = (to_f64(&a), to_f64(&a));
         p[i] += FD_EPS;
         m[i] -= FD_EPS;
-        let qp: f64 = ref_critic(&critic_theta, &critic, &obs64, &p, &mut min_abs)
+        let qp: f64 = ref_critic(&critic_theta, &critic, &obs64, &p, &mut trace)
             .iter()
             .sum();
-        let qm: f64 = ref_critic(&critic_theta, &critic, &obs64, &m, &mut min_abs)
+        let qm: f64 = ref_critic(&critic_theta, &critic, &obs64, &m, &mut trace)
             .iter()
             .sum();
         let n = -(qp - qm) / (2.0 * FD_EPS) / k as f64;
@@ -498,6 +512,28 @@ fn adam_weight_decay_shrinks_weights_not_biases() {
         }
         assert_eq!(layer.bias()[0], 0.7);
     }
+}
+
+/// A parameter whose gradient stays exactly 0 has its moments decay; they are flushed to
+/// 0 instead of going subnormal (a 25× slowdown on x86), and the parameter stays put.
+#[test]
+fn adam_moments_never_go_subnormal() {
+    let mut layer = unit_layer(0.3, -0.2);
+    let mut adam = Adam::new(AdamConfig::default(), &layer);
+    let g = grad_of(&layer, |_| 1.0);
+    adam.step(&mut layer, &g);
+    let zero = layer.zero_grad();
+    for _ in 0..2000 {
+        adam.step(&mut layer, &zero);
+        let moments = adam.first_moments().iter().chain(adam.second_moments());
+        assert!(moments.clone().all(|x| !x.is_subnormal()));
+    }
+    assert_eq!(
+        adam.first_moments(),
+        [0.0, 0.0],
+        "0.9^2000 is far below f32's normal range"
+    );
+    assert!(layer.is_finite());
 }
 
 #[test]
