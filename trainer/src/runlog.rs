@@ -198,7 +198,7 @@ impl Progress {
         if self.live {
             let _ = write!(out, "\r\x1b[K{line}");
             let _ = out.flush();
-        } else if row.episode % self.every == 0 {
+        } else if row.episode.is_multiple_of(self.every) {
             let _ = writeln!(out, "{line}");
         }
     }

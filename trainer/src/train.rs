@@ -488,7 +488,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 self.solved_steps = Some(self.total_steps);
             }
             let every = self.config.checkpoint_every;
-            if every > 0 && episode % every == 0 && !self.finished() {
+            if every > 0 && episode.is_multiple_of(every) && !self.finished() {
                 self.write_logs()?;
                 self.write_blob("policy.perch")?;
                 self.checkpoint(wall(self.wall_before))?;
@@ -607,7 +607,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             .sample(&mut self.replay_rng, beta, &mut self.samples)?;
         let out = self.agent.update(&self.samples);
         self.updates += 1;
-        if !(out.critic_loss.is_finite() && out.actor_loss.is_finite()) || !self.agent.is_finite() {
+        if !(out.critic_loss.is_finite() && out.actor_loss.is_finite() && self.agent.is_finite()) {
             return Err(Error::NonFinite {
                 update: self.updates,
             });
@@ -624,7 +624,9 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         if self.config.replay == ReplayKind::Rank {
             self.replay
                 .update_priorities(&self.slots, &self.priorities)?;
-            if self.config.rebalance_every > 0 && self.updates % self.config.rebalance_every == 0 {
+            if self.config.rebalance_every > 0
+                && self.updates.is_multiple_of(self.config.rebalance_every)
+            {
                 self.replay.rebalance();
             }
         }

@@ -37,10 +37,13 @@ fn deterministic_columns(dir: &Path) -> Vec<String> {
         .collect()
 }
 
+/// A flag and how to spoil it.
+type Spoiler = (&'static str, Box<dyn Fn(&mut TrainConfig)>);
+
 #[test]
 fn invalid_settings_are_rejected_before_any_file_is_written() {
     let dir = scratch("invalid");
-    let cases: Vec<(&str, Box<dyn Fn(&mut TrainConfig)>)> = vec![
+    let cases: Vec<Spoiler> = vec![
         ("--tau", Box::new(|c| c.tau = 0.0)),
         ("--tau", Box::new(|c| c.tau = 1.5)),
         ("--gamma", Box::new(|c| c.gamma = 1.0)),
