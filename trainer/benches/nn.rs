@@ -281,6 +281,8 @@ fn minibatch(k: usize, rng: &mut impl Rng) -> Minibatch {
 }
 
 fn bench_update(c: &mut Criterion) {
+    // As in training (see perch_trainer::fpu): subnormals flushed.
+    perch_trainer::fpu::flush_subnormals();
     for (label, hidden) in [
         ("400-300", HiddenSizes::PAPER),
         ("64-64", HiddenSizes::SMALL),

@@ -10,6 +10,7 @@ pub mod env;
 pub mod error;
 pub mod eval;
 pub mod export;
+pub mod fpu;
 pub mod nn;
 pub mod runlog;
 pub mod train;

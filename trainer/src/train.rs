@@ -107,6 +107,7 @@ struct Run<const OBS: usize, const ACT: usize> {
 /// Trains according to `config` (validated first), or resumes the run in
 /// `resume` if given; returns the run folder and its summary.
 pub fn train(config: TrainConfig, resume: Option<&Path>) -> Result<(PathBuf, Summary), Error> {
+    crate::fpu::flush_subnormals();
     let config = match resume {
         // A resumed run keeps the configuration it was started with.
         Some(dir) => peek(dir)?,
