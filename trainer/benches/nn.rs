@@ -1,4 +1,5 @@
-//! The network work of one DDPG update (Lillicrap et al. 2015, 400-300 networks,
+//! One DDPG update as the trainer runs it (`perch_trainer::ddpg::Agent::update`: gather,
+//! targets, critic and actor steps, soft updates; Lillicrap et al. 2015, 400-300 networks,
 //! InvertedPendulum's 4-d observation and 1-d action) at minibatch 32 and 64, beside the
 //! bare single-thread sgemm calls the same update makes, so the two throughputs compare
 //! directly.
@@ -13,9 +14,10 @@
 use std::hint::black_box;
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use perch_core::replay::{Sample, Transition};
+use perch_trainer::ddpg::{Agent, DdpgParams};
 use perch_trainer::nn::{
-    Actor, ActorSpec, Adam, AdamConfig, Critic, CriticSpec, HiddenSizes, Optimizer, TdBatch,
-    Workspace, actor_loss_backward, soft_update,
+    AdamConfig, CriticWorkspace, HiddenSizes, Optimizer, TdBatch, soft_update,
 };
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64Mcg;
@@ -156,128 +158,42 @@ impl Bare {
     }
 }
 
-/// Everything one update touches.
-struct Agent {
-    actor: Actor,
-    actor_target: Actor,
-    critic: Critic,
-    critic_target: Critic,
-    actor_opt: Adam,
-    critic_opt: Adam,
-    actor_grad: perch_trainer::nn::ActorGrad,
-    critic_grad: perch_trainer::nn::CriticGrad,
-    ws: Workspace,
-    target_q: Vec<f32>,
+/// A random minibatch as the replay hands it out.
+fn minibatch(k: usize, rng: &mut impl Rng) -> Vec<Sample<OBS, ACT>> {
+    (0..k)
+        .map(|j| {
+            let transition = Transition {
+                obs: std::array::from_fn(|_| rng.random_range(-1.0..1.0)),
+                action: [rng.random_range(-3.0..3.0)],
+                reward: rng.random_range(-1.0..1.0),
+                next_obs: std::array::from_fn(|_| rng.random_range(-1.0..1.0)),
+                terminated: j % 17 == 0,
+            };
+            Sample {
+                is_weight: rng.random_range(0.5..1.0),
+                transition,
+                ..Sample::EMPTY
+            }
+        })
+        .collect()
 }
 
-struct Minibatch {
-    obs: Vec<f32>,
-    action: Vec<f32>,
-    reward: Vec<f32>,
-    next_obs: Vec<f32>,
-    terminated: Vec<bool>,
-    is_weights: Vec<f32>,
-}
-
-impl Agent {
-    fn new(hidden: HiddenSizes, rng: &mut impl Rng) -> Self {
-        let actor = Actor::new(
-            &ActorSpec {
-                obs_dim: OBS,
-                hidden,
-                action_low: vec![-3.0],
-                action_high: vec![3.0],
-            },
-            rng,
-        );
-        let critic = Critic::new(
-            &CriticSpec {
-                obs_dim: OBS,
-                act_dim: ACT,
-                hidden,
-            },
-            rng,
-        );
-        let critic_cfg = AdamConfig {
+/// The agent the trainer runs, with Lillicrap et al.'s optimiser settings.
+fn agent(hidden: HiddenSizes, rng: &mut impl Rng) -> Agent {
+    let params = DdpgParams {
+        gamma: 0.99,
+        tau: 1e-3,
+        actor_opt: AdamConfig {
+            lr: 1e-4,
+            ..AdamConfig::default()
+        },
+        critic_opt: AdamConfig {
             lr: 1e-3,
             weight_decay: 1e-2,
             ..AdamConfig::default()
-        };
-        let actor_cfg = AdamConfig {
-            lr: 1e-4,
-            ..AdamConfig::default()
-        };
-        Self {
-            actor_opt: Adam::new(actor_cfg, &actor),
-            critic_opt: Adam::new(critic_cfg, &critic),
-            actor_grad: actor.zero_grad(),
-            critic_grad: critic.zero_grad(),
-            actor_target: actor.clone(),
-            critic_target: critic.clone(),
-            actor,
-            critic,
-            ws: Workspace::new(),
-            target_q: Vec::new(),
-        }
-    }
-
-    /// The network work of one DDPG update; returns the critic loss.
-    fn update(&mut self, b: &Minibatch, gamma: f32, tau: f32) -> f32 {
-        // 1. TD targets y = r + γ (1 − terminated) Q'(s', μ'(s')).
-        let next_action = self.actor_target.forward(&b.next_obs, &mut self.ws.actor);
-        let next_q = self
-            .critic_target
-            .forward(&b.next_obs, next_action, &mut self.ws.critic);
-        self.target_q.clear();
-        self.target_q.extend(
-            next_q
-                .iter()
-                .zip(&b.reward)
-                .zip(&b.terminated)
-                .map(|((q, r), done)| r + if *done { 0.0 } else { gamma * q }),
-        );
-        // 2. Critic: weighted TD loss, gradient, Adam.
-        let batch = TdBatch {
-            obs: &b.obs,
-            action: &b.action,
-            target_q: &self.target_q,
-            is_weights: Some(&b.is_weights),
-        };
-        let loss = self
-            .critic
-            .td_loss_backward(&batch, &mut self.ws.critic, &mut self.critic_grad);
-        black_box(self.ws.critic.td_error());
-        self.critic_opt.step(&mut self.critic, &self.critic_grad);
-        // 3. Actor: gradient through the (updated) critic, Adam.
-        actor_loss_backward(
-            &self.actor,
-            &self.critic,
-            &b.obs,
-            &mut self.ws,
-            &mut self.actor_grad,
-        );
-        self.actor_opt.step(&mut self.actor, &self.actor_grad);
-        // 4. Soft target updates.
-        soft_update(&mut self.critic_target, &self.critic, tau);
-        soft_update(&mut self.actor_target, &self.actor, tau);
-        loss
-    }
-}
-
-fn minibatch(k: usize, rng: &mut impl Rng) -> Minibatch {
-    let mut fill = |n, r: f32| {
-        (0..n)
-            .map(|_| rng.random_range(-r..r))
-            .collect::<Vec<f32>>()
+        },
     };
-    Minibatch {
-        obs: fill(k * OBS, 1.0),
-        action: fill(k * ACT, 3.0),
-        reward: fill(k, 1.0),
-        next_obs: fill(k * OBS, 1.0),
-        terminated: (0..k).map(|j| j % 17 == 0).collect(),
-        is_weights: fill(k, 1.0).iter().map(|w| 0.5 + w.abs() / 2.0).collect(),
-    }
+    Agent::new(OBS, &[-3.0], &[3.0], hidden, params, rng)
 }
 
 fn bench_update(c: &mut Criterion) {
@@ -297,12 +213,12 @@ fn bench_update(c: &mut Criterion) {
             let mut group = c.benchmark_group(format!("ddpg_update/{label}/batch{batch}"));
             group.throughput(Throughput::Elements(flops));
 
-            let mut agent = Agent::new(hidden, &mut rng);
-            let b = minibatch(batch, &mut rng);
+            let mut agent = agent(hidden, &mut rng);
+            let samples = minibatch(batch, &mut rng);
             group.bench_function("networks", |bench| {
-                bench.iter(|| black_box(agent.update(&b, 0.99, 1e-3)))
+                bench.iter(|| black_box(agent.update(&samples)))
             });
-            assert!(agent.critic.is_finite() && agent.actor.is_finite());
+            assert!(agent.is_finite());
 
             let mut bare: Vec<Bare> = products.iter().map(|p| Bare::new(*p, &mut rng)).collect();
             group.bench_function("bare_sgemm", |bench| {
@@ -316,13 +232,25 @@ fn bench_update(c: &mut Criterion) {
 
             // Where the time goes outside the products: one Adam step and one soft
             // update of the critic (the actor's cost the same).
-            let mut critic = agent.critic.clone();
-            let grad = agent.critic_grad.clone();
-            let mut opt = agent.critic_opt.clone();
+            let nets = agent.networks().clone();
+            let mut critic = nets.critic.clone();
+            let mut grad = critic.zero_grad();
+            let mut ws = CriticWorkspace::new();
+            let obs: Vec<f32> = samples.iter().flat_map(|s| s.transition.obs).collect();
+            let action: Vec<f32> = samples.iter().flat_map(|s| s.transition.action).collect();
+            let target_q: Vec<f32> = samples.iter().map(|s| s.transition.reward).collect();
+            let td = TdBatch {
+                obs: &obs,
+                action: &action,
+                target_q: &target_q,
+                is_weights: None,
+            };
+            critic.td_loss_backward(&td, &mut ws, &mut grad);
+            let mut opt = nets.critic_opt.clone();
             group.bench_function("adam_step_critic", |bench| {
                 bench.iter(|| opt.step(&mut critic, &grad))
             });
-            let mut target = agent.critic_target.clone();
+            let mut target = nets.critic_target.clone();
             group.bench_function("soft_update_critic", |bench| {
                 bench.iter(|| soft_update(&mut target, black_box(&critic), 1e-3))
             });
