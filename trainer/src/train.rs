@@ -67,6 +67,13 @@ struct Checkpoint<const OBS: usize, const ACT: usize> {
     replay_pushes: u64,
     replay_transitions: Vec<Transition<OBS, ACT>>,
     replay_heap: Vec<HeapEntry>,
+    history: History,
+    wall_s: f64,
+}
+
+/// Counters and records of a run so far: part of the run's state and of its checkpoint.
+#[derive(Clone, Serialize, Deserialize)]
+struct History {
     total_steps: u64,
     updates: u64,
     rows: Vec<EpisodeRow>,
@@ -75,7 +82,6 @@ struct Checkpoint<const OBS: usize, const ACT: usize> {
     solved_episode: Option<u64>,
     solved_steps: Option<u64>,
     best_avg: f64,
-    wall_s: f64,
 }
 
 /// The mutable state of a run.
@@ -93,14 +99,7 @@ struct Run<const OBS: usize, const ACT: usize> {
     priorities: Vec<f32>,
     action_low: [f32; ACT],
     action_high: [f32; ACT],
-    total_steps: u64,
-    updates: u64,
-    rows: Vec<EpisodeRow>,
-    windows: Vec<SamplingWindow>,
-    window: SamplingWindow,
-    solved_episode: Option<u64>,
-    solved_steps: Option<u64>,
-    best_avg: f64,
+    h: History,
     wall_before: f64,
 }
 
@@ -298,14 +297,16 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             replay_rng,
             action_low,
             action_high,
-            total_steps: 0,
-            updates: 0,
-            rows: Vec::new(),
-            windows: Vec::new(),
-            window: SamplingWindow::new(),
-            solved_episode: None,
-            solved_steps: None,
-            best_avg: f64::NEG_INFINITY,
+            h: History {
+                total_steps: 0,
+                updates: 0,
+                rows: Vec::new(),
+                windows: Vec::new(),
+                window: SamplingWindow::new(),
+                solved_episode: None,
+                solved_steps: None,
+                best_avg: f64::NEG_INFINITY,
+            },
             wall_before: 0.0,
         })
     }
@@ -352,14 +353,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         run.agent.set_obs_norm(ck.obs_norm);
         run.explore_rng = ck.explore_rng;
         run.replay_rng = ck.replay_rng;
-        run.total_steps = ck.total_steps;
-        run.updates = ck.updates;
-        run.rows = ck.rows;
-        run.windows = ck.windows;
-        run.window = ck.window;
-        run.solved_episode = ck.solved_episode;
-        run.solved_steps = ck.solved_steps;
-        run.best_avg = ck.best_avg;
+        run.h = ck.history;
         run.wall_before = ck.wall_s;
         Ok(run)
     }
@@ -375,14 +369,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             replay_pushes: self.replay.pushes(),
             replay_transitions: self.replay.transitions().to_vec(),
             replay_heap: self.replay.heap_entries().to_vec(),
-            total_steps: self.total_steps,
-            updates: self.updates,
-            rows: self.rows.clone(),
-            windows: self.windows.clone(),
-            window: self.window.clone(),
-            solved_episode: self.solved_episode,
-            solved_steps: self.solved_steps,
-            best_avg: self.best_avg,
+            history: self.h.clone(),
             wall_s,
         };
         let path = self.dir.join(CHECKPOINT);
@@ -394,11 +381,12 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
     }
 
     fn write_logs(&self) -> Result<(), Error> {
-        let csv = runlog::episodes_csv(&self.rows);
+        let csv = runlog::episodes_csv(&self.h.rows);
         let path = self.dir.join("episodes.csv");
         atomic::write(&path, csv.as_bytes()).map_err(io_err(&path))?;
         let path = self.dir.join("sampling.csv");
-        atomic::write(&path, runlog::sampling_csv(&self.windows).as_bytes()).map_err(io_err(&path))
+        atomic::write(&path, runlog::sampling_csv(&self.h.windows).as_bytes())
+            .map_err(io_err(&path))
     }
 
     fn write_blob(&self, name: &str) -> Result<(), Error> {
@@ -407,7 +395,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             self.agent.obs_norm(),
             &self.config.task,
             self.config.seed,
-            self.total_steps,
+            self.h.total_steps,
         )?;
         let path = self.dir.join(name);
         atomic::write(&path, &bytes).map_err(io_err(&path))
@@ -420,7 +408,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             .beta_steps
             .unwrap_or(self.config.max_steps)
             .max(1) as f64;
-        let frac = (self.total_steps as f64 / steps).min(1.0);
+        let frac = (self.h.total_steps as f64 / steps).min(1.0);
         (self.config.beta0 + (1.0 - self.config.beta0) * frac) as f32
     }
 
@@ -434,9 +422,9 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
     }
 
     fn finished(&self) -> bool {
-        self.solved_episode.is_some()
-            || self.rows.len() as u64 >= self.config.max_episodes
-            || self.total_steps >= self.config.max_steps
+        self.h.solved_episode.is_some()
+            || self.h.rows.len() as u64 >= self.config.max_episodes
+            || self.h.total_steps >= self.config.max_steps
     }
 
     fn run(&mut self) -> Result<Summary, Error> {
@@ -445,6 +433,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         let mut progress = Progress::new(self.config.log_every);
         let window = self.config.solve_window;
         let mut recent: VecDeque<f64> = self
+            .h
             .rows
             .iter()
             .rev()
@@ -452,9 +441,9 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             .map(|r| r.episode_return)
             .rev()
             .collect();
-        let steps_at_start = self.total_steps;
+        let steps_at_start = self.h.total_steps;
         while !self.finished() {
-            let episode = self.rows.len() as u64 + 1;
+            let episode = self.h.rows.len() as u64 + 1;
             let (steps, ret, losses) = self.episode(episode)?;
             if recent.len() == window {
                 recent.pop_front();
@@ -467,26 +456,26 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 steps,
                 episode_return: ret,
                 avg100: avg,
-                total_steps: self.total_steps,
+                total_steps: self.h.total_steps,
                 wall_s,
                 critic_loss: losses[0],
                 actor_loss: losses[1],
                 mean_abs_td: losses[2],
             };
-            let sps = (self.total_steps - steps_at_start) as f64
+            let sps = (self.h.total_steps - steps_at_start) as f64
                 / started.elapsed().as_secs_f64().max(1e-9);
             progress.episode(&row, std::time::Duration::from_secs_f64(wall_s), sps);
-            self.rows.push(row);
-            if recent.len() == window && avg > self.best_avg {
-                self.best_avg = avg;
+            self.h.rows.push(row);
+            if recent.len() == window && avg > self.h.best_avg {
+                self.h.best_avg = avg;
                 self.write_blob("best.perch")?;
             }
             if recent.len() == window
                 && avg >= self.config.solve_threshold
-                && self.solved_episode.is_none()
+                && self.h.solved_episode.is_none()
             {
-                self.solved_episode = Some(episode);
-                self.solved_steps = Some(self.total_steps);
+                self.h.solved_episode = Some(episode);
+                self.h.solved_steps = Some(self.h.total_steps);
             }
             let every = self.config.checkpoint_every;
             if every > 0 && episode.is_multiple_of(every) && !self.finished() {
@@ -495,7 +484,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 self.checkpoint(wall(self.wall_before))?;
             }
         }
-        if self.best_avg == f64::NEG_INFINITY {
+        if self.h.best_avg == f64::NEG_INFINITY {
             // Fewer episodes than the window: the final policy is the best we know.
             self.write_blob("best.perch")?;
         }
@@ -504,17 +493,17 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         let wall_s = wall(self.wall_before);
         self.checkpoint(wall_s)?;
         let summary = Summary {
-            solved: self.solved_episode.is_some(),
-            solved_episode: self.solved_episode,
-            solved_steps: self.solved_steps,
+            solved: self.h.solved_episode.is_some(),
+            solved_episode: self.h.solved_episode,
+            solved_steps: self.h.solved_steps,
             final_avg100: recent.iter().sum::<f64>() / recent.len().max(1) as f64,
-            episodes: self.rows.len() as u64,
-            total_steps: self.total_steps,
-            updates: self.updates,
+            episodes: self.h.rows.len() as u64,
+            total_steps: self.h.total_steps,
+            updates: self.h.updates,
             wall_s,
-            steps_per_s: self.total_steps as f64 / wall_s.max(1e-9),
-            best_avg100: if self.best_avg.is_finite() {
-                self.best_avg
+            steps_per_s: self.h.total_steps as f64 / wall_s.max(1e-9),
+            best_avg100: if self.h.best_avg.is_finite() {
+                self.h.best_avg
             } else {
                 f64::NAN
             },
@@ -572,7 +561,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 next_obs,
                 terminated: step.terminated,
             });
-            self.total_steps += 1;
+            self.h.total_steps += 1;
             steps += 1;
             ret += step.reward;
             obs = next_obs;
@@ -590,7 +579,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 sums[2] += f64::from(out.mean_abs_td);
                 n_updates += 1;
             }
-            if step.done() || self.total_steps >= self.config.max_steps {
+            if step.done() || self.h.total_steps >= self.config.max_steps {
                 break;
             }
         }
@@ -607,10 +596,10 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         self.replay
             .sample(&mut self.replay_rng, beta, &mut self.samples)?;
         let out = self.agent.update(&self.samples);
-        self.updates += 1;
+        self.h.updates += 1;
         if !(out.critic_loss.is_finite() && out.actor_loss.is_finite() && self.agent.is_finite()) {
             return Err(Error::NonFinite {
-                update: self.updates,
+                update: self.h.updates,
             });
         }
         // New priorities |δ| + ε for the sampled slots.
@@ -620,22 +609,22 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         for (s, d) in self.samples.iter().zip(self.agent.td_errors()) {
             self.slots.push(s.slot);
             self.priorities.push(d.abs() + eps);
-            self.window.record(s.rank as u64, s.age as u64);
+            self.h.window.record(s.rank as u64, s.age as u64);
         }
         if self.config.replay == ReplayKind::Rank {
             self.replay
                 .update_priorities(&self.slots, &self.priorities)?;
             if self.config.rebalance_every > 0
-                && self.updates.is_multiple_of(self.config.rebalance_every)
+                && self.h.updates.is_multiple_of(self.config.rebalance_every)
             {
                 self.replay.rebalance();
             }
         }
-        self.window.updates += 1;
-        if self.window.updates >= SAMPLING_WINDOW {
-            self.window.total_steps = self.total_steps;
-            self.window.fill = self.replay.len() as u64;
-            self.windows.push(std::mem::take(&mut self.window));
+        self.h.window.updates += 1;
+        if self.h.window.updates >= SAMPLING_WINDOW {
+            self.h.window.total_steps = self.h.total_steps;
+            self.h.window.fill = self.replay.len() as u64;
+            self.h.windows.push(std::mem::take(&mut self.h.window));
         }
         Ok(out)
     }
