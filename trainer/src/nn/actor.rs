@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use super::activation::{ScaledTanh, relu, relu_backward};
 use super::dense::{Dense, DenseGrad};
-use super::params::{ParamKind, ParamView, ParamViewMut};
+use super::params::ParamView;
 
 /// Bound of the final layers' uniform initialisation (Lillicrap et al. 2015, §7).
 pub const FINAL_LAYER_INIT: f32 = 3e-3;
@@ -258,26 +258,4 @@ pub struct ActorGrad {
     pub layers: [DenseGrad; 3],
 }
 
-impl ParamView for Actor {
-    fn params(&self) -> impl Iterator<Item = (ParamKind, &[f32])> {
-        self.layers.iter().flat_map(|l| l.params())
-    }
-}
-
-impl ParamViewMut for Actor {
-    fn params_mut(&mut self) -> impl Iterator<Item = (ParamKind, &mut [f32])> {
-        self.layers.iter_mut().flat_map(|l| l.params_mut())
-    }
-}
-
-impl ParamView for ActorGrad {
-    fn params(&self) -> impl Iterator<Item = (ParamKind, &[f32])> {
-        self.layers.iter().flat_map(|l| l.params())
-    }
-}
-
-impl ParamViewMut for ActorGrad {
-    fn params_mut(&mut self) -> impl Iterator<Item = (ParamKind, &mut [f32])> {
-        self.layers.iter_mut().flat_map(|l| l.params_mut())
-    }
-}
+super::params::layered_param_view!(Actor, ActorGrad);

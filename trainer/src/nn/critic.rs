@@ -20,7 +20,7 @@ use super::activation::{relu, relu_backward};
 use super::actor::{FINAL_LAYER_INIT, HiddenSizes};
 use super::dense::{Dense, DenseGrad};
 use super::matmul::{MatMut, MatRef};
-use super::params::{ParamKind, ParamView, ParamViewMut};
+use super::params::ParamView;
 
 /// What a [`Critic`] is built from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -325,26 +325,4 @@ pub struct CriticGrad {
     pub layers: [DenseGrad; 3],
 }
 
-impl ParamView for Critic {
-    fn params(&self) -> impl Iterator<Item = (ParamKind, &[f32])> {
-        self.layers.iter().flat_map(|l| l.params())
-    }
-}
-
-impl ParamViewMut for Critic {
-    fn params_mut(&mut self) -> impl Iterator<Item = (ParamKind, &mut [f32])> {
-        self.layers.iter_mut().flat_map(|l| l.params_mut())
-    }
-}
-
-impl ParamView for CriticGrad {
-    fn params(&self) -> impl Iterator<Item = (ParamKind, &[f32])> {
-        self.layers.iter().flat_map(|l| l.params())
-    }
-}
-
-impl ParamViewMut for CriticGrad {
-    fn params_mut(&mut self) -> impl Iterator<Item = (ParamKind, &mut [f32])> {
-        self.layers.iter_mut().flat_map(|l| l.params_mut())
-    }
-}
+super::params::layered_param_view!(Critic, CriticGrad);

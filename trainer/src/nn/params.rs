@@ -73,3 +73,22 @@ pub fn max_abs(params: &impl ParamView) -> f32 {
         .flat_map(|(_, p)| p.iter())
         .fold(0.0f32, |m, x| m.max(x.abs()))
 }
+
+/// Implements [`ParamView`] and [`ParamViewMut`] for types whose parameters are their
+/// `layers` field, in order: the networks and their gradients share this one definition.
+macro_rules! layered_param_view {
+    ($($t:ty),+) => {$(
+        impl $crate::nn::ParamView for $t {
+            fn params(&self) -> impl Iterator<Item = ($crate::nn::ParamKind, &[f32])> {
+                self.layers.iter().flat_map(|l| l.params())
+            }
+        }
+
+        impl $crate::nn::ParamViewMut for $t {
+            fn params_mut(&mut self) -> impl Iterator<Item = ($crate::nn::ParamKind, &mut [f32])> {
+                self.layers.iter_mut().flat_map(|l| l.params_mut())
+            }
+        }
+    )+};
+}
+pub(crate) use layered_param_view;
