@@ -27,5 +27,15 @@ step "firmware (deploy/firmware): fmt, clippy, release build for thumbv7em-none-
   && env -u CARGO_TARGET_DIR cargo clippy --release --locked -- -D warnings \
   && env -u CARGO_TARGET_DIR cargo build --release --locked)
 
+# fuzz: cargo-fuzz targets for perch-core, their own package and Cargo.lock (excluded
+# from the workspace). The checks live in the library, so the committed corpora replay
+# here as stable tests (no nightly, no cargo-fuzz); fuzz/README.md says how to fuzz.
+step "fuzz (fuzz/): fmt, clippy, committed corpora replayed as stable tests"
+(cd fuzz && cargo fmt -- --check \
+  && cargo clippy --all-targets --locked -- -D warnings \
+  && cargo test --lib --no-default-features --locked)
+
+# Includes deploy/tests/soak.rs: the control loop's quick soak (2 x 10^5 ticks with
+# injected faults); the long one is `#[ignore]`d, its command is in that file's doc.
 step "cargo test (workspace)"
 cargo test --workspace --locked

@@ -1,0 +1,548 @@
+//! Blob decoding under fuzzing: raw bytes into `decode_header`, and blobs assembled from
+//! the input decoded into every shipped actor size.
+//!
+//! What is checked, for every input:
+//! - nothing panics, and the first failing check of the documented order (length,
+//!   magic, version, CRC) is the error reported, with the stored and computed CRC;
+//! - `decode_header`, `decode_into` and `shipped::decode_boxed` agree: `Ok` from the
+//!   header means every actor of that shape decodes; a blob of another shape is
+//!   [`Error::BlobShapeMismatch`] naming both; a value error of the header is the same
+//!   error from the actor of that shape;
+//! - on any error the destination actor is untouched (it holds a sentinel that no blob
+//!   of this generator writes: non-default activations, odd constants);
+//! - on success the actor re-encodes to a blob whose body equals the input's body byte
+//!   for byte (headers may differ only by padded varints, which postcard reads), and that
+//!   blob decodes to the same header and values; the boxed actor computes the same bits.
+
+use crate::input::{Input, rng};
+use perch_core::Error;
+use perch_core::blob::{self, CRC_LEN, Header, MAGIC, MAX_TASK_LEN, PREFIX_LEN, VERSION};
+use perch_core::mlp::{Activation, Actor, Normalisation, Shape};
+use perch_core::shipped::{self, SHIPPED_HIDDEN, boxed_zeroed};
+use rand_core::RngCore;
+use std::cell::RefCell;
+
+const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+
+/// The shortest and longest possible postcard header (`docs/blob-format.md`).
+const HEADER_LEN: core::ops::RangeInclusive<usize> = 11..=77;
+
+/// Overwrites the last four bytes with the CRC of the rest (when there is a CRC to
+/// overwrite: prefix plus CRC at least), so a mutation reaches the parser behind it.
+fn reseal(bytes: &mut [u8]) {
+    if bytes.len() >= PREFIX_LEN + CRC_LEN {
+        let (content, crc) = bytes.split_at_mut(bytes.len() - CRC_LEN);
+        crc.copy_from_slice(&CRC32.checksum(content).to_le_bytes());
+    }
+}
+
+/// Body bytes of `shape`, by the formula of `docs/blob-format.md` (in `u128`: no
+/// overflow for `u32` dimensions).
+fn body_bytes(shape: Shape, normalised: bool) -> u128 {
+    let [o, h1, h2, a] = [shape.obs, shape.h1, shape.h2, shape.act].map(|d| d as u128);
+    let norm = if normalised { 2 * o } else { 0 };
+    4 * (norm + h1 * (o + 1) + h2 * (h1 + 1) + a * (h2 + 1) + 2 * a)
+}
+
+/// Whether an error is one a decoder may return (the others belong to the encoder or to
+/// `decode_boxed`).
+fn is_decode_error(e: &Error) -> bool {
+    matches!(
+        e,
+        Error::BlobBadMagic
+            | Error::BlobUnsupportedVersion { .. }
+            | Error::BlobTruncated
+            | Error::BlobTrailingBytes { .. }
+            | Error::BlobBadCrc { .. }
+            | Error::BlobMalformedHeader
+            | Error::BlobInvalidShape { .. }
+            | Error::BlobTaskTooLong { .. }
+            | Error::BlobNonFinite { .. }
+            | Error::BlobNonPositiveStd { .. }
+    )
+}
+
+/// Errors raised by the value checks, after the shape is known.
+fn is_value_error(e: &Error) -> bool {
+    matches!(
+        e,
+        Error::BlobNonFinite { .. } | Error::BlobNonPositiveStd { .. }
+    )
+}
+
+/// The checks every decoder makes before parsing the header, restated from the format
+/// document: returns the error they must give, if any.
+fn prefix_error(bytes: &[u8]) -> Option<Error> {
+    if bytes.len() < MAGIC.len() {
+        return Some(Error::BlobTruncated);
+    }
+    if bytes[..4] != MAGIC {
+        return Some(Error::BlobBadMagic);
+    }
+    if bytes.len() < PREFIX_LEN {
+        return Some(Error::BlobTruncated);
+    }
+    let found = u16::from_le_bytes([bytes[4], bytes[5]]);
+    if found != VERSION {
+        return Some(Error::BlobUnsupportedVersion {
+            found,
+            supported: VERSION,
+        });
+    }
+    if bytes.len() < PREFIX_LEN + CRC_LEN {
+        return Some(Error::BlobTruncated);
+    }
+    let (content, crc) = bytes.split_at(bytes.len() - CRC_LEN);
+    let stored = u32::from_le_bytes(crc.try_into().unwrap());
+    let computed = CRC32.checksum(content);
+    (stored != computed).then_some(Error::BlobBadCrc { stored, computed })
+}
+
+/// Checks `decode_header`'s answer for `bytes` against the format's rules; returns it.
+fn checked_header(bytes: &[u8]) -> Result<Header, Error> {
+    let result = blob::decode_header(bytes);
+    match (prefix_error(bytes), &result) {
+        (Some(want), got) => assert_eq!(*got, Err(want), "prefix check"),
+        (None, Err(e)) => assert!(
+            is_decode_error(e)
+                && !matches!(
+                    e,
+                    Error::BlobBadMagic
+                        | Error::BlobUnsupportedVersion { .. }
+                        | Error::BlobBadCrc { .. }
+                ),
+            "unexpected error {e:?} after the prefix checks passed"
+        ),
+        (None, Ok(h)) => {
+            assert_eq!(h.version, VERSION);
+            assert!(h.meta.task.len() <= MAX_TASK_LEN);
+            let s = h.shape;
+            assert!(s.obs >= 1 && s.h1 >= 1 && s.h2 >= 1 && s.act >= 1, "{s}");
+            let body = body_bytes(s, h.normalised);
+            let header_len = ((bytes.len() - PREFIX_LEN - CRC_LEN) as u128)
+                .checked_sub(body)
+                .expect("accepted a blob shorter than its body");
+            assert!(
+                HEADER_LEN.contains(&(header_len as usize)),
+                "header of {header_len} bytes"
+            );
+        }
+    }
+    result
+}
+
+/// `decode_into` an actor of shape `OBS-H1-H2-ACT`: the same answer as the header, or a
+/// shape mismatch; the actor untouched on error. On success, the actor's output for
+/// [`PROBE`] (repeated to `OBS` values), then the actor is reset to the sentinel.
+fn check_into<const OBS: usize, const H1: usize, const H2: usize, const ACT: usize>(
+    bytes: &[u8],
+    header: &Result<Header, Error>,
+    actor: &mut Actor<OBS, H1, H2, ACT>,
+    sentinel: &Actor<OBS, H1, H2, ACT>,
+) -> Option<[f32; ACT]> {
+    let shape = Actor::<OBS, H1, H2, ACT>::SHAPE;
+    let got = blob::decode_into(bytes, actor);
+    let mismatch = |found: Shape| Error::BlobShapeMismatch {
+        expected: shape,
+        found,
+    };
+    match (header, &got) {
+        (Ok(h), _) if h.shape == shape => assert_eq!(got.as_ref(), Ok(h)),
+        (Ok(h), _) => assert_eq!(got, Err(mismatch(h.shape))),
+        (Err(e), Err(Error::BlobShapeMismatch { expected, found })) => {
+            assert!(is_value_error(e), "{e:?} reported as a shape mismatch");
+            assert_eq!(*expected, shape);
+            assert_ne!(*found, shape);
+        }
+        (Err(e), _) => assert_eq!(got, Err(*e)),
+    }
+    match got {
+        Ok(h) => {
+            check_round_trip(bytes, &h, actor);
+            let out = actor.forward(&core::array::from_fn(|i| PROBE[i % PROBE.len()]));
+            actor.clone_from(sentinel);
+            Some(out)
+        }
+        Err(_) => {
+            assert!(*actor == *sentinel, "{shape} touched by a failed decode");
+            None
+        }
+    }
+}
+
+/// Re-encodes a decoded actor and checks the body bytes and the second decode.
+fn check_round_trip<const OBS: usize, const H1: usize, const H2: usize, const ACT: usize>(
+    bytes: &[u8],
+    header: &Header,
+    actor: &Actor<OBS, H1, H2, ACT>,
+) {
+    let shape = Actor::<OBS, H1, H2, ACT>::SHAPE;
+    let mut again = vec![0u8; blob::max_encoded_len(shape)];
+    let n = blob::encode_actor(actor, &header.meta, &mut again).expect("a decoded actor encodes");
+    again.truncate(n);
+    let body = body_bytes(shape, header.normalised) as usize + CRC_LEN;
+    assert_eq!(
+        again[again.len() - body..again.len() - CRC_LEN],
+        bytes[bytes.len() - body..bytes.len() - CRC_LEN],
+        "body bytes differ after a round trip"
+    );
+    assert!(n <= bytes.len(), "re-encoding grew the header");
+    let mut back = boxed_zeroed::<OBS, H1, H2, ACT>();
+    assert_eq!(blob::decode_into(&again, &mut *back).as_ref(), Ok(header));
+    assert!(*back == *actor, "second decode differs");
+}
+
+/// For `decode_header` on raw bytes: the shapes compiled in here (beyond the shipped
+/// ones through `decode_boxed`), so an accepted blob of a tiny shape is decoded too.
+fn check_tiny_shapes(bytes: &[u8], header: &Result<Header, Error>) {
+    fn one<const O: usize, const H1: usize, const H2: usize, const A: usize>(
+        bytes: &[u8],
+        header: &Result<Header, Error>,
+    ) {
+        let sentinel = sentinel::<O, H1, H2, A>();
+        let mut actor = sentinel.clone();
+        check_into(bytes, header, &mut *actor, &sentinel);
+    }
+    one::<2, 3, 3, 1>(bytes, header);
+    one::<1, 1, 1, 1>(bytes, header);
+    one::<4, 1, 1, 1>(bytes, header);
+}
+
+/// `shipped::decode_boxed::<4, 1>` against the header's answer; on success, the boxed
+/// actor's output for a fixed observation, as bits.
+fn check_boxed(bytes: &[u8], header: &Result<Header, Error>) -> Option<u32> {
+    let got = shipped::decode_boxed::<4, 1>(bytes);
+    match (header, got) {
+        (Err(e), got) => {
+            assert_eq!(got.err(), Some(*e));
+            None
+        }
+        (Ok(h), Ok(actor)) => {
+            assert!(shipped::shipped_shapes::<4, 1>().contains(&h.shape));
+            assert_eq!(actor.shape(), h.shape);
+            assert_eq!(actor.activations(), h.activations);
+            Some(actor.forward(&PROBE)[0].to_bits())
+        }
+        (Ok(h), Err(e)) => {
+            assert!(!shipped::shipped_shapes::<4, 1>().contains(&h.shape));
+            assert_eq!(
+                e,
+                Error::BlobUnshippedShape {
+                    found: h.shape,
+                    shipped: shipped::shipped_shapes::<4, 1>(),
+                }
+            );
+            None
+        }
+    }
+}
+
+/// The observation the decoded actors are compared on.
+const PROBE: [f32; 4] = [0.25, -0.5, 1.0, -0.125];
+
+/// An actor no blob of [`blob_decode`]'s generator equals: activations `[Tanh, Identity,
+/// Tanh]`, normalisation present, constants the generator never writes.
+fn sentinel<const O: usize, const H1: usize, const H2: usize, const A: usize>()
+-> Box<Actor<O, H1, H2, A>> {
+    let mut a = boxed_zeroed::<O, H1, H2, A>();
+    a.activations = [Activation::Tanh, Activation::Identity, Activation::Tanh];
+    a.normalisation = Some(Normalisation {
+        mean: [1.75; O],
+        std: [3.5; O],
+    });
+    a.layer1.weights.as_flattened_mut().fill(1.375);
+    a.layer2.weights.as_flattened_mut().fill(-1.625);
+    a.layer3.weights.as_flattened_mut().fill(1.875);
+    a.layer1.bias.fill(-1.125);
+    a.layer2.bias.fill(1.25);
+    a.layer3.bias.fill(-1.5);
+    a.action_scale = [7.0; A];
+    a.action_offset = [-9.0; A];
+    a
+}
+
+/// Decodes raw bytes with `decode_header`; the first input byte's bit 0 asks for the
+/// CRC to be repaired first.
+pub fn blob_header(data: &[u8]) {
+    let (flags, rest) = data.split_first().unwrap_or((&0, &[]));
+    let mut bytes = rest.to_vec();
+    if flags & 1 == 1 {
+        reseal(&mut bytes);
+    }
+    let header = checked_header(&bytes);
+    check_tiny_shapes(&bytes, &header);
+    check_boxed(&bytes, &header);
+}
+
+/// One destination per shipped size, with the sentinel it must keep on error.
+struct Dest<const H1: usize, const H2: usize> {
+    actor: Box<Actor<4, H1, H2, 1>>,
+    sentinel: Box<Actor<4, H1, H2, 1>>,
+}
+
+impl<const H1: usize, const H2: usize> Dest<H1, H2> {
+    fn new() -> Self {
+        let sentinel = sentinel::<4, H1, H2, 1>();
+        Self {
+            actor: sentinel.clone(),
+            sentinel,
+        }
+    }
+
+    /// Decodes `bytes`; on success the actor's output for [`PROBE`] as bits. A blob
+    /// over [`BIG_BLOB`] bytes is decoded only into its own size and the smallest one.
+    fn check(&mut self, bytes: &[u8], header: &Result<Header, Error>, own: Shape) -> Option<u32> {
+        let shape = Actor::<4, H1, H2, 1>::SHAPE;
+        if bytes.len() > BIG_BLOB && shape != own && (H1, H2) != (16, 16) {
+            return None;
+        }
+        check_into(bytes, header, &mut *self.actor, &self.sentinel).map(|a| a[0].to_bits())
+    }
+}
+
+/// Blobs longer than this (the 256-256 and 400-300 sizes) skip most mismatching sizes:
+/// every decode checks the CRC of the whole blob first, which dominates the time.
+const BIG_BLOB: usize = 1 << 16;
+
+/// Every shipped size (the list is checked against [`SHIPPED_HIDDEN`]).
+struct Dests {
+    d400: Dest<400, 300>,
+    d256: Dest<256, 256>,
+    d64: Dest<64, 64>,
+    d32: Dest<32, 32>,
+    d16: Dest<16, 16>,
+}
+
+thread_local! {
+    static DESTS: RefCell<Option<Dests>> = const { RefCell::new(None) };
+}
+
+/// How [`blob_decode`] assembles a blob from its input.
+struct Plan {
+    shape: [u32; 4],
+    normalised_byte: u8,
+    activations: [u8; 3],
+    pad_varints: bool,
+    reseal_after_edits: bool,
+}
+
+impl Plan {
+    fn read(input: &mut Input<'_>) -> Self {
+        let select = input.u8();
+        let flags = input.u8();
+        let shipped = |i: u8| SHIPPED_HIDDEN[usize::from(i) % SHIPPED_HIDDEN.len()];
+        // The two large sizes are picked rarely: their blobs take far longer to check.
+        let shape = match select % 16 {
+            s @ (0 | 1) => [4, shipped(s).0 as u32, shipped(s).1 as u32, 1],
+            s @ 2..=12 => {
+                let (h1, h2) = shipped(2 + (s - 2) % 3);
+                [4, h1 as u32, h2 as u32, 1]
+            }
+            13 => {
+                // A near miss: shipped hidden widths, other observation/action sizes.
+                let b = input.u8();
+                let (h1, h2) = shipped(b >> 3);
+                [
+                    3 + u32::from(b % 3),
+                    h1 as u32,
+                    h2 as u32,
+                    1 + u32::from((b >> 2) & 1),
+                ]
+            }
+            14 => [4, u32::from(input.u8() % 40), u32::from(input.u8() % 40), 1],
+            _ => [input.u32(), input.u32(), input.u32(), input.u32()],
+        };
+        let activations = if flags & 2 == 2 {
+            input.bytes::<3>().map(|b| b % 4)
+        } else {
+            [1, 1, 2]
+        };
+        let normalised_byte = if flags & 8 == 8 {
+            input.u8() % 3
+        } else {
+            flags & 1
+        };
+        Self {
+            shape,
+            normalised_byte,
+            activations,
+            pad_varints: flags & 16 == 16,
+            reseal_after_edits: flags & 4 == 4,
+        }
+    }
+
+    fn varint(&self, out: &mut Vec<u8>, mut v: u64) {
+        loop {
+            let low = (v & 0x7f) as u8;
+            v >>= 7;
+            if v == 0 {
+                if self.pad_varints && out.len() < PREFIX_LEN + 10 {
+                    // A padded form postcard also reads: `81 00` for 1.
+                    out.extend_from_slice(&[low | 0x80, 0]);
+                } else {
+                    out.push(low);
+                }
+                return;
+            }
+            out.push(low | 0x80);
+        }
+    }
+
+    /// The blob: prefix, header, body values from a seeded stream plus patches, CRC,
+    /// then byte-level edits.
+    fn build(&self, input: &mut Input<'_>) -> Vec<u8> {
+        let mut out = Vec::new();
+        out.extend_from_slice(&MAGIC);
+        out.extend_from_slice(&VERSION.to_le_bytes());
+        for d in self.shape {
+            self.varint(&mut out, u64::from(d));
+        }
+        for a in self.activations {
+            self.varint(&mut out, u64::from(a));
+        }
+        out.push(self.normalised_byte);
+        let task = input.slice(MAX_TASK_LEN + 4);
+        self.varint(&mut out, task.len() as u64);
+        out.extend_from_slice(task);
+        let (seed, steps) = (input.u64(), input.u64());
+        self.varint(&mut out, seed);
+        self.varint(&mut out, steps);
+
+        let [obs, h1, h2, act] = self.shape.map(|d| d as usize);
+        let shape = Shape::new(obs, h1, h2, act);
+        // Huge shapes get a short body (they must fail as truncated or invalid).
+        let values = (body_bytes(shape, self.normalised_byte == 1) / 4).min(1 << 18) as usize;
+        let std = if self.normalised_byte == 1 {
+            obs..2 * obs
+        } else {
+            0..0
+        };
+        let mut rng = rng(input.u64());
+        let body_start = out.len();
+        for i in 0..values {
+            let unit = (rng.next_u32() >> 8) as f32 / (1 << 24) as f32; // [0, 1)
+            let v = if std.contains(&i) {
+                0.5 + unit
+            } else {
+                2.0 * unit - 1.0
+            };
+            out.extend_from_slice(&v.to_le_bytes());
+        }
+        for _ in 0..input.u8() % 8 {
+            let k = input.u32() as usize % values.max(1);
+            let v = input.f32();
+            if let Some(dst) = out.get_mut(body_start + 4 * k..body_start + 4 * k + 4) {
+                dst.copy_from_slice(&v.to_le_bytes());
+            }
+        }
+        out.extend_from_slice(&[0; CRC_LEN]);
+        reseal(&mut out);
+        for _ in 0..input.u8() % 4 {
+            let len = out.len();
+            match input.u8() % 4 {
+                0 => out.truncate(len - usize::from(input.u16()) % (len + 1)),
+                1 => out.extend_from_slice(input.slice(16)),
+                2 if len > 0 => out[input.u32() as usize % len] ^= 1 << (input.u8() % 8),
+                3 if len > 0 => out[input.u32() as usize % len] = input.u8(),
+                _ => {}
+            }
+        }
+        if self.reseal_after_edits {
+            reseal(&mut out);
+        }
+        out
+    }
+}
+
+/// The blob [`blob_decode`] makes of `data`, and the shape its header was written with.
+fn assemble(data: &[u8]) -> (Vec<u8>, Shape) {
+    let mut input = Input::new(data);
+    let plan = Plan::read(&mut input);
+    let [obs, h1, h2, act] = plan.shape.map(|d| d as usize);
+    (plan.build(&mut input), Shape::new(obs, h1, h2, act))
+}
+
+/// Assembles a blob from the input (a shipped size, a near miss or any shape; valid or
+/// patched values; edits before or after the CRC) and decodes it into every shipped size.
+pub fn blob_decode(data: &[u8]) {
+    let (bytes, own) = assemble(data);
+    let header = checked_header(&bytes);
+    let boxed = check_boxed(&bytes, &header);
+    DESTS.with(|cell| {
+        let mut cell = cell.borrow_mut();
+        let d = cell.get_or_insert_with(|| Dests {
+            d400: Dest::new(),
+            d256: Dest::new(),
+            d64: Dest::new(),
+            d32: Dest::new(),
+            d16: Dest::new(),
+        });
+        let outputs = [
+            d.d400.check(&bytes, &header, own),
+            d.d256.check(&bytes, &header, own),
+            d.d64.check(&bytes, &header, own),
+            d.d32.check(&bytes, &header, own),
+            d.d16.check(&bytes, &header, own),
+        ];
+        let decoded: Vec<u32> = outputs.into_iter().flatten().collect();
+        assert!(decoded.len() <= 1, "one blob decoded into two sizes");
+        // decode_boxed and decode_into compute the same bits.
+        assert_eq!(decoded.first().copied(), boxed);
+    });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_destinations_are_the_shipped_sizes() {
+        let ours = [(400, 300), (256, 256), (64, 64), (32, 32), (16, 16)];
+        assert_eq!(ours, SHIPPED_HIDDEN);
+    }
+
+    /// An input for [`blob_decode`] that must decode: shipped size `select`, no patches,
+    /// no edits.
+    fn clean(select: u8, flags: u8) -> Vec<u8> {
+        let mut v = vec![select, flags];
+        v.push(4); // task length
+        v.extend_from_slice(b"test");
+        v.extend_from_slice(&[0; 8 + 8 + 8]); // seed, steps, body seed
+        v.extend_from_slice(&[0, 0]); // no patches, no edits
+        v
+    }
+
+    #[test]
+    fn clean_blobs_of_every_shipped_size_decode() {
+        for select in 0..5u8 {
+            for flags in [0, 1, 1 | 16] {
+                // Selectors 0 to 4 pick 400-300, 256-256, 64-64, 32-32, 16-16.
+                let data = clean(select, flags);
+                let h = blob::decode_header(&assemble(&data).0).unwrap();
+                let (h1, h2) = SHIPPED_HIDDEN[usize::from(select)];
+                assert_eq!(h.shape, Shape::new(4, h1, h2, 1));
+                assert_eq!(
+                    (h.normalised, h.meta.task.as_str()),
+                    (flags & 1 == 1, "test")
+                );
+                blob_decode(&data);
+            }
+        }
+    }
+
+    #[test]
+    fn a_patched_nan_is_caught() {
+        let mut data = clean(4, 1);
+        let n = data.len();
+        data[n - 2] = 1; // one patch
+        data.splice(n - 1..n - 1, [0, 0, 0, 0, 16]); // value 0 := NaN
+        assert_eq!(
+            blob::decode_header(&assemble(&data).0),
+            Err(Error::BlobNonFinite {
+                field: blob::Field::NormMean,
+                index: 0
+            })
+        );
+        blob_decode(&data);
+    }
+}
