@@ -3,6 +3,9 @@
 #   - the thumbv7em-none-eabihf target (perch-core's no_std build, the Cortex-M4F firmware)
 #   - MuJoCo 3.17.0 in target/mujoco/lib (pkg-config's copy if it has exactly 3.17.0,
 #     otherwise libmujoco.so.3.17.0 and its headers from the mujoco==3.17.0 wheel on PyPI)
+#   - a TrueType font for the figures' text (perch report / plot): Debian's fonts-dejavu-core
+#     when no .ttf is under /usr/share/fonts and apt-get is there (figures lose only their text
+#     without one)
 #   - with --qemu: Debian's qemu-system-arm and binutils-arm-none-eabi (firmware tests)
 set -euo pipefail
 
@@ -101,6 +104,19 @@ PY
   say "MuJoCo $mujoco_version is in $mj_lib"
 }
 provision_mujoco
+
+# --- a font for the figures (trainer/src/plot.rs looks under /usr/share/fonts) --------
+if [ -z "${PERCH_FONT:-}" ] && ! find /usr/share/fonts -iname '*.ttf' -print -quit 2>/dev/null | grep -q .; then
+  if command -v apt-get >/dev/null 2>&1; then
+    sudo=""
+    [ "$(id -u)" = 0 ] || sudo="sudo"
+    say "installing fonts-dejavu-core with apt-get (text of the figures)"
+    $sudo apt-get update -qq >&2
+    DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq --no-install-recommends fonts-dejavu-core >&2
+  else
+    say "no TrueType font under /usr/share/fonts: figures will have no text (set PERCH_FONT to a .ttf)"
+  fi
+fi
 
 # --- QEMU and ARM binutils (firmware tests) ------------------------------------------
 if [ "$want_qemu" = 1 ]; then

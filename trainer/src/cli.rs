@@ -39,7 +39,7 @@ pub struct Cli {
 #[derive(Debug, Subcommand)]
 pub enum Command {
     /// Train DDPG with rank-based prioritized (or uniform) replay until solved or a limit.
-    Train(TrainArgs),
+    Train(Box<TrainArgs>),
     /// Evaluate an exported blob through perch-core's deployed actor, without noise.
     Eval(EvalArgs),
     /// Replay actions through a task, printing one JSON object per step.
@@ -49,6 +49,86 @@ pub enum Command {
     /// the actions run out. Actions: one per line, a number or a JSON array; all lines are
     /// checked before the first step (blank, non-numeric or non-finite lines are errors).
     Rollout(RolloutArgs),
+    /// Run a grid of `perch train` runs (one folder each) as child processes.
+    ///
+    /// Rerunning skips finished runs (summary.json) and resumes interrupted ones
+    /// (checkpoint.bin). Run folders are named {task}__{replay}__{label}__{config}__{seed},
+    /// where config is a hash of the configuration.
+    Experiment(ExperimentArgs),
+    /// Write results.md with tables and figures (SVG and PNG) from the run folders under DIR.
+    Report(ReportArgs),
+    /// Draw any set of runs on one figure (SVG or PNG, by the file name).
+    Plot(PlotArgs),
+}
+
+/// Arguments of `perch experiment`.
+#[derive(Debug, Args)]
+pub struct ExperimentArgs {
+    /// Which grid.
+    #[command(subcommand)]
+    pub grid: Grid,
+}
+
+/// The grids `perch experiment` knows.
+#[derive(Debug, Subcommand)]
+pub enum Grid {
+    /// Hou et al. (2017) for both replays: the main comparison (Fig. 2), replay size
+    /// 10^4/10^5/10^6 (Figs. 3-4), minibatch 16/32/64 (Figs. 5-6) and tau 0.01/0.05/0.1
+    /// (Figs. 7-8), everything else at the `perch train` defaults.
+    Paper(PaperArgs),
+}
+
+/// Arguments of `perch experiment paper`.
+#[derive(Debug, Args)]
+pub struct PaperArgs {
+    /// Seeds 0..N of each configuration of the main comparison [default: 5; 2 with --quick].
+    #[arg(long, value_name = "N")]
+    pub seeds: Option<u64>,
+    /// Seeds of each other configuration [default: --seeds].
+    #[arg(long, value_name = "N")]
+    pub sensitivity_seeds: Option<u64>,
+    /// Runs at a time [default: the number of cores].
+    #[arg(long, value_name = "J")]
+    pub jobs: Option<usize>,
+    /// Folder of the run folders (and of logs/).
+    #[arg(long, value_name = "DIR", default_value = "runs/paper")]
+    pub out: PathBuf,
+    /// Tiny networks (--hidden 16,16) and 5,400 steps per run, for tests.
+    #[arg(long)]
+    pub quick: bool,
+    /// Print one `perch train` command per run (all runs, in order) and exit.
+    #[arg(long)]
+    pub print_commands: bool,
+}
+
+/// Arguments of `perch report`.
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// Folder holding run folders (searched recursively).
+    pub dir: PathBuf,
+    /// The results page; figures go to figures/ beside it [default: DIR/results.md].
+    #[arg(long, value_name = "FILE")]
+    pub out: Option<PathBuf>,
+}
+
+/// Arguments of `perch plot`.
+#[derive(Debug, Args)]
+pub struct PlotArgs {
+    /// Run folders (a folder that is not a run stands for the runs under it).
+    #[arg(required = true, value_name = "RUN_DIR")]
+    pub runs: Vec<PathBuf>,
+    /// The figure: .svg or .png.
+    #[arg(long, value_name = "FILE", default_value = "plot.svg")]
+    pub out: PathBuf,
+    /// What the y axis shows.
+    #[arg(long, value_enum, default_value_t = perch_trainer::report::Metric::Avg100)]
+    pub metric: perch_trainer::report::Metric,
+    /// What the x axis shows.
+    #[arg(long, value_enum, default_value_t = perch_trainer::report::XAxis::Episode)]
+    pub x: perch_trainer::report::XAxis,
+    /// Figure title [default: "N runs"].
+    #[arg(long)]
+    pub title: Option<String>,
 }
 
 /// Arguments of `perch train`.
@@ -148,6 +228,39 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Experiment(ExperimentArgs {
+            grid: Grid::Paper(args),
+        }) => experiment_paper(&args),
+        Command::Report(args) => {
+            let out = args.out.unwrap_or_else(|| args.dir.join("results.md"));
+            let written = perch_trainer::report::report(&args.dir, &out)?;
+            if matches!(perch_trainer::plot::font(), Ok(None)) {
+                eprintln!("warning: {}", perch_trainer::plot::NO_FONT);
+            }
+            println!(
+                "{}: {} configurations from {} finished runs ({} unfinished), {} figures",
+                written.results.display(),
+                written.configurations,
+                written.finished,
+                written.unfinished,
+                written.figures.len()
+            );
+            Ok(())
+        }
+        Command::Plot(args) => {
+            let n = perch_trainer::report::plot_runs(
+                &args.runs,
+                &args.out,
+                args.metric,
+                args.x,
+                args.title.as_deref(),
+            )?;
+            println!("{}: {n} runs", args.out.display());
+            if matches!(perch_trainer::plot::font(), Ok(None)) {
+                eprintln!("warning: {}", perch_trainer::plot::NO_FONT);
+            }
+            Ok(())
+        }
         Command::Rollout(args) => {
             let stdout = io::stdout().lock();
             match rollout(&args, &mut io::BufWriter::new(stdout)) {
@@ -157,6 +270,49 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             }
         }
     }
+}
+
+/// `perch experiment paper`: print the commands, or run the grid.
+fn experiment_paper(args: &PaperArgs) -> anyhow::Result<()> {
+    use perch_trainer::experiment;
+    let seeds = args.seeds.unwrap_or(if args.quick { 2 } else { 5 });
+    let plan = experiment::paper(&experiment::PaperOptions {
+        seeds,
+        sensitivity_seeds: args.sensitivity_seeds.unwrap_or(seeds),
+        quick: args.quick,
+        out: args.out.clone(),
+    })?;
+    let exe = std::env::current_exe().context("cannot find the perch binary itself")?;
+    if args.print_commands {
+        let mut out = io::stdout().lock();
+        for command in plan.commands(&exe) {
+            if let Err(e) = writeln!(out, "{command}") {
+                if e.kind() == io::ErrorKind::BrokenPipe {
+                    return Ok(());
+                }
+                return Err(e.into());
+            }
+        }
+        return Ok(());
+    }
+    let jobs = args
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, std::num::NonZero::get));
+    ensure!(jobs > 0, "--jobs must be at least 1");
+    let outcome = experiment::execute(&plan, &exe, jobs, &mut io::stdout())?;
+    println!(
+        "{} of {} runs finished ({} trained now){}; next: perch report {}",
+        outcome.already_finished + outcome.trained,
+        plan.runs.len(),
+        outcome.trained,
+        if outcome.busy > 0 {
+            format!(", {} busy in another process", outcome.busy)
+        } else {
+            String::new()
+        },
+        plan.out.display()
+    );
+    Ok(())
 }
 
 fn is_broken_pipe(e: &anyhow::Error) -> bool {

@@ -91,11 +91,51 @@ pub enum Error {
     },
     /// perch-core rejected something (a blob, a replay operation, noise parameters).
     Core(perch_core::Error),
+    // ---- experiments, reports and figures (experiment, report, plot) ----
+    /// A run folder holds a run of another configuration than the experiment asks for
+    /// (its name matched, its `config.json` did not); nothing was started there.
+    ConfigMismatch {
+        /// The run folder.
+        dir: std::path::PathBuf,
+        /// The first `config.json` key that differs.
+        key: String,
+    },
+    /// Some runs of an experiment failed; the others ran to the end.
+    RunsFailed {
+        /// The failed runs' folders.
+        dirs: Vec<std::path::PathBuf>,
+        /// The folder of the runs' logs (`{run}.log`).
+        logs: std::path::PathBuf,
+    },
+    /// A file of a run folder could not be parsed.
+    RunFile {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong with it.
+        why: String,
+    },
+    /// A figure could not be drawn or written.
+    Plot {
+        /// The figure's file.
+        path: std::path::PathBuf,
+        /// What went wrong.
+        why: String,
+    },
 }
 
 impl From<perch_core::Error> for Error {
     fn from(e: perch_core::Error) -> Self {
         Error::Core(e)
+    }
+}
+
+impl Error {
+    /// `map_err` adapter: an I/O error on `path` as [`Error::Io`].
+    pub(crate) fn io(path: &std::path::Path) -> impl Fn(std::io::Error) -> Error + '_ {
+        move |e| Error::Io {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        }
     }
 }
 
@@ -144,6 +184,21 @@ impl fmt::Display for Error {
                 "update {update} produced a non-finite loss or weight; stopped, keeping the last checkpoint and blobs"
             ),
             Self::Core(e) => write!(f, "{e}"),
+            Self::ConfigMismatch { dir, key } => write!(
+                f,
+                "{} holds a run whose config.json differs from the experiment's at `{key}`; \
+                 move it away or use another --out",
+                dir.display()
+            ),
+            Self::RunsFailed { dirs, logs } => {
+                write!(f, "{} run(s) failed:", dirs.len())?;
+                for d in dirs {
+                    write!(f, " {}", d.display())?;
+                }
+                write!(f, " (logs in {})", logs.display())
+            }
+            Self::RunFile { path, why } => write!(f, "{}: {why}", path.display()),
+            Self::Plot { path, why } => write!(f, "figure {}: {why}", path.display()),
         }
     }
 }

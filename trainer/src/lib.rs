@@ -1,7 +1,8 @@
 //! perch-trainer: the host side of perch. MuJoCo tasks ([`env`]), the batched network
 //! engine ([`nn`]), the DDPG agent ([`ddpg`]), the training loop ([`train`]) with its
 //! configuration ([`config`]) and logs ([`runlog`]), blob export ([`export`]) and
-//! evaluation through perch-core's deployed actor ([`eval`]).
+//! evaluation through perch-core's deployed actor ([`eval`]), multi-run experiments
+//! ([`experiment`]), their results pages ([`report`]) and figures ([`plot`]).
 
 mod atomic;
 pub mod config;
@@ -9,9 +10,12 @@ pub mod ddpg;
 pub mod env;
 pub mod error;
 pub mod eval;
+pub mod experiment;
 pub mod export;
 pub mod fpu;
 pub mod nn;
+pub mod plot;
+pub mod report;
 pub mod runlog;
 pub mod train;
 

@@ -1,0 +1,712 @@
+//! `perch experiment`: grids of ordinary `perch train` runs, each in its own run folder,
+//! trained by child processes a few at a time; rerunning skips finished runs and resumes
+//! interrupted ones.
+//!
+//! Invariants:
+//! - A run *is* its `perch train` flags. Its configuration is what `perch train`'s own
+//!   parser makes of them ([`parse_train_flags`]), so the command `--print-commands`
+//!   prints, the child the experiment spawns and the configuration it checks a folder
+//!   against are one thing. Everything a grid point does not set stays at the `perch
+//!   train` default of the binary that runs it (read at run time, never copied here).
+//! - A run folder's name is a function of the configuration and the seed only:
+//!   `{task}__{replay}__{label}__{hash}__{seed}`, where `label` names the grid point
+//!   (`main`, `buffer-size-100000`, `tau-0.05`, ...) and `hash` is 8 hex digits of FNV-1a
+//!   over the resolved configuration's JSON without seed and folder ([`config_hash`]).
+//!   New defaults therefore give new folders beside the old ones, never a mix in one.
+//! - A folder with `summary.json` is finished and left alone; one with `checkpoint.bin`
+//!   is resumed with `perch train --resume`; any other is started afresh. Before skipping
+//!   or resuming, its `config.json` is checked against the run's configuration
+//!   ([`Error::ConfigMismatch`] otherwise).
+//! - While a child trains a run, the run's log `DIR/logs/{name}.log` is locked, and the
+//!   child holds the lock through its inherited stdout, so two experiments never train
+//!   one folder at once (a folder locked by another process is counted as busy and left).
+
+use crate::config::{ReplayKind, TrainConfig};
+use crate::error::Error;
+use std::collections::VecDeque;
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Flags `--quick` adds to every run: tiny networks, a step budget just enough for one
+/// `sampling.csv` window (5,000 updates) and few checkpoints (each is synced to disk), so
+/// a whole grid takes seconds.
+pub const QUICK_FLAGS: &[&str] = &[
+    "--hidden",
+    "16,16",
+    "--max-steps",
+    "5400",
+    "--learning-starts",
+    "300",
+    "--checkpoint-every",
+    "1000",
+    "--log-every",
+    "1000",
+];
+
+/// The paper's sensitivity grid (Hou et al. 2017, Figs. 3–8): `(flag, values)`.
+pub const PAPER_SWEEPS: &[(&str, &[&str])] = &[
+    ("--buffer-size", &["10000", "100000", "1000000"]),
+    ("--batch-size", &["16", "32", "64"]),
+    ("--tau", &["0.01", "0.05", "0.1"]),
+];
+
+/// Options of `perch experiment paper`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PaperOptions {
+    /// Seeds `0..seeds` of the main comparison.
+    pub seeds: u64,
+    /// Seeds `0..sensitivity_seeds` of every other grid point.
+    pub sensitivity_seeds: u64,
+    /// Add [`QUICK_FLAGS`] to every run.
+    pub quick: bool,
+    /// The folder that holds the run folders.
+    pub out: PathBuf,
+}
+
+/// One configuration of a grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GridPoint {
+    /// Short name: `main` or `{flag}-{value}` (e.g. `tau-0.05`).
+    pub label: String,
+    /// The `perch train` flags that make it, without `--seed` and `--out`.
+    pub flags: Vec<String>,
+    /// The resolved configuration those flags give (seed 0, no folder).
+    pub config: TrainConfig,
+}
+
+/// One run: a grid point and a seed in a folder.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Run {
+    /// Index of its grid point in [`Plan::points`].
+    pub point: usize,
+    /// Its seed.
+    pub seed: u64,
+    /// Folder name (see the module doc).
+    pub name: String,
+    /// The run folder, `out/name`.
+    pub dir: PathBuf,
+    /// The `perch train ...` arguments that start it (first `train`).
+    pub args: Vec<String>,
+}
+
+/// Where a run stands, from its folder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunState {
+    /// `summary.json` is there: finished.
+    Finished,
+    /// A checkpoint but no summary: interrupted, to resume.
+    Interrupted,
+    /// Nothing to continue: to start.
+    New,
+}
+
+/// A grid's runs, in the order they are run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// The distinct configurations.
+    pub points: Vec<GridPoint>,
+    /// Every run; the main comparison first, seed by seed.
+    pub runs: Vec<Run>,
+    /// The folder of the run folders.
+    pub out: PathBuf,
+}
+
+/// Parses `perch train` flags (no `train` word) with `perch train`'s own parser.
+pub fn parse_train_flags(flags: &[String]) -> Result<TrainConfig, Error> {
+    use clap::Parser;
+    #[derive(Parser)]
+    #[command(no_binary_name = true)]
+    struct Flags {
+        #[command(flatten)]
+        config: TrainConfig,
+    }
+    Flags::try_parse_from(flags)
+        .map(|f| f.config)
+        .map_err(|e| Error::InvalidConfig {
+            flag: "perch train",
+            why: e.to_string().trim().to_string(),
+        })
+}
+
+/// The configuration as a JSON object without `out` (and without `seed` unless
+/// `with_seed`): what must agree for two runs to be the same configuration.
+pub fn config_key(
+    config: &TrainConfig,
+    with_seed: bool,
+) -> serde_json::Map<String, serde_json::Value> {
+    let mut map = match serde_json::to_value(config) {
+        Ok(serde_json::Value::Object(map)) => map,
+        _ => serde_json::Map::new(),
+    };
+    map.remove("out");
+    if !with_seed {
+        map.remove("seed");
+    }
+    map
+}
+
+/// 8 hex digits of FNV-1a (64-bit) over the configuration's key JSON (keys sorted).
+pub fn config_hash(config: &TrainConfig) -> String {
+    key_hash(&config_key(config, false))
+}
+
+/// [`config_hash`] of a configuration already in JSON form (`config.json` without
+/// `seed`, `out` and `perch_version`), as `perch report` reads it.
+pub fn key_hash(key: &serde_json::Map<String, serde_json::Value>) -> String {
+    let text = serde_json::Value::Object(key.clone()).to_string();
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("{:08x}", h >> 32)
+}
+
+/// The paper's grid for both replays: the main comparison, then each sweep of
+/// [`PAPER_SWEEPS`] with every other setting at the train defaults. A sweep value that
+/// gives the main configuration again (e.g. the default τ) is that configuration, not a
+/// second one.
+pub fn paper(opts: &PaperOptions) -> Result<Plan, Error> {
+    let quick: Vec<String> = if opts.quick {
+        QUICK_FLAGS.iter().map(|s| s.to_string()).collect()
+    } else {
+        Vec::new()
+    };
+    let mut points: Vec<GridPoint> = Vec::new();
+    let mut main_points = Vec::new();
+    for replay in [ReplayKind::Rank, ReplayKind::Uniform] {
+        let base: Vec<String> = ["--replay", replay.name()]
+            .iter()
+            .map(|s| s.to_string())
+            .chain(quick.iter().cloned())
+            .collect();
+        let main = grid_point("main".into(), base.clone())?;
+        let main_key = config_key(&main.config, false);
+        main_points.push(points.len());
+        points.push(main);
+        for (flag, values) in PAPER_SWEEPS {
+            for value in *values {
+                let mut flags = base.clone();
+                flags.extend([flag.to_string(), value.to_string()]);
+                let label = format!("{}-{value}", flag.trim_start_matches('-'));
+                let point = grid_point(label, flags)?;
+                if config_key(&point.config, false) != main_key {
+                    points.push(point);
+                }
+            }
+        }
+    }
+    let main_seeds = opts.seeds.max(opts.sensitivity_seeds);
+    let mut runs = Vec::new();
+    for seed in 0..main_seeds {
+        for &p in &main_points {
+            runs.push(make_run(&points, p, seed, &opts.out));
+        }
+    }
+    for seed in 0..opts.sensitivity_seeds {
+        for p in (0..points.len()).filter(|p| !main_points.contains(p)) {
+            runs.push(make_run(&points, p, seed, &opts.out));
+        }
+    }
+    Ok(Plan {
+        points,
+        runs,
+        out: opts.out.clone(),
+    })
+}
+
+fn grid_point(label: String, flags: Vec<String>) -> Result<GridPoint, Error> {
+    let config = parse_train_flags(&flags)?.resolved();
+    config.validate()?;
+    Ok(GridPoint {
+        label,
+        flags,
+        config,
+    })
+}
+
+fn make_run(points: &[GridPoint], point: usize, seed: u64, out: &Path) -> Run {
+    let p = &points[point];
+    let name = format!(
+        "{}__{}__{}__{}__{seed}",
+        p.config.task,
+        p.config.replay.name(),
+        p.label,
+        config_hash(&p.config)
+    );
+    let dir = out.join(&name);
+    let mut args = vec!["train".to_string()];
+    args.extend(p.flags.iter().cloned());
+    args.extend([
+        "--seed".into(),
+        seed.to_string(),
+        "--out".into(),
+        dir.display().to_string(),
+    ]);
+    Run {
+        point,
+        seed,
+        name,
+        dir,
+        args,
+    }
+}
+
+impl Plan {
+    /// Where `run` stands, from its folder.
+    pub fn state(&self, run: &Run) -> RunState {
+        if run.dir.join("summary.json").is_file() {
+            RunState::Finished
+        } else if run.dir.join(crate::train::CHECKPOINT).is_file() {
+            RunState::Interrupted
+        } else {
+            RunState::New
+        }
+    }
+
+    /// Checks that `run`'s folder, if it holds a configuration, holds the run's own.
+    pub fn check_folder(&self, run: &Run) -> Result<(), Error> {
+        let path = run.dir.join("config.json");
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            return Ok(()); // nothing recorded yet: the run starts afresh
+        };
+        let found: serde_json::Map<String, serde_json::Value> = serde_json::from_str(&text)
+            .map_err(|e| Error::RunFile {
+                path: path.clone(),
+                why: e.to_string(),
+            })?;
+        let mut config = self.points[run.point].config.clone();
+        config.seed = run.seed;
+        let expected = config_key(&config, true);
+        let differs = expected
+            .iter()
+            .find(|(k, v)| found.get(*k) != Some(v))
+            .map(|(k, _)| k.clone());
+        match differs {
+            None => Ok(()),
+            Some(key) => Err(Error::ConfigMismatch {
+                dir: run.dir.clone(),
+                key,
+            }),
+        }
+    }
+
+    /// One shell command per run, `{exe} train ...`, in plan order.
+    pub fn commands(&self, exe: &Path) -> Vec<String> {
+        self.runs
+            .iter()
+            .map(|run| {
+                std::iter::once(exe.display().to_string())
+                    .chain(run.args.iter().cloned())
+                    .map(|a| shell_quote(&a))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            })
+            .collect()
+    }
+
+    /// The folder of the runs' logs.
+    pub fn logs(&self) -> PathBuf {
+        self.out.join("logs")
+    }
+}
+
+/// `arg` quoted for a POSIX shell when it needs to be.
+pub fn shell_quote(arg: &str) -> String {
+    let plain = !arg.is_empty()
+        && arg
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "_@%+=:,./-".contains(c));
+    if plain {
+        arg.to_string()
+    } else {
+        format!("'{}'", arg.replace('\'', r"'\''"))
+    }
+}
+
+/// What [`execute`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Outcome {
+    /// Runs already finished before this call.
+    pub already_finished: usize,
+    /// Runs trained (started or resumed) to the end by this call.
+    pub trained: usize,
+    /// Runs left alone because another process holds their lock.
+    pub busy: usize,
+}
+
+/// A child training one run.
+struct Active {
+    run: usize,
+    child: Child,
+    started: Instant,
+    /// The locked log file; the lock lasts while this or the child's copy is open.
+    _log: File,
+}
+
+/// Trains every unfinished run of `plan` with `exe` (the `perch` binary), `jobs` at a
+/// time, printing progress lines to `progress`. Failed runs do not stop the others; they
+/// are reported at the end as [`Error::RunsFailed`].
+pub fn execute(
+    plan: &Plan,
+    exe: &Path,
+    jobs: usize,
+    progress: &mut dyn Write,
+) -> Result<Outcome, Error> {
+    let jobs = jobs.max(1);
+    let mut outcome = Outcome::default();
+    let mut queue = VecDeque::new();
+    let mut to_resume = 0;
+    // Seconds per run so far: the finished runs' own training time seeds the estimate.
+    let mut durations: Vec<f64> = Vec::new();
+    for (i, run) in plan.runs.iter().enumerate() {
+        match plan.state(run) {
+            RunState::Finished => {
+                plan.check_folder(run)?;
+                outcome.already_finished += 1;
+                if let Some(s) = read_wall_s(&run.dir) {
+                    durations.push(s);
+                }
+            }
+            state => {
+                plan.check_folder(run)?;
+                to_resume += usize::from(state == RunState::Interrupted);
+                queue.push_back(i);
+            }
+        }
+    }
+    let logs = plan.logs();
+    std::fs::create_dir_all(&logs).map_err(Error::io(&logs))?;
+    let _ = writeln!(
+        progress,
+        "{} runs of {} configurations in {}: {} finished, {} to resume, {} to start; {jobs} at a time, logs in {}",
+        plan.runs.len(),
+        plan.points.len(),
+        plan.out.display(),
+        outcome.already_finished,
+        to_resume,
+        queue.len() - to_resume,
+        logs.display()
+    );
+    let total = plan.runs.len();
+    let started_all = Instant::now();
+    let mut active: Vec<Active> = Vec::new();
+    let mut failed: Vec<PathBuf> = Vec::new();
+    let mut last_line = Instant::now();
+    loop {
+        let mut changed = false;
+        while active.len() < jobs {
+            let Some(i) = queue.pop_front() else { break };
+            match spawn(plan, i, exe)? {
+                Spawned::Started(a) => active.push(a),
+                Spawned::Busy => outcome.busy += 1,
+                Spawned::Finished => outcome.already_finished += 1,
+            }
+            changed = true;
+        }
+        if active.is_empty() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+        let mut k = 0;
+        while k < active.len() {
+            let status = active[k]
+                .child
+                .try_wait()
+                .map_err(Error::io(&plan.runs[active[k].run].dir))?;
+            match status {
+                None => k += 1,
+                Some(status) => {
+                    let a = active.swap_remove(k);
+                    let run = &plan.runs[a.run];
+                    if status.success() {
+                        outcome.trained += 1;
+                        durations.push(a.started.elapsed().as_secs_f64());
+                    } else {
+                        failed.push(run.dir.clone());
+                        let _ = writeln!(
+                            progress,
+                            "run {} failed ({status}); see {}",
+                            run.name,
+                            logs.join(format!("{}.log", run.name)).display()
+                        );
+                    }
+                    changed = true;
+                }
+            }
+        }
+        if changed || last_line.elapsed() >= Duration::from_secs(60) {
+            let done = outcome.already_finished + outcome.trained;
+            let left = total - done - active.len() - failed.len() - outcome.busy;
+            let eta = estimate_left(&durations, &active, left, jobs);
+            let _ = writeln!(
+                progress,
+                "done {done}/{total}  running {}  left {left}{}{}  elapsed {}  {}",
+                active.len(),
+                if failed.is_empty() {
+                    String::new()
+                } else {
+                    format!("  failed {}", failed.len())
+                },
+                if outcome.busy == 0 {
+                    String::new()
+                } else {
+                    format!("  busy elsewhere {}", outcome.busy)
+                },
+                format_duration(started_all.elapsed().as_secs_f64()),
+                match eta {
+                    Some(s) => format!("about {} left", format_duration(s)),
+                    None => "time left: estimated after the first run".into(),
+                }
+            );
+            last_line = Instant::now();
+        }
+    }
+    if failed.is_empty() {
+        Ok(outcome)
+    } else {
+        Err(Error::RunsFailed { dirs: failed, logs })
+    }
+}
+
+/// What [`spawn`] found.
+enum Spawned {
+    /// A child trains the run.
+    Started(Active),
+    /// Another process holds the run's lock.
+    Busy,
+    /// The run finished meanwhile (another process trained it).
+    Finished,
+}
+
+/// Starts run `i`, resuming it if it has a checkpoint.
+fn spawn(plan: &Plan, i: usize, exe: &Path) -> Result<Spawned, Error> {
+    let run = &plan.runs[i];
+    let log_path = plan.logs().join(format!("{}.log", run.name));
+    let log = OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .map_err(Error::io(&log_path))?;
+    match log.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => return Ok(Spawned::Busy),
+        Err(std::fs::TryLockError::Error(e)) => return Err(Error::io(&log_path)(e)),
+    }
+    // Decide after taking the lock: another process may have finished it meanwhile.
+    let args: Vec<String> = match plan.state(run) {
+        RunState::Finished => return Ok(Spawned::Finished),
+        RunState::Interrupted => vec![
+            "train".into(),
+            "--resume".into(),
+            run.dir.display().to_string(),
+        ],
+        RunState::New => run.args.clone(),
+    };
+    let mut header = log.try_clone().map_err(Error::io(&log_path))?;
+    let _ = writeln!(
+        header,
+        "# {}",
+        std::iter::once(exe.display().to_string())
+            .chain(args.iter().cloned())
+            .map(|a| shell_quote(&a))
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
+    let stdout = log.try_clone().map_err(Error::io(&log_path))?;
+    let stderr = log.try_clone().map_err(Error::io(&log_path))?;
+    let child = Command::new(exe)
+        .args(&args)
+        .stdin(Stdio::null())
+        .stdout(stdout)
+        .stderr(stderr)
+        .spawn()
+        .map_err(Error::io(exe))?;
+    Ok(Spawned::Started(Active {
+        run: i,
+        child,
+        started: Instant::now(),
+        _log: log,
+    }))
+}
+
+/// Seconds left: the mean run time so far for each run still to start, and what the mean
+/// leaves of each running one, spread over `jobs` workers.
+fn estimate_left(durations: &[f64], active: &[Active], left: usize, jobs: usize) -> Option<f64> {
+    if durations.is_empty() {
+        return None;
+    }
+    let mean = durations.iter().sum::<f64>() / durations.len() as f64;
+    let running: f64 = active
+        .iter()
+        .map(|a| (mean - a.started.elapsed().as_secs_f64()).max(0.0))
+        .sum();
+    Some((running + left as f64 * mean) / jobs as f64)
+}
+
+fn read_wall_s(dir: &Path) -> Option<f64> {
+    let text = std::fs::read_to_string(dir.join("summary.json")).ok()?;
+    let summary: crate::runlog::Summary = serde_json::from_str(&text).ok()?;
+    Some(summary.wall_s)
+}
+
+/// `90` → `1m 30s`, `7300` → `2h 01m`.
+pub fn format_duration(seconds: f64) -> String {
+    let s = seconds.max(0.0).round() as u64;
+    match s {
+        0..60 => format!("{s}s"),
+        60..3600 => format!("{}m {:02}s", s / 60, s % 60),
+        _ => format!("{}h {:02}m", s / 3600, (s % 3600) / 60),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan(quick: bool) -> Plan {
+        paper(&PaperOptions {
+            seeds: 3,
+            sensitivity_seeds: 2,
+            quick,
+            out: PathBuf::from("grid"),
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn the_grid_dedupes_points_that_are_the_main_configuration() {
+        let p = plan(false);
+        let d = TrainConfig::default();
+        // Per replay: main + 3 sweeps of 3 values, minus those equal to the defaults.
+        let mut per_replay = 1;
+        for (flag, values) in PAPER_SWEEPS {
+            let default = match *flag {
+                "--buffer-size" => d.buffer_size.to_string(),
+                "--batch-size" => d.batch_size.to_string(),
+                _ => d.tau.to_string(),
+            };
+            per_replay += values.iter().filter(|v| **v != default).count();
+        }
+        assert_eq!(p.points.len(), 2 * per_replay);
+        let keys: Vec<_> = p
+            .points
+            .iter()
+            .map(|g| config_key(&g.config, false))
+            .collect();
+        for (i, a) in keys.iter().enumerate() {
+            assert!(
+                keys[i + 1..].iter().all(|b| b != a),
+                "{} twice",
+                p.points[i].label
+            );
+        }
+        // Everything but the grid's own settings is the train default.
+        let main = &p.points[0].config;
+        assert_eq!(main, &TrainConfig::default().resolved());
+        // 3 seeds of the 2 main points, 2 of every other point, main first.
+        assert_eq!(p.runs.len(), 3 * 2 + 2 * (p.points.len() - 2));
+        assert!(
+            p.runs[..6]
+                .iter()
+                .all(|r| p.points[r.point].label == "main")
+        );
+    }
+
+    #[test]
+    fn names_are_deterministic_distinct_and_follow_the_configuration() {
+        let (a, b) = (plan(false), plan(false));
+        assert_eq!(a, b);
+        let mut names: Vec<&str> = a.runs.iter().map(|r| r.name.as_str()).collect();
+        names.sort();
+        names.dedup();
+        assert_eq!(names.len(), a.runs.len());
+        let tau = a
+            .runs
+            .iter()
+            .find(|r| a.points[r.point].label == "tau-0.05")
+            .unwrap();
+        assert!(
+            tau.name.starts_with("inverted-pendulum__rank__tau-0.05__"),
+            "{}",
+            tau.name
+        );
+        assert!(tau.name.ends_with("__0"));
+        // --quick changes the configuration, so it changes every hash.
+        let q = plan(true);
+        assert_ne!(a.runs[0].name, q.runs[0].name);
+        assert_eq!(q.points[0].config.hidden.h1, 16);
+    }
+
+    #[test]
+    fn a_run_is_its_flags() {
+        let p = plan(true);
+        for run in &p.runs {
+            let mut config = parse_train_flags(&run.args[1..]).unwrap().resolved();
+            assert_eq!(config.out.as_deref(), Some(run.dir.as_path()));
+            assert_eq!(config.seed, run.seed);
+            config.seed = 0;
+            config.out = None;
+            assert_eq!(config, p.points[run.point].config);
+        }
+    }
+
+    #[test]
+    fn folders_of_another_configuration_are_refused() {
+        let dir = std::env::temp_dir().join(format!("perch-exp-unit-{}", std::process::id()));
+        let p = paper(&PaperOptions {
+            seeds: 1,
+            sensitivity_seeds: 1,
+            quick: true,
+            out: dir.clone(),
+        })
+        .unwrap();
+        let run = &p.runs[0];
+        assert_eq!(p.state(run), RunState::New);
+        std::fs::create_dir_all(&run.dir).unwrap();
+        let mut config = p.points[run.point].config.clone();
+        config.out = Some(PathBuf::from("elsewhere")); // the folder's spelling may differ
+        std::fs::write(
+            run.dir.join("config.json"),
+            serde_json::to_string(&config).unwrap(),
+        )
+        .unwrap();
+        p.check_folder(run).unwrap();
+        config.tau = 0.5;
+        std::fs::write(
+            run.dir.join("config.json"),
+            serde_json::to_string(&config).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(
+            p.check_folder(run),
+            Err(Error::ConfigMismatch {
+                dir: run.dir.clone(),
+                key: "tau".into()
+            })
+        );
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    #[test]
+    fn commands_quote_what_the_shell_would_split() {
+        assert_eq!(shell_quote("--tau"), "--tau");
+        assert_eq!(shell_quote("a b"), "'a b'");
+        assert_eq!(shell_quote("it's"), r"'it'\''s'");
+        assert_eq!(shell_quote(""), "''");
+        let p = plan(false);
+        let cmds = p.commands(Path::new("/opt/perch"));
+        assert_eq!(cmds.len(), p.runs.len());
+        assert!(cmds[0].starts_with("/opt/perch train --replay rank --seed 0 --out grid/"));
+    }
+
+    #[test]
+    fn durations_read_like_a_clock() {
+        assert_eq!(format_duration(42.4), "42s");
+        assert_eq!(format_duration(90.0), "1m 30s");
+        assert_eq!(format_duration(7300.0), "2h 01m");
+    }
+}

@@ -1,0 +1,980 @@
+//! `perch report` and `perch plot`: run folders in, `results.md` and figures out.
+//!
+//! - [`runs`] reads run folders; [`stats`] holds the censored quantiles and the rank
+//!   test; [`sampling`] the ranks-and-ages analysis of `sampling.csv`.
+//! - Runs are grouped by configuration: `config.json` without seed and folder, never the
+//!   folder's name. A group's `config` column is the same hash the experiment puts in its
+//!   folder names ([`crate::experiment::key_hash`]).
+//! - The grid is read off the groups, not assumed: the *reference* configuration is the
+//!   most common setting of everything but the replay, replay size, minibatch and τ, with
+//!   each of those three at its most common value among that family's configurations
+//!   (the centre of the paper's one-at-a-time sweeps). Each group is labelled by its
+//!   replay and by what differs from the reference; a paper figure holds the groups
+//!   that differ in its one setting only.
+//! - Only finished runs (with `summary.json`) enter tables and figures; unfinished ones
+//!   are listed. A run that did not solve counts as censored at the episodes (steps) it
+//!   ran; see [`stats`] for what that means for medians and the test.
+
+pub mod runs;
+pub mod sampling;
+pub mod stats;
+
+use crate::error::Error;
+use crate::plot::{Corner, Figure, Series};
+use runs::RunData;
+use serde_json::{Map, Value};
+use stats::{Obs, Quantile};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// The settings the paper sweeps one at a time, with how the report names them.
+pub const SWEPT: [(&str, &str); 3] = [
+    ("buffer_size", "replay"),
+    ("batch_size", "minibatch"),
+    ("tau", "τ"),
+];
+
+/// Episodes averaged by the learning curves' trailing mean.
+pub const CURVE_SMOOTHING: usize = 10;
+
+/// Most points per drawn line (longer curves are thinned evenly).
+const MAX_POINTS: usize = 600;
+
+/// The runs of one configuration.
+#[derive(Debug, Clone)]
+pub struct Group<'a> {
+    /// The configuration without seed and folder.
+    pub config: Map<String, Value>,
+    /// [`crate::experiment::key_hash`] of `config`.
+    pub hash: String,
+    /// Its finished runs, by seed.
+    pub runs: Vec<&'a RunData>,
+    /// `rank` or `uniform`.
+    pub replay: String,
+    /// The settings that differ from the reference configuration (replay aside), swept
+    /// settings first.
+    pub diffs: Vec<(String, Value)>,
+}
+
+impl Group<'_> {
+    /// `PER` or `uniform`.
+    pub fn replay_name(&self) -> &'static str {
+        if self.replay == "rank" {
+            "PER"
+        } else {
+            "uniform"
+        }
+    }
+
+    /// E.g. `PER, main` or `uniform, replay 10^5`.
+    pub fn label(&self) -> String {
+        format!("{}, {}", self.replay_name(), self.point_label())
+    }
+
+    /// The grid point without the replay: `main` or the differing settings.
+    pub fn point_label(&self) -> String {
+        if self.diffs.is_empty() {
+            return "main".into();
+        }
+        self.diffs
+            .iter()
+            .map(|(k, v)| setting_label(k, v))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
+    fn number(&self, key: &str) -> Option<f64> {
+        self.config.get(key).and_then(Value::as_f64)
+    }
+
+    /// Times to solve of the runs, in episodes (`steps == false`) or environment steps.
+    pub fn times(&self, steps: bool) -> Vec<Obs> {
+        self.runs
+            .iter()
+            .filter_map(|r| r.summary.as_ref())
+            .map(|s| {
+                let (solved, ran) = if steps {
+                    (s.solved_steps, s.total_steps)
+                } else {
+                    (s.solved_episode, s.episodes)
+                };
+                match solved {
+                    Some(v) if s.solved => Obs::solved(v as f64),
+                    _ => Obs::censored(ran as f64),
+                }
+            })
+            .collect()
+    }
+
+    /// Runs that solved.
+    pub fn solved(&self) -> usize {
+        self.runs
+            .iter()
+            .filter(|r| r.summary.as_ref().is_some_and(|s| s.solved))
+            .count()
+    }
+}
+
+/// `replay 10^5`, `minibatch 16`, `τ 0.05`, or `key value`.
+fn setting_label(key: &str, value: &Value) -> String {
+    let name = SWEPT
+        .iter()
+        .find(|(k, _)| *k == key)
+        .map_or(key, |(_, n)| *n);
+    let v = match value.as_u64() {
+        Some(n) if n >= 1000 && is_power_of_ten(n) => format!("10^{}", n.ilog10()),
+        _ => match value {
+            Value::String(s) => s.clone(),
+            other => other.to_string(),
+        },
+    };
+    format!("{name} {v}")
+}
+
+fn is_power_of_ten(n: u64) -> bool {
+    n > 0 && 10u64.pow(n.ilog10()) == n
+}
+
+/// Groups finished runs by configuration and labels them against the reference.
+pub fn group_runs(runs: &[RunData]) -> Vec<Group<'_>> {
+    let mut groups: Vec<Group<'_>> = Vec::new();
+    for run in runs.iter().filter(|r| r.summary.is_some()) {
+        let mut config = run.config.clone();
+        config.remove("seed");
+        match groups.iter_mut().find(|g| g.config == config) {
+            Some(g) => g.runs.push(run),
+            None => groups.push(Group {
+                hash: crate::experiment::key_hash(&config),
+                replay: config
+                    .get("replay")
+                    .and_then(Value::as_str)
+                    .unwrap_or("?")
+                    .to_string(),
+                config,
+                runs: vec![run],
+                diffs: Vec::new(),
+            }),
+        }
+    }
+    for g in &mut groups {
+        g.runs.sort_by_key(|r| r.seed());
+    }
+    let reference = reference_config(&groups);
+    for g in &mut groups {
+        g.diffs = differences(&reference, &g.config);
+    }
+    groups.sort_by(|a, b| {
+        sort_key(a)
+            .partial_cmp(&sort_key(b))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    groups
+}
+
+/// Table order: main first, then each sweep by value, then anything else; PER first.
+fn sort_key(g: &Group<'_>) -> (usize, String, f64, bool, String) {
+    let replay_last = g.replay != "rank";
+    match g.diffs.as_slice() {
+        [] => (0, String::new(), 0.0, replay_last, String::new()),
+        [(k, v)] if SWEPT.iter().any(|(s, _)| s == k) => {
+            let sweep = SWEPT.iter().position(|(s, _)| s == k).unwrap_or(0);
+            (
+                1 + sweep,
+                String::new(),
+                v.as_f64().unwrap_or(0.0),
+                replay_last,
+                String::new(),
+            )
+        }
+        _ => (9, g.point_label(), 0.0, replay_last, g.hash.clone()),
+    }
+}
+
+/// The settings apart from replay and the swept ones, as a comparable string.
+fn family(config: &Map<String, Value>) -> String {
+    let mut rest = config.clone();
+    rest.remove("replay");
+    for (k, _) in SWEPT {
+        rest.remove(k);
+    }
+    Value::Object(rest).to_string()
+}
+
+/// The reference configuration (without replay); see the module doc.
+fn reference_config(groups: &[Group<'_>]) -> Map<String, Value> {
+    // The family with the most runs (ties: the smallest, for determinism).
+    let mut families: Vec<(String, usize)> = Vec::new();
+    for g in groups {
+        let f = family(&g.config);
+        match families.iter_mut().find(|(k, _)| *k == f) {
+            Some((_, n)) => *n += g.runs.len(),
+            None => families.push((f, g.runs.len())),
+        }
+    }
+    families.sort_by(|a, b| b.1.cmp(&a.1).then_with(|| a.0.cmp(&b.0)));
+    let Some((main, _)) = families.first() else {
+        return Map::new();
+    };
+    let members: Vec<&Group<'_>> = groups
+        .iter()
+        .filter(|g| family(&g.config) == *main)
+        .collect();
+    let mut reference = members[0].config.clone();
+    reference.remove("replay");
+    for (key, _) in SWEPT {
+        // The most common value among the family's configurations (ties: the smallest).
+        let mut counts: Vec<(Value, usize)> = Vec::new();
+        for g in &members {
+            if let Some(v) = g.config.get(key) {
+                match counts.iter_mut().find(|(c, _)| c == v) {
+                    Some((_, n)) => *n += 1,
+                    None => counts.push((v.clone(), 1)),
+                }
+            }
+        }
+        counts.sort_by(|a, b| {
+            b.1.cmp(&a.1).then_with(|| {
+                let (x, y) = (a.0.as_f64().unwrap_or(0.0), b.0.as_f64().unwrap_or(0.0));
+                x.partial_cmp(&y).unwrap_or(std::cmp::Ordering::Equal)
+            })
+        });
+        if let Some((v, _)) = counts.into_iter().next() {
+            reference.insert(key.to_string(), v);
+        }
+    }
+    reference
+}
+
+/// What `config` sets differently from `reference` (the replay aside), swept settings
+/// first, then by name; a setting missing on one side counts as different.
+fn differences(
+    reference: &Map<String, Value>,
+    config: &Map<String, Value>,
+) -> Vec<(String, Value)> {
+    let mut keys: Vec<&String> = reference.keys().chain(config.keys()).collect();
+    keys.sort_by_key(|k| {
+        (
+            SWEPT
+                .iter()
+                .position(|(s, _)| s == k)
+                .unwrap_or(SWEPT.len()),
+            *k,
+        )
+    });
+    keys.dedup();
+    keys.into_iter()
+        .filter(|k| *k != "replay" && *k != "seed" && reference.get(*k) != config.get(*k))
+        .map(|k| (k.clone(), config.get(k).cloned().unwrap_or(Value::Null)))
+        .collect()
+}
+
+/// The paper's reported episodes to solve for a grid point (Hou et al. 2017), as text.
+pub fn paper_value(g: &Group<'_>) -> &'static str {
+    let per = g.replay == "rank";
+    match g.diffs.as_slice() {
+        [] if per => "≈ 700 (Gym leaderboard best ≈ 850)",
+        [] => "≈ 1,300",
+        [(k, v)] if k == "buffer_size" => match (per, v.as_u64()) {
+            (true, Some(10_000 | 100_000 | 1_000_000)) => "≈ 700",
+            (false, Some(10_000)) => "≈ 1,300",
+            (false, Some(100_000)) => "1,300–1,400",
+            (false, Some(1_000_000)) => "≈ 1,400",
+            _ => "—",
+        },
+        [(k, v)] if k == "tau" && v.as_f64() == Some(0.1) => {
+            if per {
+                "≈ 600"
+            } else {
+                "≈ 1,000"
+            }
+        }
+        _ => "—",
+    }
+}
+
+/// `1234.4` → `1,234`.
+pub fn thousands(v: f64) -> String {
+    let n = v.round() as i64;
+    let digits = n.unsigned_abs().to_string();
+    let mut out = String::new();
+    for (i, c) in digits.chars().enumerate() {
+        if i > 0 && (digits.len() - i).is_multiple_of(3) {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    if n < 0 { format!("-{out}") } else { out }
+}
+
+fn quantile_text(q: Option<Quantile>) -> String {
+    match q {
+        None => "—".into(),
+        Some(Quantile::Value(v)) => thousands(v),
+        Some(Quantile::Above(v)) => format!("> {}", thousands(v)),
+    }
+}
+
+/// `median [q1–q3]` of censored times.
+pub fn median_iqr(obs: &[Obs]) -> String {
+    if obs.is_empty() {
+        return "—".into();
+    }
+    format!(
+        "{} [{} – {}]",
+        quantile_text(stats::quantile(obs, 0.5)),
+        quantile_text(stats::quantile(obs, 0.25)),
+        quantile_text(stats::quantile(obs, 0.75))
+    )
+}
+
+/// A learning curve across seeds.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Curve {
+    /// `(episode, mean over runs)`.
+    pub mean: Vec<(f64, f64)>,
+    /// `(episode, first quartile, third quartile)` over runs.
+    pub band: Vec<(f64, f64, f64)>,
+}
+
+/// The learning curve of a set of runs: per episode, the mean over runs of each run's
+/// trailing mean return over [`CURVE_SMOOTHING`] episodes, and its interquartile band. A
+/// run that has ended (solved, or out of budget) counts from then on with its final
+/// 100-episode average.
+pub fn learning_curve(runs: &[&RunData]) -> Curve {
+    let longest = runs.iter().map(|r| r.episodes.len()).max().unwrap_or(0);
+    let step = longest.div_ceil(MAX_POINTS).max(1);
+    let smoothed: Vec<Vec<f64>> = runs
+        .iter()
+        .map(|r| {
+            let mut sum = 0.0;
+            r.episodes
+                .iter()
+                .enumerate()
+                .map(|(i, e)| {
+                    sum += e.episode_return;
+                    if i >= CURVE_SMOOTHING {
+                        sum -= r.episodes[i - CURVE_SMOOTHING].episode_return;
+                    }
+                    sum / (i + 1).min(CURVE_SMOOTHING) as f64
+                })
+                .collect()
+        })
+        .collect();
+    let (mut mean, mut band) = (Vec::new(), Vec::new());
+    let mut i = 0;
+    while i < longest {
+        let mut ys: Vec<f64> = runs
+            .iter()
+            .zip(&smoothed)
+            .filter_map(|(r, s)| {
+                s.get(i)
+                    .copied()
+                    .or_else(|| r.episodes.last().map(|e| e.avg100))
+            })
+            .filter(|y| y.is_finite())
+            .collect();
+        if !ys.is_empty() {
+            ys.sort_by(f64::total_cmp);
+            let x = (i + 1) as f64;
+            mean.push((x, ys.iter().sum::<f64>() / ys.len() as f64));
+            band.push((x, type7(&ys, 0.25), type7(&ys, 0.75)));
+        }
+        i = if i + step >= longest && i + 1 < longest {
+            longest - 1
+        } else {
+            i + step
+        };
+    }
+    Curve { mean, band }
+}
+
+/// Type-7 quantile of sorted, non-empty data.
+fn type7(sorted: &[f64], p: f64) -> f64 {
+    let h = (sorted.len() - 1) as f64 * p;
+    let lo = h.floor() as usize;
+    let hi = h.ceil() as usize;
+    sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo])
+}
+
+/// What [`report`] wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Written {
+    /// The results page.
+    pub results: PathBuf,
+    /// Every figure file.
+    pub figures: Vec<PathBuf>,
+    /// Configurations in the table.
+    pub configurations: usize,
+    /// Finished runs read.
+    pub finished: usize,
+    /// Unfinished runs listed.
+    pub unfinished: usize,
+}
+
+/// One paper figure: which groups it holds.
+struct PaperFigure {
+    stem: &'static str,
+    title: &'static str,
+    replay: Option<&'static str>,
+    sweep: Option<&'static str>,
+}
+
+const PAPER_FIGURES: [PaperFigure; 7] = [
+    PaperFigure {
+        stem: "fig2-main",
+        title: "Fig. 2: PER vs uniform replay",
+        replay: None,
+        sweep: None,
+    },
+    PaperFigure {
+        stem: "fig3-replay-size-per",
+        title: "Fig. 3: PER, replay size",
+        replay: Some("rank"),
+        sweep: Some("buffer_size"),
+    },
+    PaperFigure {
+        stem: "fig4-replay-size-uniform",
+        title: "Fig. 4: uniform, replay size",
+        replay: Some("uniform"),
+        sweep: Some("buffer_size"),
+    },
+    PaperFigure {
+        stem: "fig5-minibatch-per",
+        title: "Fig. 5: PER, minibatch size",
+        replay: Some("rank"),
+        sweep: Some("batch_size"),
+    },
+    PaperFigure {
+        stem: "fig6-minibatch-uniform",
+        title: "Fig. 6: uniform, minibatch size",
+        replay: Some("uniform"),
+        sweep: Some("batch_size"),
+    },
+    PaperFigure {
+        stem: "fig7-tau-per",
+        title: "Fig. 7: PER, soft target update τ",
+        replay: Some("rank"),
+        sweep: Some("tau"),
+    },
+    PaperFigure {
+        stem: "fig8-tau-uniform",
+        title: "Fig. 8: uniform, soft target update τ",
+        replay: Some("uniform"),
+        sweep: Some("tau"),
+    },
+];
+
+impl PaperFigure {
+    fn members<'g, 'a>(&self, groups: &'g [Group<'a>]) -> Vec<&'g Group<'a>> {
+        groups
+            .iter()
+            .filter(|g| self.replay.is_none_or(|r| g.replay == r))
+            .filter(|g| match self.sweep {
+                None => g.diffs.is_empty(),
+                Some(key) => g.diffs.iter().all(|(k, _)| k == key),
+            })
+            .collect()
+    }
+}
+
+/// Reads every run folder under `dir` and writes the results page `out` with its figures
+/// in `figures/` beside it.
+pub fn report(dir: &Path, out: &Path) -> Result<Written, Error> {
+    let dirs = runs::find_runs(dir)?;
+    let all: Vec<RunData> = dirs
+        .iter()
+        .map(|d| runs::load_run(d))
+        .collect::<Result<_, _>>()?;
+    let groups = group_runs(&all);
+    let unfinished: Vec<&RunData> = all.iter().filter(|r| r.summary.is_none()).collect();
+    let base = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let fig_dir = base.join("figures");
+    std::fs::create_dir_all(&fig_dir).map_err(Error::io(&fig_dir))?;
+    let mut figures = Vec::new();
+    let mut md = String::new();
+    let finished = all.len() - unfinished.len();
+
+    let _ = writeln!(
+        md,
+        "# perch: DDPG with prioritized vs uniform replay — results\n"
+    );
+    let _ = writeln!(
+        md,
+        "Made by `perch report` from {} run folders under `{}`: {finished} finished, {} unfinished, \
+         in {} configurations. Every number and figure below comes from those folders.\n",
+        all.len(),
+        dir.display(),
+        unfinished.len(),
+        groups.len()
+    );
+    write_criterion(&mut md, &groups);
+    write_solve_table(&mut md, &groups);
+    write_comparison(&mut md, &groups);
+
+    let _ = writeln!(md, "## Learning curves\n");
+    let _ = writeln!(
+        md,
+        "Return per episode, averaged over each run's last {CURVE_SMOOTHING} episodes, then the \
+         mean across seeds (line) and the interquartile range across seeds (band). A run that \
+         has ended (solved, or out of budget) counts from then on with its final 100-episode \
+         average, so the curves do not drop when the best runs stop. Dashed: the solve \
+         threshold. Each figure is also there as PNG (same name).\n"
+    );
+    if matches!(crate::plot::font(), Ok(None)) {
+        let _ = writeln!(md, "**Note:** {}.\n", crate::plot::NO_FONT);
+    }
+    for spec in &PAPER_FIGURES {
+        let members = spec.members(&groups);
+        if members.len() < 2 {
+            let _ = writeln!(
+                md,
+                "- {}: not enough configurations among the runs.\n",
+                spec.title
+            );
+            continue;
+        }
+        let fig = curves_figure(spec.title, &members, spec.sweep.is_none());
+        figures.extend(fig.write_svg_and_png(&fig_dir.join(spec.stem))?);
+        let _ = writeln!(
+            md,
+            "### {}\n\n![{}](figures/{}.svg)\n",
+            spec.title, spec.title, spec.stem
+        );
+    }
+
+    let section = sampling_section(&groups, &fig_dir, &mut figures)?;
+    md.push_str(&section);
+    write_configurations(&mut md, &groups);
+    if !unfinished.is_empty() {
+        let _ = writeln!(md, "## Unfinished runs (not counted)\n");
+        for r in &unfinished {
+            let _ = writeln!(
+                md,
+                "- `{}` ({} episodes so far)",
+                r.name(),
+                r.episodes.len()
+            );
+        }
+        md.push('\n');
+    }
+    crate::atomic::write(out, md.as_bytes()).map_err(Error::io(out))?;
+    Ok(Written {
+        results: out.to_path_buf(),
+        figures,
+        configurations: groups.len(),
+        finished,
+        unfinished: unfinished.len(),
+    })
+}
+
+fn write_criterion(md: &mut String, groups: &[Group<'_>]) {
+    let Some(g) = groups.first() else {
+        let _ = writeln!(md, "No finished runs.\n");
+        return;
+    };
+    let window = g.number("solve_window").unwrap_or(100.0);
+    let threshold = g.number("solve_threshold").unwrap_or(950.0);
+    let _ = writeln!(
+        md,
+        "**Solved** means the mean return of the last {} episodes first reaches {} (Gym's \
+         criterion for the inverted pendulum). *Episodes to solve* is the episode at which that \
+         happens (the {}-episode window included: Gym's leaderboard counted the episodes before \
+         the window, which is {} fewer; the paper does not say which it counts); *env steps to \
+         solve* the environment steps run by then. A run that never solved is **censored** at \
+         its limit: it needed more than the episodes (steps) it ran. It ranks after every \
+         solved run and ties with the other unsolved ones; a median or quartile that depends on \
+         such a run is printed as a lower bound (`> n`).\n",
+        thousands(window),
+        thousands(threshold),
+        thousands(window),
+        thousands(window)
+    );
+}
+
+fn write_solve_table(md: &mut String, groups: &[Group<'_>]) {
+    let _ = writeln!(md, "## Episodes and steps to solve\n");
+    let _ = writeln!(
+        md,
+        "| configuration | config | solved / runs | episodes to solve: median [IQR] | env steps to solve: median [IQR] | paper: episodes to solve |"
+    );
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- |");
+    for g in groups {
+        let _ = writeln!(
+            md,
+            "| {} | `{}` | {} / {} | {} | {} | {} |",
+            g.label(),
+            g.hash,
+            g.solved(),
+            g.runs.len(),
+            median_iqr(&g.times(false)),
+            median_iqr(&g.times(true)),
+            paper_value(g)
+        );
+    }
+    let _ = writeln!(
+        md,
+        "\n`config` is the hash of the configuration that the experiment's run-folder names carry \
+         (`{{task}}__{{replay}}__{{label}}__{{config}}__{{seed}}`). Paper values: Hou et al. (2017), \
+         read off their text and figures; the paper gives none for the minibatch sweep or τ = 0.05.\n"
+    );
+}
+
+fn write_comparison(md: &mut String, groups: &[Group<'_>]) {
+    let pairs: Vec<(&Group<'_>, &Group<'_>)> = groups
+        .iter()
+        .filter(|g| g.replay == "rank")
+        .filter_map(|per| {
+            groups
+                .iter()
+                .find(|u| u.replay == "uniform" && u.diffs == per.diffs)
+                .map(|u| (per, u))
+        })
+        .collect();
+    let _ = writeln!(md, "## PER vs uniform\n");
+    if pairs.is_empty() {
+        let _ = writeln!(md, "No grid point has finished runs of both replays.\n");
+        return;
+    }
+    let _ = writeln!(
+        md,
+        "At each grid point that has runs of both replays: Gehan's generalisation of the \
+         Mann–Whitney U test to censored times, two-sided. *P(PER sooner)* is the chance that a \
+         PER run solves sooner than a uniform run, ties and undecidable pairs (both unsolved) \
+         counted half: 0.5 means no difference, 1 means every PER run is sooner. *p* is exact \
+         (all splits of the pooled runs enumerated) for small samples, else from the normal \
+         approximation with tie correction.\n"
+    );
+    let _ = writeln!(
+        md,
+        "| grid point | PER solved | uniform solved | episodes: P(PER sooner) | episodes: p | env steps: P(PER sooner) | env steps: p |"
+    );
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- |");
+    for (per, uni) in pairs {
+        let test = |steps: bool| match stats::gehan(&per.times(steps), &uni.times(steps)) {
+            Some(t) => (
+                format!("{:.2}", t.sooner),
+                format!("{:.3} ({})", t.p, if t.exact { "exact" } else { "normal" }),
+            ),
+            None => ("—".into(), "—".into()),
+        };
+        let (se, pe) = test(false);
+        let (ss, ps) = test(true);
+        let _ = writeln!(
+            md,
+            "| {} | {} / {} | {} / {} | {se} | {pe} | {ss} | {ps} |",
+            per.point_label(),
+            per.solved(),
+            per.runs.len(),
+            uni.solved(),
+            uni.runs.len()
+        );
+    }
+    md.push('\n');
+}
+
+fn curves_figure(title: &str, members: &[&Group<'_>], by_replay: bool) -> Figure {
+    let series = members
+        .iter()
+        .enumerate()
+        .map(|(i, g)| {
+            let Curve { mean: points, band } = learning_curve(&g.runs);
+            Series {
+                label: format!(
+                    "{} ({} runs)",
+                    if by_replay {
+                        g.label()
+                    } else {
+                        g.point_label()
+                    },
+                    g.runs.len()
+                ),
+                points,
+                band,
+                dashed: false,
+                color: if by_replay {
+                    usize::from(g.replay != "rank")
+                } else {
+                    i
+                },
+            }
+        })
+        .collect();
+    let threshold = members.first().and_then(|g| g.number("solve_threshold"));
+    Figure {
+        title: title.to_string(),
+        x_label: "episode".into(),
+        y_label: format!("return (mean of {CURVE_SMOOTHING} episodes)"),
+        series,
+        reference: threshold.map(|t| (t, format!("solved: 100-episode mean {}", thousands(t)))),
+        legend: Corner::UpperLeft,
+    }
+}
+
+fn write_configurations(md: &mut String, groups: &[Group<'_>]) {
+    let Some(main) = groups.iter().find(|g| g.diffs.is_empty()) else {
+        return;
+    };
+    let _ = writeln!(md, "## The main configuration\n");
+    let _ = writeln!(
+        md,
+        "Every setting of the main configuration (PER's; uniform differs only in `replay`), as \
+         `config.json` records it; each other row of the tables differs in what its label says.\n"
+    );
+    let _ = writeln!(md, "| setting | value |\n| --- | --- |");
+    for (k, v) in &main.config {
+        if k != "replay" {
+            let _ = writeln!(md, "| `{k}` | `{v}` |");
+        }
+    }
+    md.push('\n');
+}
+
+/// Per replay, the runs the sampling analysis reads: the configuration with a 10^4 buffer
+/// among the replay-size sweep (the paper's analysis buffer), else the main one.
+fn sampling_runs<'g, 'a>(groups: &'g [Group<'a>], replay: &str) -> Option<&'g Group<'a>> {
+    let sweep: Vec<&Group<'a>> = groups
+        .iter()
+        .filter(|g| g.replay == replay && g.diffs.iter().all(|(k, _)| k == "buffer_size"))
+        .collect();
+    sweep
+        .iter()
+        .find(|g| g.number("buffer_size") == Some(10_000.0))
+        .or_else(|| sweep.iter().find(|g| g.diffs.is_empty()))
+        .copied()
+}
+
+fn sampling_section(
+    groups: &[Group<'_>],
+    fig_dir: &Path,
+    figures: &mut Vec<PathBuf>,
+) -> Result<String, Error> {
+    let set = |replay: &str| {
+        sampling_runs(groups, replay).map(|g| sampling::ReplaySet {
+            label: g.label(),
+            runs: g.runs.clone(),
+            capacity: g.number("buffer_size").unwrap_or(0.0) as u64,
+            alpha: g.number("alpha").unwrap_or(0.7),
+            rebalance_every: g.number("rebalance_every").unwrap_or(0.0) as u64,
+        })
+    };
+    sampling::section(
+        set("rank").as_ref(),
+        set("uniform").as_ref(),
+        fig_dir,
+        figures,
+    )
+}
+
+/// What `perch plot` draws on the y axis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Metric {
+    /// The trainer's 100-episode average (`avg100`).
+    Avg100,
+    /// The return of each episode.
+    Return,
+}
+
+/// What `perch plot` draws on the x axis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum XAxis {
+    /// Episode number.
+    Episode,
+    /// Environment steps.
+    Steps,
+}
+
+/// `perch plot`: one line per run (folders under a given folder that is not a run are
+/// taken too), into `out` (`.svg` or `.png`). Returns the number of runs drawn.
+pub fn plot_runs(
+    dirs: &[PathBuf],
+    out: &Path,
+    metric: Metric,
+    x: XAxis,
+    title: Option<&str>,
+) -> Result<usize, Error> {
+    let mut run_dirs = Vec::new();
+    for d in dirs {
+        run_dirs.extend(runs::find_runs(d)?);
+    }
+    let all: Vec<RunData> = run_dirs
+        .iter()
+        .map(|d| runs::load_run(d))
+        .collect::<Result<_, _>>()?;
+    if all.is_empty() {
+        return Err(Error::Plot {
+            path: out.to_path_buf(),
+            why: "no run folder (with a config.json) among the arguments".into(),
+        });
+    }
+    let series = all
+        .iter()
+        .enumerate()
+        .map(|(i, r)| Series {
+            label: r.name(),
+            points: thin(&r.episodes)
+                .map(|e| {
+                    let xv = match x {
+                        XAxis::Episode => e.episode as f64,
+                        XAxis::Steps => e.total_steps as f64,
+                    };
+                    let yv = match metric {
+                        Metric::Avg100 => e.avg100,
+                        Metric::Return => e.episode_return,
+                    };
+                    (xv, yv)
+                })
+                .collect(),
+            color: i,
+            ..Series::default()
+        })
+        .collect();
+    let threshold = all.first().and_then(|r| r.number("solve_threshold"));
+    let fig = Figure {
+        title: title.map_or_else(|| format!("{} runs", all.len()), str::to_string),
+        x_label: match x {
+            XAxis::Episode => "episode".into(),
+            XAxis::Steps => "environment steps".into(),
+        },
+        y_label: match metric {
+            Metric::Avg100 => "return (100-episode mean)".into(),
+            Metric::Return => "return".into(),
+        },
+        series,
+        reference: threshold.map(|t| (t, format!("solved: {}", thousands(t)))),
+        legend: Corner::UpperLeft,
+    };
+    fig.write(out)?;
+    Ok(all.len())
+}
+
+/// Every episode of a short run, evenly thinned to about [`MAX_POINTS`] (keeping the last).
+fn thin(episodes: &[runs::Episode]) -> impl Iterator<Item = &runs::Episode> {
+    let step = episodes.len().div_ceil(MAX_POINTS).max(1);
+    let last = episodes.len().saturating_sub(1);
+    episodes
+        .iter()
+        .enumerate()
+        .filter(move |(i, _)| i % step == 0 || *i == last)
+        .map(|(_, e)| e)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runlog::Summary;
+    use serde_json::json;
+
+    fn run(config: Value, seed: u64, solved: Option<u64>, episodes: u64) -> RunData {
+        let mut config = config.as_object().unwrap().clone();
+        config.insert("seed".into(), json!(seed));
+        RunData {
+            dir: PathBuf::from(format!("r{seed}")),
+            config,
+            summary: Some(Summary {
+                solved: solved.is_some(),
+                solved_episode: solved,
+                solved_steps: solved.map(|e| e * 500),
+                final_avg100: 0.0,
+                episodes,
+                total_steps: episodes * 500,
+                updates: 0,
+                wall_s: 1.0,
+                steps_per_s: 1.0,
+                best_avg100: 0.0,
+            }),
+            episodes: (1..=episodes)
+                .map(|e| runs::Episode {
+                    episode: e,
+                    episode_return: e as f64,
+                    avg100: e as f64,
+                    total_steps: e * 500,
+                })
+                .collect(),
+            sampling: Vec::new(),
+        }
+    }
+
+    fn config(replay: &str, buffer: u64, batch: u64, tau: f64) -> Value {
+        json!({"replay": replay, "buffer_size": buffer, "batch_size": batch, "tau": tau,
+               "gamma": 0.99, "solve_threshold": 950.0, "solve_window": 100})
+    }
+
+    fn grid() -> Vec<RunData> {
+        let mut runs = Vec::new();
+        for replay in ["rank", "uniform"] {
+            let mut points = vec![config(replay, 10_000, 32, 0.01)];
+            points.push(config(replay, 100_000, 32, 0.01));
+            points.push(config(replay, 1_000_000, 32, 0.01));
+            points.push(config(replay, 10_000, 16, 0.01));
+            points.push(config(replay, 10_000, 32, 0.1));
+            for p in points {
+                for seed in 0..2 {
+                    let solved = (replay == "rank").then_some(700 + 10 * seed);
+                    runs.push(run(p.clone(), seed, solved, 900));
+                }
+            }
+        }
+        // A stray run of another family shows up labelled by what differs.
+        let mut stray = config("rank", 10_000, 32, 0.01);
+        stray["gamma"] = json!(0.9);
+        runs.push(run(stray, 0, None, 50));
+        runs
+    }
+
+    #[test]
+    fn groups_follow_config_json_and_are_labelled_against_the_grid_centre() {
+        let runs = grid();
+        let groups = group_runs(&runs);
+        let labels: Vec<String> = groups.iter().map(Group::label).collect();
+        assert_eq!(
+            labels,
+            [
+                "PER, main",
+                "uniform, main",
+                "PER, replay 10^5",
+                "uniform, replay 10^5",
+                "PER, replay 10^6",
+                "uniform, replay 10^6",
+                "PER, minibatch 16",
+                "uniform, minibatch 16",
+                "PER, τ 0.1",
+                "uniform, τ 0.1",
+                "PER, gamma 0.9",
+            ]
+        );
+        assert!(groups[..10].iter().all(|g| g.runs.len() == 2));
+        assert_eq!(
+            paper_value(&groups[0]),
+            "≈ 700 (Gym leaderboard best ≈ 850)"
+        );
+        assert_eq!(paper_value(&groups[5]), "≈ 1,400");
+        assert_eq!(paper_value(&groups[9]), "≈ 1,000");
+        let fig3 = PAPER_FIGURES[1].members(&groups);
+        assert_eq!(fig3.len(), 3);
+        assert_eq!(PAPER_FIGURES[0].members(&groups).len(), 2);
+    }
+
+    #[test]
+    fn the_table_reports_censored_medians_as_bounds() {
+        let runs = grid();
+        let groups = group_runs(&runs);
+        assert_eq!(median_iqr(&groups[0].times(false)), "705 [703 – 708]");
+        assert_eq!(median_iqr(&groups[1].times(false)), "> 900 [> 900 – > 900]");
+        assert_eq!(thousands(1_234_567.0), "1,234,567");
+        assert_eq!(thousands(-950.0), "-950");
+    }
+
+    #[test]
+    fn curves_hold_ended_runs_at_their_final_average() {
+        let a = run(config("rank", 1, 1, 0.1), 0, None, 20);
+        let b = run(config("rank", 1, 1, 0.1), 1, None, 10);
+        let Curve { mean, band } = learning_curve(&[&a, &b]);
+        assert_eq!(mean.len(), 20);
+        // Episode 20: a's trailing mean of 11..=20 is 15.5; b holds its avg100 of 10.
+        assert_eq!(mean[19], (20.0, 12.75));
+        assert_eq!(band[19], (20.0, 11.375, 14.125));
+    }
+}

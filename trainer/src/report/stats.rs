@@ -1,0 +1,256 @@
+//! Statistics of times-to-solve with right-censoring: quantiles and a two-sample rank
+//! test.
+//!
+//! A run that never solved is *censored*: all we know is that it would have needed more
+//! than the episodes (or steps) it had. Conventions:
+//! - Order: every censored observation ranks after every solved one whose value is not
+//!   above its censoring point (it needed more than that), and two censored ones are
+//!   tied. With one common limit for all runs, as in a grid, censored runs simply rank
+//!   last, tied with each other.
+//! - Quantiles are R's type 7 (linear between order statistics) over that order. A
+//!   quantile that leans on a censored observation is only a lower bound, reported as
+//!   [`Quantile::Above`] with the bound computed as if censored values equalled their
+//!   censoring points.
+//! - The test is Gehan's generalised Wilcoxon (Mann–Whitney) test: pair score `+1` when
+//!   the first sample's run is certainly sooner, `-1` when certainly later, `0` when tied
+//!   or undecidable; `W` is the sum over all cross pairs. Its null distribution is the
+//!   permutation distribution of `W` over the pooled runs: enumerated exactly when there
+//!   are at most [`EXACT_MAX`] splits, otherwise the normal approximation with Mantel's
+//!   variance `n1 n2 / (N (N - 1)) * sum U_i^2`, which carries the tie correction. With
+//!   no censoring it is the Mann–Whitney test (`W = U1 - U2`).
+
+/// One time-to-solve: the value, and whether the run was cut off before solving.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Obs {
+    /// Episodes (or steps) to solve; if censored, the episodes (steps) it ran.
+    pub value: f64,
+    /// The run never solved.
+    pub censored: bool,
+}
+
+impl Obs {
+    /// A solved run.
+    pub fn solved(value: f64) -> Self {
+        Self {
+            value,
+            censored: false,
+        }
+    }
+
+    /// An unsolved run that stopped at `limit`.
+    pub fn censored(limit: f64) -> Self {
+        Self {
+            value: limit,
+            censored: true,
+        }
+    }
+}
+
+/// A quantile of censored data.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Quantile {
+    /// Exactly this value.
+    Value(f64),
+    /// Larger than this bound (it depends on runs that did not solve).
+    Above(f64),
+}
+
+/// Sorts by the censored order of the module doc (solved by value, then censored).
+fn ordered(obs: &[Obs]) -> Vec<Obs> {
+    let mut v = obs.to_vec();
+    v.sort_by(|a, b| {
+        (a.censored, a.value)
+            .partial_cmp(&(b.censored, b.value))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    v
+}
+
+/// The `p` quantile (type 7); `None` for no observations.
+pub fn quantile(obs: &[Obs], p: f64) -> Option<Quantile> {
+    let v = ordered(obs);
+    let last = v.len().checked_sub(1)?;
+    let h = last as f64 * p.clamp(0.0, 1.0);
+    let (lo, hi) = (h.floor() as usize, h.ceil() as usize);
+    let frac = h - lo as f64;
+    let value = v[lo].value + frac * (v[hi].value - v[lo].value);
+    let leans_on_censored = v[lo].censored || (frac > 0.0 && v[hi].censored);
+    Some(if leans_on_censored {
+        Quantile::Above(value)
+    } else {
+        Quantile::Value(value)
+    })
+}
+
+/// `+1` if `a` certainly comes sooner than `b`, `-1` if certainly later, else `0`.
+fn score(a: Obs, b: Obs) -> i64 {
+    match (a.censored, b.censored) {
+        (false, false) => match a.value.partial_cmp(&b.value) {
+            Some(std::cmp::Ordering::Less) => 1,
+            Some(std::cmp::Ordering::Greater) => -1,
+            _ => 0,
+        },
+        (false, true) => i64::from(a.value <= b.value),
+        (true, false) => -i64::from(b.value <= a.value),
+        (true, true) => 0,
+    }
+}
+
+/// Most splits of the pooled runs that the exact test enumerates.
+pub const EXACT_MAX: u64 = 200_000;
+
+/// Result of [`gehan`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RankTest {
+    /// Size of the first sample.
+    pub n1: usize,
+    /// Size of the second sample.
+    pub n2: usize,
+    /// Sum of the pair scores, positive when the first sample tends to be sooner.
+    pub w: i64,
+    /// `(W + n1 n2) / (2 n1 n2)`: the chance that a run of the first sample is sooner
+    /// than one of the second, ties and undecidable pairs counted half.
+    pub sooner: f64,
+    /// Two-sided p-value.
+    pub p: f64,
+    /// Whether `p` is exact (full enumeration) or the normal approximation.
+    pub exact: bool,
+}
+
+/// Gehan's test of `a` against `b` (see the module doc); `None` if either is empty.
+pub fn gehan(a: &[Obs], b: &[Obs]) -> Option<RankTest> {
+    let (n1, n2) = (a.len(), b.len());
+    if n1 == 0 || n2 == 0 {
+        return None;
+    }
+    let pooled: Vec<Obs> = a.iter().chain(b).copied().collect();
+    let n = pooled.len();
+    // U_i = sum_j score(i, j); W = sum of U_i over the first sample.
+    let u: Vec<i64> = pooled
+        .iter()
+        .map(|&x| pooled.iter().map(|&y| score(x, y)).sum())
+        .collect();
+    let w: i64 = u[..n1].iter().sum();
+    let sooner = (w as f64 + (n1 * n2) as f64) / (2 * n1 * n2) as f64;
+    let splits = binomial(n as u64, n1 as u64);
+    let (p, exact) = if splits <= EXACT_MAX {
+        let mut extreme = 0u64;
+        for_each_subset_sum(&u, n1, &mut |s| extreme += u64::from(s.abs() >= w.abs()));
+        (extreme as f64 / splits as f64, true)
+    } else {
+        let sum_sq: f64 = u.iter().map(|&x| (x * x) as f64).sum();
+        let var = (n1 * n2) as f64 / (n * (n - 1)) as f64 * sum_sq;
+        let p = if var > 0.0 {
+            libm::erfc((w as f64).abs() / var.sqrt() / std::f64::consts::SQRT_2)
+        } else {
+            1.0
+        };
+        (p, false)
+    };
+    Some(RankTest {
+        n1,
+        n2,
+        w,
+        sooner,
+        p: p.min(1.0),
+        exact,
+    })
+}
+
+/// `C(n, k)`, saturating.
+fn binomial(n: u64, k: u64) -> u64 {
+    let k = k.min(n - k.min(n));
+    (0..k).fold(1u64, |acc, i| acc.saturating_mul(n - i) / (i + 1))
+}
+
+/// Calls `f` with the sum of every `k`-subset of `values`.
+fn for_each_subset_sum(values: &[i64], k: usize, f: &mut dyn FnMut(i64)) {
+    fn go(values: &[i64], k: usize, sum: i64, f: &mut dyn FnMut(i64)) {
+        if k == 0 {
+            f(sum);
+            return;
+        }
+        for i in 0..values.len() {
+            if values.len() - i < k {
+                break;
+            }
+            go(&values[i + 1..], k - 1, sum + values[i], f);
+        }
+    }
+    go(values, k, 0, f);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn solved(v: &[f64]) -> Vec<Obs> {
+        v.iter().map(|&x| Obs::solved(x)).collect()
+    }
+
+    #[test]
+    fn quantiles_are_type_7_and_censoring_makes_bounds() {
+        let x = solved(&[4.0, 1.0, 3.0, 2.0]);
+        assert_eq!(quantile(&x, 0.5), Some(Quantile::Value(2.5)));
+        assert_eq!(quantile(&x, 0.25), Some(Quantile::Value(1.75)));
+        assert_eq!(quantile(&[], 0.5), None);
+        let mut y = solved(&[700.0, 900.0]);
+        y.push(Obs::censored(3000.0));
+        assert_eq!(quantile(&y, 0.5), Some(Quantile::Value(900.0)));
+        assert_eq!(quantile(&y, 0.75), Some(Quantile::Above(1950.0)));
+        // A censored run ranks after a solved one even when it stopped earlier.
+        let z = vec![Obs::censored(500.0), Obs::solved(800.0)];
+        assert_eq!(quantile(&z, 0.0), Some(Quantile::Value(800.0)));
+    }
+
+    #[test]
+    fn without_censoring_it_is_mann_whitney() {
+        // Complete separation, 3 vs 3: exact two-sided p = 2 / C(6, 3).
+        let t = gehan(&solved(&[1.0, 2.0, 3.0]), &solved(&[4.0, 5.0, 6.0])).unwrap();
+        assert_eq!((t.w, t.sooner, t.exact), (9, 1.0, true));
+        assert!((t.p - 0.1).abs() < 1e-12);
+        // W = U1 - U2 and Mantel's variance is Mann–Whitney's 4 n1 n2 (N + 1) / 12.
+        let a = solved(&[3.0, 8.0, 1.0, 9.0, 12.0]);
+        let b = solved(&[5.0, 2.0, 11.0, 7.0, 10.0, 4.0]);
+        let t = gehan(&a, &b).unwrap();
+        let u1: i64 = a
+            .iter()
+            .map(|x| b.iter().filter(|y| x.value < y.value).count() as i64)
+            .sum();
+        assert_eq!(t.w, 2 * u1 - 30);
+        let pooled: Vec<Obs> = a.iter().chain(&b).copied().collect();
+        let sum_sq: i64 = pooled
+            .iter()
+            .map(|&x| pooled.iter().map(|&y| score(x, y)).sum::<i64>().pow(2))
+            .sum();
+        let var = 30.0 / (11.0 * 10.0) * sum_sq as f64;
+        assert!((var - 4.0 * 30.0 * 12.0 / 12.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn censored_runs_tie_at_the_top_and_the_large_case_is_normal() {
+        // All of b unsolved at the common limit: every cross pair favours a.
+        let a = solved(&[700.0, 650.0]);
+        let b = vec![Obs::censored(3000.0); 2];
+        let t = gehan(&a, &b).unwrap();
+        assert_eq!(t.w, 4);
+        // Both unsolved everywhere: nothing to tell apart.
+        let t = gehan(&b, &b).unwrap();
+        assert_eq!((t.w, t.p), (0, 1.0));
+        // 15 vs 15 (C(30, 15) splits) uses the normal approximation; a shift is found.
+        let a: Vec<Obs> = (0..15).map(|i| Obs::solved(f64::from(i))).collect();
+        let b: Vec<Obs> = (0..15).map(|i| Obs::solved(f64::from(i) + 10.0)).collect();
+        let t = gehan(&a, &b).unwrap();
+        assert!(!t.exact && t.p < 1e-3 && t.p > 0.0, "{t:?}");
+        assert_eq!(gehan(&a, &[]), None);
+    }
+
+    #[test]
+    fn exact_p_counts_subsets() {
+        assert_eq!(binomial(10, 5), 252);
+        assert_eq!(binomial(5, 0), 1);
+        let mut n = 0;
+        for_each_subset_sum(&[1, 2, 3, 4], 2, &mut |_| n += 1);
+        assert_eq!(n, 6);
+    }
+}

@@ -1,0 +1,292 @@
+//! `perch experiment paper --quick` → `perch report` → `perch plot`, end to end through
+//! the binary: the grid's run folders, skipping and resuming on a rerun, the lock that
+//! keeps a second experiment off a busy run, `--print-commands` giving the same folders
+//! as the experiment, and the report's files and table against the runs' summaries.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+const EXE: &str = env!("CARGO_BIN_EXE_perch");
+
+fn perch(args: &[&str]) -> Output {
+    let out = Command::new(EXE).args(args).output().unwrap();
+    assert!(
+        out.status.success(),
+        "perch {args:?} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn stdout(out: &Output) -> String {
+    String::from_utf8(out.stdout.clone()).unwrap()
+}
+
+/// Run folders under `dir`, by name.
+fn run_folders(dir: &Path) -> BTreeMap<String, PathBuf> {
+    std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.join("config.json").is_file())
+        .map(|p| (p.file_name().unwrap().to_string_lossy().into_owned(), p))
+        .collect()
+}
+
+/// `episodes.csv` without its wall-clock column.
+fn episodes_without_wall(dir: &Path) -> Vec<String> {
+    let csv = std::fs::read_to_string(dir.join("episodes.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let wall = header.iter().position(|c| *c == "wall_s").unwrap();
+    csv.lines()
+        .map(|l| {
+            let mut cols: Vec<&str> = l.split(',').collect();
+            cols.remove(wall);
+            cols.join(",")
+        })
+        .collect()
+}
+
+/// `config.json` without the folder it names.
+fn config_without_out(dir: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(dir.join("config.json")).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    v.as_object_mut().unwrap().remove("out");
+    v
+}
+
+fn assert_same_run(a: &Path, b: &Path) {
+    assert_eq!(
+        episodes_without_wall(a),
+        episodes_without_wall(b),
+        "{}",
+        a.display()
+    );
+    assert_eq!(config_without_out(a), config_without_out(b));
+    for f in ["policy.perch", "best.perch", "sampling.csv"] {
+        assert_eq!(
+            std::fs::read(a.join(f)).unwrap(),
+            std::fs::read(b.join(f)).unwrap(),
+            "{f} of {}",
+            a.display()
+        );
+    }
+}
+
+/// `(solved, total)` per configuration hash, from the summaries and the folder names
+/// (`{task}__{replay}__{label}__{hash}__{seed}`).
+fn counts_from_summaries(runs: &BTreeMap<String, PathBuf>) -> BTreeMap<String, (usize, usize)> {
+    let mut counts = BTreeMap::new();
+    for (name, dir) in runs {
+        let hash = name.split("__").nth(3).unwrap().to_string();
+        let text = std::fs::read_to_string(dir.join("summary.json")).unwrap();
+        let summary: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let entry = counts.entry(hash).or_insert((0, 0));
+        entry.0 += usize::from(summary["solved"].as_bool().unwrap());
+        entry.1 += 1;
+    }
+    counts
+}
+
+/// The rows of the markdown table that follows `heading`, split into cells.
+fn table_rows(md: &str, heading: &str) -> Vec<Vec<String>> {
+    let start = md.find(heading).unwrap_or_else(|| panic!("no {heading}"));
+    md[start..]
+        .lines()
+        .skip_while(|l| !l.starts_with('|'))
+        .take_while(|l| l.starts_with('|'))
+        .skip(2) // header and rule
+        .map(|l| {
+            l.trim_matches('|')
+                .split('|')
+                .map(|c| c.trim().to_string())
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn quick_grid_then_report_then_plot() {
+    let root = std::env::temp_dir().join(format!("perch-experiment-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let grid = root.join("grid");
+    let grid_s = grid.display().to_string();
+
+    // The grid: every run finishes in its own folder.
+    let first = stdout(&perch(&[
+        "experiment",
+        "paper",
+        "--quick",
+        "--jobs",
+        "2",
+        "--out",
+        &grid_s,
+    ]));
+    let runs = run_folders(&grid);
+    assert_eq!(runs.len(), 28, "{first}");
+    assert!(runs.values().all(|d| d.join("summary.json").is_file()));
+    assert!(first.contains("28 runs of 14 configurations"), "{first}");
+
+    // What --print-commands prints is what each child ran (its log's first line).
+    let printed = stdout(&perch(&[
+        "experiment",
+        "paper",
+        "--quick",
+        "--out",
+        &grid_s,
+        "--print-commands",
+    ]));
+    let printed: Vec<&str> = printed.lines().collect();
+    assert_eq!(printed.len(), 28);
+    for name in runs.keys() {
+        let log = std::fs::read_to_string(grid.join("logs").join(format!("{name}.log"))).unwrap();
+        let ran = log.lines().next().unwrap().trim_start_matches("# ");
+        assert!(
+            printed.contains(&ran),
+            "{name} ran `{ran}`, which was not printed"
+        );
+    }
+
+    // Rerun: a finished run is skipped; one with a checkpoint and no summary is resumed,
+    // unless another process holds its lock.
+    let (victim, victim_dir) = runs.iter().nth(5).unwrap();
+    let summary = std::fs::read(victim_dir.join("summary.json")).unwrap();
+    std::fs::remove_file(victim_dir.join("summary.json")).unwrap();
+    let lock = std::fs::File::open(grid.join("logs").join(format!("{victim}.log"))).unwrap();
+    lock.lock().unwrap();
+    let busy = stdout(&perch(&[
+        "experiment",
+        "paper",
+        "--quick",
+        "--out",
+        &grid_s,
+    ]));
+    assert!(
+        busy.contains("27 finished, 1 to resume, 0 to start"),
+        "{busy}"
+    );
+    assert!(busy.contains("1 busy in another process"), "{busy}");
+    assert!(!victim_dir.join("summary.json").exists());
+    drop(lock);
+    let resumed = stdout(&perch(&[
+        "experiment",
+        "paper",
+        "--quick",
+        "--out",
+        &grid_s,
+    ]));
+    assert!(resumed.contains("(1 trained now)"), "{resumed}");
+    let again: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(victim_dir.join("summary.json")).unwrap()).unwrap();
+    let before: serde_json::Value = serde_json::from_slice(&summary).unwrap();
+    assert_eq!(again["episodes"], before["episodes"]);
+    assert_eq!(again["total_steps"], before["total_steps"]);
+
+    // The printed commands, run by a shell into another folder, give the same run folders
+    // (a sample of four: both replays, the largest replay, a τ point, both seeds).
+    let elsewhere = root.join("printed");
+    let elsewhere_s = elsewhere.display().to_string();
+    let printed = stdout(&perch(&[
+        "experiment",
+        "paper",
+        "--quick",
+        "--out",
+        &elsewhere_s,
+        "--print-commands",
+    ]));
+    let picks = [
+        "rank__main__",
+        "uniform__main__",
+        "rank__buffer-size-1000000__",
+        "uniform__tau-0.1__",
+    ];
+    for (k, pick) in picks.iter().enumerate() {
+        let seed = format!("__{}", k % 2);
+        let line = printed
+            .lines()
+            .find(|l| l.contains(pick) && l.ends_with(&seed))
+            .unwrap_or_else(|| panic!("no printed command for {pick}{seed}"));
+        let status = Command::new("sh")
+            .args(["-c", &format!("{line} > /dev/null")])
+            .status()
+            .unwrap();
+        assert!(status.success(), "{line}");
+        let name = line.rsplit('/').next().unwrap();
+        assert_same_run(&runs[name], &elsewhere.join(name));
+    }
+
+    // The report: files, and a table that agrees with the summaries.
+    let said = stdout(&perch(&["report", &grid_s]));
+    assert!(
+        said.contains("14 configurations from 28 finished runs"),
+        "{said}"
+    );
+    let md = std::fs::read_to_string(grid.join("results.md")).unwrap();
+    let figures = grid.join("figures");
+    for stem in [
+        "fig2-main",
+        "fig3-replay-size-per",
+        "fig4-replay-size-uniform",
+        "fig5-minibatch-per",
+        "fig6-minibatch-uniform",
+        "fig7-tau-per",
+        "fig8-tau-uniform",
+        "ranks",
+        "ages",
+        "sampling-over-training",
+    ] {
+        let svg = std::fs::read_to_string(figures.join(format!("{stem}.svg"))).unwrap();
+        assert!(svg.starts_with("<svg"), "{stem}.svg");
+        let png = std::fs::read(figures.join(format!("{stem}.png"))).unwrap();
+        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n", "{stem}.png");
+        assert!(
+            md.contains(&format!("(figures/{stem}.svg)")),
+            "{stem} not linked"
+        );
+    }
+    let rows = table_rows(&md, "## Episodes and steps to solve");
+    let expected = counts_from_summaries(&runs);
+    assert_eq!(rows.len(), expected.len(), "one row per configuration");
+    for row in &rows {
+        let hash = row[1].trim_matches('`');
+        let (solved, total) = expected[hash];
+        assert_eq!(row[2], format!("{solved} / {total}"), "row {}", row[0]);
+    }
+    assert_eq!(rows[0][0], "PER, main");
+    assert_eq!(rows[1][0], "uniform, main");
+    let comparison = table_rows(&md, "## PER vs uniform");
+    assert_eq!(comparison.len(), 7, "one row per grid point");
+    assert!(md.contains("## What PER replays: ranks and ages"));
+
+    // perch plot: any runs on one figure.
+    let a = runs.values().next().unwrap().display().to_string();
+    let b = runs.values().last().unwrap().display().to_string();
+    let plot = root.join("two.svg").display().to_string();
+    assert!(stdout(&perch(&["plot", &a, &b, "--out", &plot])).contains("2 runs"));
+    assert!(std::fs::read_to_string(&plot).unwrap().contains("<svg"));
+
+    // A machine without fonts still gets figures, without text, and a warning.
+    for ext in ["svg", "png"] {
+        let bare = root.join(format!("bare.{ext}"));
+        let out = Command::new(EXE)
+            .args(["plot", &a, &b, "--out", bare.to_str().unwrap()])
+            .env("PERCH_FONT", "none")
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        assert!(String::from_utf8_lossy(&out.stderr).contains("no TrueType font"));
+        let bytes = std::fs::read(&bare).unwrap();
+        if ext == "svg" {
+            let svg = String::from_utf8(bytes).unwrap();
+            assert!(svg.starts_with("<svg") && !svg.contains("<text"), "{svg}");
+        } else {
+            assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+        }
+    }
+
+    let _ = std::fs::remove_dir_all(root);
+}
