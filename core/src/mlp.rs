@@ -32,8 +32,9 @@
 //!   accumulation (ARMv7-M ARM, VMLA), i.e. exactly like the separate pair, so it is a
 //!   legal and bit-identical choice; `vfma.f32` (fused) would not be.
 //! - [`Dense::forward_into`] runs two rows at a time ([`dot2`]) so each `x` load serves
-//!   two rows; on the Cortex-M4F the sixteen accumulators stay in `s` registers (checked
-//!   in the generated assembly: loads, `vmla`, no spills in the inner loop).
+//!   two rows; on the Cortex-M4F the sixteen accumulators stay in `s` registers, and rows
+//!   of whole eight-lane chunks use a small assembly kernel (`mlp/vfp.rs`) that performs
+//!   exactly these operations in this order with block loads (`vldmia`).
 //! - Normalisation is `(x − mean) / std` (a true division, not a multiply by a stored
 //!   reciprocal); ReLU is `if v > 0 { v } else { 0 }`; the output is
 //!   `action_scale * y + action_offset`.
@@ -46,6 +47,13 @@
 //! last bits: treat it as a numerical-contract change (the blob format is unaffected).
 
 use serde::{Deserialize, Serialize};
+
+#[cfg(all(
+    target_arch = "arm",
+    target_abi = "eabihf",
+    not(target_feature = "neon")
+))]
+mod vfp;
 
 /// Number of independent accumulators in [`dot`]; part of the numerical contract.
 pub const LANES: usize = 8;
@@ -157,8 +165,21 @@ pub fn dot<const N: usize>(w: &[f32; N], x: &[f32; N]) -> f32 {
 
 /// Two dot products sharing `x`: `(dot(w0, x), dot(w1, x))`, bit for bit, with each `x`
 /// chunk loaded once for both rows.
+///
+/// On 32-bit Arm with a hard-float FPU and no NEON (the Cortex-M4F), rows of a non-zero
+/// whole number of [`LANES`]-element chunks go through the `vldmia`/`vmla.f32` kernel in
+/// `mlp/vfp.rs` (same operations in the same order; its module doc says why it is
+/// assembly); every other size and target takes the portable loop below.
 #[inline(always)]
 pub fn dot2<const N: usize>(w0: &[f32; N], w1: &[f32; N], x: &[f32; N]) -> (f32, f32) {
+    #[cfg(all(
+        target_arch = "arm",
+        target_abi = "eabihf",
+        not(target_feature = "neon")
+    ))]
+    if let Some(d) = vfp::dot2_whole_chunks(w0, w1, x) {
+        return d;
+    }
     let mut acc0 = [-0.0f32; LANES];
     let mut acc1 = [-0.0f32; LANES];
     let (w0_chunks, w0_tail) = w0.as_chunks::<LANES>();
