@@ -99,6 +99,10 @@ pub struct PaperArgs {
     /// Print one `perch train` command per run (all runs, in order) and exit.
     #[arg(long)]
     pub print_commands: bool,
+    /// More `perch train` flags for every run, after `--` (e.g. `-- --preset lillicrap`);
+    /// not the grid's own (--replay, --buffer-size, --batch-size, --tau, --seed, --out).
+    #[arg(last = true, value_name = "TRAIN_FLAGS")]
+    pub train_flags: Vec<String>,
 }
 
 /// Arguments of `perch report`.
@@ -280,6 +284,7 @@ fn experiment_paper(args: &PaperArgs) -> anyhow::Result<()> {
         seeds,
         sensitivity_seeds: args.sensitivity_seeds.unwrap_or(seeds),
         quick: args.quick,
+        train_flags: args.train_flags.clone(),
         out: args.out.clone(),
     })?;
     let exe = std::env::current_exe().context("cannot find the perch binary itself")?;

@@ -53,6 +53,18 @@ pub const PAPER_SWEEPS: &[(&str, &[&str])] = &[
     ("--tau", &["0.01", "0.05", "0.1"]),
 ];
 
+/// The flags the grid sets itself, so extra train flags may not: the replay, the swept
+/// settings, the seed, the folder, and `--resume`.
+pub const GRID_FLAGS: &[&str] = &[
+    "--replay",
+    "--buffer-size",
+    "--batch-size",
+    "--tau",
+    "--seed",
+    "--out",
+    "--resume",
+];
+
 /// Options of `perch experiment paper`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PaperOptions {
@@ -62,6 +74,9 @@ pub struct PaperOptions {
     pub sensitivity_seeds: u64,
     /// Add [`QUICK_FLAGS`] to every run.
     pub quick: bool,
+    /// More `perch train` flags for every run (e.g. `--preset lillicrap`); none of
+    /// [`GRID_FLAGS`].
+    pub train_flags: Vec<String>,
     /// The folder that holds the run folders.
     pub out: PathBuf,
 }
@@ -170,11 +185,22 @@ pub fn key_hash(key: &serde_json::Map<String, serde_json::Value>) -> String {
 /// gives the main configuration again (e.g. the default τ) is that configuration, not a
 /// second one.
 pub fn paper(opts: &PaperOptions) -> Result<Plan, Error> {
-    let quick: Vec<String> = if opts.quick {
+    if let Some(flag) = opts.train_flags.iter().find(|f| {
+        GRID_FLAGS
+            .iter()
+            .any(|g| f == g || f.strip_prefix(g).is_some_and(|rest| rest.starts_with('=')))
+    }) {
+        return Err(Error::InvalidConfig {
+            flag: "perch experiment",
+            why: format!("{flag} is set by the grid itself; it cannot be an extra train flag"),
+        });
+    }
+    let mut quick: Vec<String> = if opts.quick {
         QUICK_FLAGS.iter().map(|s| s.to_string()).collect()
     } else {
         Vec::new()
     };
+    quick.extend(opts.train_flags.iter().cloned());
     let mut points: Vec<GridPoint> = Vec::new();
     let mut main_points = Vec::new();
     for replay in [ReplayKind::Rank, ReplayKind::Uniform] {
@@ -572,6 +598,7 @@ mod tests {
             seeds: 3,
             sensitivity_seeds: 2,
             quick,
+            train_flags: Vec::new(),
             out: PathBuf::from("grid"),
         })
         .unwrap()
@@ -661,6 +688,7 @@ mod tests {
             seeds: 1,
             sensitivity_seeds: 1,
             quick: true,
+            train_flags: Vec::new(),
             out: dir.clone(),
         })
         .unwrap();
@@ -701,6 +729,34 @@ mod tests {
         let cmds = p.commands(Path::new("/opt/perch"));
         assert_eq!(cmds.len(), p.runs.len());
         assert!(cmds[0].starts_with("/opt/perch train --replay rank --seed 0 --out grid/"));
+    }
+
+    #[test]
+    fn extra_train_flags_reach_every_run_but_not_the_grids_own() {
+        let opts = |flags: &[&str]| PaperOptions {
+            seeds: 1,
+            sensitivity_seeds: 1,
+            quick: false,
+            train_flags: flags.iter().map(|f| f.to_string()).collect(),
+            out: PathBuf::from("grid"),
+        };
+        let p = paper(&opts(&["--preset", "lillicrap"])).unwrap();
+        assert!(p.runs.iter().all(|r| {
+            let c = &p.points[r.point].config;
+            c.preset == crate::config::Preset::Lillicrap && c.actor_lr == Some(1e-4)
+        }));
+        // Another configuration, so other folders than the default grid's.
+        assert_ne!(p.runs[0].name, plan(false).runs[0].name);
+        for bad in [&["--tau", "0.5"][..], &["--seed=3"], &["--out", "x"]] {
+            assert!(
+                matches!(paper(&opts(bad)), Err(Error::InvalidConfig { .. })),
+                "{bad:?}"
+            );
+        }
+        // Unknown flags are perch train's own parse errors.
+        assert!(paper(&opts(&["--no-such-flag"])).is_err());
+        // --tau-like prefixes of other flags are not mistaken for --tau.
+        assert!(paper(&opts(&["--batch-sizes"])).is_err());
     }
 
     #[test]

@@ -1,13 +1,17 @@
 //! `perch experiment paper --quick` → `perch report` → `perch plot`, end to end through
 //! the binary: the grid's run folders, skipping and resuming on a rerun, the lock that
 //! keeps a second experiment off a busy run, `--print-commands` giving the same folders
-//! as the experiment, and the report's files and table against the runs' summaries.
+//! as the experiment (run by a shell and by the Slurm array script of docs/cluster.md),
+//! and the report's files and table against the runs' summaries.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 const EXE: &str = env!("CARGO_BIN_EXE_perch");
+
+/// The Slurm job-array script of docs/cluster.md.
+const SLURM_SCRIPT: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/slurm/perch-array.sh");
 
 fn perch(args: &[&str]) -> Output {
     let out = Command::new(EXE).args(args).output().unwrap();
@@ -182,8 +186,9 @@ fn quick_grid_then_report_then_plot() {
     assert_eq!(again["episodes"], before["episodes"]);
     assert_eq!(again["total_steps"], before["total_steps"]);
 
-    // The printed commands, run by a shell into another folder, give the same run folders
-    // (a sample of four: both replays, the largest replay, a τ point, both seeds).
+    // The printed commands, run into another folder by a shell (the first two) or as
+    // Slurm array tasks through docs/slurm/perch-array.sh (the others), give the same run
+    // folders (a sample of four: both replays, the largest replay, a τ point, both seeds).
     let elsewhere = root.join("printed");
     let elsewhere_s = elsewhere.display().to_string();
     let printed = stdout(&perch(&[
@@ -194,26 +199,63 @@ fn quick_grid_then_report_then_plot() {
         &elsewhere_s,
         "--print-commands",
     ]));
+    let commands = root.join("commands.txt");
+    std::fs::write(&commands, &printed).unwrap();
+    let array_task = |line_no: usize| {
+        let out = Command::new("bash")
+            .arg(SLURM_SCRIPT)
+            .arg(&commands)
+            .env("SLURM_ARRAY_TASK_ID", line_no.to_string())
+            .output()
+            .unwrap();
+        let said = String::from_utf8_lossy(&out.stdout).into_owned();
+        assert!(
+            out.status.success(),
+            "task {line_no}: {said} {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        said
+    };
     let picks = [
         "rank__main__",
         "uniform__main__",
         "rank__buffer-size-1000000__",
         "uniform__tau-0.1__",
     ];
+    let mut last = (0, String::new());
     for (k, pick) in picks.iter().enumerate() {
         let seed = format!("__{}", k % 2);
-        let line = printed
+        let (i, line) = printed
             .lines()
-            .find(|l| l.contains(pick) && l.ends_with(&seed))
+            .enumerate()
+            .find(|(_, l)| l.contains(pick) && l.ends_with(&seed))
             .unwrap_or_else(|| panic!("no printed command for {pick}{seed}"));
-        let status = Command::new("sh")
-            .args(["-c", &format!("{line} > /dev/null")])
-            .status()
-            .unwrap();
-        assert!(status.success(), "{line}");
+        if k < 2 {
+            let status = Command::new("sh")
+                .args(["-c", &format!("{line} > /dev/null")])
+                .status()
+                .unwrap();
+            assert!(status.success(), "{line}");
+        } else {
+            assert!(array_task(i + 1).contains(" train "));
+        }
         let name = line.rsplit('/').next().unwrap();
         assert_same_run(&runs[name], &elsewhere.join(name));
+        last = (i + 1, name.to_string());
     }
+    // An array task skips a finished run and a busy one, and resumes an interrupted one.
+    let (task, name) = last;
+    let dir = elsewhere.join(&name);
+    assert!(array_task(task).contains("is finished"));
+    std::fs::remove_file(dir.join("summary.json")).unwrap();
+    let lock = std::fs::File::open(elsewhere.join("logs").join(format!("{name}.log"))).unwrap();
+    lock.lock().unwrap();
+    assert!(array_task(task).contains("another process"));
+    assert!(!dir.join("summary.json").exists());
+    drop(lock);
+    assert!(array_task(task).contains("train --resume"));
+    assert_same_run(&runs[&name], &dir);
+    assert!(dir.join("summary.json").is_file());
 
     // The report: files, and a table that agrees with the summaries.
     let said = stdout(&perch(&["report", &grid_s]));
