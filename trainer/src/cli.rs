@@ -305,7 +305,10 @@ fn experiment_paper(args: &PaperArgs) -> anyhow::Result<()> {
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, std::num::NonZero::get));
     ensure!(jobs > 0, "--jobs must be at least 1");
     let outcome = experiment::execute(&plan, &exe, jobs, &mut io::stdout())?;
-    println!(
+    // Like the progress lines, the last line never fails the experiment (stdout may be
+    // a closed pipe by now).
+    let _ = writeln!(
+        io::stdout(),
         "{} of {} runs finished ({} trained now){}; next: perch report {}",
         outcome.already_finished + outcome.trained,
         plan.runs.len(),

@@ -423,20 +423,9 @@ pub fn execute(
     let mut failed: Vec<PathBuf> = Vec::new();
     let mut last_line = Instant::now();
     loop {
+        // Reap finished children, start runs in the free slots, then say where things stand:
+        // one progress line per change (and at least one a minute).
         let mut changed = false;
-        while active.len() < jobs {
-            let Some(i) = queue.pop_front() else { break };
-            match spawn(plan, i, exe)? {
-                Spawned::Started(a) => active.push(a),
-                Spawned::Busy => outcome.busy += 1,
-                Spawned::Finished => outcome.already_finished += 1,
-            }
-            changed = true;
-        }
-        if active.is_empty() {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(100));
         let mut k = 0;
         while k < active.len() {
             let status = active[k]
@@ -464,6 +453,15 @@ pub fn execute(
                 }
             }
         }
+        while active.len() < jobs {
+            let Some(i) = queue.pop_front() else { break };
+            match spawn(plan, i, exe)? {
+                Spawned::Started(a) => active.push(a),
+                Spawned::Busy => outcome.busy += 1,
+                Spawned::Finished => outcome.already_finished += 1,
+            }
+            changed = true;
+        }
         if changed || last_line.elapsed() >= Duration::from_secs(60) {
             let done = outcome.already_finished + outcome.trained;
             let left = total - done - active.len() - failed.len() - outcome.busy;
@@ -490,6 +488,10 @@ pub fn execute(
             );
             last_line = Instant::now();
         }
+        if active.is_empty() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
     }
     if failed.is_empty() {
         Ok(outcome)

@@ -1,5 +1,5 @@
 //! Line figures for `perch report` and `perch plot`: named lines, each with an optional
-//! shaded band (e.g. the interquartile range across seeds), drawn with `plotters` as SVG
+//! shaded band (e.g. one standard error around a mean across seeds), drawn with `plotters` as SVG
 //! or PNG.
 //!
 //! Invariants:

@@ -332,14 +332,15 @@ pub fn median_iqr(obs: &[Obs]) -> String {
 pub struct Curve {
     /// `(episode, mean over runs)`.
     pub mean: Vec<(f64, f64)>,
-    /// `(episode, first quartile, third quartile)` over runs.
+    /// `(episode, mean - SE, mean + SE)`: one standard error of the mean over runs
+    /// (sample standard deviation / √runs; zero width for one run).
     pub band: Vec<(f64, f64, f64)>,
 }
 
 /// The learning curve of a set of runs: per episode, the mean over runs of each run's
-/// trailing mean return over [`CURVE_SMOOTHING`] episodes, and its interquartile band. A
-/// run that has ended (solved, or out of budget) counts from then on with its final
-/// 100-episode average.
+/// trailing mean return over [`CURVE_SMOOTHING`] episodes, with a band of one standard
+/// error of that mean. A run that has ended (solved, or out of budget) counts from then
+/// on with its final 100-episode average.
 pub fn learning_curve(runs: &[&RunData]) -> Curve {
     let longest = runs.iter().map(|r| r.episodes.len()).max().unwrap_or(0);
     let step = longest.div_ceil(MAX_POINTS).max(1);
@@ -363,7 +364,7 @@ pub fn learning_curve(runs: &[&RunData]) -> Curve {
     let (mut mean, mut band) = (Vec::new(), Vec::new());
     let mut i = 0;
     while i < longest {
-        let mut ys: Vec<f64> = runs
+        let ys: Vec<f64> = runs
             .iter()
             .zip(&smoothed)
             .filter_map(|(r, s)| {
@@ -374,10 +375,10 @@ pub fn learning_curve(runs: &[&RunData]) -> Curve {
             .filter(|y| y.is_finite())
             .collect();
         if !ys.is_empty() {
-            ys.sort_by(f64::total_cmp);
             let x = (i + 1) as f64;
-            mean.push((x, ys.iter().sum::<f64>() / ys.len() as f64));
-            band.push((x, type7(&ys, 0.25), type7(&ys, 0.75)));
+            let (m, se) = mean_and_se(&ys);
+            mean.push((x, m));
+            band.push((x, m - se, m + se));
         }
         i = if i + step >= longest && i + 1 < longest {
             longest - 1
@@ -388,12 +389,16 @@ pub fn learning_curve(runs: &[&RunData]) -> Curve {
     Curve { mean, band }
 }
 
-/// Type-7 quantile of sorted, non-empty data.
-fn type7(sorted: &[f64], p: f64) -> f64 {
-    let h = (sorted.len() - 1) as f64 * p;
-    let lo = h.floor() as usize;
-    let hi = h.ceil() as usize;
-    sorted[lo] + (h - lo as f64) * (sorted[hi] - sorted[lo])
+/// The mean of non-empty data and its standard error (sample standard deviation over
+/// √n; 0 for one value).
+fn mean_and_se(ys: &[f64]) -> (f64, f64) {
+    let n = ys.len() as f64;
+    let mean = ys.iter().sum::<f64>() / n;
+    if ys.len() < 2 {
+        return (mean, 0.0);
+    }
+    let var = ys.iter().map(|y| (y - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, (var / n).sqrt())
 }
 
 /// What [`report`] wrote.
@@ -518,7 +523,9 @@ pub fn report(dir: &Path, out: &Path) -> Result<Written, Error> {
     let _ = writeln!(
         md,
         "Return per episode, averaged over each run's last {CURVE_SMOOTHING} episodes, then the \
-         mean across seeds (line) and the interquartile range across seeds (band). A run that \
+         mean across seeds (line) ± one standard error of that mean (band: the sample standard \
+         deviation across seeds over √seeds, about a 68% confidence interval; with two seeds \
+         it spans exactly the two runs). A run that \
          has ended (solved, or out of budget) counts from then on with its final 100-episode \
          average, so the curves do not drop when the best runs stop. Dashed: the solve \
          threshold. Each figure is also there as PNG (same name).\n"
@@ -652,6 +659,24 @@ fn write_comparison(md: &mut String, groups: &[Group<'_>]) {
         "| grid point | PER solved | uniform solved | episodes: P(PER sooner) | episodes: p | env steps: P(PER sooner) | env steps: p |"
     );
     let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- |");
+    let mut sizes: Vec<(usize, usize)> = pairs
+        .iter()
+        .map(|(p, u)| (p.runs.len(), u.runs.len()))
+        .collect();
+    sizes.sort_unstable();
+    sizes.dedup();
+    let _ = writeln!(
+        md,
+        "With few runs the exact test cannot give small p-values: the smallest possible is \
+         2 / C(n₁ + n₂, n₁) (every run of one replay sooner than every run of the other): {}. \
+         A grid point whose bound is above 0.05 cannot show a significant difference at that \
+         level, however large the effect; read *P(PER sooner)* there.\n",
+        sizes
+            .iter()
+            .map(|&(a, b)| format!("{:.3} for {a} against {b} runs", stats::smallest_p(a, b)))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
     for (per, uni) in pairs {
         let test = |steps: bool| match stats::gehan(&per.times(steps), &uni.times(steps)) {
             Some(t) => (
@@ -974,7 +999,14 @@ mod tests {
         let Curve { mean, band } = learning_curve(&[&a, &b]);
         assert_eq!(mean.len(), 20);
         // Episode 20: a's trailing mean of 11..=20 is 15.5; b holds its avg100 of 10.
+        // With two runs, mean ± SE spans exactly the two values.
         assert_eq!(mean[19], (20.0, 12.75));
-        assert_eq!(band[19], (20.0, 11.375, 14.125));
+        assert_eq!(band[19], (20.0, 10.0, 15.5));
+        // Early on, the trailing mean covers the episodes so far: (1 + 2) / 2 for both.
+        assert_eq!((mean[1], band[1]), ((2.0, 1.5), (2.0, 1.5, 1.5)));
+        let (m, se) = mean_and_se(&[1.0, 2.0, 3.0, 4.0]);
+        assert_eq!(m, 2.5);
+        assert!((se - (5.0f64 / 3.0 / 4.0).sqrt()).abs() < 1e-12);
+        assert_eq!(mean_and_se(&[7.0]), (7.0, 0.0));
     }
 }

@@ -157,6 +157,12 @@ pub fn gehan(a: &[Obs], b: &[Obs]) -> Option<RankTest> {
     })
 }
 
+/// The smallest two-sided p-value the exact test can give with `n1` and `n2` runs (all of
+/// one sample sooner than all of the other, no ties): `2 / C(n1 + n2, n1)`, at most 1.
+pub fn smallest_p(n1: usize, n2: usize) -> f64 {
+    (2.0 / binomial((n1 + n2) as u64, n1 as u64) as f64).min(1.0)
+}
+
 /// `C(n, k)`, saturating.
 fn binomial(n: u64, k: u64) -> u64 {
     let k = k.min(n - k.min(n));
@@ -252,5 +258,14 @@ mod tests {
         let mut n = 0;
         for_each_subset_sum(&[1, 2, 3, 4], 2, &mut |_| n += 1);
         assert_eq!(n, 6);
+        // The bound is what complete separation gives.
+        assert!((smallest_p(3, 3) - 0.1).abs() < 1e-12);
+        assert!((smallest_p(5, 5) - 2.0 / 252.0).abs() < 1e-12);
+        assert_eq!(smallest_p(1, 1), 1.0);
+        let t = gehan(
+            &solved(&[1.0, 2.0, 3.0, 4.0, 5.0]),
+            &solved(&[6.0, 7.0, 8.0, 9.0, 10.0]),
+        );
+        assert!((t.unwrap().p - smallest_p(5, 5)).abs() < 1e-12);
     }
 }
