@@ -266,13 +266,13 @@ const fn body_len(shape: Shape, normalised: bool) -> Option<usize> {
         return None;
     };
     let mut total: usize = 0;
-    let mut i = 0;
-    while i < fields.len() {
-        let Some(sum) = total.checked_add(fields[i].1) else {
+    let mut rest: &[(Field, usize)] = &fields;
+    while let [(_, len), tail @ ..] = rest {
+        let Some(sum) = total.checked_add(*len) else {
             return None;
         };
         total = sum;
-        i += 1;
+        rest = tail;
     }
     total.checked_mul(4)
 }
@@ -362,8 +362,9 @@ fn prepare(
         .map_err(|_| Error::BlobMalformedHeader)?
         .len();
     let body = body_len(spec.shape, normalised).ok_or(invalid)?;
-    let total = (PREFIX_LEN + header_len + CRC_LEN)
-        .checked_add(body)
+    let total = header_len
+        .checked_add(PREFIX_LEN + CRC_LEN)
+        .and_then(|n| n.checked_add(body))
         .ok_or(invalid)?;
     Ok((header_len, total))
 }
@@ -393,9 +394,7 @@ pub fn encode(spec: &BlobSpec<'_>, out: &mut [u8]) -> Result<usize, Error> {
         available: out.len(),
     };
     let (blob, _) = out.split_at_mut_checked(total).ok_or(too_small)?;
-    let (covered, crc_bytes) = blob
-        .split_at_mut_checked(total - CRC_LEN)
-        .ok_or(too_small)?;
+    let (covered, crc_bytes) = blob.split_last_chunk_mut::<CRC_LEN>().ok_or(too_small)?;
     let mut rest = &mut *covered;
     take(&mut rest, MAGIC.len())
         .ok_or(too_small)?
@@ -408,14 +407,15 @@ pub fn encode(spec: &BlobSpec<'_>, out: &mut [u8]) -> Result<usize, Error> {
         .ok_or(too_small)?
         .copy_from_slice(header);
     for (_, values) in spec.fields() {
-        let dst = take(&mut rest, values.len() * 4).ok_or(too_small)?;
+        let bytes = values.len().checked_mul(4).ok_or(too_small)?;
+        let dst = take(&mut rest, bytes).ok_or(too_small)?;
         // postcard encodes an f32 as its 4 little-endian IEEE-754 bytes.
         for (d, v) in dst.chunks_exact_mut(4).zip(values) {
             d.copy_from_slice(&v.to_le_bytes());
         }
     }
     let crc = CRC32.checksum(covered);
-    crc_bytes.copy_from_slice(&crc.to_le_bytes());
+    *crc_bytes = crc.to_le_bytes();
     Ok(total)
 }
 
@@ -475,13 +475,10 @@ fn parse(bytes: &[u8]) -> Result<Parsed<'_>, Error> {
     let shape = Shape::new(dim(wire.obs), dim(wire.h1), dim(wire.h2), dim(wire.act));
     wire_dims(shape)?;
     let expected = body_len(shape, wire.normalised).ok_or(Error::BlobInvalidShape { shape })?;
-    if body.len() < expected {
-        return Err(Error::BlobTruncated);
-    }
-    if body.len() > expected {
-        return Err(Error::BlobTrailingBytes {
-            extra: body.len() - expected,
-        });
+    match body.len().checked_sub(expected) {
+        None => return Err(Error::BlobTruncated),
+        Some(0) => {}
+        Some(extra) => return Err(Error::BlobTrailingBytes { extra }),
     }
     Ok(Parsed {
         header: Header {

@@ -320,9 +320,10 @@ impl Shape {
     pub const fn dense_params(&self) -> Option<usize> {
         let layers = self.layers();
         let mut total: usize = 0;
-        let mut i = 0;
-        while i < layers.len() {
-            let (n_in, n_out) = layers[i];
+        let mut rest: &[(usize, usize)] = &layers;
+        while let [(n_in, n_out), tail @ ..] = rest {
+            let (n_in, n_out) = (*n_in, *n_out);
+            rest = tail;
             // weights n_out * n_in plus bias n_out = n_out * (n_in + 1)
             let Some(in_plus_bias) = n_in.checked_add(1) else {
                 return None;
@@ -334,7 +335,6 @@ impl Shape {
                 return None;
             };
             total = sum;
-            i += 1;
         }
         Some(total)
     }

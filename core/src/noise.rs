@@ -148,7 +148,8 @@ impl<const ACT: usize> OrnsteinUhlenbeck<ACT> {
 /// two `next_u32` calls. `|z| <= 5.77`.
 pub fn standard_normal_pair(rng: &mut impl RngCore) -> (f32, f32) {
     const SCALE: f32 = 1.0 / 16_777_216.0; // 2^-24
-    let u1 = ((rng.next_u32() >> 8) + 1) as f32 * SCALE; // (0, 1]
+    // (0, 1]; `k as f32` and `+ 1.0` are exact for k < 2^24.
+    let u1 = ((rng.next_u32() >> 8) as f32 + 1.0) * SCALE;
     let u2 = (rng.next_u32() >> 8) as f32 * SCALE; // [0, 1)
     let r = libm::sqrtf(-2.0 * libm::logf(u1));
     let (sin, cos) = libm::sincosf(core::f32::consts::TAU * u2);

@@ -38,6 +38,12 @@ pub struct ShippedShapes<const OBS: usize, const ACT: usize>;
 
 impl<const OBS: usize, const ACT: usize> ShippedShapes<OBS, ACT> {
     /// Every shipped shape `OBS-h1-h2-ACT`.
+    #[allow(
+        clippy::indexing_slicing,
+        clippy::arithmetic_side_effects,
+        reason = "a constant, evaluated at compile time: a bad index or overflow here is a \
+                  build error, never a run-time panic"
+    )]
     pub const ALL: [Shape; SHIPPED_HIDDEN.len()] = {
         let mut out = [Shape::new(OBS, 0, 0, ACT); SHIPPED_HIDDEN.len()];
         let mut i = 0;

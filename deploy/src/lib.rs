@@ -14,6 +14,22 @@
 //! - `sim` (feature `sim`): the MuJoCo host simulator behind the `perch-deploy` binary.
 //! - The Cortex-M4F firmware example is its own package in `deploy/firmware/`.
 #![no_std]
+// Panic-free gate (issue #7): outside tests, library code may not unwrap, expect, panic,
+// index or slice unchecked, or do integer arithmetic that can overflow or divide by zero.
+// Each exception is a local `#[allow(.., reason = "..")]` saying why it cannot fire.
+#![cfg_attr(
+    not(test),
+    deny(
+        clippy::unwrap_used,
+        clippy::expect_used,
+        clippy::panic,
+        clippy::unreachable,
+        clippy::todo,
+        clippy::unimplemented,
+        clippy::indexing_slicing,
+        clippy::arithmetic_side_effects
+    )
+)]
 
 #[cfg(any(test, feature = "std"))]
 extern crate std;

@@ -156,9 +156,8 @@ impl Clock for WallClock {
 
 impl Pace for WallClock {
     fn sleep_until(&mut self, t: u64) {
-        let now = self.now();
-        if t > now {
-            std::thread::sleep(Duration::from_nanos(t - now));
+        if let Some(wait) = t.checked_sub(self.now()).filter(|&w| w > 0) {
+            std::thread::sleep(Duration::from_nanos(wait));
         }
     }
 }
@@ -201,8 +200,8 @@ impl Percentiles {
         let rank = |p: usize| -> u64 {
             // Nearest rank: the smallest value with at least p% of values <= it.
             let n = values.len();
-            let k = (p * n).div_ceil(100).max(1);
-            values.get(k - 1).copied().unwrap_or(0)
+            let k = p.saturating_mul(n).div_ceil(100);
+            values.get(k.saturating_sub(1)).copied().unwrap_or(0)
         };
         Self {
             p50: rank(50),
@@ -336,13 +335,13 @@ where
             }
         }
         if plant.fell() {
-            falls += 1;
+            falls = falls.saturating_add(1);
             streak = 0;
             plant.restart();
             lp.reset_action();
         } else {
-            balanced += 1;
-            streak += 1;
+            balanced = balanced.saturating_add(1);
+            streak = streak.saturating_add(1);
             longest = longest.max(streak);
         }
     }

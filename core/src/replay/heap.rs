@@ -34,6 +34,11 @@ impl HeapEntry {
 }
 
 /// Writes `entry` at heap position `k` and records it in `pos`.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "indices are < heap.len() by the loop conditions and slots < pos.len() by the \
+              position-map invariant (module doc)"
+)]
 #[inline(always)]
 fn place(heap: &mut [HeapEntry], pos: &mut [u32], k: usize, entry: HeapEntry) {
     heap[k] = entry;
@@ -44,6 +49,11 @@ fn place(heap: &mut [HeapEntry], pos: &mut [u32], k: usize, entry: HeapEntry) {
 /// Moves `entry`, destined for position `k`, towards the root while it beats its
 /// parent (`>`; with `ties_up` also on `==`, so a new max-priority entry reaches the
 /// root). Returns its final position.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "indices are < heap.len() by the loop conditions and slots < pos.len() by the \
+              position-map invariant (module doc)"
+)]
 pub(crate) fn sift_up(
     heap: &mut [HeapEntry],
     pos: &mut [u32],
@@ -52,8 +62,8 @@ pub(crate) fn sift_up(
     ties_up: bool,
 ) -> usize {
     debug_assert!(k < heap.len());
-    while k > 0 {
-        let parent = (k - 1) / 2;
+    while let Some(k_minus_1) = k.checked_sub(1) {
+        let parent = k_minus_1 / 2;
         let up = heap[parent];
         let beats = entry.priority > up.priority || (ties_up && entry.priority == up.priority);
         if !beats {
@@ -68,6 +78,13 @@ pub(crate) fn sift_up(
 
 /// Moves `entry`, destined for position `k`, towards the leaves while a child has a
 /// strictly larger priority. Returns its final position.
+#[allow(
+    clippy::indexing_slicing,
+    clippy::arithmetic_side_effects,
+    reason = "indices are < heap.len() by the loop conditions and slots < pos.len() by the \
+              position-map invariant; `2k + 2` cannot overflow as k < heap.len() <= \
+              isize::MAX / 8 (module doc)"
+)]
 pub(crate) fn sift_down(
     heap: &mut [HeapEntry],
     pos: &mut [u32],
@@ -98,7 +115,13 @@ pub(crate) fn sift_down(
     k
 }
 
-/// Sets the priority of the entry at heap position `k` and restores heap order.
+/// Sets the priority of the entry at heap position `k < heap.len()` and restores heap
+/// order.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "indices are < heap.len() by the loop conditions and slots < pos.len() by the \
+              position-map invariant (module doc)"
+)]
 pub(crate) fn set_priority_at(heap: &mut [HeapEntry], pos: &mut [u32], k: usize, priority: f32) {
     let mut entry = heap[k];
     let old = entry.priority;

@@ -196,7 +196,8 @@ impl<const OBS: usize, const ACT: usize> Default for Sample<OBS, ACT> {
 /// Invariants (see the module doc): slots `0..len` are filled; `heap[..len]` is a
 /// max-heap naming each filled slot once, with `pos[heap[k].slot] == k`; `prefix[i] =
 /// sum_{k<=i+1} k^-alpha` for `i < len`; `next == pushes mod N` is the slot the next push
-/// writes, which once full is the oldest.
+/// writes, which once full is the oldest; `1 <= cap <= u32::MAX`, `len <= cap`, `next <
+/// cap`, and every `Buf` holds at least `cap` elements (the [`Storage`] invariant).
 pub struct ReplayBuffer<const OBS: usize, const ACT: usize, const N: usize, S: Storage = Inline> {
     params: ReplayParams,
     transitions: S::Buf<Transition<OBS, ACT>, N>,
@@ -338,6 +339,12 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
 
     /// Stores `transition` with the current maximum priority, overwriting the oldest
     /// slot once full; returns the slot written. `O(log N)`.
+    #[allow(
+        clippy::indexing_slicing,
+        clippy::arithmetic_side_effects,
+        reason = "ring invariant: `slot = next < cap` and `len < cap` while filling, every \
+                  `Buf` has length >= cap, and `cap <= u32::MAX` so `+ 1` cannot overflow"
+    )]
     pub fn push(&mut self, transition: Transition<OBS, ACT>) -> usize {
         let slot = self.next;
         let entry = HeapEntry {
@@ -370,14 +377,29 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
         if slot < self.len {
             Ok(())
         } else {
-            Err(Error::ReplaySlotOutOfRange {
-                slot,
-                len: self.len,
-            })
+            Err(self.out_of_range(slot))
         }
     }
 
+    fn out_of_range(&self, slot: usize) -> Error {
+        Error::ReplaySlotOutOfRange {
+            slot,
+            len: self.len,
+        }
+    }
+
+    /// The heap position of a filled `slot`.
+    fn position(&self, slot: usize) -> Result<usize, Error> {
+        self.check_slot(slot)?;
+        let k = self.pos.as_ref().get(slot).ok_or(self.out_of_range(slot))?;
+        Ok(*k as usize)
+    }
+
     /// Pushes since `slot` was written, for `slot < len`.
+    #[allow(
+        clippy::arithmetic_side_effects,
+        reason = "`slot < next` in the first branch; in the second `next <= slot < cap`"
+    )]
     fn age_of(&self, slot: usize) -> usize {
         if slot < self.next {
             self.next - 1 - slot
@@ -390,19 +412,23 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
     /// The transition in `slot`.
     pub fn get(&self, slot: usize) -> Result<&Transition<OBS, ACT>, Error> {
         self.check_slot(slot)?;
-        Ok(&self.transitions.as_ref()[slot])
+        self.transitions
+            .as_ref()
+            .get(slot)
+            .ok_or(self.out_of_range(slot))
     }
 
     /// The priority of `slot`.
     pub fn priority(&self, slot: usize) -> Result<f32, Error> {
-        self.check_slot(slot)?;
-        Ok(self.heap.as_ref()[self.pos.as_ref()[slot] as usize].priority)
+        let k = self.position(slot)?;
+        let entry = self.heap.as_ref().get(k).ok_or(self.out_of_range(slot))?;
+        Ok(entry.priority)
     }
 
     /// The current rank of `slot` (heap position plus one).
     pub fn rank(&self, slot: usize) -> Result<usize, Error> {
-        self.check_slot(slot)?;
-        Ok(self.pos.as_ref()[slot] as usize + 1)
+        // A position is < cap <= u32::MAX: the saturation never happens.
+        Ok(self.position(slot)?.saturating_add(1))
     }
 
     /// Pushes since `slot` was written (`0` for the newest).
@@ -415,11 +441,14 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
     ///
     /// Errors: [`Error::ReplaySlotOutOfRange`], [`Error::ReplayBadPriority`] (negative,
     /// NaN, infinite); on error nothing changes.
+    #[allow(
+        clippy::indexing_slicing,
+        reason = "`len <= cap <= ` every `Buf`'s length, and the slots are validated `< len`"
+    )]
     pub fn update_priority(&mut self, slot: usize, priority: f32) -> Result<(), Error> {
-        self.check_slot(slot)?;
+        let k = self.position(slot)?;
         let p = valid_priority(priority).ok_or(Error::ReplayBadPriority { index: 0 })?;
         let len = self.len;
-        let k = self.pos.as_ref()[slot] as usize;
         heap::set_priority_at(
             &mut self.heap.as_mut()[..len],
             &mut self.pos.as_mut()[..len],
@@ -431,6 +460,10 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
 
     /// Sets `priorities[i]` for `slots[i]`, in order (a slot listed twice keeps the
     /// last). Everything is validated first: on error nothing changes.
+    #[allow(
+        clippy::indexing_slicing,
+        reason = "`len <= cap <= ` every `Buf`'s length, and the slots are validated `< len`"
+    )]
     pub fn update_priorities(&mut self, slots: &[usize], priorities: &[f32]) -> Result<(), Error> {
         if slots.len() != priorities.len() {
             return Err(Error::ReplayLengthMismatch {
@@ -458,6 +491,13 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
     /// Sorts the heap by priority, descending (a sorted array is a valid heap), so
     /// that ranks are exact; ties put the newer transition first. `O(n log n)`; the
     /// trainer calls it every `M` updates (Schaul et al.).
+    #[allow(
+        clippy::indexing_slicing,
+        clippy::arithmetic_side_effects,
+        reason = "`len <= cap <= ` every `Buf`'s length; heap slots are `< len` (position \
+                  map); `slot < next <= cap` in the first recency branch, `next <= slot` in \
+                  the second"
+    )]
     pub fn rebalance(&mut self) {
         let len = self.len;
         let next = self.next;
@@ -488,6 +528,10 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
     /// Errors: [`Error::ReplayBadBeta`] (`beta` not finite in `[0, 1]`),
     /// [`Error::ReplayBatchSize`] (`K == 0` or `K > N`), [`Error::ReplayEmpty`].
     /// `K` may exceed the fill: samples are drawn with replacement.
+    #[allow(
+        clippy::indexing_slicing,
+        reason = "`n = len <= cap <= ` every `Buf`'s length, and the samplers return slots `< n`"
+    )]
     pub fn sample(
         &self,
         rng: &mut impl RngCore,
@@ -537,11 +581,19 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
     }
 
     /// The filled slots `0..len`, by slot (checkpoint state).
+    #[allow(
+        clippy::indexing_slicing,
+        reason = "`len <= cap <= ` every `Buf`'s length"
+    )]
     pub fn transitions(&self) -> &[Transition<OBS, ACT>] {
         &self.transitions.as_ref()[..self.len]
     }
 
     /// The heap `0..len` in heap order: `(priority, slot)` (checkpoint state).
+    #[allow(
+        clippy::indexing_slicing,
+        reason = "`len <= cap <= ` every `Buf`'s length"
+    )]
     pub fn heap_entries(&self) -> &[HeapEntry] {
         &self.heap.as_ref()[..self.len]
     }
@@ -553,6 +605,10 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
     ///
     /// Errors: [`Error::ReplayStateLength`] (nothing changed), [`Error::ReplayStateHeap`]
     /// (the buffer is left empty). `O(n)`, including the prefix table.
+    #[allow(
+        clippy::indexing_slicing,
+        reason = "`n = min(pushes, cap) <= ` every `Buf`'s length"
+    )]
     pub fn restore(
         &mut self,
         pushes: u64,
@@ -594,7 +650,11 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
         rank::rebuild(self.prefix.as_mut(), n, f64::from(self.params.alpha));
         self.len = n;
         self.pushes = pushes;
-        self.next = (pushes % self.cap as u64) as usize;
+        // `cap >= 1` (checked at construction), so the remainder exists; `None` is
+        // unreachable and keeps `next` at 0.
+        self.next = pushes
+            .checked_rem(self.cap as u64)
+            .map_or(0, |r| r as usize);
         Ok(())
     }
 }

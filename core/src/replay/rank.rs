@@ -42,6 +42,12 @@ fn term(rank: usize, alpha: f64) -> f64 {
 }
 
 /// Writes `prefix[i]` for the fill growing from `i` to `i + 1` (needs `prefix[..i]`).
+#[allow(
+    clippy::indexing_slicing,
+    clippy::arithmetic_side_effects,
+    reason = "callers grow the table in order, `i < prefix.len() <= u32::MAX`: `i - 1` only \
+              for `i >= 1`, `i + 1` cannot overflow"
+)]
 #[inline]
 pub(crate) fn grow(prefix: &mut [f64], i: usize, alpha: f64) {
     let before = if i == 0 { 0.0 } else { prefix[i - 1] };
@@ -56,6 +62,10 @@ pub(crate) fn rebuild(prefix: &mut [f64], n: usize, alpha: f64) {
 }
 
 /// Mass of rank `r + 1` in the table (`prefix[r] - prefix[r - 1]`).
+#[allow(
+    clippy::indexing_slicing,
+    reason = "callers pass `r < prefix.len()`; `r - 1` is the checked `below`"
+)]
 #[inline]
 fn mass(prefix: &[f64], r: usize) -> f64 {
     match r.checked_sub(1) {
@@ -87,6 +97,12 @@ pub(crate) enum Guess {
 
 impl Guess {
     /// The guess for fill `n = prefix.len() >= 1`, fitted to `prefix[n - 1]`.
+    #[allow(
+        clippy::indexing_slicing,
+        clippy::arithmetic_side_effects,
+        reason = "called only for a fill `n = prefix.len() >= GUESS_MIN_FILL`, so `n - 1` is \
+                  in range"
+    )]
     pub(crate) fn new(prefix: &[f64], alpha: f64) -> Self {
         let n = prefix.len();
         let total = prefix[n - 1];
@@ -120,12 +136,20 @@ impl Guess {
             Guess::Log { z } => libm::exp(target - z),
         };
         // `as` saturates: negative and NaN give 0, huge values usize::MAX.
-        ((x - 0.5) as usize).min(n - 1)
+        ((x - 0.5) as usize).min(n.saturating_sub(1))
     }
 }
 
 /// The first index `r` with `prefix[r] > target`, clamped to `n - 1`, searching
 /// outwards from `guess < n`. Exact whatever the guess.
+#[allow(
+    clippy::indexing_slicing,
+    clippy::arithmetic_side_effects,
+    reason = "probes stay in `0..n` by the loop tests (`h >= step` before `h - step`, `probe < \
+              n` before indexing), `lo <= hi <= n`, `step` at most doubles past `n` once, and \
+              `n >= 1` (caller); `n` f64s fit in the address space, so `l + step` cannot \
+              overflow"
+)]
 #[inline]
 pub(crate) fn locate_from(prefix: &[f64], target: f64, guess: usize) -> usize {
     let n = prefix.len();
@@ -175,12 +199,18 @@ pub(crate) fn locate_from(prefix: &[f64], target: f64, guess: usize) -> usize {
 pub(crate) fn locate(prefix: &[f64], target: f64) -> usize {
     prefix
         .partition_point(|&c| c <= target)
-        .min(prefix.len() - 1)
+        .min(prefix.len().saturating_sub(1))
 }
 
 /// Fills `slot`, `rank`, `probability` and `is_weight` of every sample in `out`.
 ///
 /// `prefix` and `heap` are cut to the fill `n >= 1`; `out` is non-empty.
+#[allow(
+    clippy::indexing_slicing,
+    clippy::arithmetic_side_effects,
+    reason = "the fill `n = prefix.len() = heap.len() >= 1` (caller), and the search returns \
+              `r < n`"
+)]
 pub(crate) fn sample<const OBS: usize, const ACT: usize>(
     prefix: &[f64],
     heap: &[HeapEntry],

@@ -14,6 +14,12 @@ use rand_core::RngCore;
 /// Fills `slot`, `rank`, `probability` and `is_weight` of every sample in `out`.
 ///
 /// `heap` and `pos` are cut to the fill `n >= 1`.
+#[allow(
+    clippy::indexing_slicing,
+    clippy::arithmetic_side_effects,
+    reason = "a u64 times n <= u64::MAX fits in u128, and `>> 64` of it is < n = pos.len(); \
+              a position is < n, so `+ 1` cannot overflow"
+)]
 pub(crate) fn sample<const OBS: usize, const ACT: usize>(
     heap: &[HeapEntry],
     pos: &[u32],
