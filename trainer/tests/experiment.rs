@@ -294,8 +294,23 @@ fn quick_grid_then_report_then_plot() {
         let (solved, total) = expected[hash];
         assert_eq!(row[2], format!("{solved} / {total}"), "row {}", row[0]);
     }
-    assert_eq!(rows[0][0], "PER, main");
-    assert_eq!(rows[1][0], "uniform, main");
+    // Each row is labelled by its grid point alone (a default that perch train derives
+    // from a swept setting, like rebalance_every from the replay size, is part of it).
+    let labels: Vec<&str> = rows.iter().map(|r| r[0].as_str()).collect();
+    let mut expected_labels = Vec::new();
+    for point in [
+        "main",
+        "replay 10^5",
+        "replay 10^6",
+        "minibatch 16",
+        "minibatch 64",
+        "τ 0.05",
+        "τ 0.1",
+    ] {
+        expected_labels.push(format!("PER, {point}"));
+        expected_labels.push(format!("uniform, {point}"));
+    }
+    assert_eq!(labels, expected_labels);
     let comparison = table_rows(&md, "## PER vs uniform");
     assert_eq!(comparison.len(), 7, "one row per grid point");
     assert!(md.contains("## What PER replays: ranks and ages"));

@@ -159,9 +159,10 @@ pub fn group_runs(runs: &[RunData]) -> Vec<Group<'_>> {
     for g in &mut groups {
         g.runs.sort_by_key(|r| r.seed());
     }
-    let reference = reference_config(&groups);
+    let derived = derived_keys(&groups);
+    let reference = reference_config(&groups, &derived);
     for g in &mut groups {
-        g.diffs = differences(&reference, &g.config);
+        g.diffs = differences(&reference, &g.config, &derived);
     }
     groups.sort_by(|a, b| {
         sort_key(a)
@@ -190,22 +191,55 @@ fn sort_key(g: &Group<'_>) -> (usize, String, f64, bool, String) {
     }
 }
 
-/// The settings apart from replay and the swept ones, as a comparable string.
-fn family(config: &Map<String, Value>) -> String {
+/// The settings apart from replay, the swept ones and those `derived` from them, as a
+/// comparable string.
+fn family(config: &Map<String, Value>, derived: &[String]) -> String {
     let mut rest = config.clone();
     rest.remove("replay");
     for (k, _) in SWEPT {
         rest.remove(k);
     }
+    for k in derived {
+        rest.remove(k);
+    }
     Value::Object(rest).to_string()
 }
 
+/// The settings that follow the swept ones: not swept themselves, different between
+/// some groups, but equal in every two groups that agree on the swept settings (e.g. a
+/// default that `perch train` derives from the replay size). They are read as part of
+/// their grid point, not as a difference of their own.
+pub fn derived_keys(groups: &[Group<'_>]) -> Vec<String> {
+    fn swept<'g>(g: &'g Group<'_>) -> Vec<Option<&'g Value>> {
+        SWEPT.iter().map(|(k, _)| g.config.get(*k)).collect()
+    }
+    let mut keys: Vec<&String> = groups.iter().flat_map(|g| g.config.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    keys.into_iter()
+        .filter(|k| *k != "replay" && *k != "seed" && !SWEPT.iter().any(|(s, _)| s == k))
+        .filter(|k| {
+            let varies = groups
+                .iter()
+                .any(|g| g.config.get(*k) != groups[0].config.get(*k));
+            let follows = groups.iter().enumerate().all(|(i, g)| {
+                groups[i + 1..]
+                    .iter()
+                    .filter(|h| swept(h) == swept(g))
+                    .all(|h| h.config.get(*k) == g.config.get(*k))
+            });
+            varies && follows
+        })
+        .cloned()
+        .collect()
+}
+
 /// The reference configuration (without replay); see the module doc.
-fn reference_config(groups: &[Group<'_>]) -> Map<String, Value> {
+fn reference_config(groups: &[Group<'_>], derived: &[String]) -> Map<String, Value> {
     // The family with the most runs (ties: the smallest, for determinism).
     let mut families: Vec<(String, usize)> = Vec::new();
     for g in groups {
-        let f = family(&g.config);
+        let f = family(&g.config, derived);
         match families.iter_mut().find(|(k, _)| *k == f) {
             Some((_, n)) => *n += g.runs.len(),
             None => families.push((f, g.runs.len())),
@@ -217,7 +251,7 @@ fn reference_config(groups: &[Group<'_>]) -> Map<String, Value> {
     };
     let members: Vec<&Group<'_>> = groups
         .iter()
-        .filter(|g| family(&g.config) == *main)
+        .filter(|g| family(&g.config, derived) == *main)
         .collect();
     let mut reference = members[0].config.clone();
     reference.remove("replay");
@@ -245,11 +279,13 @@ fn reference_config(groups: &[Group<'_>]) -> Map<String, Value> {
     reference
 }
 
-/// What `config` sets differently from `reference` (the replay aside), swept settings
-/// first, then by name; a setting missing on one side counts as different.
+/// What `config` sets differently from `reference` (the replay and the `derived`
+/// settings aside), swept settings first, then by name; a setting missing on one side
+/// counts as different.
 fn differences(
     reference: &Map<String, Value>,
     config: &Map<String, Value>,
+    derived: &[String],
 ) -> Vec<(String, Value)> {
     let mut keys: Vec<&String> = reference.keys().chain(config.keys()).collect();
     keys.sort_by_key(|k| {
@@ -263,7 +299,8 @@ fn differences(
     });
     keys.dedup();
     keys.into_iter()
-        .filter(|k| *k != "replay" && *k != "seed" && reference.get(*k) != config.get(*k))
+        .filter(|k| *k != "replay" && *k != "seed" && !derived.contains(k))
+        .filter(|k| reference.get(*k) != config.get(*k))
         .map(|k| (k.clone(), config.get(k).cloned().unwrap_or(Value::Null)))
         .collect()
 }
@@ -654,11 +691,6 @@ fn write_comparison(md: &mut String, groups: &[Group<'_>]) {
          (all splits of the pooled runs enumerated) for small samples, else from the normal \
          approximation with tie correction.\n"
     );
-    let _ = writeln!(
-        md,
-        "| grid point | PER solved | uniform solved | episodes: P(PER sooner) | episodes: p | env steps: P(PER sooner) | env steps: p |"
-    );
-    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- |");
     let mut sizes: Vec<(usize, usize)> = pairs
         .iter()
         .map(|(p, u)| (p.runs.len(), u.runs.len()))
@@ -677,6 +709,11 @@ fn write_comparison(md: &mut String, groups: &[Group<'_>]) {
             .collect::<Vec<_>>()
             .join(", ")
     );
+    let _ = writeln!(
+        md,
+        "| grid point | PER solved | uniform solved | episodes: P(PER sooner) | episodes: p | env steps: P(PER sooner) | env steps: p |"
+    );
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- |");
     for (per, uni) in pairs {
         let test = |steps: bool| match stats::gehan(&per.times(steps), &uni.times(steps)) {
             Some(t) => (
@@ -755,6 +792,19 @@ fn write_configurations(md: &mut String, groups: &[Group<'_>]) {
         }
     }
     md.push('\n');
+    for key in derived_keys(groups) {
+        let mut values: Vec<String> = Vec::new();
+        for g in groups.iter().filter(|g| g.replay == main.replay) {
+            let v = g.config.get(&key).map_or("—".into(), Value::to_string);
+            values.push(format!("{v} ({})", g.point_label()));
+        }
+        let _ = writeln!(
+            md,
+            "`{key}` follows the swept settings (`perch train` derives its default from them), so \
+             it is part of each grid point rather than a difference of its own: {}.\n",
+            values.join(", ")
+        );
+    }
 }
 
 /// Per replay, the runs the sampling analysis reads: the configuration with a 10^4 buffer
@@ -935,7 +985,10 @@ mod tests {
             points.push(config(replay, 1_000_000, 32, 0.01));
             points.push(config(replay, 10_000, 16, 0.01));
             points.push(config(replay, 10_000, 32, 0.1));
-            for p in points {
+            for mut p in points {
+                // A default derived from the replay size, as perch train's rebalance_every.
+                let rebalance = (p["buffer_size"].as_u64().unwrap() / 32).max(1000);
+                p["rebalance_every"] = json!(rebalance);
                 for seed in 0..2 {
                     let solved = (replay == "rank").then_some(700 + 10 * seed);
                     runs.push(run(p.clone(), seed, solved, 900));
@@ -945,6 +998,7 @@ mod tests {
         // A stray run of another family shows up labelled by what differs.
         let mut stray = config("rank", 10_000, 32, 0.01);
         stray["gamma"] = json!(0.9);
+        stray["rebalance_every"] = json!(1000);
         runs.push(run(stray, 0, None, 50));
         runs
     }
@@ -971,6 +1025,12 @@ mod tests {
             ]
         );
         assert!(groups[..10].iter().all(|g| g.runs.len() == 2));
+        assert_eq!(derived_keys(&groups), ["rebalance_every"]);
+        // A setting that differs at one grid point only is not derived from the sweep.
+        let mut odd = grid();
+        odd[0].config.insert("ou_sigma".into(), json!(0.3));
+        assert_eq!(derived_keys(&group_runs(&odd)), ["rebalance_every"]);
+        assert_eq!(group_runs(&odd).len(), groups.len() + 1);
         assert_eq!(
             paper_value(&groups[0]),
             "≈ 700 (Gym leaderboard best ≈ 850)"
