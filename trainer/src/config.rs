@@ -103,6 +103,13 @@ pub struct TrainConfig {
     /// Transitions stored before the first update (then one update per step).
     #[arg(long, default_value_t = 1_000)]
     pub learning_starts: u64,
+    /// Critic-only updates before the actor's first step: the actor and its target stay
+    /// at their initial weights until the critic has had this many updates. Without
+    /// this warm-up the actor (learning rate 1e-3) follows the gradient of a critic that
+    /// has not learnt anything yet, saturates at an action bound within some tens of
+    /// updates and spends hundreds of episodes of two-step falls recovering.
+    #[arg(long, default_value_t = 1_000)]
+    pub actor_delay: u64,
     /// Act uniformly at random until learning starts (instead of the initial policy
     /// plus noise), so the first updates see actions across the whole range.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
@@ -117,10 +124,12 @@ pub struct TrainConfig {
     /// the form of Lillicrap et al.'s implementation).
     #[arg(long, default_value_t = 1.0)]
     pub ou_dt: f64,
-    /// Don't normalise observations. By default the mean and standard deviation of the
-    /// observations stored before learning starts are frozen into a normalisation that
-    /// both networks see and the exported blob carries.
-    #[arg(long = "no-obs-norm", action = clap::ArgAction::SetFalse)]
+    /// Normalise observations: the mean and standard deviation of the observations
+    /// stored before learning starts are frozen into a map that both networks see and
+    /// the exported blob carries. Off by default: frozen statistics of the short
+    /// pre-learning episodes blow up the states a good policy reaches later (the cart
+    /// far from the centre), and the critic's values diverged in our runs.
+    #[arg(long = "obs-norm", action = clap::ArgAction::SetTrue)]
     pub obs_norm: bool,
     /// Priority exponent α of rank-based replay.
     #[arg(long, default_value_t = 0.7)]
@@ -134,9 +143,13 @@ pub struct TrainConfig {
     /// Added to |δ| when it becomes a priority.
     #[arg(long, default_value_t = 1e-6)]
     pub priority_eps: f64,
-    /// Sort the priority heap exactly every this many updates.
-    #[arg(long, default_value_t = 1_000)]
-    pub rebalance_every: u64,
+    /// Sort the priority heap exactly every this many updates (0: never) [default:
+    /// max(1000, --buffer-size / --batch-size)]. Between sorts the heap's order only
+    /// approximates the ranks. The default sorts at most once per buffer's worth of
+    /// rewritten priorities (N/K updates of K each), so an exact sort's O(N log N) costs
+    /// O(K log N) per update, the order of a minibatch's own heap work, at any size.
+    #[arg(long)]
+    pub rebalance_every: Option<u64>,
     /// Normaliser of the importance-sampling weights.
     #[arg(long, value_enum, default_value_t = IsNorm::Batch)]
     pub is_norm: IsNorm,
@@ -153,6 +166,9 @@ pub struct TrainConfig {
     #[arg(long, default_value_t = 10)]
     pub log_every: u64,
 }
+
+/// Fewest updates between two exact sorts of the priority heap by default.
+pub const DEFAULT_REBALANCE_EVERY: u64 = 1_000;
 
 fn parse_hidden(s: &str) -> Result<HiddenSizes, String> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
@@ -180,6 +196,9 @@ impl TrainConfig {
         self.critic_lr.get_or_insert(critic);
         self.critic_l2.get_or_insert(l2);
         self.beta_steps.get_or_insert(self.max_steps);
+        let per_turnover = (self.buffer_size / self.batch_size.max(1)) as u64;
+        self.rebalance_every
+            .get_or_insert(per_turnover.max(DEFAULT_REBALANCE_EVERY));
         self
     }
 

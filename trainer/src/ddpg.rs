@@ -8,7 +8,8 @@
 //! 2. TD targets `y_j = r_j + γ (1 − terminated_j) Q'(s'_j, μ'(s'_j))` — only
 //!    `terminated` masks the bootstrap, a time-limit truncation does not;
 //! 3. critic step on the importance-weighted loss `(1/K) Σ w_j δ_j²`, `δ_j = Q(s_j, a_j) − y_j`;
-//! 4. actor step along `∇a Q(s, a)|a=μ(s) · ∇θ μ(s)` through the just-updated critic;
+//! 4. actor step along `∇a Q(s, a)|a=μ(s) · ∇θ μ(s)` through the just-updated critic
+//!    (skipped while the caller holds the actor back, see [`Agent::update`]);
 //! 5. soft target updates `θ' ← τ θ + (1 − τ) θ'`.
 //!
 //! Invariant: after [`Agent::update`], [`Agent::td_errors`] holds the batch's `δ_j` in
@@ -221,10 +222,13 @@ impl Agent {
             && n.critic_target.is_finite()
     }
 
-    /// One DDPG update on `samples` (see the module doc for the steps).
+    /// One DDPG update on `samples` (see the module doc for the steps). With
+    /// `train_actor` false the actor's loss is still computed and reported but the actor
+    /// and its target are left unchanged (the critic-only warm-up of `--actor-delay`).
     pub fn update<const OBS: usize, const ACT: usize>(
         &mut self,
         samples: &[Sample<OBS, ACT>],
+        train_actor: bool,
     ) -> UpdateOutcome {
         let DdpgParams { gamma, tau, .. } = self.params;
         let Networks {
@@ -294,11 +298,15 @@ impl Agent {
         // 4. Actor step through the updated critic.
         let actor_loss =
             actor_loss_backward(actor, critic, &b.obs, &mut self.ws, &mut self.actor_grad);
-        actor_opt.step(actor, &self.actor_grad);
+        if train_actor {
+            actor_opt.step(actor, &self.actor_grad);
+        }
 
         // 5. Soft target updates.
         soft_update(critic_target, &*critic, tau);
-        soft_update(actor_target, &*actor, tau);
+        if train_actor {
+            soft_update(actor_target, &*actor, tau);
+        }
 
         let k = b.td_errors.len().max(1) as f32;
         UpdateOutcome {

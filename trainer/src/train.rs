@@ -38,7 +38,7 @@ use std::time::Instant;
 /// Checkpoint file name inside a run folder.
 pub const CHECKPOINT: &str = "checkpoint.bin";
 /// Format version of [`CHECKPOINT`]; bumped whenever its layout changes.
-pub const CHECKPOINT_VERSION: u32 = 1;
+pub const CHECKPOINT_VERSION: u32 = 2;
 /// Smallest standard deviation an observation normalisation divides by.
 pub const OBS_STD_FLOOR: f32 = 1e-3;
 /// Updates per line of `sampling.csv`.
@@ -82,6 +82,57 @@ struct History {
     solved_episode: Option<u64>,
     solved_steps: Option<u64>,
     best_avg: f64,
+}
+
+/// What one environment step did.
+struct EnvStep {
+    reward: f64,
+    /// The episode ended (terminated or truncated).
+    done: bool,
+    /// The update made after the step, if learning had started.
+    update: Option<crate::ddpg::UpdateOutcome>,
+}
+
+/// A training run driven one environment step at a time, writing no files: the
+/// training benchmark's handle on the very act → step → store → update path that
+/// [`train`] runs. Episodes follow one another as in a run (episode `e` resets with
+/// `episode_seed(seed, e)`); the step and episode limits are not applied.
+pub struct Stepper<const OBS: usize, const ACT: usize> {
+    run: Run<OBS, ACT>,
+    obs: [f32; OBS],
+    episode: u64,
+}
+
+impl<const OBS: usize, const ACT: usize> Stepper<OBS, ACT> {
+    /// A fresh run of `config` (validated first) at the start of its first episode.
+    pub fn new(config: TrainConfig) -> Result<Self, Error> {
+        crate::fpu::flush_subnormals();
+        let config = config.resolved();
+        config.validate()?;
+        let mut run = Run::build(config, PathBuf::new(), None)?;
+        let obs = run.reset(1);
+        Ok(Self {
+            run,
+            obs,
+            episode: 1,
+        })
+    }
+
+    /// One environment step, with one update once learning has started (returned as
+    /// `true`); an episode that ends is followed by the next one's reset.
+    pub fn step(&mut self) -> Result<bool, Error> {
+        let step = self.run.env_step(&mut self.obs)?;
+        if step.done {
+            self.episode += 1;
+            self.obs = self.run.reset(self.episode);
+        }
+        Ok(step.update.is_some())
+    }
+
+    /// Transitions stored in the replay.
+    pub fn replay_len(&self) -> usize {
+        self.run.replay.len()
+    }
 }
 
 /// The mutable state of a run.
@@ -131,21 +182,24 @@ pub fn load_networks(dir: &Path) -> Result<(Networks, Option<ObsNorm>), Error> {
     }
 }
 
-/// The configuration recorded in `dir`'s checkpoint (its first fields).
+/// The configuration recorded in `dir`'s checkpoint (its first fields). The version
+/// is read first, so a checkpoint of another layout is named as such.
 fn peek(dir: &Path) -> Result<TrainConfig, Error> {
     let path = dir.join(CHECKPOINT);
     let bytes = std::fs::read(&path).map_err(io_err(&path))?;
-    let ((version, config), _) =
-        postcard::take_from_bytes::<(u32, TrainConfig)>(&bytes).map_err(|e| Error::Checkpoint {
-            path: path.clone(),
-            why: e.to_string(),
-        })?;
+    let bad = |why: String| Error::Checkpoint {
+        path: path.clone(),
+        why,
+    };
+    let (version, rest) =
+        postcard::take_from_bytes::<u32>(&bytes).map_err(|e| bad(e.to_string()))?;
     if version != CHECKPOINT_VERSION {
-        return Err(Error::Checkpoint {
-            path,
-            why: format!("version {version} (this perch reads {CHECKPOINT_VERSION})"),
-        });
+        return Err(bad(format!(
+            "version {version} (this perch reads {CHECKPOINT_VERSION})"
+        )));
     }
+    let (config, _) =
+        postcard::take_from_bytes::<TrainConfig>(rest).map_err(|e| bad(e.to_string()))?;
     Ok(config)
 }
 
@@ -526,60 +580,21 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
 
     /// Runs one episode; returns its steps, return and mean (critic loss, actor loss, |δ|).
     fn episode(&mut self, episode: u64) -> Result<(u64, f64, [f64; 3]), Error> {
-        let mut obs: [f32; OBS] = to_array(
-            &self
-                .env
-                .reset(Some(episode_seed(self.config.seed, episode))),
-        );
-        self.noise.reset();
+        let mut obs = self.reset(episode);
         let (mut steps, mut ret) = (0u64, 0.0f64);
         let mut sums = [0.0f64; 3];
         let mut n_updates = 0u64;
         loop {
-            // Act: uniform random actions until learning starts (if --random-start),
-            // then μ(s) plus OU noise (in action units), clamped to the bounds.
-            let mut action = [0.0f32; ACT];
-            if self.config.random_start && !self.learning() {
-                for (i, a) in action.iter_mut().enumerate() {
-                    let u = (self.explore_rng.next_u32() >> 8) as f32 / (1u32 << 24) as f32;
-                    *a = self.action_low[i] + u * (self.action_high[i] - self.action_low[i]);
-                }
-            } else {
-                let noise = self.noise.sample(&mut self.explore_rng);
-                let mu = self.agent.act(&obs);
-                for i in 0..ACT {
-                    action[i] = (mu[i] + noise[i]).clamp(self.action_low[i], self.action_high[i]);
-                }
-            }
-            let action_f64: Vec<f64> = action.iter().map(|&a| f64::from(a)).collect();
-            let step = self.env.step(&action_f64)?;
-            let next_obs: [f32; OBS] = to_array(&step.obs);
-            self.replay.push(Transition {
-                obs,
-                action,
-                reward: step.reward as f32,
-                next_obs,
-                terminated: step.terminated,
-            });
-            self.h.total_steps += 1;
+            let step = self.env_step(&mut obs)?;
             steps += 1;
             ret += step.reward;
-            obs = next_obs;
-
-            if self.learning() {
-                if self.config.obs_norm && self.agent.obs_norm().is_none() {
-                    // Freeze the statistics of everything stored so far (see --no-obs-norm).
-                    let rows = self.replay.transitions().iter().map(|t| &t.obs[..]);
-                    let norm = ObsNorm::from_rows(rows, OBS, OBS_STD_FLOOR);
-                    self.agent.set_obs_norm(Some(norm));
-                }
-                let out = self.update()?;
+            if let Some(out) = step.update {
                 sums[0] += f64::from(out.critic_loss);
                 sums[1] += f64::from(out.actor_loss);
                 sums[2] += f64::from(out.mean_abs_td);
                 n_updates += 1;
             }
-            if step.done() || self.h.total_steps >= self.config.max_steps {
+            if step.done || self.h.total_steps >= self.config.max_steps {
                 break;
             }
         }
@@ -591,11 +606,71 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         Ok((steps, ret, means))
     }
 
+    /// Starts episode `episode`: resets the task with its seed and the noise; returns the
+    /// first observation.
+    fn reset(&mut self, episode: u64) -> [f32; OBS] {
+        self.noise.reset();
+        to_array(
+            &self
+                .env
+                .reset(Some(episode_seed(self.config.seed, episode))),
+        )
+    }
+
+    /// One environment step from `obs` (which becomes the next observation): act, step
+    /// the task, store the transition and, once learning, make one update.
+    fn env_step(&mut self, obs: &mut [f32; OBS]) -> Result<EnvStep, Error> {
+        // Act: uniform random actions until learning starts (if --random-start),
+        // then μ(s) plus OU noise (in action units), clamped to the bounds.
+        let mut action = [0.0f32; ACT];
+        if self.config.random_start && !self.learning() {
+            for (i, a) in action.iter_mut().enumerate() {
+                let u = (self.explore_rng.next_u32() >> 8) as f32 / (1u32 << 24) as f32;
+                *a = self.action_low[i] + u * (self.action_high[i] - self.action_low[i]);
+            }
+        } else {
+            let noise = self.noise.sample(&mut self.explore_rng);
+            let mu = self.agent.act(obs);
+            for i in 0..ACT {
+                action[i] = (mu[i] + noise[i]).clamp(self.action_low[i], self.action_high[i]);
+            }
+        }
+        let action_f64 = action.map(f64::from);
+        let step = self.env.step(&action_f64)?;
+        let next_obs: [f32; OBS] = to_array(&step.obs);
+        self.replay.push(Transition {
+            obs: *obs,
+            action,
+            reward: step.reward as f32,
+            next_obs,
+            terminated: step.terminated,
+        });
+        self.h.total_steps += 1;
+        *obs = next_obs;
+
+        let mut update = None;
+        if self.learning() {
+            if self.config.obs_norm && self.agent.obs_norm().is_none() {
+                // Freeze the statistics of everything stored so far (see --obs-norm).
+                let rows = self.replay.transitions().iter().map(|t| &t.obs[..]);
+                let norm = ObsNorm::from_rows(rows, OBS, OBS_STD_FLOOR);
+                self.agent.set_obs_norm(Some(norm));
+            }
+            update = Some(self.update()?);
+        }
+        Ok(EnvStep {
+            reward: step.reward,
+            done: step.done(),
+            update,
+        })
+    }
+
     fn update(&mut self) -> Result<crate::ddpg::UpdateOutcome, Error> {
         let beta = self.beta();
         self.replay
             .sample(&mut self.replay_rng, beta, &mut self.samples)?;
-        let out = self.agent.update(&self.samples);
+        let train_actor = self.h.updates >= self.config.actor_delay;
+        let out = self.agent.update(&self.samples, train_actor);
         self.h.updates += 1;
         if !(out.critic_loss.is_finite() && out.actor_loss.is_finite() && self.agent.is_finite()) {
             return Err(Error::NonFinite {
@@ -614,9 +689,8 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         if self.config.replay == ReplayKind::Rank {
             self.replay
                 .update_priorities(&self.slots, &self.priorities)?;
-            if self.config.rebalance_every > 0
-                && self.h.updates.is_multiple_of(self.config.rebalance_every)
-            {
+            let every = self.config.rebalance_every.unwrap_or(0);
+            if every > 0 && self.h.updates.is_multiple_of(every) {
                 self.replay.rebalance();
             }
         }

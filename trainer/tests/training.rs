@@ -1,10 +1,13 @@
 //! The training loop end to end on small networks: validation before any work,
-//! determinism, resume from a checkpoint, export parity with perch-core's actor.
+//! determinism, resume from a checkpoint (after one kill, and after five at random
+//! points), export parity with perch-core's actor.
 
 use perch_trainer::config::TrainConfig;
 use perch_trainer::nn::{ActorWorkspace, HiddenSizes};
 use perch_trainer::{Error, train};
 use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("perch-training-{}-{name}", std::process::id()));
@@ -109,11 +112,15 @@ fn exported_blob_matches_the_trainer_actor_through_perch_core() {
     use perch_core::shipped::decode_boxed;
     use rand::{Rng, SeedableRng};
     let dir = scratch("parity");
-    train::train(small(&dir, 3), None).unwrap();
+    let config = TrainConfig {
+        obs_norm: true,
+        ..small(&dir, 3)
+    };
+    train::train(config, None).unwrap();
     let bytes = std::fs::read(dir.join("policy.perch")).unwrap();
     let deployed = decode_boxed::<4, 1>(&bytes).unwrap();
     let (nets, norm) = train::load_networks(&dir).unwrap();
-    let norm = norm.expect("observation normalisation is on by default");
+    let norm = norm.expect("the run normalised its observations");
     let mut ws = ActorWorkspace::new();
     let mut rng = rand_pcg::Pcg64::seed_from_u64(11);
     for _ in 0..500 {
@@ -161,56 +168,108 @@ fn small_flags(out: &Path) -> Vec<String> {
     .collect()
 }
 
+/// `perch train` (or `perch train --resume`) with `args`, output discarded.
+fn perch(args: &[String]) -> std::process::Child {
+    std::process::Command::new(env!("CARGO_BIN_EXE_perch"))
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap()
+}
+
+/// The arguments of `perch train --resume dir`.
+fn resume_flags(dir: &Path) -> Vec<String> {
+    ["train", "--resume", &dir.display().to_string()]
+        .map(String::from)
+        .to_vec()
+}
+
+/// Waits (two minutes at most) until `path` exists; returns whether it does.
+fn wait_for(path: &Path) -> bool {
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !path.exists() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    path.exists()
+}
+
+/// The folder of one uninterrupted run with [`small_flags`] and how long it took, made
+/// once per test binary and shared by the tests that kill runs (left in the temporary
+/// folder, as the tests run in parallel).
+fn uninterrupted() -> &'static (PathBuf, Duration) {
+    static RUN: OnceLock<(PathBuf, Duration)> = OnceLock::new();
+    RUN.get_or_init(|| {
+        let whole = scratch("whole");
+        let started = Instant::now();
+        assert!(perch(&small_flags(&whole)).wait().unwrap().success());
+        (whole, started.elapsed())
+    })
+}
+
+/// Asserts that `dir` ends exactly as the uninterrupted run: the same episodes (but for
+/// their wall-clock times), the same blobs and sampling log, byte for byte.
+fn assert_same_as_uninterrupted(dir: &Path) {
+    let (whole, _) = uninterrupted();
+    assert_eq!(deterministic_columns(whole), deterministic_columns(dir));
+    for f in ["policy.perch", "best.perch", "sampling.csv"] {
+        assert_eq!(
+            std::fs::read(whole.join(f)).unwrap(),
+            std::fs::read(dir.join(f)).unwrap(),
+            "{f}"
+        );
+    }
+}
+
 #[test]
 fn a_run_killed_after_a_checkpoint_resumes_to_the_uninterrupted_result() {
-    use std::process::{Command, Stdio};
-    let exe = env!("CARGO_BIN_EXE_perch");
-    let whole = scratch("whole");
-    let status = Command::new(exe)
-        .args(small_flags(&whole))
-        .stdout(Stdio::null())
-        .status()
-        .unwrap();
-    assert!(status.success());
-
+    uninterrupted();
     let killed = scratch("killed");
-    let mut child = Command::new(exe)
-        .args(small_flags(&killed))
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    let ck = killed.join(train::CHECKPOINT);
-    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(120);
-    while !ck.exists() && std::time::Instant::now() < deadline {
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
+    let mut child = perch(&small_flags(&killed));
+    let ck = wait_for(&killed.join(train::CHECKPOINT));
     child.kill().unwrap(); // SIGKILL
     child.wait().unwrap();
-    assert!(ck.exists(), "the run wrote no checkpoint");
+    assert!(ck, "the run wrote no checkpoint");
     assert!(
         !killed.join("summary.json").exists(),
         "the run finished before it was killed"
     );
 
-    let resumed = Command::new(exe)
-        .args(["train", "--resume", &killed.display().to_string()])
-        .stdout(Stdio::null())
-        .status()
-        .unwrap();
-    assert!(resumed.success());
-    assert_eq!(
-        deterministic_columns(&whole),
-        deterministic_columns(&killed)
-    );
-    for f in ["policy.perch", "best.perch", "sampling.csv"] {
-        assert_eq!(
-            std::fs::read(whole.join(f)).unwrap(),
-            std::fs::read(killed.join(f)).unwrap(),
-            "{f}"
-        );
-    }
-    let _ = std::fs::remove_dir_all(whole);
+    assert!(perch(&resume_flags(&killed)).wait().unwrap().success());
+    assert_same_as_uninterrupted(&killed);
     let _ = std::fs::remove_dir_all(killed);
+}
+
+#[test]
+fn a_run_killed_five_times_at_random_points_resumes_to_the_uninterrupted_result() {
+    use perch_core::shipped::decode_boxed;
+    use rand::{Rng, SeedableRng};
+    let (_, whole_took) = uninterrupted();
+    let dir = scratch("killed-5");
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(2);
+    let mut child = perch(&small_flags(&dir));
+    assert!(
+        wait_for(&dir.join(train::CHECKPOINT)),
+        "no first checkpoint"
+    );
+    for kill in 1..=5 {
+        // A seeded point within the next tenth of an uninterrupted run's time: while
+        // it trains, checkpoints, writes a blob or log, or is still starting up.
+        std::thread::sleep(whole_took.mul_f64(rng.random_range(0.0..0.1)));
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before kill {kill}"
+        );
+        child.kill().unwrap(); // SIGKILL
+        child.wait().unwrap();
+        // What a resume reads is whole: the checkpoint, and the last exported blob.
+        train::load_networks(&dir).unwrap_or_else(|e| panic!("after kill {kill}: {e}"));
+        let blob = std::fs::read(dir.join("policy.perch")).unwrap();
+        decode_boxed::<4, 1>(&blob).unwrap_or_else(|e| panic!("after kill {kill}: {e}"));
+        child = perch(&resume_flags(&dir));
+    }
+    assert!(child.wait().unwrap().success());
+    assert_same_as_uninterrupted(&dir);
+    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
