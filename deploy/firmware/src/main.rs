@@ -17,6 +17,14 @@
 //! the schedule is re-anchored before every tick (as the host simulator's default mode
 //! does), and no tick is late. Compute times are QEMU's, not a real chip's.
 //!
+//! Before the replay, the firmware checks perch-core's `dot2` (which on this core runs the
+//! `vldmia`/`vmla.f32` assembly kernel for rows of whole eight-lane chunks) against the
+//! portable single-row `dot`, bit for bit, on pseudo-random rows of several lengths (one
+//! chunk, so the kernel's loop is skipped; two; the 64-64 actor's; the 400-300 actor's;
+//! and lengths with a tail, which take the portable path); a mismatch prints `# dot2
+//! mismatch ...` and exits with status 1. The host test only sees the exit status and the
+//! `#` line.
+//!
 //! With `PERCH_FIRMWARE_BENCH=N` at build time the firmware skips the replay and runs `N`
 //! inferences back to back, for `scripts/firmware-measure.sh` to count instructions.
 #![no_std]
@@ -132,6 +140,48 @@ fn exit(ok: bool) -> ! {
     }
 }
 
+/// Fills `row` with pseudo-random values in about `[-2, 2)` (xorshift32; deterministic).
+fn fill_row(state: &mut u32, row: &mut [f32]) {
+    for v in row {
+        *state ^= *state << 13;
+        *state ^= *state >> 17;
+        *state ^= *state << 5;
+        // 24 random bits scaled to [0, 4), then shifted: exact in f32.
+        *v = (*state >> 8) as f32 * (4.0 / 16_777_216.0) - 2.0;
+    }
+}
+
+/// `dot2(w0, w1, x) == (dot(w0, x), dot(w1, x))` bit for bit for a few rows of length
+/// `N`; on the first mismatch, prints it and returns `false`.
+fn dot2_matches_dot<const N: usize>(out: &mut impl core::fmt::Write) -> bool {
+    use perch_core::mlp::{dot, dot2};
+    let mut state = 0x9e37_79b9u32 ^ N as u32;
+    let (mut w0, mut w1, mut x) = ([0.0f32; N], [0.0f32; N], [0.0f32; N]);
+    for _ in 0..4 {
+        fill_row(&mut state, &mut w0);
+        fill_row(&mut state, &mut w1);
+        fill_row(&mut state, &mut x);
+        let (got0, got1) = dot2(
+            core::hint::black_box(&w0),
+            core::hint::black_box(&w1),
+            core::hint::black_box(&x),
+        );
+        let (want0, want1) = (dot(&w0, &x), dot(&w1, &x));
+        if got0.to_bits() != want0.to_bits() || got1.to_bits() != want1.to_bits() {
+            let _ = writeln!(
+                out,
+                "# dot2 mismatch at N = {N}: {:08x} {:08x} vs dot {:08x} {:08x}",
+                got0.to_bits(),
+                got1.to_bits(),
+                want0.to_bits(),
+                want1.to_bits()
+            );
+            return false;
+        }
+    }
+    true
+}
+
 /// Runs the actor `n` times back to back on a fixed observation (instruction counting).
 #[inline(never)]
 fn bench(actor: &FwActor, n: u32) -> f32 {
@@ -182,6 +232,20 @@ fn main() -> ! {
         );
         exit(true)
     }
+
+    let kernel_ok = dot2_matches_dot::<8>(&mut out)
+        & dot2_matches_dot::<16>(&mut out)
+        & dot2_matches_dot::<64>(&mut out)
+        & dot2_matches_dot::<400>(&mut out)
+        & dot2_matches_dot::<12>(&mut out)
+        & dot2_matches_dot::<37>(&mut out);
+    if !kernel_ok {
+        exit(false)
+    }
+    let _ = writeln!(
+        out,
+        "# dot2 matches dot bit for bit (N = 8, 16, 64, 400, 12, 37)"
+    );
 
     let period = CORE_HZ * pendulum::CONTROL_PERIOD_US / 1_000_000;
     let mut lp = match ControlLoop::new(actor, pendulum::loop_config(period)) {
