@@ -55,12 +55,13 @@ pub struct Series {
 /// Where the legend goes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Corner {
-    /// Top left (learning curves start low on the left).
+    /// Top left.
     #[default]
     UpperLeft,
     /// Top right.
     UpperRight,
-    /// Bottom right.
+    /// Bottom right (learning curves rise from the bottom left to the top right, and the
+    /// solve threshold runs along the top).
     LowerRight,
 }
 

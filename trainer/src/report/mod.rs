@@ -771,7 +771,7 @@ fn curves_figure(title: &str, members: &[&Group<'_>], by_replay: bool) -> Figure
         y_label: format!("return (mean of {CURVE_SMOOTHING} episodes)"),
         series,
         reference: threshold.map(|t| (t, format!("solved: 100-episode mean {}", thousands(t)))),
-        legend: Corner::UpperLeft,
+        legend: Corner::LowerRight,
     }
 }
 
@@ -919,7 +919,7 @@ pub fn plot_runs(
         },
         series,
         reference: threshold.map(|t| (t, format!("solved: {}", thousands(t)))),
-        legend: Corner::UpperLeft,
+        legend: Corner::LowerRight,
     };
     fig.write(out)?;
     Ok(all.len())

@@ -305,10 +305,12 @@ impl<'s, 'a> Pooled<'s, 'a> {
 
     fn describe(&self) -> String {
         format!(
-            "{} ({} runs; {} windows{}, {} samples)",
+            "{} ({} run{}; {} window{}{}, {} samples)",
             self.set.label,
             self.set.runs.len(),
+            plural(self.set.runs.len()),
             self.pool.windows,
+            plural(self.pool.windows),
             if self.full {
                 " with a full buffer"
             } else {
@@ -317,6 +319,14 @@ impl<'s, 'a> Pooled<'s, 'a> {
             thousands(self.pool.samples() as f64)
         )
     }
+}
+
+/// Largest total variation distance between measured and expected rank bins that still
+/// reads as agreement (sampling noise over 10^5 samples is about a tenth of it).
+const LAW_TOLERANCE: f64 = 0.01;
+
+fn plural(n: usize) -> &'static str {
+    if n == 1 { "" } else { "s" }
 }
 
 fn pct(v: f64) -> String {
@@ -389,6 +399,7 @@ pub fn section(
             let (high_lo, high_hi) = (s.rank_share(0..6), s.rank_share(0..7));
             let (low_lo, low_hi) = (s.rank_share(12..LOG2_BINS), s.rank_share(11..LOG2_BINS));
             let paper_alpha = alpha_for(n, 98, 0.25);
+            let tv = total_variation(&s.rank_shares(), &s.expected_rank);
             let _ = writeln!(
                 md,
                 "| ranks of a full 10^4 buffer | paper: 32 equal-probability segments | perch's sampler at α = {alpha} (exact) | measured, {} (bounds the bins allow) |\n\
@@ -412,16 +423,22 @@ pub fn section(
                  and 3,544) are those of α ≈ {paper_alpha:.2}; at perch's α = {alpha} the same \
                  segments end at ranks {} and {} instead, so the paper's rank ranges hold the \
                  shares of the third column.\n\
-                 - **The measurement confirms the law.** The bins cannot split at rank 98 (bin \
+                 - **{}** The bins cannot split at rank 98 (bin \
                  64–127) or 3,544 (bin 2,048–4,095), so the last column gives the bounds the bins \
                  allow; over all bins the measured shares differ from the law's by a total \
                  variation distance of {:.4}{}.\n\
                  - *Rank* is the heap position plus one: the exact sorted order right after each \
                  rebalance (every {} updates), heap order in between. \"Ranks 1–98\" are the top \
                  98 heap positions: high priorities, not exactly the 98 highest.\n",
-                law.boundary(n, 8.0 / 32.0),
-                law.boundary(n, 24.0 / 32.0) + 1,
-                total_variation(&s.rank_shares(), &s.expected_rank),
+                thousands(law.boundary(n, 8.0 / 32.0) as f64),
+                thousands((law.boundary(n, 24.0 / 32.0) + 1) as f64),
+                if tv < LAW_TOLERANCE {
+                    "The measurement confirms the law."
+                } else {
+                    "The measurement departs from the law, which the sampler guarantees: \
+                     something is wrong in the sampler or in the logging."
+                },
+                tv,
                 match &uniform {
                     Some(u) => format!(
                         " (uniform replay, whose ranks are uniform on 1–{}: {:.4})",
@@ -728,5 +745,120 @@ mod tests {
         assert!((e[0] - by_hand).abs() < 1e-12);
         assert_eq!(window_expectation(&w(16_000, 5_000), 10_000, None)[0], 1e-4);
         assert_eq!(binned_median(&[0.0, 0.0, 1.0]), Some(4.0 * 2f64.sqrt()));
+    }
+
+    /// One window of 5,000 updates from a full 10^4 buffer, as the trainer logs it: one
+    /// push and one 32-sample update per step, sampled transitions getting priorities
+    /// below the maximum that new ones enter with, smaller for older ones.
+    fn simulated_run(kind: ReplayKind, seed: u64) -> RunData {
+        use rand::Rng;
+        let (capacity, steps, updates) = (10_000, 15_000u64, 5_000u64);
+        let params = ReplayParams {
+            kind,
+            alpha: 0.7,
+            ..ReplayParams::DEFAULT
+        };
+        let mut replay = HostReplay::<1, 1>::with_capacity(params, capacity).unwrap();
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(seed);
+        let mut batch = [Sample::<1, 1>::EMPTY; 32];
+        let mut window = SamplingWindow::new();
+        for step in 1..=steps {
+            replay.push(Transition::ZERO);
+            if step <= steps - updates {
+                continue;
+            }
+            replay.sample(&mut rng, 0.5, &mut batch).unwrap();
+            let slots: Vec<usize> = batch.iter().map(|s| s.slot).collect();
+            // |δ| that shrinks with age (older transitions have been learnt), with noise.
+            let priorities: Vec<f32> = batch
+                .iter()
+                .map(|s| 0.9 * rng.random::<f32>() / (1.0 + s.age as f32 / 200.0))
+                .collect();
+            for s in &batch {
+                window.record(s.rank as u64, s.age as u64);
+            }
+            replay.update_priorities(&slots, &priorities).unwrap();
+            if step % 1_000 == 0 {
+                replay.rebalance();
+            }
+        }
+        window.total_steps = steps;
+        window.updates = updates;
+        window.fill = capacity as u64;
+        RunData {
+            dir: PathBuf::from(format!("sim-{seed}")),
+            config: serde_json::Map::new(),
+            summary: None,
+            episodes: Vec::new(),
+            sampling: vec![window],
+        }
+    }
+
+    #[test]
+    fn the_section_reads_a_full_buffer_against_the_papers_segments() {
+        let per_runs = [
+            simulated_run(ReplayKind::Rank, 1),
+            simulated_run(ReplayKind::Rank, 2),
+        ];
+        let uni_runs = [simulated_run(ReplayKind::Uniform, 3)];
+        fn set<'a>(label: &str, runs: Vec<&'a RunData>) -> ReplaySet<'a> {
+            ReplaySet {
+                label: label.into(),
+                runs,
+                capacity: 10_000,
+                alpha: 0.7,
+                rebalance_every: 1_000,
+            }
+        }
+        let per = set("PER, main", per_runs.iter().collect());
+        let uniform = set("uniform, main", uni_runs.iter().collect());
+        let dir = std::env::temp_dir().join(format!("perch-sampling-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut figures = Vec::new();
+        let md = section(Some(&per), Some(&uniform), &dir, &mut figures).unwrap();
+        assert_eq!(figures.len(), 6);
+        assert!(figures.iter().all(|f| f.is_file()));
+        let _ = std::fs::remove_dir_all(&dir);
+
+        // The window is full, so the paper's segment table is there, with the law's shares.
+        let law = RankLaw::new(10_000, 0.7);
+        assert!(
+            md.contains("2 windows with a full buffer, 320,000 samples"),
+            "{md}"
+        );
+        let high = format!(
+            "| 1–98 (\"high\", segments 1–8) | 8/32 = 25.0% | {} |",
+            pct(law.share(10_000, 1, 98))
+        );
+        assert!(md.contains(&high), "{md}");
+        assert!(md.contains("segments end at ranks 160 and 4,063"), "{md}");
+        assert!(md.contains("**The measurement confirms the law.**"), "{md}");
+        assert!(
+            md.contains("uniform, main (1 run; 1 window with a full buffer"),
+            "{md}"
+        );
+        // The measured ranks follow the law (TV distance printed with 4 digits).
+        let tv = md.split("total variation distance of ").nth(1).unwrap();
+        let tv: f64 = tv[..6].parse().unwrap();
+        assert!(tv < 0.01, "{tv}");
+        // New transitions enter at the top, so PER replays younger ones than uniform.
+        assert!(
+            md.contains("PER replays markedly more recent transitions"),
+            "{md}"
+        );
+        // Uniform's ages from a full buffer: half are under 5,000 by construction.
+        assert!(md.contains("| median (≈, log-interpolated in its bin) |"));
+        assert!(md.contains("| 5,000 |"), "{md}");
+
+        // Uniform ranks passed off as PER's: the section says they depart from the law.
+        let wrong = set("PER, main", uni_runs.iter().collect());
+        let dir = std::env::temp_dir().join(format!("perch-sampling-w-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let md = section(Some(&wrong), None, &dir, &mut Vec::new()).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        assert!(
+            md.contains("**The measurement departs from the law"),
+            "{md}"
+        );
     }
 }
