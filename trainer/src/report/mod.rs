@@ -662,7 +662,9 @@ fn write_solve_table(md: &mut String, groups: &[Group<'_>]) {
         md,
         "\n`config` is the hash of the configuration that the experiment's run-folder names carry \
          (`{{task}}__{{replay}}__{{label}}__{{config}}__{{seed}}`). Paper values: Hou et al. (2017), \
-         read off their text and figures; the paper gives none for the minibatch sweep or τ = 0.05.\n"
+         read off their text and figures; the paper gives none for the minibatch sweep or τ = 0.05, \
+         and for uniform replay only the trend from about 1,300 episodes at 10^4 to about 1,400 at \
+         10^6 (the 10^5 entry is that range, not a value of theirs).\n"
     );
 }
 
