@@ -293,6 +293,14 @@ fn quick_grid_then_report_then_plot() {
         let hash = row[1].trim_matches('`');
         let (solved, total) = expected[hash];
         assert_eq!(row[2], format!("{solved} / {total}"), "row {}", row[0]);
+        // A median over unsolved runs only is a lower bound; over solved ones a value.
+        for times in [&row[3], &row[4]] {
+            if solved == 0 {
+                assert!(times.starts_with("> "), "row {}: {times}", row[0]);
+            } else if solved == total {
+                assert!(!times.contains('>'), "row {}: {times}", row[0]);
+            }
+        }
     }
     // Each row is labelled by its grid point alone (a default that perch train derives
     // from a swept setting, like rebalance_every from the replay size, is part of it).
