@@ -561,18 +561,34 @@ fn spawn(plan: &Plan, i: usize, exe: &Path) -> Result<Spawned, Error> {
     }))
 }
 
-/// Seconds left: the mean run time so far for each run still to start, and what the mean
-/// leaves of each running one, spread over `jobs` workers.
+/// Seconds left: each running run needs what the mean run time so far leaves of it, each
+/// run still to start the mean; see [`makespan`].
 fn estimate_left(durations: &[f64], active: &[Active], left: usize, jobs: usize) -> Option<f64> {
     if durations.is_empty() {
         return None;
     }
     let mean = durations.iter().sum::<f64>() / durations.len() as f64;
-    let running: f64 = active
+    let busy: Vec<f64> = active
         .iter()
         .map(|a| (mean - a.started.elapsed().as_secs_f64()).max(0.0))
-        .sum();
-    Some((running + left as f64 * mean) / jobs as f64)
+        .collect();
+    Some(makespan(&busy, jobs, left, mean))
+}
+
+/// When the last of the work ends if `jobs` workers, busy for `busy` seconds each (idle
+/// beyond those), take `left` runs of `each` seconds one after another, every run going
+/// to the worker that is free first (as [`execute`] hands them out).
+pub fn makespan(busy: &[f64], jobs: usize, left: usize, each: f64) -> f64 {
+    let mut free_at: Vec<f64> = busy.to_vec();
+    free_at.resize(jobs.max(busy.len()).max(1), 0.0);
+    for _ in 0..left {
+        let first = free_at
+            .iter_mut()
+            .min_by(|a, b| a.total_cmp(b))
+            .expect("at least one worker");
+        *first += each;
+    }
+    free_at.into_iter().fold(0.0, f64::max)
 }
 
 fn read_wall_s(dir: &Path) -> Option<f64> {
@@ -759,6 +775,20 @@ mod tests {
         assert!(paper(&opts(&["--no-such-flag"])).is_err());
         // --tau-like prefixes of other flags are not mistaken for --tau.
         assert!(paper(&opts(&["--batch-sizes"])).is_err());
+    }
+
+    #[test]
+    fn the_time_left_is_when_the_last_worker_is_done() {
+        // One run left on two workers takes one run's time, not half of it.
+        assert_eq!(makespan(&[], 2, 1, 60.0), 60.0);
+        // Three runs on two idle workers: two rounds.
+        assert_eq!(makespan(&[], 2, 3, 60.0), 120.0);
+        // A worker busy for 50 s more and one idle: the idle one takes the next run, the
+        // busy one the one after.
+        assert_eq!(makespan(&[50.0], 2, 2, 60.0), 110.0);
+        // Nothing left but the running ones: the longest of them.
+        assert_eq!(makespan(&[10.0, 30.0], 2, 0, 60.0), 30.0);
+        assert_eq!(makespan(&[], 0, 2, 5.0), 10.0);
     }
 
     #[test]
