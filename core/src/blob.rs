@@ -857,6 +857,10 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(
+        miri,
+        ignore = "a 490 KB blob, too slow under Miri; the same code runs on the small blobs"
+    )]
     fn paper_actor_round_trips_in_place_on_the_heap() {
         type Paper = Actor<4, 400, 300, 1>;
         let mut rng = Pcg64::seed_from_u64(11);

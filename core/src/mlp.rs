@@ -435,6 +435,7 @@ mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
     use rand_pcg::Pcg64;
+    #[cfg(not(miri))]
     use std::boxed::Box;
     use std::vec::Vec;
 
@@ -466,7 +467,8 @@ mod tests {
     /// bound |ŷ − y| ≤ γ_k (Σ|w x| + |b|), k = ⌈IN/LANES⌉ + (LANES − 1) + 1 (bias) + 1.
     fn check_dense<const IN: usize, const OUT: usize>(seed: u64) {
         let mut rng = Pcg64::seed_from_u64(seed);
-        for _ in 0..20 {
+        // Fewer repetitions under Miri, which interprets every operation.
+        for _ in 0..if cfg!(miri) { 2 } else { 20 } {
             let d: Dense<IN, OUT> = random_dense(&mut rng, 1.0);
             let x: [f32; IN] = random_vec(&mut rng, 3.0);
             let y = d.forward(&x, Activation::Identity);
@@ -526,7 +528,7 @@ mod tests {
     #[test]
     fn dot2_is_dot_bit_for_bit() {
         let mut rng = Pcg64::seed_from_u64(9);
-        for _ in 0..200 {
+        for _ in 0..if cfg!(miri) { 10 } else { 200 } {
             let w0: [f32; 37] = random_vec(&mut rng, 2.0);
             let w1: [f32; 37] = random_vec(&mut rng, 2.0);
             let x: [f32; 37] = random_vec(&mut rng, 2.0);
@@ -644,7 +646,7 @@ mod tests {
     #[test]
     fn actor_matches_f64_reference() {
         let mut rng = Pcg64::seed_from_u64(42);
-        for case in 0..50 {
+        for case in 0..if cfg!(miri) { 4 } else { 50 } {
             let mut a = Actor::<5, 37, 64, 3>::zeroed();
             a.layer1 = random_dense(&mut rng, 1.0 / (5.0f32).sqrt());
             a.layer2 = random_dense(&mut rng, 1.0 / (37.0f32).sqrt());
@@ -693,9 +695,12 @@ mod tests {
         let mcu_params = Shape::new(4, 64, 64, 1).dense_params().unwrap();
         assert!(mcu >= mcu_params * 4 && mcu < mcu_params * 4 + 128);
         // The paper actor is built on the heap here; the value never needs a big stack
-        // in an optimised build.
-        let boxed: Box<Actor<4, 400, 300, 1>> = Box::default();
-        assert_eq!(boxed.forward(&[0.0; 4]), [0.0]);
+        // in an optimised build. (122 000 multiply-adds: minutes under Miri.)
+        #[cfg(not(miri))]
+        {
+            let boxed: Box<Actor<4, 400, 300, 1>> = Box::default();
+            assert_eq!(boxed.forward(&[0.0; 4]), [0.0]);
+        }
     }
 
     #[cfg(feature = "fast-tanh")]

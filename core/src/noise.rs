@@ -211,6 +211,10 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(
+        miri,
+        ignore = "statistical: hundreds of thousands of draws, hours under Miri"
+    )]
     fn normal_pair_moments() {
         let mut rng = Pcg64::seed_from_u64(7);
         let n = 200_000;
@@ -255,6 +259,10 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(
+        miri,
+        ignore = "statistical: hundreds of thousands of draws, hours under Miri"
+    )]
     fn mean_reversion_over_many_paths() {
         // 1000 paths x 4 dims from x0 = 2: after 500 steps E[x] = 2 (1 - theta dt)^500
         // = 0.944, sd of x ~0.32, so the standard error of the mean is 0.005; bound 0.03.
@@ -274,6 +282,10 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(
+        miri,
+        ignore = "statistical: hundreds of thousands of draws, hours under Miri"
+    )]
     fn stationary_mean_and_variance() {
         // 2e6 steps x 4 dims after a burn-in of 5 correlation times. The integrated
         // autocorrelation time is 2/(theta dt) = 1333 steps, so ~6000 effective samples:

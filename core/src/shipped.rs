@@ -234,14 +234,22 @@ mod tests {
 
     #[test]
     fn every_shipped_size_round_trips_bit_for_bit() {
-        check_shipped::<400, 300>();
-        check_shipped::<256, 256>();
-        check_shipped::<64, 64>();
+        // The big sizes take minutes under Miri; the small ones run the same code.
+        #[cfg(not(miri))]
+        {
+            check_shipped::<400, 300>();
+            check_shipped::<256, 256>();
+            check_shipped::<64, 64>();
+        }
         check_shipped::<32, 32>();
         check_shipped::<16, 16>();
     }
 
     #[test]
+    #[cfg_attr(
+        miri,
+        ignore = "encodes and decodes every shipped size up to 490 KB, too slow under Miri"
+    )]
     fn the_list_and_the_match_agree() {
         // Every listed size decodes (the match has an arm for it), checked cheaply with
         // zero actors, for another OBS/ACT than the pendulum's too.
@@ -314,7 +322,12 @@ mod tests {
             Actor::<4, 16, 16, 1>::zeroed()
         );
         assert_eq!(*boxed_zeroed::<3, 5, 7, 2>(), Actor::<3, 5, 7, 2>::zeroed());
+        // The paper size natively; a mid size under Miri (the unsafe writes do not depend
+        // on the size, and Miri checks them at any size).
+        #[cfg(not(miri))]
         let big = boxed_zeroed::<4, 400, 300, 1>();
+        #[cfg(miri)]
+        let big = boxed_zeroed::<4, 40, 30, 1>();
         assert!(big.normalisation.is_none());
         assert!(
             big.layer2
@@ -327,6 +340,10 @@ mod tests {
     }
 
     #[test]
+    #[cfg_attr(
+        miri,
+        ignore = "a 490 KB blob on a native-stack-size thread, too slow under Miri (which does not model stack size)"
+    )]
     fn the_paper_actor_decodes_on_a_small_stack() {
         // 256 KiB: far less than the 490 KB actor, so any by-value copy would overflow.
         let mut src = boxed_zeroed::<4, 400, 300, 1>();

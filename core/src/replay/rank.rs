@@ -100,8 +100,8 @@ impl Guess {
     #[allow(
         clippy::indexing_slicing,
         clippy::arithmetic_side_effects,
-        reason = "called only for a fill `n = prefix.len() >= GUESS_MIN_FILL`, so `n - 1` is \
-                  in range"
+        reason = "callers pass a non-empty table (the sampler a fill `n >= GUESS_MIN_FILL`), \
+                  so `n - 1` is in range"
     )]
     pub(crate) fn new(prefix: &[f64], alpha: f64) -> Self {
         let n = prefix.len();

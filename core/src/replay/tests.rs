@@ -117,6 +117,10 @@ fn rank_counts<const N: usize>(b: &ReplayBuffer<1, 1, N>, batches: usize, seed: 
 }
 
 #[test]
+#[cfg_attr(
+    miri,
+    ignore = "statistical: hundreds of thousands of draws, hours under Miri"
+)]
 fn rank_sampling_matches_the_distribution_at_every_fill() {
     // (fill, alpha): N = 1, N < K = 32, N = K, N > K, N = capacity (256), several alpha.
     // 4000 batches of 32 = 128 000 draws; the smallest expected count is ~80.
@@ -153,6 +157,10 @@ fn rank_sampling_matches_the_distribution_at_every_fill() {
 }
 
 #[test]
+#[cfg_attr(
+    miri,
+    ignore = "statistical: hundreds of thousands of draws, hours under Miri"
+)]
 fn rank_sampling_is_exact_on_the_guessed_search_path() {
     // Fills at and above rank::GUESS_MIN_FILL take the analytic-guess + gallop search.
     // 10 000 batches of 32 = 320 000 draws; smallest expected count ~14 (n = 6000,
@@ -168,6 +176,20 @@ fn rank_sampling_is_exact_on_the_guessed_search_path() {
     }
 }
 
+/// proptest's default configuration natively; four cases without failure persistence under
+/// Miri.
+fn miri_or_default() -> ProptestConfig {
+    if cfg!(miri) {
+        ProptestConfig {
+            cases: 4,
+            failure_persistence: None,
+            ..ProptestConfig::default()
+        }
+    } else {
+        ProptestConfig::default()
+    }
+}
+
 fn prefix_table(n: usize, alpha: f32) -> Vec<f64> {
     let mut prefix = vec![0.0; n];
     rank::rebuild(&mut prefix, n, f64::from(alpha));
@@ -175,9 +197,12 @@ fn prefix_table(n: usize, alpha: f32) -> Vec<f64> {
 }
 
 proptest! {
+    // Under Miri: a handful of cases (each is thousands of interpreted operations), and no
+    // failure file (Miri's isolation forbids the file system).
+    #![proptest_config(miri_or_default())]
     #[test]
     fn guessed_search_equals_binary_search(
-        n in 1usize..30_000,
+        n in 1usize..if cfg!(miri) { 2500 } else { 30_000 },
         alpha in prop_oneof![Just(0.0f32), Just(0.7f32), Just(1.0f32), Just(0.99999994f32), 0.0f32..=1.0],
         u in 0.0f64..1.0,
         any_guess in any::<usize>(),
@@ -197,6 +222,7 @@ proptest! {
 }
 
 #[test]
+#[cfg_attr(miri, ignore = "a 10^6-entry prefix table per alpha, hours under Miri")]
 fn analytic_guess_is_close() {
     // The guess is what makes a draw cheap at 10^6 slots: within 2 ranks of the answer
     // for every target tried, at several alpha.
@@ -215,6 +241,10 @@ fn analytic_guess_is_close() {
 }
 
 #[test]
+#[cfg_attr(
+    miri,
+    ignore = "statistical: hundreds of thousands of draws, hours under Miri"
+)]
 fn chi_square_test_has_power() {
     // The same draws tested against a neighbouring alpha must be rejected, so the test
     // above can fail.
@@ -243,7 +273,8 @@ fn samples_are_stratified_and_consistent() {
         }
         let mut rng = Pcg64::seed_from_u64(8);
         let mut out = [Sample::EMPTY; 32];
-        for _ in 0..200 {
+        // Every sample is checked exactly, so a few batches suffice under Miri.
+        for _ in 0..if cfg!(miri) { 4 } else { 200 } {
             b.sample(&mut rng, 0.5, &mut out).unwrap();
             for (k, s) in out.iter().enumerate() {
                 // Sample k falls in the k-th equal-mass segment [k/K, (k+1)/K).
@@ -273,7 +304,7 @@ fn is_weights_follow_the_formula() {
             let raw = |rank: usize| (n as f64 * probs[rank - 1]).powf(-f64::from(beta));
             let mut rng = Pcg64::seed_from_u64(4);
             let mut out = [Sample::EMPTY; 32];
-            for _ in 0..50 {
+            for _ in 0..if cfg!(miri) { 4 } else { 50 } {
                 b.sample(&mut rng, beta, &mut out).unwrap();
                 let max = match norm {
                     WeightNorm::Batch => out.iter().map(|s| raw(s.rank)).fold(0.0, f64::max),
@@ -300,6 +331,10 @@ fn is_weights_follow_the_formula() {
 }
 
 #[test]
+#[cfg_attr(
+    miri,
+    ignore = "statistical: hundreds of thousands of draws, hours under Miri"
+)]
 fn uniform_sampling_is_uniform_with_unit_weights() {
     for n in [1usize, 5, 256] {
         let b = filled(n, params(ReplayKind::Uniform, 0.7, WeightNorm::Batch), 6);
@@ -549,6 +584,10 @@ fn const_construction_fits_a_static() {
 }
 
 #[test]
+#[cfg_attr(
+    miri,
+    ignore = "fills four 10^6-element arrays, too slow under Miri; boxed storage is covered by the smaller tests"
+)]
 fn boxed_storage_at_a_million_slots() {
     // 10^6 slots of OBS = 4 are ~72 MB: inline they would overflow the test thread's
     // stack; boxed they are allocated in place.
@@ -670,6 +709,9 @@ fn op_strategy() -> impl Strategy<Value = Op> {
 }
 
 proptest! {
+    // Under Miri: a handful of cases (each is thousands of interpreted operations), and no
+    // failure file (Miri's isolation forbids the file system).
+    #![proptest_config(miri_or_default())]
     #[test]
     fn heap_invariants_hold_under_random_operations(ops in proptest::collection::vec(op_strategy(), 1..120)) {
         let mut b = Small::new(ReplayParams::DEFAULT).unwrap();
