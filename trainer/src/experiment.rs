@@ -7,7 +7,9 @@
 //!   parser makes of them ([`parse_train_flags`]), so the command `--print-commands`
 //!   prints, the child the experiment spawns and the configuration it checks a folder
 //!   against are one thing. Everything a grid point does not set stays at the `perch
-//!   train` default of the binary that runs it (read at run time, never copied here).
+//!   train` default of the binary that runs it (read at run time, never copied here),
+//!   or what the extra train flags after `--` set for every run; those may not touch the
+//!   grid's own flags ([`GRID_FLAGS`]).
 //! - A run folder's name is a function of the configuration and the seed only:
 //!   `{task}__{replay}__{label}__{hash}__{seed}`, where `label` names the grid point
 //!   (`main`, `buffer-size-100000`, `tau-0.05`, ...) and `hash` is 8 hex digits of FNV-1a
