@@ -342,7 +342,7 @@ mod tests {
     #[test]
     #[cfg_attr(
         miri,
-        ignore = "a 490 KB blob on a native-stack-size thread, too slow under Miri (which does not model stack size)"
+        ignore = "decodes a 490 KB blob on a small-stack thread: too slow under Miri"
     )]
     fn the_paper_actor_decodes_on_a_small_stack() {
         // 256 KiB: far less than the 490 KB actor, so any by-value copy would overflow.

@@ -61,8 +61,8 @@ pub(super) fn dot2_whole_chunks<const N: usize>(
     //   (one `vldmia` of eight words per chunk and pointer), i.e. exactly the arrays' `N`
     //   elements (no tail, checked above), which are live, initialised and 4-byte aligned
     //   as `vldmia` requires (`f32`'s alignment); `chunks >= 1` was checked above, since
-    //   the first chunk is loaded before the loop test. It writes no memory (`readonly`) and does not touch the stack
-    //   (`nostack`).
+    //   the first chunk is loaded before the loop test. It writes no memory (`readonly`)
+    //   and does not touch the stack (`nostack`).
     // - registers: the four pointer/count registers are `inout` and discarded; the two
     //   results are `lateout`, written after the last read of the inputs; every FP
     //   register it writes (`s0`–`s31`) is declared clobbered, so the compiler saves what

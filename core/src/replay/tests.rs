@@ -586,7 +586,7 @@ fn const_construction_fits_a_static() {
 #[test]
 #[cfg_attr(
     miri,
-    ignore = "fills four 10^6-element arrays, too slow under Miri; boxed storage is covered by the smaller tests"
+    ignore = "fills four 10^6-element arrays: too slow under Miri (smaller tests use Boxed)"
 )]
 fn boxed_storage_at_a_million_slots() {
     // 10^6 slots of OBS = 4 are ~72 MB: inline they would overflow the test thread's

@@ -19,11 +19,11 @@
 //!
 //! Before the replay, the firmware checks perch-core's `dot2` (which on this core runs the
 //! `vldmia`/`vmla.f32` assembly kernel for rows of whole eight-lane chunks) against the
-//! portable single-row `dot`, bit for bit, on pseudo-random rows of several lengths (one
-//! chunk, so the kernel's loop is skipped; two; the 64-64 actor's; the 400-300 actor's;
-//! and lengths with a tail, which take the portable path); a mismatch prints `# dot2
-//! mismatch ...` and exits with status 1. The host test only sees the exit status and the
-//! `#` line.
+//! portable single-row `dot`, bit for bit, on pseudo-random rows of 8, 16 and 24 elements
+//! (the kernel's loop runs zero, one and two times; the replay's 64-64 actor covers 64); a
+//! mismatch prints `# dot2 mismatch ...` and exits with status 1. The host test only sees
+//! the exit status and the `#` line. The check costs about 2.4 KB of flash (`dot` and
+//! `dot2` unroll per length, hence only three lengths).
 //!
 //! With `PERCH_FIRMWARE_BENCH=N` at build time the firmware skips the replay and runs `N`
 //! inferences back to back, for `scripts/firmware-measure.sh` to count instructions.
@@ -141,6 +141,7 @@ fn exit(ok: bool) -> ! {
 }
 
 /// Fills `row` with pseudo-random values in about `[-2, 2)` (xorshift32; deterministic).
+#[inline(never)]
 fn fill_row(state: &mut u32, row: &mut [f32]) {
     for v in row {
         *state ^= *state << 13;
@@ -152,12 +153,15 @@ fn fill_row(state: &mut u32, row: &mut [f32]) {
 }
 
 /// `dot2(w0, w1, x) == (dot(w0, x), dot(w1, x))` bit for bit for a few rows of length
-/// `N`; on the first mismatch, prints it and returns `false`.
+/// `N`; on the first mismatch, prints it and returns `false`. Not inlined, to keep the
+/// check's code out of `main`'s.
+#[inline(never)]
 fn dot2_matches_dot<const N: usize>(out: &mut impl core::fmt::Write) -> bool {
     use perch_core::mlp::{dot, dot2};
     let mut state = 0x9e37_79b9u32 ^ N as u32;
     let (mut w0, mut w1, mut x) = ([0.0f32; N], [0.0f32; N], [0.0f32; N]);
-    for _ in 0..4 {
+    // An opaque trip count, so that the compiler does not unroll the check four times.
+    for _ in 0..core::hint::black_box(4u32) {
         fill_row(&mut state, &mut w0);
         fill_row(&mut state, &mut w1);
         fill_row(&mut state, &mut x);
@@ -235,17 +239,11 @@ fn main() -> ! {
 
     let kernel_ok = dot2_matches_dot::<8>(&mut out)
         & dot2_matches_dot::<16>(&mut out)
-        & dot2_matches_dot::<64>(&mut out)
-        & dot2_matches_dot::<400>(&mut out)
-        & dot2_matches_dot::<12>(&mut out)
-        & dot2_matches_dot::<37>(&mut out);
+        & dot2_matches_dot::<24>(&mut out);
     if !kernel_ok {
         exit(false)
     }
-    let _ = writeln!(
-        out,
-        "# dot2 matches dot bit for bit (N = 8, 16, 64, 400, 12, 37)"
-    );
+    let _ = writeln!(out, "# dot2 matches dot bit for bit (N = 8, 16, 24)");
 
     let period = CORE_HZ * pendulum::CONTROL_PERIOD_US / 1_000_000;
     let mut lp = match ControlLoop::new(actor, pendulum::loop_config(period)) {
