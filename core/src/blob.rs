@@ -893,7 +893,8 @@ mod tests {
     #[test]
     fn every_single_bit_flip_is_an_error() {
         let b = tiny_blob();
-        for byte in 0..b.len() {
+        // Under Miri every third byte (magic, version and body bytes all still flipped).
+        for byte in (0..b.len()).step_by(if cfg!(miri) { 3 } else { 1 }) {
             for bit in 0..8 {
                 let mut c = b.clone();
                 c[byte] ^= 1 << bit;

@@ -713,7 +713,10 @@ proptest! {
     // failure file (Miri's isolation forbids the file system).
     #![proptest_config(miri_or_default())]
     #[test]
-    fn heap_invariants_hold_under_random_operations(ops in proptest::collection::vec(op_strategy(), 1..120)) {
+    fn heap_invariants_hold_under_random_operations(
+        // Shorter sequences under Miri (up to 60 operations, enough to wrap the 16-slot ring).
+        ops in proptest::collection::vec(op_strategy(), 1..if cfg!(miri) { 60 } else { 120 }),
+    ) {
         let mut b = Small::new(ReplayParams::DEFAULT).unwrap();
         // Reference model: priority and push index per slot.
         let mut model: Vec<(f32, u64)> = Vec::new();
