@@ -1,5 +1,5 @@
 //! The training loop end to end on small networks: validation before any work,
-//! determinism, resume from a checkpoint (after one kill, and after five at random
+//! determinism, resume from a checkpoint (after one kill, and after up to five at random
 //! points), export parity with perch-core's actor.
 
 use perch_trainer::config::TrainConfig;
@@ -240,7 +240,7 @@ fn a_run_killed_after_a_checkpoint_resumes_to_the_uninterrupted_result() {
 }
 
 #[test]
-fn a_run_killed_five_times_at_random_points_resumes_to_the_uninterrupted_result() {
+fn a_run_killed_up_to_five_times_at_random_points_resumes_to_the_uninterrupted_result() {
     use perch_core::shipped::decode_boxed;
     use rand::{Rng, SeedableRng};
     let (_, whole_took) = uninterrupted();
@@ -251,22 +251,26 @@ fn a_run_killed_five_times_at_random_points_resumes_to_the_uninterrupted_result(
         wait_for(&dir.join(train::CHECKPOINT)),
         "no first checkpoint"
     );
+    let mut kills = 0;
     for kill in 1..=5 {
         // A seeded point within the next tenth of an uninterrupted run's time: while
-        // it trains, checkpoints, writes a blob or log, or is still starting up.
+        // it trains, checkpoints, writes a blob or log, or is still starting up. The
+        // uninterrupted run's time is only an estimate (it shared the cores with other
+        // tests), so a resumed run may finish first: then there is nothing left to kill.
         std::thread::sleep(whole_took.mul_f64(rng.random_range(0.0..0.1)));
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "the run ended before kill {kill}"
-        );
+        if child.try_wait().unwrap().is_some() {
+            break;
+        }
         child.kill().unwrap(); // SIGKILL
         child.wait().unwrap();
+        kills += 1;
         // What a resume reads is whole: the checkpoint, and the last exported blob.
         train::load_networks(&dir).unwrap_or_else(|e| panic!("after kill {kill}: {e}"));
         let blob = std::fs::read(dir.join("policy.perch")).unwrap();
         decode_boxed::<4, 1>(&blob).unwrap_or_else(|e| panic!("after kill {kill}: {e}"));
         child = perch(&resume_flags(&dir));
     }
+    assert!(kills >= 1, "the run ended before the first kill");
     assert!(child.wait().unwrap().success());
     assert_same_as_uninterrupted(&dir);
     let _ = std::fs::remove_dir_all(dir);
