@@ -39,3 +39,14 @@ step "fuzz (fuzz/): fmt, clippy, committed corpora replayed as stable tests"
 # injected faults); the long one is `#[ignore]`d, its command is in that file's doc.
 step "cargo test (workspace)"
 cargo test --workspace --locked
+
+# Miri over perch-core's tests (the unsafe kernels' host paths, the replay's index
+# arithmetic): about 2.5 minutes of CPU. Needs a nightly toolchain with the miri and
+# rust-src components (`rustup component add miri rust-src --toolchain nightly`); where
+# there is none the step says so and is skipped, as stable is all a fresh machine has.
+if cargo +nightly miri --version >/dev/null 2>&1; then
+  step "Miri: perch-core's tests"
+  CARGO_TARGET_DIR="$root/target/miri" cargo +nightly miri test -p perch-core --locked
+else
+  step "Miri: skipped (no nightly toolchain with Miri; see README, Reliability)"
+fi
