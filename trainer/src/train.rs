@@ -186,7 +186,7 @@ pub fn load_networks(dir: &Path) -> Result<(Networks, Option<ObsNorm>), Error> {
 /// is read first, so a checkpoint of another layout is named as such.
 fn peek(dir: &Path) -> Result<TrainConfig, Error> {
     let path = dir.join(CHECKPOINT);
-    let bytes = std::fs::read(&path).map_err(io_err(&path))?;
+    let bytes = std::fs::read(&path).map_err(Error::io(&path))?;
     let bad = |why: String| Error::Checkpoint {
         path: path.clone(),
         why,
@@ -207,7 +207,7 @@ fn read_checkpoint<const OBS: usize, const ACT: usize>(
     dir: &Path,
 ) -> Result<Checkpoint<OBS, ACT>, Error> {
     let path = dir.join(CHECKPOINT);
-    let bytes = std::fs::read(&path).map_err(io_err(&path))?;
+    let bytes = std::fs::read(&path).map_err(Error::io(&path))?;
     let ck: Checkpoint<OBS, ACT> = postcard::from_bytes(&bytes).map_err(|e| Error::Checkpoint {
         path: path.clone(),
         why: e.to_string(),
@@ -231,13 +231,6 @@ fn train_task<const OBS: usize, const ACT: usize>(
     };
     let summary = run.run()?;
     Ok((run.dir, summary))
-}
-
-fn io_err(path: &Path) -> impl Fn(std::io::Error) -> Error + '_ {
-    move |e| Error::Io {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    }
 }
 
 fn default_run_dir(config: &TrainConfig) -> PathBuf {
@@ -370,7 +363,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             .out
             .clone()
             .unwrap_or_else(|| default_run_dir(&config));
-        std::fs::create_dir_all(&dir).map_err(io_err(&dir))?;
+        std::fs::create_dir_all(&dir).map_err(Error::io(&dir))?;
         if dir.join(CHECKPOINT).exists() {
             return Err(Error::InvalidConfig {
                 flag: "--out",
@@ -395,7 +388,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 config: &config,
             },
         )
-        .map_err(io_err(&dir))?;
+        .map_err(Error::io(&dir))?;
         Self::build(config, dir, None)
     }
 
@@ -431,16 +424,16 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             path: path.clone(),
             why: e.to_string(),
         })?;
-        atomic::write(&path, &bytes).map_err(io_err(&path))
+        atomic::write(&path, &bytes).map_err(Error::io(&path))
     }
 
     fn write_logs(&self) -> Result<(), Error> {
         let csv = runlog::episodes_csv(&self.h.rows);
         let path = self.dir.join("episodes.csv");
-        atomic::write(&path, csv.as_bytes()).map_err(io_err(&path))?;
+        atomic::write(&path, csv.as_bytes()).map_err(Error::io(&path))?;
         let path = self.dir.join("sampling.csv");
         atomic::write(&path, runlog::sampling_csv(&self.h.windows).as_bytes())
-            .map_err(io_err(&path))
+            .map_err(Error::io(&path))
     }
 
     fn write_blob(&self, name: &str) -> Result<(), Error> {
@@ -452,7 +445,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             self.h.total_steps,
         )?;
         let path = self.dir.join(name);
-        atomic::write(&path, &bytes).map_err(io_err(&path))
+        atomic::write(&path, &bytes).map_err(Error::io(&path))
     }
 
     /// β at the current step: linear from β0 to 1 over `beta_steps`.
@@ -562,7 +555,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 f64::NAN
             },
         };
-        runlog::write_json(&self.dir, "summary.json", &summary).map_err(io_err(&self.dir))?;
+        runlog::write_json(&self.dir, "summary.json", &summary).map_err(Error::io(&self.dir))?;
         progress.finish(&match summary.solved_episode {
             Some(e) => format!(
                 "solved at episode {e} ({} steps); run folder {}",
