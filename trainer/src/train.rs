@@ -106,10 +106,7 @@ pub struct Stepper<const OBS: usize, const ACT: usize> {
 impl<const OBS: usize, const ACT: usize> Stepper<OBS, ACT> {
     /// A fresh run of `config` (validated first) at the start of its first episode.
     pub fn new(config: TrainConfig) -> Result<Self, Error> {
-        crate::fpu::flush_subnormals();
-        let config = config.resolved();
-        config.validate()?;
-        let mut run = Run::build(config, PathBuf::new(), None)?;
+        let mut run = Run::build(prepare(config)?, PathBuf::new(), None)?;
         let obs = run.reset(1);
         Ok(Self {
             run,
@@ -157,19 +154,26 @@ struct Run<const OBS: usize, const ACT: usize> {
 /// Trains according to `config` (validated first), or resumes the run in
 /// `resume` if given; returns the run folder and its summary.
 pub fn train(config: TrainConfig, resume: Option<&Path>) -> Result<(PathBuf, Summary), Error> {
-    crate::fpu::flush_subnormals();
     let config = match resume {
         // A resumed run keeps the configuration it was started with.
-        Some(dir) => peek(dir)?,
-        None => {
-            let config = config.resolved();
-            config.validate()?;
-            config
+        Some(dir) => {
+            crate::fpu::flush_subnormals();
+            peek(dir)?
         }
+        None => prepare(config)?,
     };
     match Task::from_name(&config.task)? {
         Task::InvertedPendulum => train_task::<4, 1>(config, resume),
     }
+}
+
+/// What every new run starts with: subnormals flushed on this thread, the preset
+/// filled in and every value checked.
+fn prepare(config: TrainConfig) -> Result<TrainConfig, Error> {
+    crate::fpu::flush_subnormals();
+    let config = config.resolved();
+    config.validate()?;
+    Ok(config)
 }
 
 /// The networks and observation normalisation of the checkpoint in run folder `dir`.
