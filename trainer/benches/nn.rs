@@ -183,6 +183,7 @@ fn agent(hidden: HiddenSizes, rng: &mut impl Rng) -> Agent {
     let params = DdpgParams {
         gamma: 0.99,
         tau: 1e-3,
+        target_range: None,
         actor_opt: AdamConfig {
             lr: 1e-4,
             ..AdamConfig::default()

@@ -94,6 +94,17 @@ pub struct TrainConfig {
     /// Soft target-update rate τ.
     #[arg(long, default_value_t = 0.01)]
     pub tau: f64,
+    /// Clip every TD target to the range of returns the task's rewards allow,
+    /// `[r_min / (1 − γ), r_max / (1 − γ)]` (0 to 100 for the pendulum at γ = 0.99). A
+    /// value outside it is an estimation error by construction; clipping stops the
+    /// critic's overestimation from feeding on itself through the bootstrap. Without it
+    /// the critic's values at the actor's actions reached 110–160 once episodes lasted
+    /// 1,000 steps, and three of five PER seeds never held the 950 average.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    // Absent from the config.json of runs made before the flag existed: those ran
+    // unclipped, so it reads as false.
+    #[serde(default)]
+    pub clip_targets: bool,
     /// Minibatch size (also the number K of rank segments).
     #[arg(long, default_value_t = 32)]
     pub batch_size: usize,

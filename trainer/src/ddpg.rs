@@ -6,7 +6,8 @@
 //!    agent has an [`ObsNorm`] (frozen statistics, so the deployed actor applies the
 //!    very same map);
 //! 2. TD targets `y_j = r_j + γ (1 − terminated_j) Q'(s'_j, μ'(s'_j))` — only
-//!    `terminated` masks the bootstrap, a time-limit truncation does not;
+//!    `terminated` masks the bootstrap, a time-limit truncation does not — clipped to
+//!    [`DdpgParams::target_range`] when one is set;
 //! 3. critic step on the importance-weighted loss `(1/K) Σ w_j δ_j²`, `δ_j = Q(s_j, a_j) − y_j`;
 //! 4. actor step along `∇a Q(s, a)|a=μ(s) · ∇θ μ(s)` through the just-updated critic
 //!    (skipped while the caller holds the actor back, see [`Agent::update`]);
@@ -30,6 +31,8 @@ pub struct DdpgParams {
     pub gamma: f32,
     /// Soft target-update rate τ.
     pub tau: f32,
+    /// The closed range every TD target is clipped to, if any (`lo <= hi`).
+    pub target_range: Option<(f32, f32)>,
     /// Actor optimiser (learning rate; no weight decay).
     pub actor_opt: AdamConfig,
     /// Critic optimiser (learning rate and L2 weight decay).
@@ -230,7 +233,13 @@ impl Agent {
         samples: &[Sample<OBS, ACT>],
         train_actor: bool,
     ) -> UpdateOutcome {
-        let DdpgParams { gamma, tau, .. } = self.params;
+        let DdpgParams {
+            gamma,
+            tau,
+            target_range,
+            ..
+        } = self.params;
+        let (lo, hi) = target_range.unwrap_or((f32::NEG_INFINITY, f32::INFINITY));
         let Networks {
             actor,
             actor_target,
@@ -279,7 +288,7 @@ impl Agent {
                 .iter()
                 .zip(&b.reward)
                 .zip(&b.not_terminated)
-                .map(|((q, r), nt)| r + gamma * nt * q),
+                .map(|((q, r), nt)| (r + gamma * nt * q).clamp(lo, hi)),
         );
 
         // 3. Critic step on the importance-weighted TD loss.
@@ -313,6 +322,76 @@ impl Agent {
             critic_loss,
             actor_loss,
             mean_abs_td: b.td_errors.iter().map(|d| d.abs()).sum::<f32>() / k,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::{CriticWorkspace, HiddenSizes};
+    use perch_core::replay::Transition;
+    use rand::SeedableRng;
+
+    fn agent(target_range: Option<(f32, f32)>) -> Agent {
+        let params = DdpgParams {
+            gamma: 0.99,
+            tau: 0.01,
+            target_range,
+            actor_opt: AdamConfig::default(),
+            critic_opt: AdamConfig::default(),
+        };
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        let hidden = HiddenSizes { h1: 8, h2: 6 };
+        Agent::new(2, &[-1.0], &[1.0], hidden, params, &mut rng)
+    }
+
+    /// Transitions whose rewards push the TD targets far outside `[0, 100]` both ways.
+    fn samples() -> Vec<Sample<2, 1>> {
+        [(0.1, 500.0, false), (-0.3, -40.0, true), (0.7, 0.5, true)]
+            .iter()
+            .map(|&(x, reward, terminated)| Sample {
+                transition: Transition {
+                    obs: [x, -x],
+                    action: [x / 2.0],
+                    reward,
+                    next_obs: [x + 0.1, x],
+                    terminated,
+                },
+                is_weight: 1.0,
+                ..Sample::EMPTY
+            })
+            .collect()
+    }
+
+    #[test]
+    fn td_targets_are_clipped_to_the_target_range_only_when_one_is_set() {
+        let samples = samples();
+        let (obs, action): (Vec<f32>, Vec<f32>) = (
+            samples.iter().flat_map(|s| s.transition.obs).collect(),
+            samples.iter().flat_map(|s| s.transition.action).collect(),
+        );
+        for (range, expected_targets) in [
+            (Some((0.0, 100.0)), [100.0, 0.0, 0.5]),
+            (None, [f32::NAN, -40.0, 0.5]),
+        ] {
+            let mut a = agent(range);
+            let q: Vec<f32> = a
+                .networks()
+                .critic
+                .forward(&obs, &action, &mut CriticWorkspace::new())
+                .to_vec();
+            a.update(&samples, true);
+            // δ_j = Q(s_j, a_j) − y_j, with Q before the step.
+            let targets: Vec<f32> = q.iter().zip(a.td_errors()).map(|(q, d)| q - d).collect();
+            for (j, (y, want)) in targets.iter().zip(expected_targets).enumerate() {
+                if want.is_nan() {
+                    // Unclipped bootstrap: 500 + 0.99·Q'(s', μ'(s')), far above 100.
+                    assert!(*y > 400.0, "target {j} = {y}");
+                } else {
+                    assert!((y - want).abs() < 1e-4, "target {j} = {y}, want {want}");
+                }
+            }
         }
     }
 }

@@ -38,7 +38,7 @@ use std::time::Instant;
 /// Checkpoint file name inside a run folder.
 pub const CHECKPOINT: &str = "checkpoint.bin";
 /// Format version of [`CHECKPOINT`]; bumped whenever its layout changes.
-pub const CHECKPOINT_VERSION: u32 = 2;
+pub const CHECKPOINT_VERSION: u32 = 3;
 /// Smallest standard deviation an observation normalisation divides by.
 pub const OBS_STD_FLOOR: f32 = 1e-3;
 /// Updates per line of `sampling.csv`.
@@ -265,7 +265,7 @@ fn replay_params(config: &TrainConfig) -> ReplayParams {
     }
 }
 
-fn ddpg_params(config: &TrainConfig) -> DdpgParams {
+fn ddpg_params(config: &TrainConfig, task: Task) -> DdpgParams {
     let adam = |lr: Option<f64>, l2: f64| AdamConfig {
         lr: lr.unwrap_or(1e-3) as f32,
         weight_decay: l2 as f32,
@@ -274,6 +274,11 @@ fn ddpg_params(config: &TrainConfig) -> DdpgParams {
     DdpgParams {
         gamma: config.gamma as f32,
         tau: config.tau as f32,
+        target_range: config.clip_targets.then(|| {
+            let (r_min, r_max) = task.reward_range();
+            let horizon = 1.0 / (1.0 - config.gamma);
+            ((r_min * horizon) as f32, (r_max * horizon) as f32)
+        }),
         actor_opt: adam(config.actor_lr, 0.0),
         critic_opt: adam(config.critic_lr, config.critic_l2.unwrap_or(0.0)),
     }
@@ -304,7 +309,8 @@ fn to_array<const N: usize>(v: &[f64]) -> [f32; N] {
 
 impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
     fn build(config: TrainConfig, dir: PathBuf, nets: Option<Networks>) -> Result<Self, Error> {
-        let env = Task::from_name(&config.task)?.make(config.seed)?;
+        let task = Task::from_name(&config.task)?;
+        let env = task.make(config.seed)?;
         if env.obs_dim() != OBS || env.action_dim() != ACT {
             return Err(Error::InvalidConfig {
                 flag: "--task",
@@ -319,7 +325,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             h1: config.hidden.h1,
             h2: config.hidden.h2,
         };
-        let params = ddpg_params(&config);
+        let params = ddpg_params(&config, task);
         let agent = match nets {
             Some(nets) => Agent::from_networks(nets, params),
             None => Agent::new(

@@ -123,6 +123,15 @@ impl Task {
         }
     }
 
+    /// The least and greatest reward one step can give, `(r_min, r_max)`. Every return
+    /// then lies in `[r_min / (1 − γ), r_max / (1 − γ)]`, the range
+    /// `--clip-targets` holds the TD targets to.
+    pub fn reward_range(self) -> (f64, f64) {
+        match self {
+            Task::InvertedPendulum => (0.0, 1.0),
+        }
+    }
+
     /// Looks a task up by its command-line name.
     ///
     /// # Errors
