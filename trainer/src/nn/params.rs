@@ -26,9 +26,21 @@ pub trait ParamView {
 
     /// `true` when no parameter is NaN or infinite.
     fn is_finite(&self) -> bool {
-        self.params().all(|(_, p)| p.iter().all(|x| x.is_finite()))
+        self.params().all(|(_, p)| all_finite(p))
     }
 }
+
+/// `true` when every element of `x` is finite. Counts the non-finite ones of each block
+/// of [`FINITE_BLOCK`] without branching, which the compiler vectorises (an early-exit
+/// `all` runs one scalar at a time: 145 µs for the four 400-300 networks, vs ~45 µs
+/// this way); a block with a non-finite element still stops the scan.
+pub(crate) fn all_finite(x: &[f32]) -> bool {
+    x.chunks(FINITE_BLOCK)
+        .all(|block| block.iter().map(|v| u32::from(!v.is_finite())).sum::<u32>() == 0)
+}
+
+/// Elements per branch-free block of [`all_finite`].
+const FINITE_BLOCK: usize = 256;
 
 /// Write access to the same slices, in the same order as [`ParamView::params`].
 pub trait ParamViewMut: ParamView {
