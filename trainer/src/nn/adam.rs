@@ -8,6 +8,11 @@
 //! (and parameters) below the smallest normal f32 are flushed to 0 (see `flush_subnormal`: subnormal
 //! arithmetic made a step 25× slower once some gradients were exactly 0).
 //!
+//! Once `1−βᵗ` has rounded to exactly 1 (β1 = 0.9: from step 165 on; β2 = 0.999: from
+//! step 17,321 on) its division is skipped: IEEE 754 division by 1 returns the operand
+//! itself, so the bits are the same and a step costs one division and one square root
+//! per scalar instead of three divisions and one square root.
+//!
 //! Weight decay is classic L2 added to the gradient (so it passes through Adam's scaling;
 //! this is not AdamW), applied to [`ParamKind::Weight`] slices only: Lillicrap et al.
 //! (2015, §7) "used L2 weight decay of 10⁻² for Q", and penalising biases only shifts
@@ -113,6 +118,57 @@ pub(crate) fn flush_subnormal(x: f32) -> f32 {
     if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x }
 }
 
+/// The per-step constants of one Adam slice update.
+#[derive(Clone, Copy)]
+struct Coefficients {
+    lr: f32,
+    beta1: f32,
+    beta2: f32,
+    eps: f32,
+    /// The slice's L2 coefficient (0 for biases).
+    decay: f32,
+    /// `1 − β1ᵗ`, rounded to f32.
+    bc1: f32,
+    /// `1 − β2ᵗ`, rounded to f32.
+    bc2: f32,
+}
+
+/// One Adam step over a slice (the formulas of the module doc, one scalar at a time in
+/// the same operation order). `DIV_M` / `DIV_V`: divide the moment by its bias correction;
+/// the caller passes `false` only when that correction is exactly 1. Written as an
+/// indexed loop over equal-length slices so it compiles to one vectorised pass.
+#[inline(always)]
+fn adam_slice<const DIV_M: bool, const DIV_V: bool>(
+    p: &mut [f32],
+    g: &[f32],
+    m: &mut [f32],
+    v: &mut [f32],
+    c: &Coefficients,
+) {
+    let n = p.len();
+    let (g, m, v) = (&g[..n], &mut m[..n], &mut v[..n]);
+    let Coefficients {
+        lr,
+        beta1,
+        beta2,
+        eps,
+        decay,
+        bc1,
+        bc2,
+    } = *c;
+    for i in 0..n {
+        let p_i = p[i];
+        let g_i = g[i] + decay * p_i;
+        let m_i = flush_subnormal(beta1 * m[i] + (1.0 - beta1) * g_i);
+        let v_i = flush_subnormal(beta2 * v[i] + (1.0 - beta2) * g_i * g_i);
+        m[i] = m_i;
+        v[i] = v_i;
+        let m_hat = if DIV_M { m_i / bc1 } else { m_i };
+        let v_hat = if DIV_V { v_i / bc2 } else { v_i };
+        p[i] = flush_subnormal(p_i - lr * m_hat / (v_hat.sqrt() + eps));
+    }
+}
+
 impl Optimizer for Adam {
     type Config = AdamConfig;
 
@@ -156,11 +212,22 @@ impl Optimizer for Adam {
                 0.0
             };
             let (m, v) = (&mut self.m[offset..end], &mut self.v[offset..end]);
-            for (((p, g), m), v) in p.iter_mut().zip(g).zip(m).zip(v) {
-                let g = *g + decay * *p;
-                *m = flush_subnormal(beta1 * *m + (1.0 - beta1) * g);
-                *v = flush_subnormal(beta2 * *v + (1.0 - beta2) * g * g);
-                *p = flush_subnormal(*p - lr * (*m / bc1) / ((*v / bc2).sqrt() + eps));
+            let c = Coefficients {
+                lr,
+                beta1,
+                beta2,
+                eps,
+                decay,
+                bc1,
+                bc2,
+            };
+            // Dividing by a bias correction that has rounded to exactly 1 returns its
+            // operand unchanged, so those divisions are skipped (see the module doc).
+            match (bc1 == 1.0, bc2 == 1.0) {
+                (false, false) => adam_slice::<true, true>(p, g, m, v, &c),
+                (true, false) => adam_slice::<false, true>(p, g, m, v, &c),
+                (false, true) => adam_slice::<true, false>(p, g, m, v, &c),
+                (true, true) => adam_slice::<false, false>(p, g, m, v, &c),
             }
             offset = end;
         }
@@ -181,5 +248,99 @@ impl Optimizer for Adam {
 
     fn set_learning_rate(&mut self, lr: f32) {
         self.config.lr = lr;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::nn::Dense;
+    use rand::{Rng, SeedableRng};
+    use rand_pcg::Pcg64Mcg;
+
+    /// The step as first written, one scalar at a time with every division made: the
+    /// reference the vectorised, division-skipping [`Adam::step`] must match bit for bit.
+    fn reference_step(opt: &mut Adam, params: &mut Dense, grads: &Dense) {
+        opt.step += 1;
+        let c = opt.config;
+        let t = opt.step as f64;
+        let bc1 = (1.0 - f64::from(c.beta1).powf(t)) as f32;
+        let bc2 = (1.0 - f64::from(c.beta2).powf(t)) as f32;
+        let mut offset = 0;
+        for ((kind, p), (_, g)) in params.params_mut().zip(grads.params()) {
+            let decay = if kind == ParamKind::Weight {
+                c.weight_decay
+            } else {
+                0.0
+            };
+            let end = offset + p.len();
+            let (m, v) = (&mut opt.m[offset..end], &mut opt.v[offset..end]);
+            for (((p, g), m), v) in p.iter_mut().zip(g).zip(m).zip(v) {
+                let g = *g + decay * *p;
+                *m = flush_subnormal(c.beta1 * *m + (1.0 - c.beta1) * g);
+                *v = flush_subnormal(c.beta2 * *v + (1.0 - c.beta2) * g * g);
+                *p = flush_subnormal(*p - c.lr * (*m / bc1) / ((*v / bc2).sqrt() + c.eps));
+            }
+            offset = end;
+        }
+    }
+
+    fn bits(x: &[f32]) -> Vec<u32> {
+        x.iter().map(|x| x.to_bits()).collect()
+    }
+
+    /// Gradients of mixed scales, with exact zeros, subnormals and signed zeros, so the
+    /// flushes, the decay and both moments see every kind of value.
+    fn random_grad(rng: &mut impl Rng, like: &Dense) -> Dense {
+        let mut g = Dense::zeros(like.in_dim(), like.out_dim());
+        for (_, s) in g.params_mut() {
+            for x in s.iter_mut() {
+                *x = match rng.random_range(0..10) {
+                    0 => 0.0,
+                    1 => -0.0,
+                    2 => rng.random_range(-1e-39..1e-39),
+                    3 => rng.random_range(-1e-20..1e-20),
+                    4 => rng.random_range(-1e3..1e3),
+                    _ => rng.random_range(-1.0..1.0),
+                };
+            }
+        }
+        g
+    }
+
+    /// Bit-identical to the reference across the steps where each bias correction is
+    /// still below 1, reaches 1, and is 1, with and without weight decay.
+    #[test]
+    fn step_matches_the_scalar_reference_bit_for_bit() {
+        let mut rng = Pcg64Mcg::seed_from_u64(11);
+        // The swapped betas reach `1 − β2ᵗ = 1` while `1 − β1ᵗ` is still below 1.
+        for (weight_decay, beta1, beta2) in
+            [(0.0, 0.9, 0.999), (1e-2, 0.9, 0.999), (1e-2, 0.999, 0.9)]
+        {
+            let config = AdamConfig {
+                weight_decay,
+                beta1,
+                beta2,
+                ..AdamConfig::default()
+            };
+            // 37 × 29 weights: not a multiple of any vector width.
+            let mut p = Dense::uniform(37, 29, 0.5, 0.5, &mut rng);
+            let mut opt = Adam::new(config, &p);
+            let mut p_ref = p.clone();
+            let mut opt_ref = opt.clone();
+            for phase_start in [0u64, 17_300] {
+                opt.step = phase_start;
+                opt_ref.step = phase_start;
+                for _ in 0..200 {
+                    let g = random_grad(&mut rng, &p);
+                    opt.step(&mut p, &g);
+                    reference_step(&mut opt_ref, &mut p_ref, &g);
+                    assert_eq!(bits(p.weight()), bits(p_ref.weight()), "t = {}", opt.step);
+                    assert_eq!(bits(p.bias()), bits(p_ref.bias()), "t = {}", opt.step);
+                    assert_eq!(bits(&opt.m), bits(&opt_ref.m), "t = {}", opt.step);
+                    assert_eq!(bits(&opt.v), bits(&opt_ref.v), "t = {}", opt.step);
+                }
+            }
+        }
     }
 }
