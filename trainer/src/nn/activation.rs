@@ -22,10 +22,9 @@ pub fn relu(z: &mut [f32]) {
 /// If the lengths differ.
 pub fn relu_backward(y: &[f32], grad: &mut [f32]) {
     assert_eq!(y.len(), grad.len(), "relu_backward lengths");
+    // A select rather than a conditional store, so the loop vectorises.
     for (g, y) in grad.iter_mut().zip(y) {
-        if *y <= 0.0 {
-            *g = 0.0;
-        }
+        *g = if *y <= 0.0 { 0.0 } else { *g };
     }
 }
 

@@ -207,10 +207,21 @@ impl Dense {
             x,
             false,
         );
+        // Row by row from 0, so each sum is `((0 + dy_0o) + dy_1o) + …` whichever way
+        // it is read; a contiguous row is added as a slice so the loop vectorises.
         grad.bias.fill(0.0);
         for j in 0..dy.nrows() {
-            for (o, g) in grad.bias.iter_mut().enumerate() {
-                *g += dy.get(j, o);
+            match dy.row(j) {
+                Some(row) => {
+                    for (g, d) in grad.bias.iter_mut().zip(row) {
+                        *g += *d;
+                    }
+                }
+                None => {
+                    for (o, g) in grad.bias.iter_mut().enumerate() {
+                        *g += dy.get(j, o);
+                    }
+                }
             }
         }
     }

@@ -79,6 +79,16 @@ impl<'a> MatRef<'a> {
         self.data[i * self.rs + j * self.cs]
     }
 
+    /// Row `i` as a slice when the view's columns are contiguous (`cs == 1`), else `None`.
+    pub(crate) fn row(&self, i: usize) -> Option<&'a [f32]> {
+        assert!(i < self.rows, "row index out of bounds");
+        if self.cs != 1 {
+            return None;
+        }
+        let start = i * self.rs;
+        Some(&self.data[start..start + self.cols])
+    }
+
     /// Number of rows.
     pub(crate) fn nrows(&self) -> usize {
         self.rows
