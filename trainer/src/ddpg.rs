@@ -16,8 +16,8 @@
 //! sample order, for the caller to turn into priorities.
 
 use crate::nn::{
-    Actor, ActorGrad, ActorSpec, Adam, AdamConfig, Critic, CriticGrad, CriticSpec, HiddenSizes,
-    Optimizer, TdBatch, Workspace, actor_loss_backward, soft_update,
+    Actor, ActorGrad, ActorSpec, ActorWorkspace, Adam, AdamConfig, Critic, CriticGrad, CriticSpec,
+    HiddenSizes, Optimizer, TdBatch, Workspace, actor_loss_backward, soft_update,
 };
 use perch_core::replay::Sample;
 use rand::Rng;
@@ -126,6 +126,9 @@ pub struct Agent {
     nets: Networks,
     norm: Option<ObsNorm>,
     act_in: Vec<f32>,
+    /// [`Agent::act`]'s own buffers: batch 1 there, the minibatch in `ws`, so neither
+    /// is resized (and re-zeroed) on every step.
+    act_ws: ActorWorkspace,
     params: DdpgParams,
     ws: Workspace,
     actor_grad: ActorGrad,
@@ -177,6 +180,7 @@ impl Agent {
             nets,
             norm: None,
             act_in: Vec::new(),
+            act_ws: ActorWorkspace::new(),
             params,
             ws: Workspace::new(),
             batch: Batch::default(),
@@ -205,7 +209,7 @@ impl Agent {
             Some(n) => n.apply_into(obs, &mut self.act_in),
             None => self.act_in.extend_from_slice(obs),
         }
-        self.nets.actor.forward(&self.act_in, &mut self.ws.actor)
+        self.nets.actor.forward(&self.act_in, &mut self.act_ws)
     }
 
     /// The batch's TD errors `δ_j` from the last update, in sample order.
