@@ -17,8 +17,8 @@
 //! sample order, for the caller to turn into priorities.
 
 use crate::nn::{
-    Actor, ActorGrad, ActorSpec, Adam, AdamConfig, Critic, CriticGrad, CriticSpec, HiddenSizes,
-    Optimizer, TdBatch, Workspace, actor_loss_backward, soft_update,
+    Actor, ActorGrad, ActorSpec, ActorWorkspace, Adam, AdamConfig, Critic, CriticGrad, CriticSpec,
+    HiddenSizes, Optimizer, TdBatch, Workspace, actor_loss_backward, soft_update,
 };
 use perch_core::replay::Sample;
 use rand::Rng;
@@ -129,6 +129,9 @@ pub struct Agent {
     nets: Networks,
     norm: Option<ObsNorm>,
     act_in: Vec<f32>,
+    /// [`Agent::act`]'s own buffers: batch 1 there, the minibatch in `ws`, so neither
+    /// is resized (and re-zeroed) on every step.
+    act_ws: ActorWorkspace,
     params: DdpgParams,
     ws: Workspace,
     actor_grad: ActorGrad,
@@ -180,6 +183,7 @@ impl Agent {
             nets,
             norm: None,
             act_in: Vec::new(),
+            act_ws: ActorWorkspace::new(),
             params,
             ws: Workspace::new(),
             batch: Batch::default(),
@@ -208,7 +212,7 @@ impl Agent {
             Some(n) => n.apply_into(obs, &mut self.act_in),
             None => self.act_in.extend_from_slice(obs),
         }
-        self.nets.actor.forward(&self.act_in, &mut self.ws.actor)
+        self.nets.actor.forward(&self.act_in, &mut self.act_ws)
     }
 
     /// The batch's TD errors `δ_j` from the last update, in sample order.
