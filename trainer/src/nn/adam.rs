@@ -194,6 +194,15 @@ impl Optimizer for Adam {
         let t = self.step as f64;
         let bc1 = (1.0 - f64::from(beta1).powf(t)) as f32;
         let bc2 = (1.0 - f64::from(beta2).powf(t)) as f32;
+        let step_constants = Coefficients {
+            lr,
+            beta1,
+            beta2,
+            eps,
+            decay: 0.0,
+            bc1,
+            bc2,
+        };
         let mut grads = grads.params();
         let mut offset = 0;
         for (kind, p) in params.params_mut() {
@@ -213,13 +222,8 @@ impl Optimizer for Adam {
             };
             let (m, v) = (&mut self.m[offset..end], &mut self.v[offset..end]);
             let c = Coefficients {
-                lr,
-                beta1,
-                beta2,
-                eps,
                 decay,
-                bc1,
-                bc2,
+                ..step_constants
             };
             // Dividing by a bias correction that has rounded to exactly 1 returns its
             // operand unchanged, so those divisions are skipped (see the module doc).
