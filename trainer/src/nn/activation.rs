@@ -9,11 +9,15 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::simd::widest;
+
 /// `y = max(z, 0)`, in place.
 pub fn relu(z: &mut [f32]) {
-    for v in z {
-        *v = v.max(0.0);
-    }
+    widest(|| {
+        for v in z {
+            *v = v.max(0.0);
+        }
+    });
 }
 
 /// `dz = dy · [y > 0]`, in place on `grad` (which holds `dy` on entry).
@@ -23,9 +27,11 @@ pub fn relu(z: &mut [f32]) {
 pub fn relu_backward(y: &[f32], grad: &mut [f32]) {
     assert_eq!(y.len(), grad.len(), "relu_backward lengths");
     // A select rather than a conditional store, so the loop vectorises.
-    for (g, y) in grad.iter_mut().zip(y) {
-        *g = if *y <= 0.0 { 0.0 } else { *g };
-    }
+    widest(|| {
+        for (g, y) in grad.iter_mut().zip(y) {
+            *g = if *y <= 0.0 { 0.0 } else { *g };
+        }
+    });
 }
 
 /// `y = tanh(z)`, in place.

@@ -113,7 +113,7 @@ impl Adam {
 /// arithmetic is ~25× slower: measured, a 400-300 critic's step went from ~0.2 ms to
 /// ~5 ms. Flushing changes a moment by less than 1.2e-38 and keeps the result
 /// deterministic.
-#[inline]
+#[inline(always)]
 pub(crate) fn flush_subnormal(x: f32) -> f32 {
     if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x }
 }
@@ -166,6 +166,35 @@ fn adam_slice<const DIV_M: bool, const DIV_V: bool>(
         let m_hat = if DIV_M { m_i / bc1 } else { m_i };
         let v_hat = if DIV_V { v_i / bc2 } else { v_i };
         p[i] = flush_subnormal(p_i - lr * m_hat / (v_hat.sqrt() + eps));
+    }
+}
+
+/// One slice's Adam step as a [`pulp::WithSimd`] operation, so that the whole pass
+/// (the bias-correction branch included) is compiled inside the dispatched function for
+/// the CPU's widest instruction set (see `nn::simd`; a closure here was left out of line
+/// and ran four lanes wide).
+struct AdamPass<'a> {
+    p: &'a mut [f32],
+    g: &'a [f32],
+    m: &'a mut [f32],
+    v: &'a mut [f32],
+    c: Coefficients,
+}
+
+impl pulp::WithSimd for AdamPass<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let Self { p, g, m, v, c } = self;
+        // Dividing by a bias correction that has rounded to exactly 1 returns its
+        // operand unchanged, so those divisions are skipped (see the module doc).
+        match (c.bc1 == 1.0, c.bc2 == 1.0) {
+            (false, false) => adam_slice::<true, true>(p, g, m, v, &c),
+            (true, false) => adam_slice::<false, true>(p, g, m, v, &c),
+            (false, true) => adam_slice::<true, false>(p, g, m, v, &c),
+            (true, true) => adam_slice::<false, false>(p, g, m, v, &c),
+        }
     }
 }
 
@@ -225,14 +254,7 @@ impl Optimizer for Adam {
                 decay,
                 ..step_constants
             };
-            // Dividing by a bias correction that has rounded to exactly 1 returns its
-            // operand unchanged, so those divisions are skipped (see the module doc).
-            match (bc1 == 1.0, bc2 == 1.0) {
-                (false, false) => adam_slice::<true, true>(p, g, m, v, &c),
-                (true, false) => adam_slice::<false, true>(p, g, m, v, &c),
-                (false, true) => adam_slice::<true, false>(p, g, m, v, &c),
-                (true, true) => adam_slice::<false, false>(p, g, m, v, &c),
-            }
+            pulp::Arch::new().dispatch(AdamPass { p, g, m, v, c });
             offset = end;
         }
         assert!(

@@ -5,6 +5,8 @@
 //! Invariant: a network and its gradient type yield slices of the same lengths, kinds and
 //! order (layer by layer, weight then bias); the functions here assert the lengths.
 
+use super::simd::widest;
+
 /// What a parameter slice is; L2 weight decay applies to [`ParamKind::Weight`] only.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ParamKind {
@@ -35,8 +37,10 @@ pub trait ParamView {
 /// `all` runs one scalar at a time: 145 µs for the four 400-300 networks, vs ~45 µs
 /// this way); a block with a non-finite element still stops the scan.
 pub(crate) fn all_finite(x: &[f32]) -> bool {
-    x.chunks(FINITE_BLOCK)
-        .all(|block| block.iter().map(|v| u32::from(!v.is_finite())).sum::<u32>() == 0)
+    widest(|| {
+        x.chunks(FINITE_BLOCK)
+            .all(|block| block.iter().map(|v| u32::from(!v.is_finite())).sum::<u32>() == 0)
+    })
 }
 
 /// Elements per branch-free block of [`all_finite`].
@@ -65,9 +69,11 @@ pub fn soft_update(target: &mut impl ParamViewMut, source: &impl ParamView, tau:
         if tau == 1.0 {
             t.copy_from_slice(s);
         } else {
-            for (t, s) in t.iter_mut().zip(s) {
-                *t = super::adam::flush_subnormal(*t + tau * (*s - *t));
-            }
+            widest(|| {
+                for (t, s) in t.iter_mut().zip(s) {
+                    *t = super::adam::flush_subnormal(*t + tau * (*s - *t));
+                }
+            });
         }
     }
     assert!(src.next().is_none(), "source has more parameter slices");

@@ -1,0 +1,22 @@
+//! Runs the trainer's element-wise loops (Adam, soft target updates, finiteness scans,
+//! ReLU) compiled for the widest vector instruction set the CPU offers, chosen at run
+//! time through [`pulp`]'s dispatch (the same mechanism `gemm` uses for its kernels).
+//!
+//! The release binary targets baseline x86-64, where such a loop runs four lanes at a
+//! time (SSE2); on an AVX-512 machine the dispatched copy runs sixteen. Invariant: the
+//! bits do not depend on the instruction set picked. The loops use only exactly rounded
+//! IEEE 754 operations (add, multiply, divide, square root, compare, select) and Rust
+//! never fuses a multiply and an add on its own, so every lane width computes the same
+//! values; `nn::adam`'s tests check the dispatched Adam step bit for bit against a
+//! one-scalar reference compiled for the baseline.
+
+/// Runs `f` inside a function compiled for the best instruction set this CPU supports.
+/// `f` (and what it inlines) is compiled once per supported set; loops must be written
+/// directly in `f` or in `#[inline(always)]` helpers for the wider copy to see them. The
+/// compiler may still leave a large closure out of line (compiled for the baseline);
+/// such a pass implements [`pulp::WithSimd`] with an `#[inline(always)]` body instead
+/// (Adam's step does).
+#[inline(always)]
+pub(crate) fn widest<R>(f: impl FnOnce() -> R) -> R {
+    pulp::Arch::new().dispatch(f)
+}
