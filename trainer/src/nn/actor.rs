@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use super::activation::{ScaledTanh, relu, relu_backward};
 use super::dense::{Dense, DenseGrad};
+use super::matmul::{MatMut, MatRef, transpose_into};
 use super::params::ParamView;
 
 /// Bound of the final layers' uniform initialisation (Lillicrap et al. 2015, §7).
@@ -168,12 +169,22 @@ impl Actor {
         );
         let batch = obs.len() / obs_dim;
         ws.resize(self, batch);
+        let HiddenSizes { h1, h2 } = self.hidden();
         let [l1, l2, l3] = &self.layers;
-        l1.forward(obs, &mut ws.h1);
+        l1.forward_view(
+            MatRef::row_major(obs, batch, obs_dim),
+            MatMut::col_major(&mut ws.h1, batch, h1),
+        );
         relu(&mut ws.h1);
-        l2.forward(&ws.h1, &mut ws.h2);
+        l2.forward_view(
+            MatRef::col_major(&ws.h1, batch, h1),
+            MatMut::col_major(&mut ws.h2, batch, h2),
+        );
         relu(&mut ws.h2);
-        l3.forward(&ws.h2, &mut ws.tanh);
+        // As in the critic, the output layer reads H2 row-major (same bits as before the
+        // hidden activations became column-major).
+        transpose_into(MatRef::col_major(&ws.h2, batch, h2), &mut ws.h2_rows);
+        l3.forward(&ws.h2_rows, &mut ws.tanh);
         self.output.forward(&mut ws.tanh, &mut ws.action);
         &ws.action
     }
@@ -196,15 +207,25 @@ impl Actor {
             "backward needs the forward's batch"
         );
         assert_eq!(d_action.len(), ws.action.len(), "d_action shape");
+        let (batch, obs_dim, act_dim) = (ws.batch, self.obs_dim(), self.act_dim());
+        let HiddenSizes { h1, h2 } = self.hidden();
         let [l1, l2, l3] = &self.layers;
         let [g1, g2, g3] = &mut grad.layers;
         ws.d_z3.copy_from_slice(d_action);
         self.output.backward(&ws.tanh, &mut ws.d_z3);
-        l3.backward(&ws.h2, &ws.d_z3, g3, Some(&mut ws.d_h2));
+        let d_z3 = MatRef::row_major(&ws.d_z3, batch, act_dim);
+        l3.backward_params_view(MatRef::row_major(&ws.h2_rows, batch, h2), d_z3, g3);
+        l3.backward_input_view(d_z3, 0, h2, MatMut::col_major(&mut ws.d_h2, batch, h2));
         relu_backward(&ws.h2, &mut ws.d_h2);
-        l2.backward(&ws.h1, &ws.d_h2, g2, Some(&mut ws.d_h1));
+        let d_h2 = MatRef::col_major(&ws.d_h2, batch, h2);
+        l2.backward_params_view(MatRef::col_major(&ws.h1, batch, h1), d_h2, g2);
+        l2.backward_input_view(d_h2, 0, h1, MatMut::col_major(&mut ws.d_h1, batch, h1));
         relu_backward(&ws.h1, &mut ws.d_h1);
-        l1.backward(obs, &ws.d_h1, g1, None);
+        l1.backward_params_view(
+            MatRef::row_major(obs, batch, obs_dim),
+            MatRef::col_major(&ws.d_h1, batch, h1),
+            g1,
+        );
     }
 }
 
@@ -212,8 +233,11 @@ impl Actor {
 #[derive(Debug, Clone, Default)]
 pub struct ActorWorkspace {
     batch: usize,
+    /// Hidden activations `batch × width`, column-major, as are `d_h1` and `d_h2`.
     h1: Vec<f32>,
     h2: Vec<f32>,
+    /// `h2` row-major, the output layer's input.
+    h2_rows: Vec<f32>,
     tanh: Vec<f32>,
     action: Vec<f32>,
     d_z3: Vec<f32>,
@@ -243,6 +267,7 @@ impl ActorWorkspace {
         self.batch = batch;
         self.h1.resize(batch * h1, 0.0);
         self.h2.resize(batch * h2, 0.0);
+        self.h2_rows.resize(batch * h2, 0.0);
         self.tanh.resize(batch * act, 0.0);
         self.action.resize(batch * act, 0.0);
         self.d_z3.resize(batch * act, 0.0);

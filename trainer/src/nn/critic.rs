@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 use super::activation::{relu, relu_backward};
 use super::actor::{FINAL_LAYER_INIT, HiddenSizes};
 use super::dense::{Dense, DenseGrad};
-use super::matmul::{MatMut, MatRef};
+use super::matmul::{MatMut, MatRef, transpose_into};
 use super::params::ParamView;
 
 /// What a [`Critic`] is built from.
@@ -160,21 +160,27 @@ impl Critic {
             "action length for {batch} rows"
         );
         ws.resize(self, batch);
-        let HiddenSizes { h1, .. } = self.hidden();
+        let HiddenSizes { h1, h2 } = self.hidden();
         let ld = h1 + act_dim;
         let [l1, l2, l3] = &self.layers;
-        // Layer 1 writes straight into the first h1 columns of x2 = [h1 ‖ a].
+        // x2 = [relu(H1) ‖ a] is column-major: layer 1 writes its first h1 columns, the
+        // actions fill the last act_dim.
+        let (x2_h1, x2_a) = ws.x2.split_at_mut(batch * h1);
         l1.forward_view(
             MatRef::row_major(obs, batch, obs_dim),
-            MatMut::with_ld(&mut ws.x2, batch, h1, ld),
+            MatMut::col_major(x2_h1, batch, h1),
         );
-        for (row, a) in ws.x2.chunks_exact_mut(ld).zip(action.chunks_exact(act_dim)) {
-            relu(&mut row[..h1]);
-            row[h1..].copy_from_slice(a);
-        }
-        l2.forward(&ws.x2, &mut ws.h2);
+        relu(x2_h1);
+        transpose_into(MatRef::row_major(action, batch, act_dim), x2_a);
+        l2.forward_view(
+            MatRef::col_major(&ws.x2, batch, ld),
+            MatMut::col_major(&mut ws.h2, batch, h2),
+        );
         relu(&mut ws.h2);
-        l3.forward(&ws.h2, &mut ws.q);
+        // The output layer reads H2 row-major, the layout its products had before the
+        // hidden activations became column-major, so Q keeps the same bits.
+        transpose_into(MatRef::col_major(&ws.h2, batch, h2), &mut ws.h2_rows);
+        l3.forward(&ws.h2_rows, &mut ws.q);
         &ws.q
     }
 
@@ -217,18 +223,18 @@ impl Critic {
         let ld = h1 + act_dim;
         let [l1, l2, l3] = &self.layers;
         let [g1, g2, g3] = &mut grad.layers;
-        l3.backward(&ws.h2, &ws.d_q, g3, Some(&mut ws.d_h2));
+        let d_q = MatRef::row_major(&ws.d_q, batch, 1);
+        l3.backward_params_view(MatRef::row_major(&ws.h2_rows, batch, h2), d_q, g3);
+        l3.backward_input_view(d_q, 0, h2, MatMut::col_major(&mut ws.d_h2, batch, h2));
         relu_backward(&ws.h2, &mut ws.d_h2);
-        let d_h2 = MatRef::row_major(&ws.d_h2, batch, h2);
-        l2.backward_params_view(MatRef::row_major(&ws.x2, batch, ld), d_h2, g2);
+        let d_h2 = MatRef::col_major(&ws.d_h2, batch, h2);
+        l2.backward_params_view(MatRef::col_major(&ws.x2, batch, ld), d_h2, g2);
         // Only the H1 part of dL/d[h1 ‖ a] is needed here.
-        l2.backward_input_view(d_h2, 0, h1, MatMut::row_major(&mut ws.d_h1, batch, h1));
-        for (row, d) in ws.x2.chunks_exact(ld).zip(ws.d_h1.chunks_exact_mut(h1)) {
-            relu_backward(&row[..h1], d);
-        }
+        l2.backward_input_view(d_h2, 0, h1, MatMut::col_major(&mut ws.d_h1, batch, h1));
+        relu_backward(&ws.x2[..batch * h1], &mut ws.d_h1);
         l1.backward_params_view(
             MatRef::row_major(obs, batch, obs_dim),
-            MatRef::row_major(&ws.d_h1, batch, h1),
+            MatRef::col_major(&ws.d_h1, batch, h1),
             g1,
         );
     }
@@ -249,11 +255,11 @@ impl Critic {
             MatRef::row_major(&ws.d_q, batch, 1),
             0,
             h2,
-            MatMut::row_major(&mut ws.d_h2, batch, h2),
+            MatMut::col_major(&mut ws.d_h2, batch, h2),
         );
         relu_backward(&ws.h2, &mut ws.d_h2);
         l2.backward_input_view(
-            MatRef::row_major(&ws.d_h2, batch, h2),
+            MatRef::col_major(&ws.d_h2, batch, h2),
             h1,
             self.act_dim,
             MatMut::row_major(&mut ws.d_action, batch, self.act_dim),
@@ -266,9 +272,12 @@ impl Critic {
 #[derive(Debug, Clone, Default)]
 pub struct CriticWorkspace {
     batch: usize,
-    /// `[relu(h1) ‖ a]`, `batch × (h1 + act_dim)`.
+    /// `[relu(h1) ‖ a]`, `batch × (h1 + act_dim)`, column-major.
     x2: Vec<f32>,
+    /// `relu(h2)`, `batch × h2`, column-major; `d_h2` and `d_h1` share the layout.
     h2: Vec<f32>,
+    /// The same values row-major, the output layer's input.
+    h2_rows: Vec<f32>,
     q: Vec<f32>,
     d_q: Vec<f32>,
     d_h2: Vec<f32>,
@@ -309,6 +318,7 @@ impl CriticWorkspace {
         self.batch = batch;
         self.x2.resize(batch * (h1 + act), 0.0);
         self.h2.resize(batch * h2, 0.0);
+        self.h2_rows.resize(batch * h2, 0.0);
         self.q.resize(batch, 0.0);
         self.d_q.resize(batch, 0.0);
         self.d_h2.resize(batch * h2, 0.0);

@@ -171,9 +171,7 @@ impl Dense {
     }
 
     pub(crate) fn forward_view(&self, x: MatRef<'_>, mut y: MatMut<'_>) {
-        for j in 0..y.rows() {
-            y.row_mut(j).copy_from_slice(&self.bias);
-        }
+        y.fill_cols(|o| self.bias[o]);
         let w_t = MatRef::row_major(&self.weight, self.out_dim, self.in_dim).t();
         matmul(y, x, w_t, true);
     }
@@ -207,23 +205,7 @@ impl Dense {
             x,
             false,
         );
-        // Row by row from 0, so each sum is `((0 + dy_0o) + dy_1o) + …` whichever way
-        // it is read; a contiguous row is added as a slice so the loop vectorises.
-        grad.bias.fill(0.0);
-        for j in 0..dy.nrows() {
-            match dy.row(j) {
-                Some(row) => {
-                    for (g, d) in grad.bias.iter_mut().zip(row) {
-                        *g += *d;
-                    }
-                }
-                None => {
-                    for (o, g) in grad.bias.iter_mut().enumerate() {
-                        *g += dy.get(j, o);
-                    }
-                }
-            }
-        }
+        bias_grad(dy, &mut grad.bias);
     }
 
     /// `dx = dy · W[:, start..start + len]`: the input gradient for the input columns
@@ -239,6 +221,52 @@ impl Dense {
         matmul(dx, dy, w, false);
     }
 }
+
+/// `db = Σ_rows dy`, each sum taken row by row from 0 (`((0 + dy_0o) + dy_1o) + …`)
+/// whatever the layout, so the bits do not depend on it. A contiguous row is added as a
+/// slice and contiguous columns in groups of [`BIAS_LANES`] independent sums, so both
+/// loops run without a chain of dependent additions per element.
+fn bias_grad(dy: MatRef<'_>, db: &mut [f32]) {
+    let rows = dy.nrows();
+    db.fill(0.0);
+    if rows > 1 && dy.col(0).is_some() {
+        for (block, sums) in db.chunks_mut(BIAS_LANES).enumerate() {
+            let first = block * BIAS_LANES;
+            let cols: [&[f32]; BIAS_LANES] = core::array::from_fn(|f| {
+                if f < sums.len() {
+                    dy.col(first + f).map_or(&[][..], |c| &c[..rows])
+                } else {
+                    &[]
+                }
+            });
+            let mut acc = [0.0f32; BIAS_LANES];
+            for i in 0..rows {
+                for (a, col) in acc.iter_mut().zip(&cols[..sums.len()]) {
+                    *a += col[i];
+                }
+            }
+            sums.copy_from_slice(&acc[..sums.len()]);
+        }
+        return;
+    }
+    for j in 0..rows {
+        match dy.row(j) {
+            Some(row) => {
+                for (g, d) in db.iter_mut().zip(row) {
+                    *g += *d;
+                }
+            }
+            None => {
+                for (o, g) in db.iter_mut().enumerate() {
+                    *g += dy.get(j, o);
+                }
+            }
+        }
+    }
+}
+
+/// Columns summed side by side by [`bias_grad`].
+const BIAS_LANES: usize = 16;
 
 fn fill_uniform(values: &mut [f32], bound: f32, rng: &mut impl Rng) {
     assert!(
@@ -310,5 +338,46 @@ impl ParamViewMut for DenseGrad {
             (ParamKind::Bias, &mut self.bias[..]),
         ]
         .into_iter()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_pcg::Pcg64Mcg;
+
+    /// The bias gradient is the same sum, bit for bit, whichever layout `dy` has: the
+    /// sequential `((0 + dy_0o) + dy_1o) + …` of every column, including a width that
+    /// is not a multiple of the lane count.
+    #[test]
+    fn bias_grad_is_layout_independent_and_sequential() {
+        let mut rng = Pcg64Mcg::seed_from_u64(5);
+        for &(rows, cols) in &[(32, 300), (3, 17), (1, 5), (64, 16)] {
+            let dy: Vec<f32> = (0..rows * cols)
+                .map(|_| rng.random_range(-1e3..1e3f32) * rng.random_range(1e-4..1.0f32))
+                .collect();
+            let want: Vec<u32> = (0..cols)
+                .map(|o| {
+                    (0..rows)
+                        .fold(0.0f32, |s, i| s + dy[i * cols + o])
+                        .to_bits()
+                })
+                .collect();
+            let mut col_major = vec![0.0; rows * cols];
+            super::super::matmul::transpose_into(
+                MatRef::row_major(&dy, rows, cols),
+                &mut col_major,
+            );
+            for view in [
+                MatRef::row_major(&dy, rows, cols),
+                MatRef::col_major(&col_major, rows, cols),
+            ] {
+                let mut db = vec![f32::NAN; cols];
+                bias_grad(view, &mut db);
+                let got: Vec<u32> = db.iter().map(|x| x.to_bits()).collect();
+                assert_eq!(got, want, "{rows}×{cols}");
+            }
+        }
     }
 }

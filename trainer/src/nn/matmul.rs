@@ -2,8 +2,11 @@
 //! `dst (+)= a · b`, delegated to the [`gemm`] crate on one thread.
 //!
 //! Shape contract: `a` is `m × k`, `b` is `k × n`, `dst` is `m × n`; any of `a` and `b`
-//! may be a transposed or column-sliced view of a row-major buffer, `dst` is row-major
-//! with a row stride (`ld ≥ n`) so a layer can write into part of a wider buffer. Every
+//! may be a transposed or column-sliced view of a buffer, `dst` is row-major with a row
+//! stride (`ld ≥ n`, so a layer can write into part of a wider buffer) or column-major.
+//! The networks keep hidden activations column-major (`batch × width` with the batch
+//! contiguous per unit): with the batch as gemm's `m` dimension no operand of a layer's
+//! forward product needs repacking (see `nn`'s module doc for the measurement). Every
 //! view checks at construction that its last element lies inside its slice, which is what
 //! makes the single `unsafe` call below sound.
 //!
@@ -40,6 +43,11 @@ impl<'a> MatRef<'a> {
     /// A contiguous row-major view.
     pub(crate) fn row_major(data: &'a [f32], rows: usize, cols: usize) -> Self {
         Self::with_ld(data, rows, cols, cols)
+    }
+
+    /// A contiguous column-major view: column `j` is `data[j·rows..(j + 1)·rows]`.
+    pub(crate) fn col_major(data: &'a [f32], rows: usize, cols: usize) -> Self {
+        Self::row_major(data, cols, rows).t()
     }
 
     /// The transposed view (no copy).
@@ -89,37 +97,38 @@ impl<'a> MatRef<'a> {
         Some(&self.data[start..start + self.cols])
     }
 
+    /// Column `j` as a slice when the view's rows are contiguous (`rs == 1`), else `None`.
+    pub(crate) fn col(&self, j: usize) -> Option<&'a [f32]> {
+        assert!(j < self.cols, "column index out of bounds");
+        if self.rs != 1 {
+            return None;
+        }
+        let start = j * self.cs;
+        Some(&self.data[start..start + self.rows])
+    }
+
     /// Number of rows.
     pub(crate) fn nrows(&self) -> usize {
         self.rows
     }
 }
 
-/// A mutable row-major `rows × cols` view with row stride `ld ≥ cols`.
+/// A mutable `rows × cols` matrix view: element `(i, j)` is `data[i·rs + j·cs]`, either
+/// row-major (`cs = 1`, `rs = ld ≥ cols`) or column-major (`rs = 1`, `cs = ld ≥ rows`).
 #[derive(Debug)]
 pub(crate) struct MatMut<'a> {
     data: &'a mut [f32],
     rows: usize,
     cols: usize,
-    ld: usize,
+    rs: usize,
+    cs: usize,
 }
 
 impl<'a> MatMut<'a> {
     /// A row-major view with row stride `ld`.
     pub(crate) fn with_ld(data: &'a mut [f32], rows: usize, cols: usize, ld: usize) -> Self {
         assert!(ld >= cols, "row stride {ld} below column count {cols}");
-        if rows > 0 && cols > 0 {
-            assert!(
-                (rows - 1) * ld + cols <= data.len(),
-                "matrix view exceeds its slice"
-            );
-        }
-        Self {
-            data,
-            rows,
-            cols,
-            ld,
-        }
+        Self::checked(data, rows, cols, ld, 1)
     }
 
     /// A contiguous row-major view.
@@ -127,15 +136,67 @@ impl<'a> MatMut<'a> {
         Self::with_ld(data, rows, cols, cols)
     }
 
-    /// Row `i` of the view (its `cols` elements).
-    pub(crate) fn row_mut(&mut self, i: usize) -> &mut [f32] {
-        let start = i * self.ld;
-        &mut self.data[start..start + self.cols]
+    /// A contiguous column-major view: column `j` is `data[j·rows..(j + 1)·rows]`.
+    pub(crate) fn col_major(data: &'a mut [f32], rows: usize, cols: usize) -> Self {
+        Self::checked(data, rows, cols, 1, rows)
     }
 
-    /// Number of rows.
-    pub(crate) fn rows(&self) -> usize {
-        self.rows
+    fn checked(data: &'a mut [f32], rows: usize, cols: usize, rs: usize, cs: usize) -> Self {
+        if rows > 0 && cols > 0 {
+            assert!(
+                (rows - 1) * rs + (cols - 1) * cs < data.len(),
+                "matrix view exceeds its slice"
+            );
+        }
+        Self {
+            data,
+            rows,
+            cols,
+            rs,
+            cs,
+        }
+    }
+
+    /// Sets every element of column `j` to `value(j)`.
+    pub(crate) fn fill_cols(&mut self, value: impl Fn(usize) -> f32) {
+        for j in 0..self.cols {
+            let v = value(j);
+            if self.rs == 1 {
+                let start = j * self.cs;
+                self.data[start..start + self.rows].fill(v);
+            } else {
+                for i in 0..self.rows {
+                    self.data[i * self.rs + j * self.cs] = v;
+                }
+            }
+        }
+    }
+}
+
+/// Writes `src` into `dst` in the other layout: a row-major `src` becomes column-major
+/// and vice versa (`dst.len()` must be `rows · cols`).
+///
+/// # Panics
+/// If `src` is neither row- nor column-contiguous, or `dst` has the wrong length.
+pub(crate) fn transpose_into(src: MatRef<'_>, dst: &mut [f32]) {
+    let (rows, cols) = (src.rows, src.cols);
+    assert_eq!(dst.len(), rows * cols, "transpose destination length");
+    if rows == 0 || cols == 0 {
+        return;
+    }
+    // Reading `src` along its contiguous direction, the destination index advances by
+    // one per element of the other direction.
+    let (outer, inner, along) = if src.cs == 1 {
+        (rows, cols, src.rs)
+    } else {
+        assert_eq!(src.rs, 1, "transpose needs a contiguous source");
+        (cols, rows, src.cs)
+    };
+    for o in 0..outer {
+        let line = &src.data[o * along..o * along + inner];
+        for (x, d) in line.iter().zip(dst[o..].iter_mut().step_by(outer)) {
+            *d = *x;
+        }
     }
 }
 
@@ -157,9 +218,7 @@ pub(crate) fn matmul(dst: MatMut<'_>, a: MatRef<'_>, b: MatRef<'_>, accumulate: 
     if k == 0 {
         if !accumulate {
             let mut dst = dst;
-            for i in 0..m {
-                dst.row_mut(i).fill(0.0);
-            }
+            dst.fill_cols(|_| 0.0);
         }
         return;
     }
@@ -174,8 +233,8 @@ pub(crate) fn matmul(dst: MatMut<'_>, a: MatRef<'_>, b: MatRef<'_>, accumulate: 
             n,
             k,
             dst.data.as_mut_ptr(),
-            1,
-            dst.ld as isize,
+            dst.cs as isize,
+            dst.rs as isize,
             accumulate,
             a.data.as_ptr(),
             a.cs as isize,
@@ -241,6 +300,10 @@ mod tests {
                 ),
                 (MatRef::row_major(&a, m, k), MatRef::row_major(&b, k, n)),
                 (MatRef::row_major(&a, k, m).t(), MatRef::row_major(&b, k, n)),
+                (
+                    MatRef::col_major(&a, m, k),
+                    MatRef::row_major(&bt, n, k).t(),
+                ),
             ] {
                 let want = reference(av, bv);
                 let abs: Vec<f64> = {
@@ -261,6 +324,15 @@ mod tests {
                         (*g as f64 - w).abs() <= 1e-5 * (1.0 + s),
                         "{m}×{k}×{n}: {g} vs {w}"
                     );
+                }
+                // A column-major destination holds the same values, bit for bit: each
+                // element is the same dot product whichever dimension gemm blocks.
+                let mut col = vec![f32::NAN; m * n];
+                matmul(MatMut::col_major(&mut col, m, n), av, bv, false);
+                for i in 0..m {
+                    for j in 0..n {
+                        assert_eq!(col[j * m + i].to_bits(), got[i * n + j].to_bits());
+                    }
                 }
                 // Accumulation adds onto what is there.
                 let mut acc = vec![1.0f32; m * n];
@@ -293,6 +365,36 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn transpose_into_swaps_layouts_both_ways() {
+        let mut rng = Pcg64Mcg::seed_from_u64(9);
+        for &(rows, cols) in &[(32, 300), (1, 7), (5, 1), (3, 4)] {
+            let x = random(&mut rng, rows * cols);
+            let mut col = vec![f32::NAN; rows * cols];
+            transpose_into(MatRef::row_major(&x, rows, cols), &mut col);
+            for i in 0..rows {
+                for j in 0..cols {
+                    assert_eq!(col[j * rows + i], x[i * cols + j]);
+                }
+            }
+            let mut back = vec![f32::NAN; rows * cols];
+            transpose_into(MatRef::col_major(&col, rows, cols), &mut back);
+            assert_eq!(back, x);
+        }
+    }
+
+    #[test]
+    fn column_major_fill_and_columns() {
+        let mut data = vec![0.0f32; 6];
+        MatMut::col_major(&mut data, 2, 3).fill_cols(|j| j as f32);
+        assert_eq!(data, [0.0, 0.0, 1.0, 1.0, 2.0, 2.0]);
+        MatMut::row_major(&mut data, 2, 3).fill_cols(|j| -(j as f32));
+        assert_eq!(data, [0.0, -1.0, -2.0, 0.0, -1.0, -2.0]);
+        let view = MatRef::col_major(&data, 3, 2);
+        assert_eq!(view.col(1), Some(&data[3..6]));
+        assert_eq!(MatRef::row_major(&data, 3, 2).col(0), None);
     }
 
     #[test]

@@ -43,6 +43,16 @@
 //! (AVX2 only) `gemm` was slower than matrixmultiply on the big shapes, which is why
 //! that feature is on. Both agree with each other to ~2e-6 relative.
 //!
+//! Layout: hidden activations (and their gradients) are column-major, `batch × width`
+//! with each unit's batch contiguous. gemm's microkernel runs along the destination's
+//! contiguous dimension and repacks an operand that is not contiguous along it, so with
+//! row-major activations every forward product repacked the whole `out × in` weight
+//! matrix (18 % of a training step in `perf`). Column-major, the batch is that dimension
+//! and nothing large is repacked: the 400→300 forward at batch 32 went from 81 µs to
+//! 51 µs (single thread, quiet machine), dX and dW unchanged (57 µs each). Observations,
+//! actions and the output layers stay row-major (the output layers read a row-major copy
+//! of H2), so every product keeps the bits it had before.
+//!
 //! Determinism: same inputs, same machine → same bits (no threads, no reduction order
 //! that depends on timing). `gemm` picks its kernel from the CPU at run time, so results
 //! may differ in the last bits between an AVX-512 and an AVX2 machine.
