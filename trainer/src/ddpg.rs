@@ -11,14 +11,18 @@
 //! 3. critic step on the importance-weighted loss `(1/K) Σ w_j δ_j²`, `δ_j = Q(s_j, a_j) − y_j`;
 //! 4. actor step along `∇a Q(s, a)|a=μ(s) · ∇θ μ(s)` through the just-updated critic
 //!    (skipped while the caller holds the actor back, see [`Agent::update`]);
-//! 5. soft target updates `θ' ← τ θ + (1 − τ) θ'`.
+//! 5. soft target updates `θ' ← τ θ + (1 − τ) θ'`, each made in the same pass as its
+//!    network's Adam step ([`Adam::step_with_target`]; the critic's target is not read
+//!    by step 4, so the values are those of updating it after step 4).
 //!
-//! Invariant: after [`Agent::update`], [`Agent::td_errors`] holds the batch's `δ_j` in
-//! sample order, for the caller to turn into priorities.
+//! Invariants: after [`Agent::update`], [`Agent::td_errors`] holds the batch's `δ_j` in
+//! sample order, for the caller to turn into priorities; [`Agent::is_finite`] is whether
+//! every parameter of the four networks is finite, kept by the passes that write them,
+//! so it costs nothing per update.
 
 use crate::nn::{
     Actor, ActorGrad, ActorSpec, ActorWorkspace, Adam, AdamConfig, Critic, CriticGrad, CriticSpec,
-    HiddenSizes, Optimizer, TdBatch, Workspace, actor_loss_backward, soft_update,
+    HiddenSizes, Optimizer, TdBatch, Workspace, actor_loss_backward,
 };
 use perch_core::replay::Sample;
 use rand::Rng;
@@ -134,6 +138,9 @@ pub struct Agent {
     act_ws: ActorWorkspace,
     params: DdpgParams,
     ws: Workspace,
+    /// Whether every parameter is finite, per network: actor, critic, actor target,
+    /// critic target (they change only in [`Agent::update`], which keeps this current).
+    finite: [bool; 4],
     actor_grad: ActorGrad,
     critic_grad: CriticGrad,
     batch: Batch,
@@ -177,7 +184,14 @@ impl Agent {
 
     /// An agent around restored networks (from a checkpoint).
     pub fn from_networks(nets: Networks, params: DdpgParams) -> Self {
+        let finite = [
+            nets.actor.is_finite(),
+            nets.critic.is_finite(),
+            nets.actor_target.is_finite(),
+            nets.critic_target.is_finite(),
+        ];
         Self {
+            finite,
             actor_grad: nets.actor.zero_grad(),
             critic_grad: nets.critic.zero_grad(),
             nets,
@@ -222,11 +236,7 @@ impl Agent {
 
     /// Whether every parameter of every network is finite.
     pub fn is_finite(&self) -> bool {
-        let n = &self.nets;
-        n.actor.is_finite()
-            && n.critic.is_finite()
-            && n.actor_target.is_finite()
-            && n.critic_target.is_finite()
+        self.finite.iter().all(|&f| f)
     }
 
     /// One DDPG update on `samples` (see the module doc for the steps). With
@@ -306,19 +316,16 @@ impl Agent {
             critic.td_loss_backward(&td_batch, &mut self.ws.critic, &mut self.critic_grad);
         b.td_errors.clear();
         b.td_errors.extend_from_slice(self.ws.critic.td_error());
-        critic_opt.step(critic, &self.critic_grad);
+        // 5a. The critic's target follows in the same pass.
+        let f = critic_opt.step_with_target(critic, &self.critic_grad, critic_target, tau);
+        [self.finite[1], self.finite[3]] = [f.params, f.target];
 
-        // 4. Actor step through the updated critic.
+        // 4. Actor step through the updated critic, 5b. and its target.
         let actor_loss =
             actor_loss_backward(actor, critic, &b.obs, &mut self.ws, &mut self.actor_grad);
         if train_actor {
-            actor_opt.step(actor, &self.actor_grad);
-        }
-
-        // 5. Soft target updates.
-        soft_update(critic_target, &*critic, tau);
-        if train_actor {
-            soft_update(actor_target, &*actor, tau);
+            let f = actor_opt.step_with_target(actor, &self.actor_grad, actor_target, tau);
+            [self.finite[0], self.finite[2]] = [f.params, f.target];
         }
 
         let k = b.td_errors.len().max(1) as f32;
@@ -397,5 +404,25 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The finiteness the update passes report: a NaN reward (no clipping) makes the
+    /// critic's step non-finite, and with it the critic's target through the fused soft
+    /// update; held back, the actor stays finite. The flags agree with a full scan.
+    #[test]
+    fn is_finite_follows_the_networks_the_update_wrote() {
+        let mut a = agent(None);
+        let mut s = samples();
+        a.update(&s, true);
+        assert!(a.is_finite());
+        s[0].transition.reward = f32::NAN;
+        a.update(&s, false);
+        let n = a.networks();
+        assert!(!n.critic.is_finite() && !n.critic_target.is_finite());
+        assert!(n.actor.is_finite() && n.actor_target.is_finite());
+        assert!(!a.is_finite());
+        // A fresh agent from the same networks scans them and agrees.
+        let restored = Agent::from_networks(n.clone(), a.params);
+        assert!(!restored.is_finite());
     }
 }

@@ -131,22 +131,29 @@ struct Coefficients {
     bc1: f32,
     /// `1 − β2ᵗ`, rounded to f32.
     bc2: f32,
+    /// The soft target update's `τ` (unused by a plain step).
+    tau: f32,
 }
 
 /// One Adam step over a slice (the formulas of the module doc, one scalar at a time in
 /// the same operation order). `DIV_M` / `DIV_V`: divide the moment by its bias correction;
-/// the caller passes `false` only when that correction is exactly 1. Written as an
-/// indexed loop over equal-length slices so it compiles to one vectorised pass.
+/// the caller passes `false` only when that correction is exactly 1. With `SOFT` the
+/// target slice `t` follows in the same pass, `t ← t + τ·(p − t)` from the updated `p`
+/// ([`super::soft_update`]'s arithmetic; `p` itself when `τ = 1`). Written as an indexed
+/// loop over equal-length slices, branch-free, so it compiles to one vectorised pass.
+/// Returns whether every `p` (and `t`) written is finite.
 #[inline(always)]
-fn adam_slice<const DIV_M: bool, const DIV_V: bool>(
+fn adam_slice<const DIV_M: bool, const DIV_V: bool, const SOFT: bool>(
     p: &mut [f32],
     g: &[f32],
     m: &mut [f32],
     v: &mut [f32],
+    t: &mut [f32],
     c: &Coefficients,
-) {
+) -> (bool, bool) {
     let n = p.len();
     let (g, m, v) = (&g[..n], &mut m[..n], &mut v[..n]);
+    let t = if SOFT { &mut t[..n] } else { t };
     let Coefficients {
         lr,
         beta1,
@@ -155,7 +162,9 @@ fn adam_slice<const DIV_M: bool, const DIV_V: bool>(
         decay,
         bc1,
         bc2,
+        tau,
     } = *c;
+    let (mut p_bad, mut t_bad) = (0u32, 0u32);
     for i in 0..n {
         let p_i = p[i];
         let g_i = g[i] + decay * p_i;
@@ -165,53 +174,103 @@ fn adam_slice<const DIV_M: bool, const DIV_V: bool>(
         v[i] = v_i;
         let m_hat = if DIV_M { m_i / bc1 } else { m_i };
         let v_hat = if DIV_V { v_i / bc2 } else { v_i };
-        p[i] = flush_subnormal(p_i - lr * m_hat / (v_hat.sqrt() + eps));
+        let p_new = flush_subnormal(p_i - lr * m_hat / (v_hat.sqrt() + eps));
+        p[i] = p_new;
+        p_bad |= u32::from(!p_new.is_finite());
+        if SOFT {
+            let t_i = t[i];
+            let t_new = if tau == 1.0 {
+                p_new
+            } else {
+                flush_subnormal(t_i + tau * (p_new - t_i))
+            };
+            t[i] = t_new;
+            t_bad |= u32::from(!t_new.is_finite());
+        }
     }
+    (p_bad == 0, t_bad == 0)
 }
 
 /// One slice's Adam step as a [`pulp::WithSimd`] operation, so that the whole pass
 /// (the bias-correction branch included) is compiled inside the dispatched function for
 /// the CPU's widest instruction set (see `nn::simd`; a closure here was left out of line
-/// and ran four lanes wide).
+/// and ran four lanes wide). `t` is the target slice, `None` for a plain step.
 struct AdamPass<'a> {
     p: &'a mut [f32],
     g: &'a [f32],
     m: &'a mut [f32],
     v: &'a mut [f32],
+    t: Option<&'a mut [f32]>,
     c: Coefficients,
 }
 
 impl pulp::WithSimd for AdamPass<'_> {
-    type Output = ();
+    type Output = (bool, bool);
 
     #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        let Self { p, g, m, v, c } = self;
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> (bool, bool) {
+        let Self { p, g, m, v, t, c } = self;
         // Dividing by a bias correction that has rounded to exactly 1 returns its
         // operand unchanged, so those divisions are skipped (see the module doc).
-        match (c.bc1 == 1.0, c.bc2 == 1.0) {
-            (false, false) => adam_slice::<true, true>(p, g, m, v, &c),
-            (true, false) => adam_slice::<false, true>(p, g, m, v, &c),
-            (false, true) => adam_slice::<true, false>(p, g, m, v, &c),
-            (true, true) => adam_slice::<false, false>(p, g, m, v, &c),
+        let (d1, d2) = (c.bc1 != 1.0, c.bc2 != 1.0);
+        match t {
+            Some(t) => match (d1, d2) {
+                (true, true) => adam_slice::<true, true, true>(p, g, m, v, t, &c),
+                (false, true) => adam_slice::<false, true, true>(p, g, m, v, t, &c),
+                (true, false) => adam_slice::<true, false, true>(p, g, m, v, t, &c),
+                (false, false) => adam_slice::<false, false, true>(p, g, m, v, t, &c),
+            },
+            None => {
+                let t = &mut [][..];
+                match (d1, d2) {
+                    (true, true) => adam_slice::<true, true, false>(p, g, m, v, t, &c),
+                    (false, true) => adam_slice::<false, true, false>(p, g, m, v, t, &c),
+                    (true, false) => adam_slice::<true, false, false>(p, g, m, v, t, &c),
+                    (false, false) => adam_slice::<false, false, false>(p, g, m, v, t, &c),
+                }
+            }
         }
     }
 }
 
-impl Optimizer for Adam {
-    type Config = AdamConfig;
+/// Whether every value a [`Adam::step_with_target`] wrote is finite.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StepFinite {
+    /// Every updated parameter is finite.
+    pub params: bool,
+    /// Every updated target parameter is finite.
+    pub target: bool,
+}
 
-    fn new(config: AdamConfig, params: &impl ParamView) -> Self {
-        let n = params.num_params();
-        Self {
-            config,
-            step: 0,
-            m: vec![0.0; n],
-            v: vec![0.0; n],
-        }
+impl Adam {
+    /// [`Optimizer::step`] and then the soft target update of `target` from the updated
+    /// parameters, bit for bit what `step` followed by [`super::soft_update`] computes,
+    /// in one pass over memory; it also reports whether what it wrote is finite, so the
+    /// caller needs no separate scan. (Measured in a profile of training: the separate
+    /// soft update and finiteness scan were ~9 % of a step.)
+    ///
+    /// # Panics
+    /// As [`Optimizer::step`], if `target`'s slices differ from the parameters', or if
+    /// `tau` is outside `[0, 1]`.
+    pub fn step_with_target<P: ParamViewMut>(
+        &mut self,
+        params: &mut P,
+        grads: &impl ParamView,
+        target: &mut P,
+        tau: f32,
+    ) -> StepFinite {
+        assert!((0.0..=1.0).contains(&tau), "tau {tau} outside [0, 1]");
+        self.run(params, grads, Some(target), tau)
     }
 
-    fn step(&mut self, params: &mut impl ParamViewMut, grads: &impl ParamView) {
+    /// The shared pass of [`Optimizer::step`] and [`Adam::step_with_target`].
+    fn run<P: ParamViewMut>(
+        &mut self,
+        params: &mut P,
+        grads: &impl ParamView,
+        target: Option<&mut P>,
+        tau: f32,
+    ) -> StepFinite {
         self.step += 1;
         let AdamConfig {
             lr,
@@ -231,14 +290,25 @@ impl Optimizer for Adam {
             decay: 0.0,
             bc1,
             bc2,
+            tau,
         };
         let mut grads = grads.params();
+        let mut targets = target.map(|t| t.params_mut());
+        let mut finite = StepFinite {
+            params: true,
+            target: true,
+        };
         let mut offset = 0;
         for (kind, p) in params.params_mut() {
             let (_, g) = grads
                 .next()
                 .expect("gradient has fewer slices than parameters");
             assert_eq!(p.len(), g.len(), "gradient slice length");
+            let t = targets.as_mut().map(|ts| {
+                let (_, t) = ts.next().expect("target has fewer slices than parameters");
+                assert_eq!(t.len(), p.len(), "target slice length");
+                t
+            });
             let end = offset + p.len();
             assert!(
                 end <= self.m.len(),
@@ -254,18 +324,45 @@ impl Optimizer for Adam {
                 decay,
                 ..step_constants
             };
-            pulp::Arch::new().dispatch(AdamPass { p, g, m, v, c });
+            let (p_ok, t_ok) = pulp::Arch::new().dispatch(AdamPass { p, g, m, v, t, c });
+            finite.params &= p_ok;
+            finite.target &= t_ok;
             offset = end;
         }
         assert!(
             grads.next().is_none(),
             "gradient has more slices than parameters"
         );
+        if let Some(ts) = targets.as_mut() {
+            assert!(
+                ts.next().is_none(),
+                "target has more slices than parameters"
+            );
+        }
         assert_eq!(
             offset,
             self.m.len(),
             "optimiser state is larger than the parameters"
         );
+        finite
+    }
+}
+
+impl Optimizer for Adam {
+    type Config = AdamConfig;
+
+    fn new(config: AdamConfig, params: &impl ParamView) -> Self {
+        let n = params.num_params();
+        Self {
+            config,
+            step: 0,
+            m: vec![0.0; n],
+            v: vec![0.0; n],
+        }
+    }
+
+    fn step(&mut self, params: &mut impl ParamViewMut, grads: &impl ParamView) {
+        self.run(params, grads, None, 0.0);
     }
 
     fn learning_rate(&self) -> f32 {
@@ -367,6 +464,66 @@ mod tests {
                     assert_eq!(bits(&opt.v), bits(&opt_ref.v), "t = {}", opt.step);
                 }
             }
+        }
+    }
+
+    /// The fused pass is `step` followed by `soft_update`, bit for bit, for τ < 1 and
+    /// τ = 1, and reports non-finite values in either network.
+    #[test]
+    fn step_with_target_is_step_then_soft_update() {
+        let mut rng = Pcg64Mcg::seed_from_u64(12);
+        for tau in [0.01, 0.3, 1.0] {
+            let config = AdamConfig {
+                weight_decay: 1e-2,
+                ..AdamConfig::default()
+            };
+            let mut p = Dense::uniform(23, 19, 0.5, 0.5, &mut rng);
+            let mut target = Dense::uniform(23, 19, 0.5, 0.5, &mut rng);
+            let mut opt = Adam::new(config, &p);
+            let (mut p_ref, mut target_ref, mut opt_ref) = (p.clone(), target.clone(), opt.clone());
+            for _ in 0..50 {
+                let g = random_grad(&mut rng, &p);
+                let finite = opt.step_with_target(&mut p, &g, &mut target, tau);
+                opt_ref.step(&mut p_ref, &g);
+                crate::nn::soft_update(&mut target_ref, &p_ref, tau);
+                assert_eq!(
+                    finite,
+                    StepFinite {
+                        params: true,
+                        target: true
+                    }
+                );
+                assert_eq!(bits(p.weight()), bits(p_ref.weight()), "τ = {tau}");
+                assert_eq!(bits(p.bias()), bits(p_ref.bias()), "τ = {tau}");
+                assert_eq!(
+                    bits(target.weight()),
+                    bits(target_ref.weight()),
+                    "τ = {tau}"
+                );
+                assert_eq!(bits(target.bias()), bits(target_ref.bias()), "τ = {tau}");
+                assert_eq!(bits(&opt.m), bits(&opt_ref.m));
+                assert_eq!(bits(&opt.v), bits(&opt_ref.v));
+            }
+            // A NaN gradient poisons one parameter and, through the soft update, its
+            // target; an infinite target parameter stays infinite on its own.
+            let mut g = random_grad(&mut rng, &p);
+            g.params_mut().next().unwrap().1[7] = f32::NAN;
+            let finite = opt.step_with_target(&mut p, &g, &mut target, tau);
+            assert_eq!(
+                finite,
+                StepFinite {
+                    params: false,
+                    target: false
+                }
+            );
+            let mut p = Dense::uniform(3, 2, 0.5, 0.5, &mut rng);
+            let mut target = p.clone();
+            target.bias_mut()[1] = f32::INFINITY;
+            let mut opt = Adam::new(config, &p);
+            let g = random_grad(&mut rng, &p);
+            let finite = opt.step_with_target(&mut p, &g, &mut target, tau);
+            assert!(finite.params);
+            assert_eq!(finite.target, tau == 1.0, "τ = {tau}");
         }
     }
 }

@@ -184,18 +184,19 @@ pub(crate) fn transpose_into(src: MatRef<'_>, dst: &mut [f32]) {
     if rows == 0 || cols == 0 {
         return;
     }
-    // Reading `src` along its contiguous direction, the destination index advances by
-    // one per element of the other direction.
-    let (outer, inner, along) = if src.cs == 1 {
-        (rows, cols, src.rs)
+    // `dst` is written in order and `src` read with a stride; consecutive destination
+    // lines read the same source cache lines, which stay in L1 at the layer sizes here
+    // (writing with the stride instead took twice the time in a profile of training).
+    let (len, stride) = if src.cs == 1 {
+        (rows, src.rs)
     } else {
         assert_eq!(src.rs, 1, "transpose needs a contiguous source");
-        (cols, rows, src.cs)
+        (cols, src.cs)
     };
-    for o in 0..outer {
-        let line = &src.data[o * along..o * along + inner];
-        for (x, d) in line.iter().zip(dst[o..].iter_mut().step_by(outer)) {
-            *d = *x;
+    for (o, line) in dst.chunks_exact_mut(len).enumerate() {
+        let column = &src.data[o..];
+        for (x, d) in line.iter_mut().enumerate() {
+            *d = column[x * stride];
         }
     }
 }

@@ -18,11 +18,12 @@
 //! q'  = critic_target.forward(s', a', &mut ws.critic)        // Q'(s', μ'(s'))
 //! y_j = r_j + γ (1 − terminated_j) q'_j                       // caller's buffer
 //! critic.td_loss_backward(&TdBatch { s, a, y, w }, &mut ws.critic, &mut critic_grad)
-//! critic_opt.step(&mut critic, &critic_grad)                  // priorities ← |ws.critic.td_error()|
+//! critic_opt.step_with_target(&mut critic, &critic_grad, &mut critic_target, τ)
+//!                                                             // priorities ← |ws.critic.td_error()|
 //! actor_loss_backward(&actor, &critic, s, &mut ws, &mut actor_grad)
-//! actor_opt.step(&mut actor, &actor_grad)
-//! soft_update(&mut critic_target, &critic, τ); soft_update(&mut actor_target, &actor, τ)
+//! actor_opt.step_with_target(&mut actor, &actor_grad, &mut actor_target, τ)
 //! ```
+//! (`step_with_target` is `step` then `soft_update(target, params, τ)` in one pass.)
 //!
 //! # GEMM
 //! Products go through the [`gemm`] crate (0.19, `default-features = false`,
@@ -68,7 +69,7 @@ mod simd;
 
 pub use activation::ScaledTanh;
 pub use actor::{Actor, ActorGrad, ActorSpec, ActorWorkspace, FINAL_LAYER_INIT, HiddenSizes};
-pub use adam::{Adam, AdamConfig, Optimizer};
+pub use adam::{Adam, AdamConfig, Optimizer, StepFinite};
 pub use critic::{Critic, CriticGrad, CriticSpec, CriticWorkspace, TdBatch};
 pub use dense::{Dense, DenseGrad};
 pub use params::{ParamKind, ParamView, ParamViewMut, copy_params, max_abs, soft_update};
