@@ -1,6 +1,6 @@
 //! The training loop end to end on small networks: validation before any work,
 //! determinism, resume from a checkpoint (after one kill, and after up to five at random
-//! points), export parity with perch-core's actor.
+//! points), export parity with perch-core's actor, a non-finite update stopping the run.
 
 use perch_trainer::config::TrainConfig;
 use perch_trainer::nn::{ActorWorkspace, HiddenSizes};
@@ -105,6 +105,33 @@ fn same_seed_gives_the_same_episodes_and_blob() {
     for d in [a, b, c] {
         let _ = std::fs::remove_dir_all(d);
     }
+}
+
+/// An update that makes the networks non-finite stops the run with an error naming
+/// it, and what is on disk is the last good state: a blob perch-core decodes, with
+/// finite actions, and a checkpoint whose networks are finite.
+#[test]
+fn a_non_finite_update_stops_the_run_and_keeps_the_last_good_files() {
+    use perch_core::shipped::decode_boxed;
+    let dir = scratch("non-finite");
+    let config = TrainConfig {
+        // Adam moves every weight by about the learning rate on its first step, so the
+        // first update's weights reach 1e38 and the next product overflows.
+        critic_lr: Some(1e38),
+        ..small(&dir, 4)
+    };
+    let err = train::train(config, None).unwrap_err();
+    assert!(
+        matches!(err, Error::NonFinite { update: 1 }),
+        "expected update 1 to be non-finite, got {err}"
+    );
+    let bytes = std::fs::read(dir.join("policy.perch")).unwrap();
+    let actor = decode_boxed::<4, 1>(&bytes).unwrap();
+    assert!(actor.forward(&[0.01, -0.02, 0.0, 0.03])[0].is_finite());
+    let (nets, _) = train::load_networks(&dir).unwrap();
+    assert!(nets.actor.is_finite() && nets.critic.is_finite());
+    assert!(nets.actor_target.is_finite() && nets.critic_target.is_finite());
+    let _ = std::fs::remove_dir_all(dir);
 }
 
 #[test]
