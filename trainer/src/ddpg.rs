@@ -18,7 +18,7 @@
 //! Invariants: after [`Agent::update`], [`Agent::td_errors`] holds the batch's `δ_j` in
 //! sample order, for the caller to turn into priorities; [`Agent::is_finite`] is whether
 //! every parameter of the four networks is finite, kept by the passes that write them,
-//! so it costs nothing per update.
+//! so no update rescans them.
 
 use crate::nn::{
     Actor, ActorGrad, ActorSpec, ActorWorkspace, Adam, AdamConfig, Critic, CriticGrad, CriticSpec,

@@ -181,8 +181,8 @@ impl Actor {
             MatMut::col_major(&mut ws.h2, batch, h2),
         );
         relu(&mut ws.h2);
-        // As in the critic, the output layer reads H2 row-major (same bits as before the
-        // hidden activations became column-major).
+        // As in the critic, the output layer reads H2 row-major (its products' layout
+        // before the hidden activations became column-major).
         transpose_into(MatRef::col_major(&ws.h2, batch, h2), &mut ws.h2_rows);
         l3.forward(&ws.h2_rows, &mut ws.tanh);
         self.output.forward(&mut ws.tanh, &mut ws.action);

@@ -178,7 +178,7 @@ impl Critic {
         );
         relu(&mut ws.h2);
         // The output layer reads H2 row-major, the layout its products had before the
-        // hidden activations became column-major, so Q keeps the same bits.
+        // hidden activations became column-major (see `nn`'s module doc on bits).
         transpose_into(MatRef::col_major(&ws.h2, batch, h2), &mut ws.h2_rows);
         l3.forward(&ws.h2_rows, &mut ws.q);
         &ws.q

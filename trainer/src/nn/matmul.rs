@@ -368,6 +368,59 @@ mod tests {
         }
     }
 
+    /// The activations' layout does not change a product's bits at the 400-300 shapes:
+    /// forward `x·Wᵀ`, weight gradient `dyᵀ·x` and input gradient `dy·W`, with `x` and
+    /// `dy` row-major (the layout before) or column-major (now), and the first layer's
+    /// row-major input into a column-major output. (Below `m·n = 256` gemm may pick a
+    /// different kernel per layout; see `nn`'s module doc.)
+    #[test]
+    fn activation_layout_keeps_bits_at_the_paper_shapes() {
+        let mut rng = Pcg64Mcg::seed_from_u64(10);
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let col = |v: &[f32], rows: usize, cols: usize| {
+            let mut c = vec![0.0; rows * cols];
+            transpose_into(MatRef::row_major(v, rows, cols), &mut c);
+            c
+        };
+        for batch in [16, 32, 64] {
+            for (inp, out) in [(4, 400), (400, 300), (401, 300), (300, 400)] {
+                let x = random(&mut rng, batch * inp);
+                let w = random(&mut rng, out * inp);
+                let dy = random(&mut rng, batch * out);
+                let (xc, dyc) = (col(&x, batch, inp), col(&dy, batch, out));
+                let wt = MatRef::row_major(&w, out, inp).t();
+                let (x_r, x_c) = (
+                    MatRef::row_major(&x, batch, inp),
+                    MatRef::col_major(&xc, batch, inp),
+                );
+                let (dy_r, dy_c) = (
+                    MatRef::row_major(&dy, batch, out),
+                    MatRef::col_major(&dyc, batch, out),
+                );
+                let mut y_r = vec![0.0; batch * out];
+                matmul(MatMut::row_major(&mut y_r, batch, out), x_r, wt, false);
+                for x_view in [x_c, x_r] {
+                    let mut y_c = vec![0.0; batch * out];
+                    matmul(MatMut::col_major(&mut y_c, batch, out), x_view, wt, false);
+                    assert_eq!(
+                        bits(&y_c),
+                        bits(&col(&y_r, batch, out)),
+                        "forward {inp}→{out}"
+                    );
+                }
+                let (mut dw_r, mut dw_c) = (vec![0.0; out * inp], vec![0.0; out * inp]);
+                matmul(MatMut::row_major(&mut dw_r, out, inp), dy_r.t(), x_r, false);
+                matmul(MatMut::row_major(&mut dw_c, out, inp), dy_c.t(), x_c, false);
+                assert_eq!(bits(&dw_c), bits(&dw_r), "dW {inp}→{out} at batch {batch}");
+                let w_r = MatRef::row_major(&w, out, inp);
+                let (mut dx_r, mut dx_c) = (vec![0.0; batch * inp], vec![0.0; batch * inp]);
+                matmul(MatMut::row_major(&mut dx_r, batch, inp), dy_r, w_r, false);
+                matmul(MatMut::col_major(&mut dx_c, batch, inp), dy_c, w_r, false);
+                assert_eq!(bits(&dx_c), bits(&col(&dx_r, batch, inp)), "dX {inp}→{out}");
+            }
+        }
+    }
+
     #[test]
     fn transpose_into_swaps_layouts_both_ways() {
         let mut rng = Pcg64Mcg::seed_from_u64(9);

@@ -4,7 +4,8 @@
 //!   ([`activation`]), the actor's [`ScaledTanh`] output map;
 //! - [`Actor`] `μ(s)` and [`Critic`] `Q(s, a)` (Lillicrap et al. 2015, §7), with
 //!   runtime hidden sizes ([`HiddenSizes`]) and reusable [`ActorWorkspace`] /
-//!   [`CriticWorkspace`] buffers so the hot path does not allocate after the first call;
+//!   [`CriticWorkspace`] buffers that grow to the largest batch and then stay (gemm
+//!   allocates its own packing scratch inside a call);
 //! - the critic's weighted TD loss and gradient ([`Critic::td_loss_backward`]), the
 //!   actor's gradient through the critic ([`actor_loss_backward`]);
 //! - [`Adam`] behind the [`Optimizer`] trait, and the flat parameter view
@@ -52,7 +53,17 @@
 //! and nothing large is repacked: the 400→300 forward at batch 32 went from 81 µs to
 //! 51 µs (single thread, quiet machine), dX and dW unchanged (57 µs each). Observations,
 //! actions and the output layers stay row-major (the output layers read a row-major copy
-//! of H2), so every product keeps the bits it had before.
+//! of H2, their products' layout from before).
+//!
+//! Bits: gemm sums each element's `k` products in one sequential FMA chain whichever
+//! operand layout it is given, except for products with `m·n ≤ 256` and both operands
+//! contiguous along `k`, which it sends to a small-matrix kernel that splits `k` across
+//! lanes. At the 400-300 networks and minibatches of 16 or more no hidden-layer product
+//! is that small, so the layout change kept every bit there (a test in `matmul` holds the
+//! two layouts to the same bits at those shapes; a whole `perch train` run reproduced
+//! byte for byte). Small networks cross that line (e.g. a 16-16 layer's weight
+//! gradient, `16·16 = 256`), so their runs changed in the last bits with the layout:
+//! the same algorithm, rounded differently.
 //!
 //! Determinism: same inputs, same machine → same bits (no threads, no reduction order
 //! that depends on timing). `gemm` picks its kernel from the CPU at run time, so results

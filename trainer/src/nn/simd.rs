@@ -1,6 +1,10 @@
-//! Runs the trainer's element-wise loops (Adam, soft target updates, finiteness scans,
-//! ReLU) compiled for the widest vector instruction set the CPU offers, chosen at run
-//! time through [`pulp`]'s dispatch (the same mechanism `gemm` uses for its kernels).
+//! Runs the trainer's element-wise loops (Adam with its fused soft update, ReLU forward
+//! and backward, soft updates and finiteness scans outside the update) compiled for the
+//! widest vector instruction set the CPU offers, chosen at run time through [`pulp`]'s
+//! dispatch (the same mechanism `gemm` uses for its kernels). In the release binary the
+//! dispatched AVX-512 copies of Adam's pass and of ReLU forward and backward use 512-bit
+//! registers (read off `objdump -d`); a closure the compiler leaves out of line would
+//! silently run at the baseline width, which only the profile would show.
 //!
 //! The release binary targets baseline x86-64, where such a loop runs four lanes at a
 //! time (SSE2); on an AVX-512 machine the dispatched copy runs sixteen. Invariant: the
