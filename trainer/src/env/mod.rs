@@ -132,6 +132,13 @@ impl Task {
         }
     }
 
+    /// The time limit: an episode is truncated after this many steps.
+    pub fn time_limit(self) -> u64 {
+        match self {
+            Task::InvertedPendulum => inverted_pendulum::MAX_EPISODE_STEPS as u64,
+        }
+    }
+
     /// Looks a task up by its command-line name.
     ///
     /// # Errors

@@ -1,7 +1,8 @@
 //! `perch report` and `perch plot`: run folders in, `results.md` and figures out.
 //!
 //! - [`runs`] reads run folders; [`stats`] holds the censored quantiles and the rank
-//!   test; [`sampling`] the ranks-and-ages analysis of `sampling.csv`.
+//!   test; [`sampling`] the ranks-and-ages analysis of `sampling.csv`; [`falls`] the
+//!   terminal transitions the buffers held, from `episodes.csv`.
 //! - Runs are grouped by configuration: `config.json` without seed and folder, never the
 //!   folder's name. A group's `config` column is the same hash the experiment puts in its
 //!   folder names ([`crate::experiment::key_hash`]).
@@ -15,6 +16,7 @@
 //!   are listed. A run that did not solve counts as censored at the episodes (steps) it
 //!   ran; see [`stats`] for what that means for medians and the test.
 
+pub mod falls;
 pub mod runs;
 pub mod sampling;
 pub mod stats;
@@ -591,6 +593,7 @@ pub fn report(dir: &Path, out: &Path) -> Result<Written, Error> {
 
     let section = sampling_section(&groups, &fig_dir, &mut figures)?;
     md.push_str(&section);
+    write_falls(&mut md, &groups);
     write_configurations(&mut md, &groups);
     if !unfinished.is_empty() {
         let _ = writeln!(md, "## Unfinished runs (not counted)\n");
@@ -805,6 +808,86 @@ fn write_configurations(md: &mut String, groups: &[Group<'_>]) {
             "`{key}` follows the swept settings (`perch train` derives its default from them), so \
              it is part of each grid point rather than a difference of its own: {}.\n",
             values.join(", ")
+        );
+    }
+}
+
+/// The falls section: per configuration, the terminal transitions its buffers held once
+/// the runs balanced a full-length episode ([`falls`]), and the samplers' replay chances.
+fn write_falls(md: &mut String, groups: &[Group<'_>]) {
+    let rows: Vec<(String, Vec<falls::Falls>)> = groups
+        .iter()
+        .filter_map(|g| {
+            let task = g.config.get("task").and_then(Value::as_str)?;
+            let limit = crate::env::Task::from_name(task).ok()?.time_limit();
+            let capacity = g.number("buffer_size")? as u64;
+            let late: Vec<falls::Falls> = g
+                .runs
+                .iter()
+                .filter_map(|r| falls::falls(r, capacity, limit))
+                .collect();
+            (!late.is_empty()).then(|| (g.label(), late))
+        })
+        .collect();
+    if rows.is_empty() {
+        return;
+    }
+    let _ = writeln!(md, "## Falls in the replay buffer\n");
+    let _ = writeln!(
+        md,
+        "Once a run has balanced its first full-length episode (the *late phase*), how many \
+         terminal transitions (falls) its replay buffer holds, averaged over every step of \
+         the phase, and the share of those steps at which it holds none: the mean over the \
+         configuration's runs, the range across runs in brackets. From `episodes.csv`: \
+         every step stores one transition, and an episode shorter than the time limit ends \
+         in a fall (one that falls on its very last step counts as truncated and is \
+         missed).\n"
+    );
+    let _ = writeln!(
+        md,
+        "| configuration | runs | late-phase steps (mean) | falls in the buffer (mean) | share of steps with none |"
+    );
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- |");
+    for (label, late) in &rows {
+        let n = late.len() as f64;
+        let mean = |f: fn(&falls::Falls) -> f64| late.iter().map(f).sum::<f64>() / n;
+        let range = |f: fn(&falls::Falls) -> f64| {
+            let (lo, hi) = late
+                .iter()
+                .map(f)
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+                    (a.min(x), b.max(x))
+                });
+            (lo, hi)
+        };
+        let (b_lo, b_hi) = range(|f| f.mean_in_buffer);
+        let (z_lo, z_hi) = range(|f| f.share_none);
+        let _ = writeln!(
+            md,
+            "| {label} | {} | {} | {:.2} [{b_lo:.2} – {b_hi:.2}] | {:.0}% [{:.0}% – {:.0}%] |",
+            late.len(),
+            thousands(mean(|f| f.late_steps as f64)),
+            mean(|f| f.mean_in_buffer),
+            100.0 * mean(|f| f.share_none),
+            100.0 * z_lo,
+            100.0 * z_hi
+        );
+    }
+    if let Some(main) = groups.iter().find(|g| g.diffs.is_empty()) {
+        let capacity = main.number("buffer_size").unwrap_or(0.0) as u64;
+        let batch = main.number("batch_size").unwrap_or(0.0) as u64;
+        let alpha = main.number("alpha").unwrap_or(0.7);
+        let _ = writeln!(
+            md,
+            "\nHow often a single transition is replayed, by construction, in the main \
+             configuration (buffer {}, minibatch {batch}, α = {alpha}): uniform replay \
+             puts a given transition into {:.2}% of its minibatches; PER puts the \
+             transition ranked 1 into {:.1}% of them (the first of its {batch} equal-mass \
+             strata holds rank 1 with probability {batch}·P(1)). Which ranks the falls \
+             hold is not logged, so how often PER replays them is not measured here.\n",
+            thousands(capacity as f64),
+            100.0 * falls::replay_chance(capacity, batch, alpha, false),
+            100.0 * falls::replay_chance(capacity, batch, alpha, true),
         );
     }
 }

@@ -1,0 +1,156 @@
+//! Falls in the replay buffer: how many terminal transitions a run's buffer holds once
+//! the run has balanced a full-length episode, read from `episodes.csv` alone, beside how
+//! often each sampler replays a single transition.
+//!
+//! Facts the count rests on:
+//! - every environment step stores one transition, so after `t` steps the buffer holds
+//!   transitions `t − capacity + 1 ..= t` (numbered from 1); a terminal transition
+//!   stored at step `e` stays in it for steps `e ..= e + capacity − 1`;
+//! - an episode shorter than the task's time limit ended with a terminal transition,
+//!   its last; a full-length episode is counted as truncated, so one that fell on its
+//!   very last step is missed (at most one fall per such episode);
+//! - the *late phase* runs from the end of the first full-length episode to the end of
+//!   the run; the figures are exact time averages over its steps, not samples.
+
+use super::runs::RunData;
+use super::sampling::RankLaw;
+
+/// The late phase of one run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Falls {
+    /// Environment steps in the late phase.
+    pub late_steps: u64,
+    /// Terminal transitions in the buffer, averaged over the late phase's steps.
+    pub mean_in_buffer: f64,
+    /// Share of the late phase's steps at which the buffer held none.
+    pub share_none: f64,
+}
+
+/// The late-phase counts of `run` with a buffer of `capacity` and episodes of at most
+/// `time_limit` steps; `None` if the run never completed a full-length episode before
+/// its last step (no late phase).
+pub fn falls(run: &RunData, capacity: u64, time_limit: u64) -> Option<Falls> {
+    let mut previous = 0;
+    let mut terminals = Vec::new();
+    let mut start = None;
+    for e in &run.episodes {
+        let length = e.total_steps.saturating_sub(previous);
+        previous = e.total_steps;
+        if length < time_limit {
+            terminals.push(e.total_steps);
+        } else if start.is_none() {
+            start = Some(e.total_steps + 1);
+        }
+    }
+    let (start, end) = (start?, previous);
+    if start > end || capacity == 0 {
+        return None;
+    }
+    let late_steps = end - start + 1;
+    // Each terminal transition covers the steps [e, e + capacity − 1]; the mean is the
+    // summed overlap with [start, end], the share with none one minus their union.
+    let (mut covered, mut union, mut reach) = (0u64, 0u64, start);
+    for &e in &terminals {
+        let (lo, hi) = (e.max(start), (e + capacity - 1).min(end));
+        if lo > hi {
+            continue;
+        }
+        covered += hi - lo + 1;
+        let from = lo.max(reach);
+        if hi >= from {
+            union += hi - from + 1;
+            reach = hi + 1;
+        }
+    }
+    Some(Falls {
+        late_steps,
+        mean_in_buffer: covered as f64 / late_steps as f64,
+        share_none: 1.0 - union as f64 / late_steps as f64,
+    })
+}
+
+/// The chance that one minibatch of `batch` from a full buffer of `capacity` holds a
+/// given transition: for uniform replay `batch / capacity` (draws without replacement
+/// being all but independent at these sizes, taken as `1 − (1 − 1/N)^K`), for PER the
+/// transition at rank 1, which the first of the `batch` equal-mass strata draws with
+/// probability `min(1, batch · P(1))`.
+pub fn replay_chance(capacity: u64, batch: u64, alpha: f64, prioritized: bool) -> f64 {
+    if capacity == 0 || batch == 0 {
+        return 0.0;
+    }
+    if prioritized {
+        let law = RankLaw::new(capacity as usize, alpha);
+        (batch as f64 * law.cdf(capacity as usize, 1)).min(1.0)
+    } else {
+        1.0 - (1.0 - 1.0 / capacity as f64).powf(batch as f64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::report::runs::Episode;
+
+    fn run(lengths: &[u64]) -> RunData {
+        let mut total = 0;
+        let episodes = lengths
+            .iter()
+            .enumerate()
+            .map(|(i, &l)| {
+                total += l;
+                Episode {
+                    episode: i as u64 + 1,
+                    episode_return: l as f64,
+                    avg100: 0.0,
+                    total_steps: total,
+                }
+            })
+            .collect();
+        RunData {
+            dir: "r".into(),
+            config: Default::default(),
+            summary: None,
+            episodes,
+            sampling: Vec::new(),
+        }
+    }
+
+    /// Hand-counted: episodes of 5, 10 (full), 3, 10, 10 steps with limit 10 and a buffer
+    /// of 8. Falls are the transitions at steps 5 and 18; the late phase is steps 16..=38.
+    /// The fall at 18 is in the buffer for steps 18..=25 (8 of 23 steps); the one at 5 left
+    /// it at step 12, before the late phase.
+    #[test]
+    fn counts_falls_in_the_buffer_by_hand() {
+        let f = falls(&run(&[5, 10, 3, 10, 10]), 8, 10).unwrap();
+        assert_eq!(f.late_steps, 23);
+        assert!((f.mean_in_buffer - 8.0 / 23.0).abs() < 1e-12);
+        assert!((f.share_none - 15.0 / 23.0).abs() < 1e-12);
+    }
+
+    /// Overlapping falls count twice in the mean and once in the union.
+    #[test]
+    fn overlapping_falls() {
+        // Full episode first (late phase from step 11), then falls at 13 and 15, then a
+        // full episode: steps 11..=25, buffer 4: the falls cover 13..=16 and 15..=18.
+        let f = falls(&run(&[10, 3, 2, 10]), 4, 10).unwrap();
+        assert_eq!(f.late_steps, 15);
+        assert!((f.mean_in_buffer - 8.0 / 15.0).abs() < 1e-12);
+        assert!((f.share_none - (15.0 - 6.0) / 15.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn no_full_episode_has_no_late_phase() {
+        assert_eq!(falls(&run(&[5, 7, 9]), 8, 10), None);
+    }
+
+    #[test]
+    fn replay_chances() {
+        // Uniform: 32 of 10^4 (with replacement: 1 − (1 − 1e-4)^32).
+        let u = replay_chance(10_000, 32, 0.7, false);
+        assert!((u - 0.0031952).abs() < 1e-6, "{u}");
+        // PER at α = 0.7, n = 10^4: P(1) = 1 / Σ k^-0.7 ≈ 0.01998, so 32·P(1) ≈ 0.639.
+        let p = replay_chance(10_000, 32, 0.7, true);
+        assert!((p - 0.6393).abs() < 1e-3, "{p}");
+        assert_eq!(replay_chance(2, 32, 0.7, true), 1.0);
+    }
+}
