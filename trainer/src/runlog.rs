@@ -82,6 +82,10 @@ pub struct SamplingWindow {
     /// Sampled ages (transitions pushed since insertion) per power-of-two bin; age 0 is
     /// counted in bin 0 with age 1.
     pub age_bins: Vec<u64>,
+    /// The ranks of the sampled transitions that were terminal (falls), per bin as
+    /// `rank_bins`; empty when the window was not recorded with them (windows of runs
+    /// begun before checkpoint format 4, including the one in progress at the resume).
+    pub fall_rank_bins: Vec<u64>,
 }
 
 impl SamplingWindow {
@@ -93,13 +97,18 @@ impl SamplingWindow {
             fill: 0,
             rank_bins: vec![0; LOG2_BINS],
             age_bins: vec![0; LOG2_BINS],
+            fall_rank_bins: vec![0; LOG2_BINS],
         }
     }
 
-    /// Counts one sampled transition.
-    pub fn record(&mut self, rank: u64, age: u64) {
+    /// Counts one sampled transition; `terminal` when it ended its episode by a fall
+    /// (counted only if this window records falls, see [`SamplingWindow::fall_rank_bins`]).
+    pub fn record(&mut self, rank: u64, age: u64, terminal: bool) {
         bump_bin(&mut self.rank_bins, rank);
         bump_bin(&mut self.age_bins, age);
+        if terminal {
+            bump_bin(&mut self.fall_rank_bins, rank);
+        }
     }
 }
 
@@ -116,10 +125,12 @@ fn bump_bin(bins: &mut [u64], value: u64) {
     }
 }
 
-/// Renders the sampling windows as CSV: `total_steps,updates,fill,rank_b0..,age_b0..`.
+/// Renders the sampling windows as CSV:
+/// `total_steps,updates,fill,rank_b0..,age_b0..,fall_rank_b0..`, the fall columns empty
+/// for a window that did not record them.
 pub fn sampling_csv(windows: &[SamplingWindow]) -> String {
     let mut out = String::from("total_steps,updates,fill");
-    for prefix in ["rank", "age"] {
+    for prefix in ["rank", "age", "fall_rank"] {
         for b in 0..LOG2_BINS {
             let _ = write!(out, ",{prefix}_2^{b}");
         }
@@ -128,6 +139,12 @@ pub fn sampling_csv(windows: &[SamplingWindow]) -> String {
     for w in windows {
         let _ = write!(out, "{},{},{}", w.total_steps, w.updates, w.fill);
         for v in w.rank_bins.iter().chain(&w.age_bins) {
+            let _ = write!(out, ",{v}");
+        }
+        if w.fall_rank_bins.is_empty() {
+            out.push_str(&",".repeat(LOG2_BINS));
+        }
+        for v in &w.fall_rank_bins {
             let _ = write!(out, ",{v}");
         }
         out.push('\n');
@@ -221,11 +238,22 @@ mod tests {
     fn bins_are_powers_of_two_and_saturate() {
         let mut w = SamplingWindow::new();
         for v in [0, 1, 2, 3, 4, 7, 8, u64::MAX] {
-            w.record(v, v);
+            w.record(v, v, v % 2 == 1);
         }
         assert_eq!(&w.rank_bins[..4], &[2, 2, 2, 1]);
         assert_eq!(w.rank_bins[LOG2_BINS - 1], 1);
         assert_eq!(w.rank_bins, w.age_bins);
+        // The terminal ones (1, 3, 7, u64::MAX) in their rank bins.
+        assert_eq!(&w.fall_rank_bins[..4], &[1, 1, 1, 0]);
+        assert_eq!(w.fall_rank_bins[LOG2_BINS - 1], 1);
+        assert_eq!(w.fall_rank_bins.iter().sum::<u64>(), 4);
+        // A window without fall bins (read from an old checkpoint) records none.
+        let mut old = SamplingWindow {
+            fall_rank_bins: Vec::new(),
+            ..SamplingWindow::new()
+        };
+        old.record(1, 1, true);
+        assert!(old.fall_rank_bins.is_empty());
     }
 
     #[test]

@@ -37,8 +37,12 @@ use std::time::Instant;
 
 /// Checkpoint file name inside a run folder.
 pub const CHECKPOINT: &str = "checkpoint.bin";
-/// Format version of [`CHECKPOINT`]; bumped whenever its layout changes.
-pub const CHECKPOINT_VERSION: u32 = 3;
+/// Format version of [`CHECKPOINT`]; bumped whenever its layout changes. Version 4 added
+/// the sampled falls' ranks to the sampling windows; a version-3 checkpoint still
+/// resumes, its windows marked as not having recorded them.
+pub const CHECKPOINT_VERSION: u32 = 4;
+/// The oldest checkpoint version this perch resumes.
+const OLDEST_CHECKPOINT_VERSION: u32 = 3;
 /// Smallest standard deviation an observation normalisation divides by.
 pub const OBS_STD_FLOOR: f32 = 1e-3;
 /// Updates per line of `sampling.csv`.
@@ -55,9 +59,10 @@ pub fn episode_seed(seed: u64, episode: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// Everything a run needs to continue exactly where it stopped.
+/// Everything a run needs to continue exactly where it stopped. `W` is the sampling
+/// window's layout: [`SamplingWindow`] now, [`SamplingWindowV3`] to read version 3.
 #[derive(Serialize, Deserialize)]
-struct Checkpoint<const OBS: usize, const ACT: usize> {
+struct Checkpoint<const OBS: usize, const ACT: usize, W = SamplingWindow> {
     version: u32,
     config: TrainConfig,
     nets: Networks,
@@ -67,21 +72,74 @@ struct Checkpoint<const OBS: usize, const ACT: usize> {
     replay_pushes: u64,
     replay_transitions: Vec<Transition<OBS, ACT>>,
     replay_heap: Vec<HeapEntry>,
-    history: History,
+    history: History<W>,
     wall_s: f64,
 }
 
 /// Counters and records of a run so far: part of the run's state and of its checkpoint.
 #[derive(Clone, Serialize, Deserialize)]
-struct History {
+struct History<W = SamplingWindow> {
     total_steps: u64,
     updates: u64,
     rows: Vec<EpisodeRow>,
-    windows: Vec<SamplingWindow>,
-    window: SamplingWindow,
+    windows: Vec<W>,
+    window: W,
     solved_episode: Option<u64>,
     solved_steps: Option<u64>,
     best_avg: f64,
+}
+
+/// A sampling window as checkpoint version 3 stored it: without the falls' ranks.
+#[derive(Deserialize)]
+#[cfg_attr(test, derive(Serialize))]
+struct SamplingWindowV3 {
+    total_steps: u64,
+    updates: u64,
+    fill: u64,
+    rank_bins: Vec<u64>,
+    age_bins: Vec<u64>,
+}
+
+impl From<SamplingWindowV3> for SamplingWindow {
+    fn from(w: SamplingWindowV3) -> Self {
+        Self {
+            total_steps: w.total_steps,
+            updates: w.updates,
+            fill: w.fill,
+            rank_bins: w.rank_bins,
+            age_bins: w.age_bins,
+            fall_rank_bins: Vec::new(),
+        }
+    }
+}
+
+impl<const OBS: usize, const ACT: usize, W> Checkpoint<OBS, ACT, W> {
+    /// The same checkpoint as `version`, its sampling windows mapped by `f`.
+    fn map_windows<V>(self, version: u32, mut f: impl FnMut(W) -> V) -> Checkpoint<OBS, ACT, V> {
+        let h = self.history;
+        Checkpoint {
+            version,
+            config: self.config,
+            nets: self.nets,
+            obs_norm: self.obs_norm,
+            explore_rng: self.explore_rng,
+            replay_rng: self.replay_rng,
+            replay_pushes: self.replay_pushes,
+            replay_transitions: self.replay_transitions,
+            replay_heap: self.replay_heap,
+            history: History {
+                total_steps: h.total_steps,
+                updates: h.updates,
+                rows: h.rows,
+                windows: h.windows.into_iter().map(&mut f).collect(),
+                window: f(h.window),
+                solved_episode: h.solved_episode,
+                solved_steps: h.solved_steps,
+                best_avg: h.best_avg,
+            },
+            wall_s: self.wall_s,
+        }
+    }
 }
 
 /// What one environment step did.
@@ -197,9 +255,9 @@ fn peek(dir: &Path) -> Result<TrainConfig, Error> {
     };
     let (version, rest) =
         postcard::take_from_bytes::<u32>(&bytes).map_err(|e| bad(e.to_string()))?;
-    if version != CHECKPOINT_VERSION {
+    if !(OLDEST_CHECKPOINT_VERSION..=CHECKPOINT_VERSION).contains(&version) {
         return Err(bad(format!(
-            "version {version} (this perch reads {CHECKPOINT_VERSION})"
+            "version {version} (this perch reads {OLDEST_CHECKPOINT_VERSION} to {CHECKPOINT_VERSION})"
         )));
     }
     let (config, _) =
@@ -212,17 +270,23 @@ fn read_checkpoint<const OBS: usize, const ACT: usize>(
 ) -> Result<Checkpoint<OBS, ACT>, Error> {
     let path = dir.join(CHECKPOINT);
     let bytes = std::fs::read(&path).map_err(Error::io(&path))?;
-    let ck: Checkpoint<OBS, ACT> = postcard::from_bytes(&bytes).map_err(|e| Error::Checkpoint {
+    let bad = |e: postcard::Error| Error::Checkpoint {
         path: path.clone(),
         why: e.to_string(),
-    })?;
-    if ck.version != CHECKPOINT_VERSION {
-        return Err(Error::Checkpoint {
+    };
+    let (version, _) = postcard::take_from_bytes::<u32>(&bytes).map_err(bad)?;
+    match version {
+        CHECKPOINT_VERSION => postcard::from_bytes(&bytes).map_err(bad),
+        3 => postcard::from_bytes::<Checkpoint<OBS, ACT, SamplingWindowV3>>(&bytes)
+            .map(|ck| ck.map_windows(CHECKPOINT_VERSION, SamplingWindow::from))
+            .map_err(bad),
+        v => Err(Error::Checkpoint {
             path,
-            why: format!("version {}", ck.version),
-        });
+            why: format!(
+                "version {v} (this perch reads {OLDEST_CHECKPOINT_VERSION} to {CHECKPOINT_VERSION})"
+            ),
+        }),
     }
-    Ok(ck)
 }
 
 fn train_task<const OBS: usize, const ACT: usize>(
@@ -687,7 +751,9 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         for (s, d) in self.samples.iter().zip(self.agent.td_errors()) {
             self.slots.push(s.slot);
             self.priorities.push(d.abs() + eps);
-            self.h.window.record(s.rank as u64, s.age as u64);
+            self.h
+                .window
+                .record(s.rank as u64, s.age as u64, s.transition.terminated);
         }
         if self.config.replay == ReplayKind::Rank {
             self.replay
@@ -704,5 +770,102 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             self.h.windows.push(std::mem::take(&mut self.h.window));
         }
         Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn small(out: &Path, max_episodes: u64) -> TrainConfig {
+        TrainConfig {
+            out: Some(out.to_path_buf()),
+            seed: 9,
+            hidden: crate::nn::HiddenSizes { h1: 16, h2: 16 },
+            max_steps: 16_000,
+            max_episodes,
+            learning_starts: 300,
+            buffer_size: 2_000,
+            checkpoint_every: 0,
+            ..TrainConfig::default()
+        }
+    }
+
+    fn without_wall_clock(dir: &Path) -> Vec<String> {
+        let csv = std::fs::read_to_string(dir.join("episodes.csv")).unwrap();
+        csv.lines()
+            .map(|l| {
+                let mut cols: Vec<&str> = l.split(',').collect();
+                cols.remove(5);
+                cols.join(",")
+            })
+            .collect()
+    }
+
+    /// A version-3 checkpoint (made here from a version-4 one by dropping the fall
+    /// ranks) resumes to the same episodes as an uninterrupted run; the windows from
+    /// before the resume, the one then in progress included, have no fall ranks, the
+    /// later ones have them.
+    #[test]
+    fn a_version_3_checkpoint_resumes_without_fall_ranks_before_it() {
+        let base = std::env::temp_dir().join(format!("perch-ck3-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&base);
+        let (whole, part) = (base.join("whole"), base.join("part"));
+        let (_, summary) = train(small(&whole, 1_000_000), None).unwrap();
+        // The same run stopped at the first episode past the first sampling window's end
+        // (learning starts at step 300, a window is SAMPLING_WINDOW updates).
+        let first_window_end = 300 + SAMPLING_WINDOW;
+        let episodes = without_wall_clock(&whole);
+        let stop = episodes[1..]
+            .iter()
+            .position(|l| {
+                l.split(',').nth(4).unwrap().parse::<u64>().unwrap() > first_window_end + 500
+            })
+            .unwrap() as u64
+            + 1;
+        assert!(stop < summary.episodes, "the run goes on past the stop");
+        train(small(&part, stop), None).unwrap();
+        let path = part.join(CHECKPOINT);
+        let ck: Checkpoint<4, 1> = postcard::from_bytes(&std::fs::read(&path).unwrap()).unwrap();
+        assert!(
+            !ck.history.windows.is_empty(),
+            "a finished window to convert"
+        );
+        let old = |w: SamplingWindow| SamplingWindowV3 {
+            total_steps: w.total_steps,
+            updates: w.updates,
+            fill: w.fill,
+            rank_bins: w.rank_bins,
+            age_bins: w.age_bins,
+        };
+        let mut v3 = ck.map_windows(3, old);
+        // The prepared configuration, with the uninterrupted run's episode limit.
+        v3.config.max_episodes = 1_000_000;
+        let converted = v3.history.windows.len();
+        std::fs::write(&path, postcard::to_stdvec(&v3).unwrap()).unwrap();
+        train(TrainConfig::default(), Some(&part)).unwrap();
+        assert_eq!(without_wall_clock(&part), without_wall_clock(&whole));
+        let windows = crate::report::runs::parse_sampling(
+            &std::fs::read_to_string(part.join("sampling.csv")).unwrap(),
+        )
+        .unwrap();
+        let whole_windows = crate::report::runs::parse_sampling(
+            &std::fs::read_to_string(whole.join("sampling.csv")).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(windows.len(), whole_windows.len());
+        assert!(windows.len() > converted + 1, "windows after the resume");
+        for (i, (w, full)) in windows.iter().zip(&whole_windows).enumerate() {
+            assert_eq!(w.rank_bins, full.rank_bins, "window {i}");
+            if i <= converted {
+                assert!(
+                    w.fall_rank_bins.is_empty(),
+                    "window {i} predates the resume"
+                );
+            } else {
+                assert_eq!(w.fall_rank_bins, full.fall_rank_bins, "window {i}");
+            }
+        }
+        let _ = std::fs::remove_dir_all(base);
     }
 }

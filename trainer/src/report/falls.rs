@@ -10,7 +10,10 @@
 //!   its last; a full-length episode is counted as truncated, so one that fell on its
 //!   very last step is missed (at most one fall per such episode);
 //! - the *late phase* runs from the end of the first full-length episode to the end of
-//!   the run; the figures are exact time averages over its steps, not samples.
+//!   the run; the figures are exact time averages over its steps, not samples;
+//! - the trainer counts the sampled falls per `sampling.csv` window (checkpoint format 4
+//!   on); a window's updates follow its last `updates` steps, one per step, each
+//!   sampling from the buffer as it stood after that step.
 
 use super::runs::RunData;
 use super::sampling::RankLaw;
@@ -67,6 +70,77 @@ pub fn falls(run: &RunData, capacity: u64, time_limit: u64) -> Option<Falls> {
         mean_in_buffer: covered as f64 / late_steps as f64,
         share_none: 1.0 - union as f64 / late_steps as f64,
     })
+}
+
+/// The falls a run's sampler drew, against their share of the buffer it drew from, over
+/// the `sampling.csv` windows that recorded them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampledFalls {
+    /// Windows with fall counts.
+    pub windows: usize,
+    /// Transitions sampled in them.
+    pub samples: u64,
+    /// Of which falls.
+    pub falls: u64,
+    /// Falls among the buffer's transitions over the same updates: the sum over the
+    /// updates of the falls held over the sum of the fill.
+    pub buffer_share: f64,
+}
+
+impl SampledFalls {
+    /// Falls among the sampled transitions.
+    pub fn sampled_share(&self) -> f64 {
+        self.falls as f64 / self.samples.max(1) as f64
+    }
+}
+
+/// [`SampledFalls`] of `run` with a buffer of `capacity` and episodes of at most
+/// `time_limit` steps; `None` when no window recorded falls.
+pub fn sampled_falls(run: &RunData, capacity: u64, time_limit: u64) -> Option<SampledFalls> {
+    let mut previous = 0;
+    let mut terminals = Vec::new();
+    for e in &run.episodes {
+        if e.total_steps.saturating_sub(previous) < time_limit {
+            terminals.push(e.total_steps);
+        }
+        previous = e.total_steps;
+    }
+    let mut out = SampledFalls {
+        windows: 0,
+        samples: 0,
+        falls: 0,
+        buffer_share: 0.0,
+    };
+    let (mut held, mut fill) = (0u64, 0u64);
+    for w in run.sampling.iter().filter(|w| !w.fall_rank_bins.is_empty()) {
+        out.windows += 1;
+        out.samples += w.rank_bins.iter().sum::<u64>();
+        out.falls += w.fall_rank_bins.iter().sum::<u64>();
+        let (a, b) = (w.total_steps.saturating_sub(w.updates) + 1, w.total_steps);
+        if a > b {
+            continue;
+        }
+        for &e in &terminals {
+            let (lo, hi) = (e.max(a), (e + capacity.max(1) - 1).min(b));
+            if lo <= hi {
+                held += hi - lo + 1;
+            }
+        }
+        // Σ_{t=a}^{b} min(t, capacity).
+        let ramp_end = b.min(capacity);
+        if a <= ramp_end {
+            fill += (a + ramp_end) * (ramp_end - a + 1) / 2;
+        }
+        let full_from = a.max(capacity + 1);
+        if full_from <= b {
+            fill += capacity * (b - full_from + 1);
+        }
+    }
+    if out.windows == 0 {
+        return None;
+    }
+    out.buffer_share = held as f64 / fill.max(1) as f64;
+    Some(out)
 }
 
 /// The chance that one minibatch of `batch` from a full buffer of `capacity` holds a
@@ -136,6 +210,29 @@ mod tests {
         assert_eq!(f.late_steps, 15);
         assert!((f.mean_in_buffer - 8.0 / 15.0).abs() < 1e-12);
         assert!((f.share_none - (15.0 - 6.0) / 15.0).abs() < 1e-12);
+    }
+
+    /// Falls of 3 and 2 steps at steps 3 and 5, a buffer of 4, one window of the
+    /// updates after steps 4..=6 with 12 samples of which 3 falls. Held: the fall at 3
+    /// over steps 4..=6 (3), the one at 5 over 5..=6 (2); fill 4 + 4 + 4 = 12.
+    #[test]
+    fn sampled_falls_against_the_buffer() {
+        let mut r = run(&[3, 2, 10]);
+        let mut w = crate::runlog::SamplingWindow::new();
+        w.total_steps = 6;
+        w.updates = 3;
+        for i in 0..12 {
+            w.record(1, 0, i % 4 == 0);
+        }
+        r.sampling = vec![w.clone()];
+        let s = sampled_falls(&r, 4, 10).unwrap();
+        assert_eq!((s.windows, s.samples, s.falls), (1, 12, 3));
+        assert!((s.buffer_share - 5.0 / 12.0).abs() < 1e-12);
+        assert!((s.sampled_share() - 0.25).abs() < 1e-12);
+        // Windows without fall counts are left out.
+        w.fall_rank_bins.clear();
+        r.sampling = vec![w];
+        assert_eq!(sampled_falls(&r, 4, 10), None);
     }
 
     #[test]

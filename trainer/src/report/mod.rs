@@ -815,7 +815,12 @@ fn write_configurations(md: &mut String, groups: &[Group<'_>]) {
 /// The falls section: per configuration, the terminal transitions its buffers held once
 /// the runs balanced a full-length episode ([`falls`]), and the samplers' replay chances.
 fn write_falls(md: &mut String, groups: &[Group<'_>]) {
-    let rows: Vec<(String, Vec<falls::Falls>)> = groups
+    struct Row {
+        label: String,
+        late: Vec<falls::Falls>,
+        sampled: Vec<falls::SampledFalls>,
+    }
+    let rows: Vec<Row> = groups
         .iter()
         .filter_map(|g| {
             let task = g.config.get("task").and_then(Value::as_str)?;
@@ -826,7 +831,16 @@ fn write_falls(md: &mut String, groups: &[Group<'_>]) {
                 .iter()
                 .filter_map(|r| falls::falls(r, capacity, limit))
                 .collect();
-            (!late.is_empty()).then(|| (g.label(), late))
+            let sampled = g
+                .runs
+                .iter()
+                .filter_map(|r| falls::sampled_falls(r, capacity, limit))
+                .collect();
+            (!late.is_empty()).then(|| Row {
+                label: g.label(),
+                late,
+                sampled,
+            })
         })
         .collect();
     if rows.is_empty() {
@@ -841,30 +855,66 @@ fn write_falls(md: &mut String, groups: &[Group<'_>]) {
          configuration's runs, the range across runs in brackets. From `episodes.csv`: \
          every step stores one transition, and an episode shorter than the time limit ends \
          in a fall (one that falls on its very last step counts as truncated and is \
-         missed).\n"
+         missed).\n\n\
+         *Sampled* (runs from checkpoint format 4 on, which count the falls they sample per \
+         `sampling.csv` window): falls per 1,000 sampled transitions, beside falls per 1,000 \
+         transitions of the buffer they were drawn from over the same updates, pooled over \
+         the recorded windows of the configuration's runs; their ratio is how much more \
+         often than their share the sampler drew falls (1 for uniform replay, by \
+         construction).\n"
     );
     let _ = writeln!(
         md,
-        "| configuration | runs | late-phase steps (mean) | falls in the buffer (mean) | share of steps with none |"
+        "| configuration | runs | late-phase steps (mean) | falls in the buffer (mean) | share of steps with none | sampled: runs, windows | falls per 1,000 sampled | per 1,000 in the buffer | ratio |"
     );
-    let _ = writeln!(md, "| --- | --- | --- | --- | --- |");
-    for (label, late) in &rows {
+    let _ = writeln!(
+        md,
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+    );
+    for Row {
+        label,
+        late,
+        sampled,
+    } in &rows
+    {
         let n = late.len() as f64;
         let mean = |f: fn(&falls::Falls) -> f64| late.iter().map(f).sum::<f64>() / n;
         let range = |f: fn(&falls::Falls) -> f64| {
-            let (lo, hi) = late
-                .iter()
+            late.iter()
                 .map(f)
                 .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
                     (a.min(x), b.max(x))
-                });
-            (lo, hi)
+                })
         };
         let (b_lo, b_hi) = range(|f| f.mean_in_buffer);
         let (z_lo, z_hi) = range(|f| f.share_none);
+        let sampled_cells = if sampled.is_empty() {
+            "— | — | — | —".to_string()
+        } else {
+            let samples: u64 = sampled.iter().map(|s| s.samples).sum();
+            let drawn = sampled.iter().map(|s| s.falls).sum::<u64>() as f64 / samples.max(1) as f64;
+            // The buffer share weighted by each run's samples, so both sides pool alike.
+            let held = sampled
+                .iter()
+                .map(|s| s.buffer_share * s.samples as f64)
+                .sum::<f64>()
+                / samples.max(1) as f64;
+            let windows: usize = sampled.iter().map(|s| s.windows).sum();
+            let ratio = if held > 0.0 {
+                format!("{:.1}", drawn / held)
+            } else {
+                "—".into()
+            };
+            format!(
+                "{}, {windows} | {:.2} | {:.2} | {ratio}",
+                sampled.len(),
+                1000.0 * drawn,
+                1000.0 * held
+            )
+        };
         let _ = writeln!(
             md,
-            "| {label} | {} | {} | {:.2} [{b_lo:.2} – {b_hi:.2}] | {:.0}% [{:.0}% – {:.0}%] |",
+            "| {label} | {} | {} | {:.2} [{b_lo:.2} – {b_hi:.2}] | {:.0}% [{:.0}% – {:.0}%] | {sampled_cells} |",
             late.len(),
             thousands(mean(|f| f.late_steps as f64)),
             mean(|f| f.mean_in_buffer),
@@ -883,8 +933,7 @@ fn write_falls(md: &mut String, groups: &[Group<'_>]) {
              configuration (buffer {}, minibatch {batch}, α = {alpha}): uniform replay \
              puts a given transition into {:.2}% of its minibatches; PER puts the \
              transition ranked 1 into {:.1}% of them (the first of its {batch} equal-mass \
-             strata holds rank 1 with probability {batch}·P(1)). Which ranks the falls \
-             hold is not logged, so how often PER replays them is not measured here.\n",
+             strata holds rank 1 with probability {batch}·P(1)).\n",
             thousands(capacity as f64),
             100.0 * falls::replay_chance(capacity, batch, alpha, false),
             100.0 * falls::replay_chance(capacity, batch, alpha, true),

@@ -169,7 +169,9 @@ pub fn parse_episodes(text: &str) -> Result<Vec<Episode>, String> {
         .collect()
 }
 
-/// Parses `sampling.csv` (`total_steps,updates,fill,rank_2^0..,age_2^0..`).
+/// Parses `sampling.csv` (`total_steps,updates,fill,rank_2^0..,age_2^0..`, then
+/// `fall_rank_2^0..` in files of checkpoint format 4 and later). A window whose fall
+/// cells are empty, or a file without those columns, reads with no fall ranks.
 pub fn parse_sampling(text: &str) -> Result<Vec<SamplingWindow>, String> {
     let mut lines = text.lines();
     let header = Columns(lines.next().ok_or("empty file")?.split(',').collect());
@@ -184,6 +186,7 @@ pub fn parse_sampling(text: &str) -> Result<Vec<SamplingWindow>, String> {
             .collect()
     };
     let (rank_cols, age_cols) = (bins("rank")?, bins("age")?);
+    let fall_cols = bins("fall_rank").ok();
     lines
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
@@ -192,12 +195,23 @@ pub fn parse_sampling(text: &str) -> Result<Vec<SamplingWindow>, String> {
             let read = |cols: &[usize]| -> Result<Vec<u64>, String> {
                 cols.iter().map(|&c| field(&cells, c, i + 2)).collect()
             };
+            let fall_rank_bins = match &fall_cols {
+                Some(cols)
+                    if cols
+                        .iter()
+                        .any(|&c| cells.get(c).is_some_and(|v| !v.is_empty())) =>
+                {
+                    read(cols)?
+                }
+                _ => Vec::new(),
+            };
             Ok(SamplingWindow {
                 total_steps: field(&cells, t, i + 2)?,
                 updates: field(&cells, u, i + 2)?,
                 fill: field(&cells, f, i + 2)?,
                 rank_bins: read(&rank_cols)?,
                 age_bins: read(&age_cols)?,
+                fall_rank_bins,
             })
         })
         .collect()
@@ -245,10 +259,30 @@ mod tests {
         w.total_steps = 6000;
         w.updates = 5000;
         w.fill = 6000;
-        w.record(1, 0);
-        w.record(100, 4096);
-        let back = parse_sampling(&sampling_csv(std::slice::from_ref(&w))).unwrap();
-        assert_eq!(back, vec![w]);
+        w.record(1, 0, true);
+        w.record(100, 4096, false);
+        let unrecorded = SamplingWindow {
+            fall_rank_bins: Vec::new(),
+            ..w.clone()
+        };
+        let windows = vec![unrecorded, w];
+        let back = parse_sampling(&sampling_csv(&windows)).unwrap();
+        assert_eq!(back, windows);
+        // A file written before the fall columns existed reads with no fall ranks.
+        let csv = sampling_csv(&windows);
+        let old: String = csv
+            .lines()
+            .map(|l| {
+                l.split(',')
+                    .take(3 + 2 * LOG2_BINS)
+                    .collect::<Vec<_>>()
+                    .join(",")
+                    + "\n"
+            })
+            .collect();
+        let back = parse_sampling(&old).unwrap();
+        assert!(back.iter().all(|w| w.fall_rank_bins.is_empty()));
+        assert_eq!(back[1].rank_bins, windows[1].rank_bins);
     }
 
     #[test]

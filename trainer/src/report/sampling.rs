@@ -775,7 +775,7 @@ mod tests {
                 .map(|s| 0.9 * rng.random::<f32>() / (1.0 + s.age as f32 / 200.0))
                 .collect();
             for s in &batch {
-                window.record(s.rank as u64, s.age as u64);
+                window.record(s.rank as u64, s.age as u64, false);
             }
             replay.update_priorities(&slots, &priorities).unwrap();
             if step % 1_000 == 0 {
