@@ -15,6 +15,23 @@
 //! same machine. The kernel is picked at run time from the CPU's features (AVX-512,
 //! AVX2+FMA, …), so bits may differ between machines with different instruction sets.
 
+/// Panics unless the farthest element of a `rows × cols` view with strides `rs`, `cs`,
+/// `(rows − 1)·rs + (cols − 1)·cs`, lies inside a slice of `len` elements. The
+/// arithmetic is checked, so no view can wrap around to pass: what makes the `unsafe`
+/// product sound.
+fn check_extent(len: usize, rows: usize, cols: usize, rs: usize, cs: usize) {
+    if rows > 0 && cols > 0 {
+        let last = (rows - 1)
+            .checked_mul(rs)
+            .zip((cols - 1).checked_mul(cs))
+            .and_then(|(a, b)| a.checked_add(b));
+        assert!(
+            last.is_some_and(|last| last < len),
+            "matrix view exceeds its slice"
+        );
+    }
+}
+
 /// A read-only `rows × cols` matrix view: element `(i, j)` is `data[i·rs + j·cs]`.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct MatRef<'a> {
@@ -75,10 +92,7 @@ impl<'a> MatRef<'a> {
     }
 
     fn check(&self) {
-        if self.rows > 0 && self.cols > 0 {
-            let last = (self.rows - 1) * self.rs + (self.cols - 1) * self.cs;
-            assert!(last < self.data.len(), "matrix view exceeds its slice");
-        }
+        check_extent(self.data.len(), self.rows, self.cols, self.rs, self.cs);
     }
 
     /// Element `(i, j)`.
@@ -142,12 +156,7 @@ impl<'a> MatMut<'a> {
     }
 
     fn checked(data: &'a mut [f32], rows: usize, cols: usize, rs: usize, cs: usize) -> Self {
-        if rows > 0 && cols > 0 {
-            assert!(
-                (rows - 1) * rs + (cols - 1) * cs < data.len(),
-                "matrix view exceeds its slice"
-            );
-        }
+        check_extent(data.len(), rows, cols, rs, cs);
         Self {
             data,
             rows,
@@ -449,6 +458,14 @@ mod tests {
         let view = MatRef::col_major(&data, 3, 2);
         assert_eq!(view.col(1), Some(&data[3..6]));
         assert_eq!(MatRef::row_major(&data, 3, 2).col(0), None);
+    }
+
+    #[test]
+    #[should_panic(expected = "exceeds its slice")]
+    fn a_view_whose_extent_overflows_panics() {
+        // (2 − 1)·2^63 + (3 − 1)·2^63 overflows; unchecked, it wraps to 2^63 in release.
+        let mut d = [0.0f32; 4];
+        let _ = MatMut::checked(&mut d, 2, 3, 1 << 63, 1 << 63);
     }
 
     #[test]
