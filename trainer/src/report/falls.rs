@@ -82,8 +82,8 @@ pub struct SampledFalls {
     pub samples: u64,
     /// Of which falls.
     pub falls: u64,
-    /// Falls among the buffer's transitions over the same updates: the sum over the
-    /// updates of the falls held over the sum of the fill.
+    /// Falls among the buffer's transitions over the same updates, the mean over the
+    /// updates of (falls held / fill): the share uniform replay draws in expectation.
     pub buffer_share: f64,
 }
 
@@ -111,7 +111,8 @@ pub fn sampled_falls(run: &RunData, capacity: u64, time_limit: u64) -> Option<Sa
         falls: 0,
         buffer_share: 0.0,
     };
-    let (mut held, mut fill) = (0u64, 0u64);
+    let capacity = capacity.max(1);
+    let (mut share_sum, mut updates) = (0.0f64, 0u64);
     for w in run.sampling.iter().filter(|w| !w.fall_rank_bins.is_empty()) {
         out.windows += 1;
         out.samples += w.rank_bins.iter().sum::<u64>();
@@ -120,27 +121,46 @@ pub fn sampled_falls(run: &RunData, capacity: u64, time_limit: u64) -> Option<Sa
         if a > b {
             continue;
         }
+        updates += b - a + 1;
+        // Σ over the window's updates t of falls(t) / min(t, capacity): each fall at e
+        // adds 1 / min(t, capacity) for every t in [e, e + capacity − 1] ∩ [a, b].
         for &e in &terminals {
-            let (lo, hi) = (e.max(a), (e + capacity.max(1) - 1).min(b));
+            let (lo, hi) = (e.max(a), (e + capacity - 1).min(b));
             if lo <= hi {
-                held += hi - lo + 1;
+                share_sum += inverse_fill_sum(lo, hi, capacity);
             }
-        }
-        // Σ_{t=a}^{b} min(t, capacity).
-        let ramp_end = b.min(capacity);
-        if a <= ramp_end {
-            fill += (a + ramp_end) * (ramp_end - a + 1) / 2;
-        }
-        let full_from = a.max(capacity + 1);
-        if full_from <= b {
-            fill += capacity * (b - full_from + 1);
         }
     }
     if out.windows == 0 {
         return None;
     }
-    out.buffer_share = held as f64 / fill.max(1) as f64;
+    out.buffer_share = share_sum / updates.max(1) as f64;
     Some(out)
+}
+
+/// `Σ_{t=lo}^{hi} 1 / min(t, capacity)` for `1 ≤ lo ≤ hi`.
+fn inverse_fill_sum(lo: u64, hi: u64, capacity: u64) -> f64 {
+    let mut sum = 0.0;
+    let ramp_end = hi.min(capacity);
+    if lo <= ramp_end {
+        sum += harmonic(ramp_end) - harmonic(lo - 1);
+    }
+    let full_from = lo.max(capacity + 1);
+    if full_from <= hi {
+        sum += (hi - full_from + 1) as f64 / capacity as f64;
+    }
+    sum
+}
+
+/// The harmonic number `H(n) = Σ_{k=1}^{n} 1/k`: summed exactly below 64, else by its
+/// asymptotic series (error below 1e-12 there).
+fn harmonic(n: u64) -> f64 {
+    if n < 64 {
+        return (1..=n).map(|k| 1.0 / k as f64).sum();
+    }
+    let x = n as f64;
+    x.ln() + 0.577_215_664_901_532_9 + 1.0 / (2.0 * x) - 1.0 / (12.0 * x * x)
+        + 1.0 / (120.0 * x.powi(4))
 }
 
 /// The chance that one minibatch of `batch` from a full buffer of `capacity` holds a
@@ -233,6 +253,54 @@ mod tests {
         w.fall_rank_bins.clear();
         r.sampling = vec![w];
         assert_eq!(sampled_falls(&r, 4, 10), None);
+    }
+
+    /// While the buffer fills, the expected share weighs each update by its own fill:
+    /// against a brute-force sum over the updates, with falls spread over a ramp.
+    #[test]
+    fn buffer_share_follows_the_fill_update_by_update() {
+        let lengths: Vec<u64> = (0..200)
+            .map(|i| if i % 7 == 0 { 10 } else { 2 + i % 5 })
+            .collect();
+        let mut r = run(&lengths);
+        let total = r.episodes.last().unwrap().total_steps;
+        let capacity = 300;
+        let mut w = crate::runlog::SamplingWindow::new();
+        w.total_steps = total;
+        w.updates = total - 50;
+        w.record(1, 0, false);
+        r.sampling = vec![w];
+        let s = sampled_falls(&r, capacity, 10).unwrap();
+        let falls: Vec<u64> = {
+            let mut prev = 0;
+            r.episodes
+                .iter()
+                .filter_map(|e| {
+                    let l = e.total_steps - prev;
+                    prev = e.total_steps;
+                    (l < 10).then_some(e.total_steps)
+                })
+                .collect()
+        };
+        let brute: f64 = (51..=total)
+            .map(|t| {
+                let held = falls
+                    .iter()
+                    .filter(|&&e| e <= t && e + capacity > t)
+                    .count();
+                held as f64 / t.min(capacity) as f64
+            })
+            .sum::<f64>()
+            / (total - 50) as f64;
+        assert!(
+            (s.buffer_share - brute).abs() < 1e-9,
+            "{} vs {brute}",
+            s.buffer_share
+        );
+        for n in [1u64, 63, 64, 65, 1000, 1_000_000] {
+            let exact: f64 = (1..=n).map(|k| 1.0 / k as f64).sum();
+            assert!((harmonic(n) - exact).abs() < 1e-9, "H({n})");
+        }
     }
 
     #[test]
