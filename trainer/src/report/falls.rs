@@ -21,6 +21,8 @@ use super::sampling::RankLaw;
 /// The late phase of one run.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Falls {
+    /// The late phase's first step.
+    pub start: u64,
     /// Environment steps in the late phase.
     pub late_steps: u64,
     /// Terminal transitions in the buffer, averaged over the late phase's steps.
@@ -66,6 +68,7 @@ pub fn falls(run: &RunData, capacity: u64, time_limit: u64) -> Option<Falls> {
         }
     }
     Some(Falls {
+        start,
         late_steps,
         mean_in_buffer: covered as f64 / late_steps as f64,
         share_none: 1.0 - union as f64 / late_steps as f64,
@@ -73,7 +76,7 @@ pub fn falls(run: &RunData, capacity: u64, time_limit: u64) -> Option<Falls> {
 }
 
 /// The falls a run's sampler drew, against their share of the buffer it drew from, over
-/// the `sampling.csv` windows that recorded them.
+/// the `sampling.csv` windows that recorded them and began at or after a given step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SampledFalls {
     /// Windows with fall counts.
@@ -95,8 +98,14 @@ impl SampledFalls {
 }
 
 /// [`SampledFalls`] of `run` with a buffer of `capacity` and episodes of at most
-/// `time_limit` steps; `None` when no window recorded falls.
-pub fn sampled_falls(run: &RunData, capacity: u64, time_limit: u64) -> Option<SampledFalls> {
+/// `time_limit` steps, over the recorded windows whose first update follows step `from`
+/// or a later one (the late phase's [`Falls::start`]); `None` when there is none.
+pub fn sampled_falls(
+    run: &RunData,
+    capacity: u64,
+    time_limit: u64,
+    from: u64,
+) -> Option<SampledFalls> {
     let mut previous = 0;
     let mut terminals = Vec::new();
     for e in &run.episodes {
@@ -113,7 +122,10 @@ pub fn sampled_falls(run: &RunData, capacity: u64, time_limit: u64) -> Option<Sa
     };
     let capacity = capacity.max(1);
     let (mut share_sum, mut updates) = (0.0f64, 0u64);
-    for w in run.sampling.iter().filter(|w| !w.fall_rank_bins.is_empty()) {
+    let recorded = run.sampling.iter().filter(|w| {
+        !w.fall_rank_bins.is_empty() && w.total_steps.saturating_sub(w.updates) + 1 >= from
+    });
+    for w in recorded {
         out.windows += 1;
         out.samples += w.rank_bins.iter().sum::<u64>();
         out.falls += w.fall_rank_bins.iter().sum::<u64>();
@@ -245,14 +257,19 @@ mod tests {
             w.record(1, 0, i % 4 == 0);
         }
         r.sampling = vec![w.clone()];
-        let s = sampled_falls(&r, 4, 10).unwrap();
+        let s = sampled_falls(&r, 4, 10, 1).unwrap();
+        assert_eq!(
+            sampled_falls(&r, 4, 10, 5),
+            None,
+            "the window begins at step 4"
+        );
         assert_eq!((s.windows, s.samples, s.falls), (1, 12, 3));
         assert!((s.buffer_share - 5.0 / 12.0).abs() < 1e-12);
         assert!((s.sampled_share() - 0.25).abs() < 1e-12);
         // Windows without fall counts are left out.
         w.fall_rank_bins.clear();
         r.sampling = vec![w];
-        assert_eq!(sampled_falls(&r, 4, 10), None);
+        assert_eq!(sampled_falls(&r, 4, 10, 1), None);
     }
 
     /// While the buffer fills, the expected share weighs each update by its own fill:
@@ -270,7 +287,7 @@ mod tests {
         w.updates = total - 50;
         w.record(1, 0, false);
         r.sampling = vec![w];
-        let s = sampled_falls(&r, capacity, 10).unwrap();
+        let s = sampled_falls(&r, capacity, 10, 0).unwrap();
         let falls: Vec<u64> = {
             let mut prev = 0;
             r.episodes

@@ -834,7 +834,10 @@ fn write_falls(md: &mut String, groups: &[Group<'_>]) {
             let sampled = g
                 .runs
                 .iter()
-                .filter_map(|r| falls::sampled_falls(r, capacity, limit))
+                .filter_map(|r| {
+                    let start = falls::falls(r, capacity, limit)?.start;
+                    falls::sampled_falls(r, capacity, limit, start)
+                })
                 .collect();
             (!late.is_empty()).then(|| Row {
                 label: g.label(),
@@ -857,11 +860,11 @@ fn write_falls(md: &mut String, groups: &[Group<'_>]) {
          in a fall (one that falls on its very last step counts as truncated and is \
          missed).\n\n\
          *Sampled* (runs from checkpoint format 4 on, which count the falls they sample per \
-         `sampling.csv` window): falls per 1,000 sampled transitions, beside falls per 1,000 \
-         transitions of the buffer they were drawn from over the same updates, pooled over \
-         the recorded windows of the configuration's runs; their ratio is how much more \
-         often than their share the sampler drew falls (1 for uniform replay, by \
-         construction).\n"
+         `sampling.csv` window): over the windows that began in the late phase, falls per \
+         1,000 sampled transitions, beside falls per 1,000 transitions of the buffer they \
+         were drawn from over the same updates (what uniform replay draws in expectation), \
+         pooled over the configuration's runs; their ratio is how much more often than \
+         their share the sampler drew falls (1 for uniform replay, by construction).\n"
     );
     let _ = writeln!(
         md,
