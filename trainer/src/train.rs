@@ -277,9 +277,11 @@ fn read_checkpoint<const OBS: usize, const ACT: usize>(
     let (version, _) = postcard::take_from_bytes::<u32>(&bytes).map_err(bad)?;
     match version {
         CHECKPOINT_VERSION => postcard::from_bytes(&bytes).map_err(bad),
-        3 => postcard::from_bytes::<Checkpoint<OBS, ACT, SamplingWindowV3>>(&bytes)
-            .map(|ck| ck.map_windows(CHECKPOINT_VERSION, SamplingWindow::from))
-            .map_err(bad),
+        OLDEST_CHECKPOINT_VERSION => {
+            postcard::from_bytes::<Checkpoint<OBS, ACT, SamplingWindowV3>>(&bytes)
+                .map(|ck| ck.map_windows(CHECKPOINT_VERSION, SamplingWindow::from))
+                .map_err(bad)
+        }
         v => Err(Error::Checkpoint {
             path,
             why: format!(

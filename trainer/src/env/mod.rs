@@ -139,6 +139,16 @@ impl Task {
         }
     }
 
+    /// Whether an episode of `steps` steps that returned `episode_return` ended by
+    /// termination (a fall) rather than by the time limit or a cut-off run. The pendulum
+    /// pays 1 for every step after which it is still healthy and 0 for the terminating
+    /// one, so a terminated episode returns `steps − 1` and any other `steps`.
+    pub fn ended_by_termination(self, steps: u64, episode_return: f64) -> bool {
+        match self {
+            Task::InvertedPendulum => steps > 0 && episode_return < steps as f64 - 0.5,
+        }
+    }
+
     /// Looks a task up by its command-line name.
     ///
     /// # Errors

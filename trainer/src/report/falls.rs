@@ -6,17 +6,59 @@
 //! - every environment step stores one transition, so after `t` steps the buffer holds
 //!   transitions `t − capacity + 1 ..= t` (numbered from 1); a terminal transition
 //!   stored at step `e` stays in it for steps `e ..= e + capacity − 1`;
-//! - an episode shorter than the task's time limit ended with a terminal transition,
-//!   its last; a full-length episode is counted as truncated, so one that fell on its
-//!   very last step is missed (at most one fall per such episode);
-//! - the *late phase* runs from the end of the first full-length episode to the end of
-//!   the run; the figures are exact time averages over its steps, not samples;
+//! - whether an episode ended in a fall (its last transition terminal) is read off its
+//!   length and return by the task's rule ([`Task::ended_by_termination`]): exact for
+//!   the pendulum, including a fall on the very
+//!   last step and a run cut off mid-episode by its step limit (not a fall);
+//! - the *late phase* runs from the end of the first episode that reached the time limit
+//!   to the end of the run; the figures are exact time averages over its steps, not
+//!   samples;
 //! - the trainer counts the sampled falls per `sampling.csv` window (checkpoint format 4
 //!   on); a window's updates follow its last `updates` steps, one per step, each
 //!   sampling from the buffer as it stood after that step.
 
 use super::runs::RunData;
 use super::sampling::RankLaw;
+use crate::env::Task;
+
+/// How a task's episodes end, as far as the count needs it.
+#[derive(Debug, Clone, Copy)]
+pub struct EpisodeRule {
+    /// Steps after which an episode is truncated.
+    pub time_limit: u64,
+    /// The task whose rewards tell a terminated episode ([`Task::ended_by_termination`]).
+    pub task: Task,
+}
+
+impl EpisodeRule {
+    /// The rule of `task`.
+    pub fn of(task: Task) -> Self {
+        Self {
+            time_limit: task.time_limit(),
+            task,
+        }
+    }
+}
+
+/// The steps at which `run` stored a fall (the `total_steps` at the end of each episode
+/// that ended by termination), and the end of its first episode that reached the time
+/// limit, if any.
+fn fall_steps(run: &RunData, rule: EpisodeRule) -> (Vec<u64>, Option<u64>) {
+    let mut previous = 0;
+    let mut falls = Vec::new();
+    let mut first_full = None;
+    for e in &run.episodes {
+        let length = e.total_steps.saturating_sub(previous);
+        previous = e.total_steps;
+        if rule.task.ended_by_termination(length, e.episode_return) {
+            falls.push(e.total_steps);
+        }
+        if length >= rule.time_limit && first_full.is_none() {
+            first_full = Some(e.total_steps);
+        }
+    }
+    (falls, first_full)
+}
 
 /// The late phase of one run.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -31,23 +73,12 @@ pub struct Falls {
     pub share_none: f64,
 }
 
-/// The late-phase counts of `run` with a buffer of `capacity` and episodes of at most
-/// `time_limit` steps; `None` if the run never completed a full-length episode before
-/// its last step (no late phase).
-pub fn falls(run: &RunData, capacity: u64, time_limit: u64) -> Option<Falls> {
-    let mut previous = 0;
-    let mut terminals = Vec::new();
-    let mut start = None;
-    for e in &run.episodes {
-        let length = e.total_steps.saturating_sub(previous);
-        previous = e.total_steps;
-        if length < time_limit {
-            terminals.push(e.total_steps);
-        } else if start.is_none() {
-            start = Some(e.total_steps + 1);
-        }
-    }
-    let (start, end) = (start?, previous);
+/// The late-phase counts of `run` with a buffer of `capacity`; `None` if no episode
+/// reached the time limit before the run's last step (no late phase).
+pub fn falls(run: &RunData, capacity: u64, rule: EpisodeRule) -> Option<Falls> {
+    let (terminals, first_full) = fall_steps(run, rule);
+    let end = run.episodes.last()?.total_steps;
+    let start = first_full? + 1;
     if start > end || capacity == 0 {
         return None;
     }
@@ -97,23 +128,17 @@ impl SampledFalls {
     }
 }
 
-/// [`SampledFalls`] of `run` with a buffer of `capacity` and episodes of at most
-/// `time_limit` steps, over the recorded windows whose first update follows step `from`
-/// or a later one (the late phase's [`Falls::start`]); `None` when there is none.
+/// [`SampledFalls`] of `run` with a buffer of `capacity`, over the recorded
+/// windows whose first update follows step `from` or a later one (the late phase's
+/// [`Falls::start`]: whole windows only, so up to one window's steps after the start and
+/// the steps after the last window are left out); `None` when there is none.
 pub fn sampled_falls(
     run: &RunData,
     capacity: u64,
-    time_limit: u64,
+    rule: EpisodeRule,
     from: u64,
 ) -> Option<SampledFalls> {
-    let mut previous = 0;
-    let mut terminals = Vec::new();
-    for e in &run.episodes {
-        if e.total_steps.saturating_sub(previous) < time_limit {
-            terminals.push(e.total_steps);
-        }
-        previous = e.total_steps;
-    }
+    let (terminals, _) = fall_steps(run, rule);
     let mut out = SampledFalls {
         windows: 0,
         samples: 0,
@@ -176,8 +201,8 @@ fn harmonic(n: u64) -> f64 {
 }
 
 /// The chance that one minibatch of `batch` from a full buffer of `capacity` holds a
-/// given transition: for uniform replay `batch / capacity` (draws without replacement
-/// being all but independent at these sizes, taken as `1 − (1 − 1/N)^K`), for PER the
+/// given transition: for uniform replay `1 − (1 − 1/N)^K` (its `K` draws are
+/// independent, with replacement), for PER the
 /// transition at rank 1, which the first of the `batch` equal-mass strata draws with
 /// probability `min(1, batch · P(1))`.
 pub fn replay_chance(capacity: u64, batch: u64, alpha: f64, prioritized: bool) -> f64 {
@@ -197,6 +222,12 @@ mod tests {
     use super::*;
     use crate::report::runs::Episode;
 
+    /// The pendulum's rule with a time limit of 10 steps instead of 1,000.
+    const TASK: EpisodeRule = EpisodeRule {
+        time_limit: 10,
+        task: Task::InvertedPendulum,
+    };
+
     fn run(lengths: &[u64]) -> RunData {
         let mut total = 0;
         let episodes = lengths
@@ -204,9 +235,11 @@ mod tests {
             .enumerate()
             .map(|(i, &l)| {
                 total += l;
+                // The pendulum's rule: a fall pays nothing on its last step.
+                let fell = l < 10;
                 Episode {
                     episode: i as u64 + 1,
-                    episode_return: l as f64,
+                    episode_return: if fell { l as f64 - 1.0 } else { l as f64 },
                     avg100: 0.0,
                     total_steps: total,
                 }
@@ -227,7 +260,7 @@ mod tests {
     /// it at step 12, before the late phase.
     #[test]
     fn counts_falls_in_the_buffer_by_hand() {
-        let f = falls(&run(&[5, 10, 3, 10, 10]), 8, 10).unwrap();
+        let f = falls(&run(&[5, 10, 3, 10, 10]), 8, TASK).unwrap();
         assert_eq!(f.late_steps, 23);
         assert!((f.mean_in_buffer - 8.0 / 23.0).abs() < 1e-12);
         assert!((f.share_none - 15.0 / 23.0).abs() < 1e-12);
@@ -238,7 +271,7 @@ mod tests {
     fn overlapping_falls() {
         // Full episode first (late phase from step 11), then falls at 13 and 15, then a
         // full episode: steps 11..=25, buffer 4: the falls cover 13..=16 and 15..=18.
-        let f = falls(&run(&[10, 3, 2, 10]), 4, 10).unwrap();
+        let f = falls(&run(&[10, 3, 2, 10]), 4, TASK).unwrap();
         assert_eq!(f.late_steps, 15);
         assert!((f.mean_in_buffer - 8.0 / 15.0).abs() < 1e-12);
         assert!((f.share_none - (15.0 - 6.0) / 15.0).abs() < 1e-12);
@@ -257,9 +290,9 @@ mod tests {
             w.record(1, 0, i % 4 == 0);
         }
         r.sampling = vec![w.clone()];
-        let s = sampled_falls(&r, 4, 10, 1).unwrap();
+        let s = sampled_falls(&r, 4, TASK, 1).unwrap();
         assert_eq!(
-            sampled_falls(&r, 4, 10, 5),
+            sampled_falls(&r, 4, TASK, 5),
             None,
             "the window begins at step 4"
         );
@@ -269,7 +302,7 @@ mod tests {
         // Windows without fall counts are left out.
         w.fall_rank_bins.clear();
         r.sampling = vec![w];
-        assert_eq!(sampled_falls(&r, 4, 10, 1), None);
+        assert_eq!(sampled_falls(&r, 4, TASK, 1), None);
     }
 
     /// While the buffer fills, the expected share weighs each update by its own fill:
@@ -287,7 +320,7 @@ mod tests {
         w.updates = total - 50;
         w.record(1, 0, false);
         r.sampling = vec![w];
-        let s = sampled_falls(&r, capacity, 10, 0).unwrap();
+        let s = sampled_falls(&r, capacity, TASK, 0).unwrap();
         let falls: Vec<u64> = {
             let mut prev = 0;
             r.episodes
@@ -320,9 +353,22 @@ mod tests {
         }
     }
 
+    /// A fall on the very last allowed step is a fall; a run cut off mid-episode by
+    /// its step limit is not.
+    #[test]
+    fn the_pendulum_tells_falls_by_the_unpaid_step() {
+        let t = Task::InvertedPendulum;
+        assert!(t.ended_by_termination(1000, 999.0));
+        assert!(!t.ended_by_termination(1000, 1000.0));
+        assert!(t.ended_by_termination(37, 36.0));
+        assert!(!t.ended_by_termination(37, 37.0));
+        let (falls, first_full) = fall_steps(&run(&[4, 10, 6]), TASK);
+        assert_eq!((falls, first_full), (vec![4, 20], Some(14)));
+    }
+
     #[test]
     fn no_full_episode_has_no_late_phase() {
-        assert_eq!(falls(&run(&[5, 7, 9]), 8, 10), None);
+        assert_eq!(falls(&run(&[5, 7, 9]), 8, TASK), None);
     }
 
     #[test]

@@ -824,19 +824,19 @@ fn write_falls(md: &mut String, groups: &[Group<'_>]) {
         .iter()
         .filter_map(|g| {
             let task = g.config.get("task").and_then(Value::as_str)?;
-            let limit = crate::env::Task::from_name(task).ok()?.time_limit();
+            let rule = falls::EpisodeRule::of(crate::env::Task::from_name(task).ok()?);
             let capacity = g.number("buffer_size")? as u64;
             let late: Vec<falls::Falls> = g
                 .runs
                 .iter()
-                .filter_map(|r| falls::falls(r, capacity, limit))
+                .filter_map(|r| falls::falls(r, capacity, rule))
                 .collect();
             let sampled = g
                 .runs
                 .iter()
                 .filter_map(|r| {
-                    let start = falls::falls(r, capacity, limit)?.start;
-                    falls::sampled_falls(r, capacity, limit, start)
+                    let start = falls::falls(r, capacity, rule)?.start;
+                    falls::sampled_falls(r, capacity, rule, start)
                 })
                 .collect();
             (!late.is_empty()).then(|| Row {
@@ -856,11 +856,15 @@ fn write_falls(md: &mut String, groups: &[Group<'_>]) {
          terminal transitions (falls) its replay buffer holds, averaged over every step of \
          the phase, and the share of those steps at which it holds none: the mean over the \
          configuration's runs, the range across runs in brackets. From `episodes.csv`: \
-         every step stores one transition, and an episode shorter than the time limit ends \
-         in a fall (one that falls on its very last step counts as truncated and is \
-         missed).\n\n\
+         every step stores one transition, and an episode ended in a fall when its return \
+         falls one step short of its length (the pendulum pays nothing for the terminating \
+         step; a fall on the last allowed step counts, a run cut off by its step limit \
+         does not). Runs stop when they solve, so a slower configuration has a longer \
+         late phase, and its averages cover later training.\n\n\
          *Sampled* (runs from checkpoint format 4 on, which count the falls they sample per \
-         `sampling.csv` window): over the windows that began in the late phase, falls per \
+         `sampling.csv` window): over the whole windows that began in the late phase (up to \
+         one window's steps after its start are left out, so these columns cover less than \
+         the ones to their left), falls per \
          1,000 sampled transitions, beside falls per 1,000 transitions of the buffer they \
          were drawn from over the same updates (what uniform replay draws in expectation), \
          pooled over the configuration's runs; their ratio is how much more often than \
