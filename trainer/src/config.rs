@@ -76,13 +76,13 @@ pub struct TrainConfig {
     /// Learning-rate preset; the flags below override single values.
     #[arg(long, value_enum, default_value_t = Preset::Paper)]
     pub preset: Preset,
-    /// Actor learning rate (Adam) [preset].
+    /// Actor learning rate (Adam) (default: the preset's).
     #[arg(long)]
     pub actor_lr: Option<f64>,
-    /// Critic learning rate (Adam) [preset].
+    /// Critic learning rate (Adam) (default: the preset's).
     #[arg(long)]
     pub critic_lr: Option<f64>,
-    /// L2 weight decay on the critic's weights [preset].
+    /// L2 weight decay on the critic's weights (default: the preset's).
     #[arg(long)]
     pub critic_l2: Option<f64>,
     /// Hidden layer sizes of actor and critic, `H1,H2` (microcontrollers: 64,64).

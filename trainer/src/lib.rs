@@ -1,4 +1,4 @@
-//! perch-trainer: the host side of perch. MuJoCo tasks ([`env`]), the batched network
+//! perch-trainer: the host side of perch. MuJoCo tasks ([`env`](mod@env)), the batched network
 //! engine ([`nn`]), the DDPG agent ([`ddpg`]), the training loop ([`train`]) with its
 //! configuration ([`config`]) and logs ([`runlog`]), blob export ([`export`]) and
 //! evaluation through perch-core's deployed actor ([`eval`]), multi-run experiments
