@@ -255,11 +255,7 @@ fn peek(dir: &Path) -> Result<TrainConfig, Error> {
     };
     let (version, rest) =
         postcard::take_from_bytes::<u32>(&bytes).map_err(|e| bad(e.to_string()))?;
-    if !(OLDEST_CHECKPOINT_VERSION..=CHECKPOINT_VERSION).contains(&version) {
-        return Err(bad(format!(
-            "version {version} (this perch reads {OLDEST_CHECKPOINT_VERSION} to {CHECKPOINT_VERSION})"
-        )));
-    }
+    supported_version(version).map_err(bad)?;
     let (config, _) =
         postcard::take_from_bytes::<TrainConfig>(rest).map_err(|e| bad(e.to_string()))?;
     Ok(config)
@@ -284,10 +280,19 @@ fn read_checkpoint<const OBS: usize, const ACT: usize>(
         }
         v => Err(Error::Checkpoint {
             path,
-            why: format!(
-                "version {v} (this perch reads {OLDEST_CHECKPOINT_VERSION} to {CHECKPOINT_VERSION})"
-            ),
+            why: supported_version(v).err().unwrap_or_default(),
         }),
+    }
+}
+
+/// `Ok` for a checkpoint version this perch reads, else the reason it does not.
+fn supported_version(version: u32) -> Result<(), String> {
+    if (OLDEST_CHECKPOINT_VERSION..=CHECKPOINT_VERSION).contains(&version) {
+        Ok(())
+    } else {
+        Err(format!(
+            "version {version} (this perch reads {OLDEST_CHECKPOINT_VERSION} to {CHECKPOINT_VERSION})"
+        ))
     }
 }
 

@@ -23,7 +23,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::params::{ParamKind, ParamView, ParamViewMut};
+use super::params::{ParamKind, ParamView, ParamViewMut, soft_step};
 
 /// A first-order optimiser over a flat parameter view.
 pub trait Optimizer {
@@ -178,12 +178,7 @@ fn adam_slice<const DIV_M: bool, const DIV_V: bool, const SOFT: bool>(
         p[i] = p_new;
         p_bad |= u32::from(!p_new.is_finite());
         if SOFT {
-            let t_i = t[i];
-            let t_new = if tau == 1.0 {
-                p_new
-            } else {
-                flush_subnormal(t_i + tau * (p_new - t_i))
-            };
+            let t_new = soft_step(t[i], p_new, tau);
             t[i] = t_new;
             t_bad |= u32::from(!t_new.is_finite());
         }

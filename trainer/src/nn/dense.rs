@@ -229,12 +229,12 @@ impl Dense {
 fn bias_grad(dy: MatRef<'_>, db: &mut [f32]) {
     let rows = dy.nrows();
     db.fill(0.0);
-    if rows > 1 && dy.col(0).is_some() {
+    if dy.col(0).is_some() {
         for (block, sums) in db.chunks_mut(BIAS_LANES).enumerate() {
             let first = block * BIAS_LANES;
             let cols: [&[f32]; BIAS_LANES] = core::array::from_fn(|f| {
                 if f < sums.len() {
-                    dy.col(first + f).map_or(&[][..], |c| &c[..rows])
+                    dy.col(first + f).unwrap_or_default()
                 } else {
                     &[]
                 }

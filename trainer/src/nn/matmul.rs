@@ -113,12 +113,7 @@ impl<'a> MatRef<'a> {
 
     /// Column `j` as a slice when the view's rows are contiguous (`rs == 1`), else `None`.
     pub(crate) fn col(&self, j: usize) -> Option<&'a [f32]> {
-        assert!(j < self.cols, "column index out of bounds");
-        if self.rs != 1 {
-            return None;
-        }
-        let start = j * self.cs;
-        Some(&self.data[start..start + self.rows])
+        self.t().row(j)
     }
 
     /// Number of rows.

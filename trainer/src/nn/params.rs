@@ -66,17 +66,25 @@ pub fn soft_update(target: &mut impl ParamViewMut, source: &impl ParamView, tau:
     for (_, t) in target.params_mut() {
         let (_, s) = src.next().expect("source has fewer parameter slices");
         assert_eq!(t.len(), s.len(), "parameter slice lengths differ");
-        if tau == 1.0 {
-            t.copy_from_slice(s);
-        } else {
-            widest(|| {
-                for (t, s) in t.iter_mut().zip(s) {
-                    *t = super::adam::flush_subnormal(*t + tau * (*s - *t));
-                }
-            });
-        }
+        widest(|| {
+            for (t, s) in t.iter_mut().zip(s) {
+                *t = soft_step(*t, *s, tau);
+            }
+        });
     }
     assert!(src.next().is_none(), "source has more parameter slices");
+}
+
+/// One scalar of the soft update: `t + τ·(s − t)` flushed as [`soft_update`] says, or
+/// `s` itself when `τ = 1` (which that formula would round). Shared with Adam's fused
+/// pass, so both compute the same bits.
+#[inline(always)]
+pub(crate) fn soft_step(t: f32, s: f32, tau: f32) -> f32 {
+    if tau == 1.0 {
+        s
+    } else {
+        super::adam::flush_subnormal(t + tau * (s - t))
+    }
 }
 
 /// Copies every parameter of `source` into `target` (a hard update, `τ = 1`).

@@ -87,10 +87,9 @@ pub fn falls(run: &RunData, capacity: u64, rule: EpisodeRule) -> Option<Falls> {
     // summed overlap with [start, end], the share with none one minus their union.
     let (mut covered, mut union, mut reach) = (0u64, 0u64, start);
     for &e in &terminals {
-        let (lo, hi) = (e.max(start), (e + capacity - 1).min(end));
-        if lo > hi {
+        let Some((lo, hi)) = stay(e, capacity, start, end) else {
             continue;
-        }
+        };
         covered += hi - lo + 1;
         let from = lo.max(reach);
         if hi >= from {
@@ -162,8 +161,7 @@ pub fn sampled_falls(
         // Σ over the window's updates t of falls(t) / min(t, capacity): each fall at e
         // adds 1 / min(t, capacity) for every t in [e, e + capacity − 1] ∩ [a, b].
         for &e in &terminals {
-            let (lo, hi) = (e.max(a), (e + capacity - 1).min(b));
-            if lo <= hi {
+            if let Some((lo, hi)) = stay(e, capacity, a, b) {
                 share_sum += inverse_fill_sum(lo, hi, capacity);
             }
         }
@@ -173,6 +171,13 @@ pub fn sampled_falls(
     }
     out.buffer_share = share_sum / updates.max(1) as f64;
     Some(out)
+}
+
+/// The steps of `[from, to]` at which a fall stored at step `e` is in a buffer of
+/// `capacity` (`capacity ≥ 1`): `[e, e + capacity − 1] ∩ [from, to]`, if not empty.
+fn stay(e: u64, capacity: u64, from: u64, to: u64) -> Option<(u64, u64)> {
+    let (lo, hi) = (e.max(from), (e + capacity - 1).min(to));
+    (lo <= hi).then_some((lo, hi))
 }
 
 /// `Σ_{t=lo}^{hi} 1 / min(t, capacity)` for `1 ≤ lo ≤ hi`.

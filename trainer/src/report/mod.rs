@@ -826,19 +826,14 @@ fn write_falls(md: &mut String, groups: &[Group<'_>]) {
             let task = g.config.get("task").and_then(Value::as_str)?;
             let rule = falls::EpisodeRule::of(crate::env::Task::from_name(task).ok()?);
             let capacity = g.number("buffer_size")? as u64;
-            let late: Vec<falls::Falls> = g
-                .runs
-                .iter()
-                .filter_map(|r| falls::falls(r, capacity, rule))
-                .collect();
-            let sampled = g
-                .runs
-                .iter()
-                .filter_map(|r| {
-                    let start = falls::falls(r, capacity, rule)?.start;
-                    falls::sampled_falls(r, capacity, rule, start)
-                })
-                .collect();
+            let (mut late, mut sampled) = (Vec::new(), Vec::new());
+            for r in &g.runs {
+                let Some(f) = falls::falls(r, capacity, rule) else {
+                    continue;
+                };
+                sampled.extend(falls::sampled_falls(r, capacity, rule, f.start));
+                late.push(f);
+            }
             (!late.is_empty()).then(|| Row {
                 label: g.label(),
                 late,
