@@ -557,6 +557,7 @@ pub fn report(dir: &Path, out: &Path) -> Result<Written, Error> {
     write_criterion(&mut md, &groups);
     write_solve_table(&mut md, &groups);
     write_comparison(&mut md, &groups);
+    write_every_run(&mut md, &groups);
 
     let _ = writeln!(md, "## Learning curves\n");
     let _ = writeln!(
@@ -669,6 +670,54 @@ fn write_solve_table(md: &mut String, groups: &[Group<'_>]) {
          and for uniform replay only the trend from about 1,300 episodes at 10^4 to about 1,400 at \
          10^6 (the 10^5 entry is that range, not a value of theirs).\n"
     );
+}
+
+/// One run's time to solve as a table cell: `559 (118,358)` when it solved, else the
+/// censored bound `> 2,474 (> 1,500,000)`.
+fn run_cell(summary: &crate::runlog::Summary) -> String {
+    match (summary.solved, summary.solved_episode, summary.solved_steps) {
+        (true, Some(e), Some(s)) => format!("{} ({})", thousands(e as f64), thousands(s as f64)),
+        _ => format!(
+            "> {} (> {})",
+            thousands(summary.episodes as f64),
+            thousands(summary.total_steps as f64)
+        ),
+    }
+}
+
+/// Episodes (steps) to solve of every finished run, one row per configuration and one
+/// column per seed, so that per-seed figures can be read off rather than copied.
+fn write_every_run(md: &mut String, groups: &[Group<'_>]) {
+    let Some(max_seed) = groups.iter().flat_map(|g| &g.runs).map(|r| r.seed()).max() else {
+        return;
+    };
+    let _ = writeln!(md, "## Every run\n");
+    let _ = writeln!(
+        md,
+        "Episodes to solve of each finished run, environment steps in brackets; `> n` is a \
+         run that stopped at its limit unsolved (censored). `·`: no finished run of that seed.\n"
+    );
+    let seeds: Vec<u64> = (0..=max_seed).collect();
+    let header: String = seeds.iter().map(|s| format!(" seed {s} |")).collect();
+    let rule: String = seeds.iter().map(|_| " --- |").collect();
+    let _ = writeln!(md, "| configuration |{header}");
+    let _ = writeln!(md, "| --- |{rule}");
+    for g in groups {
+        let cells: String = seeds
+            .iter()
+            .map(|&seed| {
+                let cell = g
+                    .runs
+                    .iter()
+                    .find(|r| r.seed() == seed)
+                    .and_then(|r| r.summary.as_ref())
+                    .map_or_else(|| "·".to_string(), run_cell);
+                format!(" {cell} |")
+            })
+            .collect();
+        let _ = writeln!(md, "| {} |{cells}", g.label());
+    }
+    md.push('\n');
 }
 
 fn write_comparison(md: &mut String, groups: &[Group<'_>]) {
@@ -1186,6 +1235,50 @@ mod tests {
         assert_eq!(median_iqr(&groups[1].times(false)), "> 900 [> 900 – > 900]");
         assert_eq!(thousands(1_234_567.0), "1,234,567");
         assert_eq!(thousands(-950.0), "-950");
+    }
+
+    #[test]
+    fn every_run_has_its_cell_by_seed() {
+        let mut runs = grid();
+        // Seed 1 of PER main is missing; seed 3 exists only for uniform main.
+        runs.remove(1);
+        runs.push(run(
+            config("uniform", 10_000, 32, 0.01),
+            3,
+            Some(1_234),
+            1_300,
+        ));
+        runs.last_mut()
+            .unwrap()
+            .config
+            .insert("rebalance_every".into(), json!(1000));
+        let groups = group_runs(&runs);
+        let mut md = String::new();
+        write_every_run(&mut md, &groups);
+        let lines: Vec<&str> = md.lines().collect();
+        let header = lines
+            .iter()
+            .position(|l| l.starts_with("| configuration"))
+            .unwrap();
+        assert_eq!(
+            lines[header],
+            "| configuration | seed 0 | seed 1 | seed 2 | seed 3 |"
+        );
+        assert_eq!(
+            lines[header + 2],
+            "| PER, main | 700 (350,000) | · | · | · |"
+        );
+        assert_eq!(
+            lines[header + 3],
+            "| uniform, main | > 900 (> 450,000) | > 900 (> 450,000) | · | 1,234 (617,000) |"
+        );
+        assert_eq!(
+            lines.iter().filter(|l| l.starts_with("| ")).count(),
+            2 + groups.len()
+        );
+        let mut empty = String::new();
+        write_every_run(&mut empty, &[]);
+        assert!(empty.is_empty());
     }
 
     #[test]
