@@ -7,7 +7,9 @@
 //! silently run at the baseline width, which only the profile would show.
 //!
 //! The release binary targets baseline x86-64, where such a loop runs four lanes at a
-//! time (SSE2); on an AVX-512 machine the dispatched copy runs sixteen. Invariant: the
+//! time (SSE2); the dispatched copy runs eight on an AVX2 machine and sixteen on an
+//! AVX-512 one (pulp's `x86-v3` and `x86-v4` features must both be on: the second does
+//! not imply the first, and a test below checks that AVX2 is used). Invariant: the
 //! bits do not depend on the instruction set picked. The loops use only exactly rounded
 //! IEEE 754 operations (add, multiply, divide, square root, compare, select) and Rust
 //! never fuses a multiply and an add on its own, so every lane width computes the same
@@ -23,4 +25,22 @@
 #[inline(always)]
 pub(crate) fn widest<R>(f: impl FnOnce() -> R) -> R {
     pulp::Arch::new().dispatch(f)
+}
+
+#[cfg(test)]
+mod tests {
+    /// pulp's `x86-v4` feature does not bring `x86-v3` along; with only v4 enabled an
+    /// AVX2 CPU without AVX-512 dispatched to the baseline copy. This fails if the
+    /// workspace ever drops `x86-v3` again and the machine running the test has AVX2.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn an_avx2_cpu_gets_a_wide_copy() {
+        let wide = std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma");
+        let scalar = matches!(pulp::Arch::new(), pulp::Arch::Scalar);
+        assert!(
+            !(wide && scalar),
+            "AVX2 and FMA present, but pulp dispatches to scalar"
+        );
+    }
 }
