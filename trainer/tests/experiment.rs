@@ -322,6 +322,55 @@ fn quick_grid_then_report_then_plot() {
     let comparison = table_rows(&md, "## PER vs uniform");
     assert_eq!(comparison.len(), 7, "one row per grid point");
     assert!(md.contains("## What PER replays: ranks and ages"));
+    // Every finished run has its cell, seeds 0 and 1 of each configuration.
+    let every = table_rows(&md, "## Every run");
+    assert_eq!(every.len(), expected.len());
+    assert!(
+        every
+            .iter()
+            .all(|r| r.len() == 3 && !r.contains(&"·".to_string()))
+    );
+
+    // The kept records (scripts/keep-runs.sh) are enough to remake the same page.
+    let kept = root.join("kept");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/keep-runs.sh");
+    let status = Command::new("bash")
+        .arg(&script)
+        .args([&grid, &kept])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    for dir in run_folders(&kept).values() {
+        let mut files: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        files.sort();
+        assert_eq!(
+            files,
+            [
+                "config.json",
+                "episodes.csv",
+                "sampling.csv",
+                "summary.json"
+            ]
+        );
+    }
+    assert_eq!(run_folders(&kept).len(), runs.len());
+    let kept_md_path = kept.join("results.md");
+    perch(&[
+        "report",
+        kept.to_str().unwrap(),
+        "--out",
+        kept_md_path.to_str().unwrap(),
+    ]);
+    let kept_md = std::fs::read_to_string(&kept_md_path).unwrap();
+    let body = |text: &str| text.lines().skip(3).collect::<Vec<_>>().join("\n");
+    assert_eq!(
+        body(&kept_md),
+        body(&md),
+        "the kept records make another page"
+    );
 
     // perch plot: any runs on one figure.
     let a = runs.values().next().unwrap().display().to_string();
