@@ -3,11 +3,17 @@
 #   bash scripts/keep-runs.sh [GRID_DIR] [DEST]     (defaults: runs/paper docs/runs/paper)
 # For every run folder of GRID_DIR that has summary.json, copies config.json, summary.json,
 # episodes.csv and sampling.csv to DEST/<run>/ — what `perch report` reads — and nothing
-# else (no blobs, checkpoints or logs). So `perch report DEST` remakes the results page
-# from the repository, and copying DEST's folders into a new grid folder lets
-# `perch experiment` skip those runs there (it skips every folder with summary.json).
-# Unfinished runs are left out: their checkpoints are too large to keep and they resume
-# only where they were made.
+# else (no blobs, checkpoints or logs). So `perch report DEST` makes the results page from
+# the repository, and copying DEST's folders into a new grid folder lets `perch experiment`
+# skip those runs there (it skips every folder with summary.json).
+# - A run is copied whole or not at all: into a temporary folder beside DEST/<run>, then
+#   renamed into place.
+# - A run already kept with the same files is left alone; one kept with different files
+#   (the same configuration and seed made again, perhaps on another machine) is refused,
+#   never overwritten: remove DEST/<run> first to replace it.
+# - Unfinished runs are left out: their checkpoints are too large to keep, and they
+#   resume only where they were made. A finished run that lacks a file is reported and
+#   skipped; the script then exits 1 after copying the others.
 set -euo pipefail
 
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
@@ -17,20 +23,46 @@ files=(config.json summary.json episodes.csv sampling.csv)
 
 [ -d "$grid" ] || { echo "keep-runs: no folder $grid" >&2; exit 1; }
 mkdir -p "$dest"
-kept=0
+tmp=""
+trap '[ -z "$tmp" ] || rm -rf "$tmp"' EXIT
+
+same_as_kept() { # run folder, kept folder
+  local f
+  for f in "${files[@]}"; do
+    cmp -s "$1/$f" "$2/$f" || return 1
+  done
+}
+
+kept=0 unchanged=0 failed=0
 for run in "$grid"/*/; do
   run=${run%/}
   [ -f "$run/summary.json" ] || continue
   name=$(basename "$run")
+  missing=""
   for f in "${files[@]}"; do
-    [ -f "$run/$f" ] || { echo "keep-runs: $run has summary.json but no $f" >&2; exit 1; }
+    [ -f "$run/$f" ] || missing="$missing $f"
   done
-  mkdir -p "$dest/$name"
+  if [ -n "$missing" ]; then
+    echo "keep-runs: skipped $name: finished but without$missing" >&2
+    failed=$((failed + 1))
+    continue
+  fi
+  if [ -e "$dest/$name" ]; then
+    if same_as_kept "$run" "$dest/$name"; then
+      unchanged=$((unchanged + 1))
+    else
+      echo "keep-runs: refused $name: $dest/$name holds other records (remove it to replace)" >&2
+      failed=$((failed + 1))
+    fi
+    continue
+  fi
+  tmp=$(mktemp -d "$dest/.keep.XXXXXX")
   for f in "${files[@]}"; do
-    # Copy to a temporary name and rename, so an interrupted copy leaves no half file.
-    cp "$run/$f" "$dest/$name/.$f.tmp"
-    mv "$dest/$name/.$f.tmp" "$dest/$name/$f"
+    cp "$run/$f" "$tmp/$f"
   done
+  mv "$tmp" "$dest/$name"
+  tmp=""
   kept=$((kept + 1))
 done
-echo "keep-runs: $kept finished runs of $grid kept in $dest" >&2
+echo "keep-runs: $kept runs of $grid newly kept in $dest, $unchanged already there, $failed refused or skipped" >&2
+[ "$failed" -eq 0 ]

@@ -328,8 +328,36 @@ fn quick_grid_then_report_then_plot() {
     assert!(
         every
             .iter()
-            .all(|r| r.len() == 3 && !r.contains(&"·".to_string()))
+            .all(|r| r.len() == 4 && !r.contains(&"·".to_string()))
     );
+    // Each cell is its run's summary: `episodes (steps)` solved, `> n (> m)` not.
+    for row in &every {
+        let hash = row[1].trim_matches('`');
+        for (seed, cell) in row[2..].iter().enumerate() {
+            let dir = runs
+                .iter()
+                .find(|(name, _)| name.ends_with(&format!("__{hash}__{seed}")))
+                .map(|(_, dir)| dir)
+                .unwrap();
+            let text = std::fs::read_to_string(dir.join("summary.json")).unwrap();
+            let summary: serde_json::Value = serde_json::from_str(&text).unwrap();
+            let solved = summary["solved"] == true;
+            let (episodes, steps) = if solved {
+                (&summary["solved_episode"], &summary["solved_steps"])
+            } else {
+                (&summary["episodes"], &summary["total_steps"])
+            };
+            let digits = |c: &str| c.chars().filter(char::is_ascii_digit).collect::<String>();
+            let (e, s) = cell.split_once(" (").unwrap();
+            assert_eq!(
+                digits(e),
+                episodes.to_string(),
+                "{hash} seed {seed}: {cell}"
+            );
+            assert_eq!(digits(s), steps.to_string(), "{hash} seed {seed}: {cell}");
+            assert_eq!(cell.starts_with("> "), !solved, "{cell}");
+        }
+    }
 
     // The kept records (scripts/keep-runs.sh) are enough to remake the same page.
     let kept = root.join("kept");
@@ -365,7 +393,12 @@ fn quick_grid_then_report_then_plot() {
         kept_md_path.to_str().unwrap(),
     ]);
     let kept_md = std::fs::read_to_string(&kept_md_path).unwrap();
-    let body = |text: &str| text.lines().skip(3).collect::<Vec<_>>().join("\n");
+    let body = |text: &str| {
+        let lines = text
+            .lines()
+            .filter(|l| !l.starts_with("Made by `perch report`"));
+        lines.collect::<Vec<_>>().join("\n")
+    };
     assert_eq!(
         body(&kept_md),
         body(&md),

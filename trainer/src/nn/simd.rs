@@ -9,10 +9,11 @@
 //! The release binary targets baseline x86-64, where such a loop runs four lanes at a
 //! time (SSE2); the dispatched copy runs eight on an AVX2 machine and sixteen on an
 //! AVX-512 one (pulp's `x86-v3` and `x86-v4` features must both be on: the second does
-//! not imply the first, and a test below checks that AVX2 is used). Invariant: the
-//! bits do not depend on the instruction set picked. The loops use only exactly rounded
-//! IEEE 754 operations (add, multiply, divide, square root, compare, select) and Rust
-//! never fuses a multiply and an add on its own, so every lane width computes the same
+//! not imply the first; a test below checks that AVX2 is used, and `objdump -d` shows
+//! the V3 copy of Adam's pass on 256-bit registers). Invariant: the bits do not depend
+//! on the instruction set picked. The loops use only exactly rounded IEEE 754
+//! operations (add, multiply, divide, square root, compare, select) and Rust never
+//! fuses a multiply and an add on its own, so every lane width computes the same
 //! values; `nn::adam`'s tests check the dispatched Adam step bit for bit against a
 //! one-scalar reference compiled for the baseline.
 
@@ -30,17 +31,20 @@ pub(crate) fn widest<R>(f: impl FnOnce() -> R) -> R {
 #[cfg(test)]
 mod tests {
     /// pulp's `x86-v4` feature does not bring `x86-v3` along; with only v4 enabled an
-    /// AVX2 CPU without AVX-512 dispatched to the baseline copy. This fails if the
-    /// workspace ever drops `x86-v3` again and the machine running the test has AVX2.
+    /// AVX2 CPU without AVX-512 dispatched to the baseline copy. Naming `Arch::V3` makes
+    /// this test fail to build wherever `x86-v3` is off, whatever the CPU; where pulp can
+    /// use V3 (`V3::try_new`: AVX2, FMA and the other v3 features), dispatch must not
+    /// fall to scalar.
     #[test]
     #[cfg(target_arch = "x86_64")]
     fn an_avx2_cpu_gets_a_wide_copy() {
-        let wide = std::arch::is_x86_feature_detected!("avx2")
-            && std::arch::is_x86_feature_detected!("fma");
-        let scalar = matches!(pulp::Arch::new(), pulp::Arch::Scalar);
-        assert!(
-            !(wide && scalar),
-            "AVX2 and FMA present, but pulp dispatches to scalar"
-        );
+        let arch = pulp::Arch::new();
+        let wide = matches!(arch, pulp::Arch::V3(_) | pulp::Arch::V4(_));
+        if pulp::x86::V3::try_new().is_some() {
+            assert!(
+                wide,
+                "the CPU has x86-64-v3, but pulp dispatches to {arch:?}"
+            );
+        }
     }
 }

@@ -672,12 +672,14 @@ fn write_solve_table(md: &mut String, groups: &[Group<'_>]) {
     );
 }
 
-/// One run's time to solve as a table cell: `559 (118,358)` when it solved, else the
-/// censored bound `> 2,474 (> 1,500,000)`.
+/// One run's time to solve as a table cell: `559 (118,358)` when it solved, the
+/// censored bound `> 2,474 (> 1,500,000)` when it did not, `?` for a summary that says
+/// solved without saying when.
 fn run_cell(summary: &crate::runlog::Summary) -> String {
     match (summary.solved, summary.solved_episode, summary.solved_steps) {
         (true, Some(e), Some(s)) => format!("{} ({})", thousands(e as f64), thousands(s as f64)),
-        _ => format!(
+        (true, _, _) => "?".into(),
+        (false, _, _) => format!(
             "> {} (> {})",
             thousands(summary.episodes as f64),
             thousands(summary.total_steps as f64)
@@ -686,36 +688,48 @@ fn run_cell(summary: &crate::runlog::Summary) -> String {
 }
 
 /// Episodes (steps) to solve of every finished run, one row per configuration and one
-/// column per seed, so that per-seed figures can be read off rather than copied.
+/// column per seed that any run has, so that per-seed figures can be read off rather
+/// than copied. Two finished runs of one configuration and seed (folders made twice)
+/// share their cell, joined by ` / `, as the solve table counts both.
 fn write_every_run(md: &mut String, groups: &[Group<'_>]) {
-    let Some(max_seed) = groups.iter().flat_map(|g| &g.runs).map(|r| r.seed()).max() else {
+    let seeds: std::collections::BTreeSet<u64> = groups
+        .iter()
+        .flat_map(|g| &g.runs)
+        .map(|r| r.seed())
+        .collect();
+    if seeds.is_empty() {
         return;
-    };
+    }
     let _ = writeln!(md, "## Every run\n");
     let _ = writeln!(
         md,
         "Episodes to solve of each finished run, environment steps in brackets; `> n` is a \
          run that stopped at its limit unsolved (censored). `·`: no finished run of that seed.\n"
     );
-    let seeds: Vec<u64> = (0..=max_seed).collect();
     let header: String = seeds.iter().map(|s| format!(" seed {s} |")).collect();
     let rule: String = seeds.iter().map(|_| " --- |").collect();
-    let _ = writeln!(md, "| configuration |{header}");
-    let _ = writeln!(md, "| --- |{rule}");
+    let _ = writeln!(md, "| configuration | config |{header}");
+    let _ = writeln!(md, "| --- | --- |{rule}");
     for g in groups {
         let cells: String = seeds
             .iter()
             .map(|&seed| {
-                let cell = g
+                // Groups hold finished runs only, so every run here has its summary.
+                let of_seed: Vec<String> = g
                     .runs
                     .iter()
-                    .find(|r| r.seed() == seed)
-                    .and_then(|r| r.summary.as_ref())
-                    .map_or_else(|| "·".to_string(), run_cell);
+                    .filter(|r| r.seed() == seed)
+                    .filter_map(|r| r.summary.as_ref().map(run_cell))
+                    .collect();
+                let cell = if of_seed.is_empty() {
+                    "·".to_string()
+                } else {
+                    of_seed.join(" / ")
+                };
                 format!(" {cell} |")
             })
             .collect();
-        let _ = writeln!(md, "| {} |{cells}", g.label());
+        let _ = writeln!(md, "| {} | `{}` |{cells}", g.label(), g.hash);
     }
     md.push('\n');
 }
@@ -1240,18 +1254,19 @@ mod tests {
     #[test]
     fn every_run_has_its_cell_by_seed() {
         let mut runs = grid();
-        // Seed 1 of PER main is missing; seed 3 exists only for uniform main.
+        // Seed 1 of PER main is missing; seed 7 exists only for uniform main, twice.
         runs.remove(1);
-        runs.push(run(
-            config("uniform", 10_000, 32, 0.01),
-            3,
-            Some(1_234),
-            1_300,
-        ));
-        runs.last_mut()
-            .unwrap()
-            .config
-            .insert("rebalance_every".into(), json!(1000));
+        for solved in [Some(1_234), None] {
+            runs.push(run(config("uniform", 10_000, 32, 0.01), 7, solved, 1_300));
+            let last = runs.last_mut().unwrap();
+            last.config.insert("rebalance_every".into(), json!(1000));
+        }
+        // A summary that says solved without saying when.
+        let odd = runs
+            .iter_mut()
+            .find(|r| r.number("batch_size") == Some(16.0))
+            .unwrap();
+        odd.summary.as_mut().unwrap().solved_episode = None;
         let groups = group_runs(&runs);
         let mut md = String::new();
         write_every_run(&mut md, &groups);
@@ -1260,18 +1275,23 @@ mod tests {
             .iter()
             .position(|l| l.starts_with("| configuration"))
             .unwrap();
+        // Only the seeds that occur get a column.
         assert_eq!(
             lines[header],
-            "| configuration | seed 0 | seed 1 | seed 2 | seed 3 |"
+            "| configuration | config | seed 0 | seed 1 | seed 7 |"
         );
+        let row = |label: &str| {
+            let g = groups.iter().find(|g| g.label() == label).unwrap();
+            let prefix = format!("| {label} | `{}` |", g.hash);
+            let line = lines.iter().find(|l| l.starts_with(&prefix)).unwrap();
+            line[prefix.len()..].to_string()
+        };
+        assert_eq!(row("PER, main"), " 700 (350,000) | · | · |");
         assert_eq!(
-            lines[header + 2],
-            "| PER, main | 700 (350,000) | · | · | · |"
+            row("uniform, main"),
+            " > 900 (> 450,000) | > 900 (> 450,000) | 1,234 (617,000) / > 1,300 (> 650,000) |"
         );
-        assert_eq!(
-            lines[header + 3],
-            "| uniform, main | > 900 (> 450,000) | > 900 (> 450,000) | · | 1,234 (617,000) |"
-        );
+        assert_eq!(row("PER, minibatch 16"), " ? | 710 (355,000) | · |");
         assert_eq!(
             lines.iter().filter(|l| l.starts_with("| ")).count(),
             2 + groups.len()
