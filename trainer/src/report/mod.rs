@@ -94,17 +94,7 @@ impl Group<'_> {
         self.runs
             .iter()
             .filter_map(|r| r.summary.as_ref())
-            .map(|s| {
-                let (solved, ran) = if steps {
-                    (s.solved_steps, s.total_steps)
-                } else {
-                    (s.solved_episode, s.episodes)
-                };
-                match solved {
-                    Some(v) if s.solved => Obs::solved(v as f64),
-                    _ => Obs::censored(ran as f64),
-                }
-            })
+            .map(|s| solve_time(s, steps))
             .collect()
     }
 
@@ -114,6 +104,20 @@ impl Group<'_> {
             .iter()
             .filter(|r| r.summary.as_ref().is_some_and(|s| s.solved))
             .count()
+    }
+}
+
+/// A run's time to solve, in episodes (`steps == false`) or environment steps: censored
+/// at what it ran unless its summary says it solved and when.
+fn solve_time(s: &crate::runlog::Summary, steps: bool) -> Obs {
+    let (solved, ran) = if steps {
+        (s.solved_steps, s.total_steps)
+    } else {
+        (s.solved_episode, s.episodes)
+    };
+    match solved {
+        Some(v) if s.solved => Obs::solved(v as f64),
+        _ => Obs::censored(ran as f64),
     }
 }
 
@@ -676,15 +680,19 @@ fn write_solve_table(md: &mut String, groups: &[Group<'_>]) {
 /// censored bound `> 2,474 (> 1,500,000)` when it did not, `?` for a summary that says
 /// solved without saying when.
 fn run_cell(summary: &crate::runlog::Summary) -> String {
-    match (summary.solved, summary.solved_episode, summary.solved_steps) {
-        (true, Some(e), Some(s)) => format!("{} ({})", thousands(e as f64), thousands(s as f64)),
-        (true, _, _) => "?".into(),
-        (false, _, _) => format!(
-            "> {} (> {})",
-            thousands(summary.episodes as f64),
-            thousands(summary.total_steps as f64)
-        ),
+    let incomplete = summary.solved_episode.is_none() || summary.solved_steps.is_none();
+    if summary.solved && incomplete {
+        return "?".into();
     }
+    let text = |steps| {
+        let t = solve_time(summary, steps);
+        quantile_text(Some(if t.censored {
+            Quantile::Above(t.value)
+        } else {
+            Quantile::Value(t.value)
+        }))
+    };
+    format!("{} ({})", text(false), text(true))
 }
 
 /// Episodes (steps) to solve of every finished run, one row per configuration and one
