@@ -13,6 +13,7 @@ pub mod eval;
 pub mod experiment;
 pub mod export;
 pub mod fpu;
+pub mod machine;
 pub mod nn;
 pub mod plot;
 pub mod report;

@@ -175,6 +175,10 @@ pub struct Summary {
     pub steps_per_s: f64,
     /// Best average return seen, the one `best.perch` holds.
     pub best_avg100: f64,
+    /// The machine that finished the run; absent in summaries written before perch
+    /// recorded it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub machine: Option<crate::machine::Machine>,
 }
 
 /// Writes `value` as pretty JSON to `dir/name`, atomically.

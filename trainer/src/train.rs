@@ -635,6 +635,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             } else {
                 f64::NAN
             },
+            machine: Some(crate::machine::Machine::this()),
         };
         runlog::write_json(&self.dir, "summary.json", &summary).map_err(Error::io(&self.dir))?;
         progress.finish(&match summary.solved_episode {

@@ -22,6 +22,7 @@ pub mod sampling;
 pub mod stats;
 
 use crate::error::Error;
+use crate::machine::Machine;
 use crate::plot::{Corner, Figure, Series};
 use runs::RunData;
 use serde_json::{Map, Value};
@@ -562,6 +563,7 @@ pub fn report(dir: &Path, out: &Path) -> Result<Written, Error> {
     write_solve_table(&mut md, &groups);
     write_comparison(&mut md, &groups);
     write_every_run(&mut md, &groups);
+    write_machines(&mut md, &groups);
 
     let _ = writeln!(md, "## Learning curves\n");
     let _ = writeln!(
@@ -708,11 +710,17 @@ fn write_every_run(md: &mut String, groups: &[Group<'_>]) {
     if seeds.is_empty() {
         return;
     }
+    let machines = machines(groups);
     let _ = writeln!(md, "## Every run\n");
     let _ = writeln!(
         md,
         "Episodes to solve of each finished run, environment steps in brackets; `> n` is a \
-         run that stopped at its limit unsolved (censored). `·`: no finished run of that seed.\n"
+         run that stopped at its limit unsolved (censored). `·`: no finished run of that seed.{}\n",
+        if machines.len() > 1 {
+            " `[A]`, `[B]`, …: the machine that made the run (see *Machines*)."
+        } else {
+            ""
+        }
     );
     let header: String = seeds.iter().map(|s| format!(" seed {s} |")).collect();
     let rule: String = seeds.iter().map(|_| " --- |").collect();
@@ -727,7 +735,13 @@ fn write_every_run(md: &mut String, groups: &[Group<'_>]) {
                     .runs
                     .iter()
                     .filter(|r| r.seed() == seed)
-                    .filter_map(|r| r.summary.as_ref().map(run_cell))
+                    .filter_map(|r| {
+                        let s = r.summary.as_ref()?;
+                        Some(match machine_letter(&machines, s) {
+                            Some(letter) => format!("{} [{letter}]", run_cell(s)),
+                            None => run_cell(s),
+                        })
+                    })
                     .collect();
                 let cell = if of_seed.is_empty() {
                     "·".to_string()
@@ -738,6 +752,80 @@ fn write_every_run(md: &mut String, groups: &[Group<'_>]) {
             })
             .collect();
         let _ = writeln!(md, "| {} | `{}` |{cells}", g.label(), g.hash);
+    }
+    md.push('\n');
+}
+
+/// The distinct machines of the finished runs, as their summaries record them: recorded
+/// ones by label, then `None` (summaries written before perch recorded the machine) if
+/// any run lacks a record.
+fn machines<'a>(groups: &[Group<'a>]) -> Vec<Option<&'a Machine>> {
+    let mut seen: Vec<Option<&Machine>> = groups
+        .iter()
+        .flat_map(|g| &g.runs)
+        .filter_map(|r| r.summary.as_ref())
+        .map(|s| s.machine.as_ref())
+        .collect();
+    seen.sort_by_key(|m| (m.is_none(), m.map(|m| m.label())));
+    seen.dedup();
+    seen
+}
+
+/// The letter (`A`, `B`, …, by position in `machines`) of a run's machine, when the runs
+/// come from more than one.
+fn machine_letter(machines: &[Option<&Machine>], s: &crate::runlog::Summary) -> Option<String> {
+    if machines.len() < 2 {
+        return None;
+    }
+    let i = machines.iter().position(|m| *m == s.machine.as_ref())?;
+    Some(letter(i))
+}
+
+/// `A` … `Z`, then `M27`, `M28`, ….
+fn letter(i: usize) -> String {
+    match u8::try_from(i) {
+        Ok(n) if n < 26 => char::from(b'A' + n).to_string(),
+        _ => format!("M{}", i + 1),
+    }
+}
+
+/// Which machines made the finished runs, and how many runs each.
+fn write_machines(md: &mut String, groups: &[Group<'_>]) {
+    let machines = machines(groups);
+    let runs: Vec<&crate::runlog::Summary> = groups
+        .iter()
+        .flat_map(|g| &g.runs)
+        .filter_map(|r| r.summary.as_ref())
+        .collect();
+    if runs.is_empty() {
+        return;
+    }
+    let _ = writeln!(md, "## Machines\n");
+    let unrecorded = "not recorded (the run's summary predates perch's machine record)";
+    if let [only] = machines.as_slice() {
+        let _ = writeln!(
+            md,
+            "All {} finished runs: {}. On one machine the same seed and configuration make the \
+             same run bit for bit.\n",
+            runs.len(),
+            only.map_or(unrecorded.to_string(), |m| format!("`{}`", m.label()))
+        );
+        return;
+    }
+    let _ = writeln!(
+        md,
+        "The finished runs come from {} machines (as each run's `summary.json` records it). \
+         The same seed makes a different run on CPUs that differ in instruction set, so a \
+         seed's run is reproducible only on its own kind of machine; each run is still a fair \
+         sample of its configuration.\n",
+        machines.len()
+    );
+    let _ = writeln!(md, "| | machine | finished runs |");
+    let _ = writeln!(md, "| --- | --- | --- |");
+    for (i, m) in machines.iter().enumerate() {
+        let count = runs.iter().filter(|s| s.machine.as_ref() == *m).count();
+        let name = m.map_or(unrecorded.to_string(), |m| format!("`{}`", m.label()));
+        let _ = writeln!(md, "| {} | {name} | {count} |", letter(i));
     }
     md.push('\n');
 }
@@ -1166,6 +1254,7 @@ mod tests {
                 wall_s: 1.0,
                 steps_per_s: 1.0,
                 best_avg100: 0.0,
+                machine: None,
             }),
             episodes: (1..=episodes)
                 .map(|e| runs::Episode {
@@ -1307,6 +1396,63 @@ mod tests {
         let mut empty = String::new();
         write_every_run(&mut empty, &[]);
         assert!(empty.is_empty());
+    }
+
+    #[test]
+    fn runs_from_several_machines_are_marked_by_machine() {
+        let mut runs = grid();
+        let groups = group_runs(&runs);
+        // One machine (here: none recorded): no marks, one sentence.
+        let (mut every, mut md) = (String::new(), String::new());
+        write_every_run(&mut every, &groups);
+        write_machines(&mut md, &groups);
+        assert!(!every.contains(" [A]"));
+        assert!(md.contains(&format!("All {} finished runs: not recorded", runs.len())));
+        let machine = |cpu: &str| Machine {
+            cpu: cpu.into(),
+            isa: "x86-64-v3".into(),
+            caches: String::new(),
+        };
+        // Seed 1 of every configuration from machine "Z", PER main seed 0 from "Y".
+        for r in &mut runs {
+            if r.seed() == 1 {
+                r.summary.as_mut().unwrap().machine = Some(machine("Z"));
+            }
+        }
+        let per_main = runs
+            .iter_mut()
+            .find(|r| r.seed() == 0 && r.config["replay"] == "rank" && r.config["tau"] == 0.01)
+            .filter(|r| r.config["buffer_size"] == 10_000 && r.config["batch_size"] == 32)
+            .unwrap();
+        per_main.summary.as_mut().unwrap().machine = Some(machine("Y"));
+        let groups = group_runs(&runs);
+        let (mut every, mut md) = (String::new(), String::new());
+        write_every_run(&mut every, &groups);
+        write_machines(&mut md, &groups);
+        let g = groups.iter().find(|g| g.label() == "PER, main").unwrap();
+        let prefix = format!("| PER, main | `{}` |", g.hash);
+        let row = every.lines().find(|l| l.starts_with(&prefix)).unwrap();
+        assert_eq!(
+            &row[prefix.len()..],
+            " 700 (350,000) [A] | 710 (355,000) [B] |"
+        );
+        assert!(md.contains("come from 3 machines"));
+        let n = runs.len();
+        let half = n / 2;
+        assert!(md.contains("| A | `Y, x86-64-v3` | 1 |"), "{md}");
+        assert!(
+            md.contains(&format!("| B | `Z, x86-64-v3` | {half} |")),
+            "{md}"
+        );
+        assert!(
+            md.contains(&format!(
+                "| C | not recorded (the run's summary predates perch's machine record) | {} |",
+                n - half - 1
+            )),
+            "{md}"
+        );
+        assert_eq!(letter(25), "Z");
+        assert_eq!(letter(26), "M27");
     }
 
     #[test]

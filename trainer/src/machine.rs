@@ -1,0 +1,168 @@
+//! The machine a run was made on, as `summary.json` records it: the CPU's model name, the
+//! instruction set the numeric kernels dispatch to and the cache sizes.
+//!
+//! Why it is recorded: the same seed and configuration give the same run bit for bit on
+//! the same machine, but not across CPUs that differ in instruction set (gemm picks a
+//! 512-bit or a 256-bit kernel at run time) or, possibly, in cache sizes (gemm's blocking
+//! is derived from them). A grid made on several machines is still a fair sample of each
+//! configuration, and this record lets a report say which runs came from where.
+//!
+//! Invariant: [`Machine::this`] never fails. What cannot be read (no `/proc/cpuinfo`, no
+//! cache entries in sysfs) is recorded as `unknown` or left out, never guessed.
+
+use serde::{Deserialize, Serialize};
+
+/// Where a run was made.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub struct Machine {
+    /// The CPU's model name (`/proc/cpuinfo`), or the target architecture when unknown.
+    pub cpu: String,
+    /// The vector instruction set the trainer's kernels run on: `x86-64-v4` (AVX-512),
+    /// `x86-64-v3` (AVX2 + FMA) or `baseline`.
+    pub isa: String,
+    /// Data and unified cache sizes of CPU 0, e.g. `L1d 48K, L2 2048K, L3 491520K`;
+    /// empty when sysfs does not list them.
+    pub caches: String,
+}
+
+impl Machine {
+    /// The machine this process runs on.
+    pub fn this() -> Self {
+        Self {
+            cpu: cpu_model().unwrap_or_else(|| format!("unknown {}", std::env::consts::ARCH)),
+            isa: isa().to_string(),
+            caches: caches(),
+        }
+    }
+
+    /// One line for tables: `Intel(R) Xeon(R) Processor, x86-64-v4, L1d 48K, L2 2048K`.
+    pub fn label(&self) -> String {
+        let mut parts = vec![self.cpu.as_str(), self.isa.as_str()];
+        if !self.caches.is_empty() {
+            parts.push(self.caches.as_str());
+        }
+        parts.join(", ")
+    }
+}
+
+fn cpu_model() -> Option<String> {
+    let text = std::fs::read_to_string("/proc/cpuinfo").ok()?;
+    model_name(&text)
+}
+
+/// The first `model name` entry of a `/proc/cpuinfo` text, whitespace collapsed.
+fn model_name(cpuinfo: &str) -> Option<String> {
+    cpuinfo
+        .lines()
+        .find_map(|line| {
+            let (key, value) = line.split_once(':')?;
+            (key.trim() == "model name")
+                .then(|| value.split_whitespace().collect::<Vec<_>>().join(" "))
+        })
+        .filter(|name| !name.is_empty())
+}
+
+/// The level [`crate::nn::simd`]'s dispatch (pulp, as gemm's) picks on this CPU.
+fn isa() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        match pulp::Arch::new() {
+            pulp::Arch::V4(_) => "x86-64-v4",
+            pulp::Arch::V3(_) => "x86-64-v3",
+            _ => "baseline",
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        "baseline"
+    }
+}
+
+fn caches() -> String {
+    let base = std::path::Path::new("/sys/devices/system/cpu/cpu0/cache");
+    let mut entries: Vec<(u32, String, String)> = Vec::new();
+    for index in 0..8 {
+        let dir = base.join(format!("index{index}"));
+        let read = |name: &str| {
+            std::fs::read_to_string(dir.join(name))
+                .ok()
+                .map(|s| s.trim().to_string())
+        };
+        let (Some(level), Some(kind), Some(size)) = (read("level"), read("type"), read("size"))
+        else {
+            continue;
+        };
+        let Ok(level) = level.parse::<u32>() else {
+            continue;
+        };
+        if let Some(name) = cache_name(level, &kind) {
+            entries.push((level, name, size));
+        }
+    }
+    entries.sort();
+    entries
+        .into_iter()
+        .map(|(_, name, size)| format!("{name} {size}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// `L1d`, `L2`, …; instruction caches are left out (they do not shape gemm's blocking).
+fn cache_name(level: u32, kind: &str) -> Option<String> {
+    match kind {
+        "Data" => Some(format!("L{level}d")),
+        "Unified" => Some(format!("L{level}")),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_model_name_is_the_first_entry_with_whitespace_collapsed() {
+        let text = "processor\t: 0\nvendor_id\t: X\nmodel name\t: Some   CPU  @ 2.0GHz\n\
+                    processor\t: 1\nmodel name\t: Other\n";
+        assert_eq!(model_name(text).as_deref(), Some("Some CPU @ 2.0GHz"));
+        assert_eq!(model_name("processor : 0\n"), None);
+        assert_eq!(model_name("model name :   \n"), None);
+    }
+
+    #[test]
+    fn caches_are_named_by_level_and_kind() {
+        assert_eq!(cache_name(1, "Data").as_deref(), Some("L1d"));
+        assert_eq!(cache_name(1, "Instruction"), None);
+        assert_eq!(cache_name(3, "Unified").as_deref(), Some("L3"));
+    }
+
+    #[test]
+    fn this_machine_is_described_and_labelled() {
+        let m = Machine::this();
+        assert!(!m.cpu.is_empty());
+        assert!(["x86-64-v4", "x86-64-v3", "baseline"].contains(&m.isa.as_str()));
+        let label = m.label();
+        assert!(label.starts_with(&m.cpu) && label.contains(&m.isa));
+        let bare = Machine {
+            caches: String::new(),
+            ..m
+        };
+        assert_eq!(bare.label(), format!("{}, {}", bare.cpu, bare.isa));
+    }
+
+    #[test]
+    fn old_summaries_without_a_machine_still_read() {
+        let text = r#"{"solved":false,"solved_episode":null,"solved_steps":null,
+            "final_avg100":1.0,"episodes":2,"total_steps":3,"updates":0,"wall_s":1.0,
+            "steps_per_s":3.0,"best_avg100":1.0}"#;
+        let s: crate::runlog::Summary = serde_json::from_str(text).unwrap();
+        assert_eq!(s.machine, None);
+        let with = crate::runlog::Summary {
+            machine: Some(Machine::this()),
+            ..s
+        };
+        let back: crate::runlog::Summary =
+            serde_json::from_str(&serde_json::to_string(&with).unwrap()).unwrap();
+        assert_eq!(back, with);
+    }
+}
