@@ -30,7 +30,7 @@ impl Machine {
     pub fn this() -> Self {
         Self {
             cpu: cpu_model().unwrap_or_else(|| format!("unknown {}", std::env::consts::ARCH)),
-            isa: isa().to_string(),
+            isa: crate::nn::simd::level().to_string(),
             caches: caches(),
         }
     }
@@ -60,22 +60,6 @@ fn model_name(cpuinfo: &str) -> Option<String> {
                 .then(|| value.split_whitespace().collect::<Vec<_>>().join(" "))
         })
         .filter(|name| !name.is_empty())
-}
-
-/// The level [`crate::nn::simd`]'s dispatch (pulp, as gemm's) picks on this CPU.
-fn isa() -> &'static str {
-    #[cfg(target_arch = "x86_64")]
-    {
-        match pulp::Arch::new() {
-            pulp::Arch::V4(_) => "x86-64-v4",
-            pulp::Arch::V3(_) => "x86-64-v3",
-            _ => "baseline",
-        }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        "baseline"
-    }
 }
 
 fn caches() -> String {

@@ -76,7 +76,7 @@ mod critic;
 mod dense;
 mod matmul;
 mod params;
-mod simd;
+pub(crate) mod simd;
 
 pub use activation::ScaledTanh;
 pub use actor::{Actor, ActorGrad, ActorSpec, ActorWorkspace, FINAL_LAYER_INIT, HiddenSizes};

@@ -28,6 +28,24 @@ pub(crate) fn widest<R>(f: impl FnOnce() -> R) -> R {
     pulp::Arch::new().dispatch(f)
 }
 
+/// The instruction-set level [`widest`] dispatches to on this CPU: `x86-64-v4`
+/// (AVX-512), `x86-64-v3` (AVX2 + FMA) or `baseline` (gemm's kernels follow the same
+/// detection).
+pub(crate) fn level() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        match pulp::Arch::new() {
+            pulp::Arch::V4(_) => "x86-64-v4",
+            pulp::Arch::V3(_) => "x86-64-v3",
+            _ => "baseline",
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        "baseline"
+    }
+}
+
 #[cfg(test)]
 mod tests {
     /// pulp's `x86-v4` feature does not bring `x86-v3` along; with only v4 enabled an

@@ -760,15 +760,18 @@ fn write_every_run(md: &mut String, groups: &[Group<'_>]) {
 /// ones by label, then `None` (summaries written before perch recorded the machine) if
 /// any run lacks a record.
 fn machines<'a>(groups: &[Group<'a>]) -> Vec<Option<&'a Machine>> {
-    let mut seen: Vec<Option<&Machine>> = groups
-        .iter()
-        .flat_map(|g| &g.runs)
-        .filter_map(|r| r.summary.as_ref())
-        .map(|s| s.machine.as_ref())
-        .collect();
-    seen.sort_by_key(|m| (m.is_none(), m.map(|m| m.label())));
+    let mut seen: Vec<Option<&Machine>> = summaries(groups).map(|s| s.machine.as_ref()).collect();
+    seen.sort_by_key(|m| (m.is_none(), *m));
     seen.dedup();
     seen
+}
+
+/// The summaries of the groups' runs (groups hold finished runs only).
+fn summaries<'a>(groups: &[Group<'a>]) -> impl Iterator<Item = &'a crate::runlog::Summary> {
+    groups
+        .iter()
+        .flat_map(|g| g.runs.iter().copied())
+        .filter_map(|r| r.summary.as_ref())
 }
 
 /// The letter (`A`, `B`, …, by position in `machines`) of a run's machine, when the runs
@@ -792,11 +795,7 @@ fn letter(i: usize) -> String {
 /// Which machines made the finished runs, and how many runs each.
 fn write_machines(md: &mut String, groups: &[Group<'_>]) {
     let machines = machines(groups);
-    let runs: Vec<&crate::runlog::Summary> = groups
-        .iter()
-        .flat_map(|g| &g.runs)
-        .filter_map(|r| r.summary.as_ref())
-        .collect();
+    let runs: Vec<&crate::runlog::Summary> = summaries(groups).collect();
     if runs.is_empty() {
         return;
     }
