@@ -138,8 +138,9 @@ pub struct PlotArgs {
 /// Arguments of `perch train`.
 #[derive(Debug, Args)]
 pub struct TrainArgs {
-    /// Continue the run in this folder from its checkpoint (its config.json settings win;
-    /// other flags are ignored).
+    /// Continue the run in this folder from its checkpoint. The run keeps the
+    /// configuration its checkpoint records: every other flag given with --resume is
+    /// ignored (with a warning), and so is an edited config.json.
     #[arg(long, value_name = "DIR")]
     pub resume: Option<PathBuf>,
     /// The run's configuration.
@@ -203,9 +204,17 @@ pub struct RolloutArgs {
 }
 
 /// Runs the parsed command line.
-pub fn run(cli: Cli) -> anyhow::Result<()> {
+pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
     match cli.command {
         Command::Train(args) => {
+            if let Some(dir) = &args.resume {
+                let given = matches
+                    .subcommand_matches("train")
+                    .map_or(Vec::new(), given_flags);
+                warn_resume_ignores(dir, &given)?;
+            }
+            perch_trainer::train::stop_on_signals()
+                .map_err(|e| anyhow::anyhow!("cannot handle signals: {e}"))?;
             let (dir, summary) = perch_trainer::train::train(args.config, args.resume.as_deref())?;
             ensure!(summary.episodes > 0, "no episode ran in {}", dir.display());
             Ok(())
@@ -274,6 +283,55 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             }
         }
     }
+}
+
+/// The flags given on the command line (not defaults), as `--name`, but `--resume`.
+fn given_flags(matches: &clap::ArgMatches) -> Vec<String> {
+    matches
+        .ids()
+        .filter(|id| id.as_str() != "resume")
+        .filter(|id| {
+            matches.value_source(id.as_str()) == Some(clap::parser::ValueSource::CommandLine)
+        })
+        .map(|id| format!("--{}", id.as_str().replace('_', "-")))
+        .collect()
+}
+
+/// Warns, before a resume, about every setting it will not use: the flags given with
+/// `--resume` and the keys of an edited `config.json` that differ from the checkpoint's
+/// configuration (which wins).
+fn warn_resume_ignores(dir: &std::path::Path, given: &[String]) -> anyhow::Result<()> {
+    let kept = perch_trainer::checkpoint::read_config(dir)?;
+    for flag in given {
+        eprintln!(
+            "warning: {flag} ignored: a resumed run keeps the configuration its checkpoint records"
+        );
+    }
+    let path = dir.join("config.json");
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return Ok(());
+    };
+    let (Ok(serde_json::Value::Object(file)), Ok(serde_json::Value::Object(ck))) = (
+        serde_json::from_str::<serde_json::Value>(&text),
+        serde_json::to_value(&kept),
+    ) else {
+        eprintln!(
+            "warning: {} is not a JSON object; the checkpoint's configuration is used",
+            path.display()
+        );
+        return Ok(());
+    };
+    for (key, value) in &ck {
+        if file.get(key) != Some(value) {
+            eprintln!(
+                "warning: {} sets `{key}` to {}, the checkpoint {value}: the checkpoint's is used",
+                path.display(),
+                file.get(key)
+                    .map_or("nothing".to_owned(), |v| v.to_string())
+            );
+        }
+    }
+    Ok(())
 }
 
 /// `perch experiment paper`: print the commands, or run the grid.

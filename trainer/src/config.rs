@@ -12,6 +12,10 @@ use clap::{Args, ValueEnum};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
+/// The largest replay `--buffer-size` allows: 100 times the paper's largest, and a
+/// bound on the memory a configuration (a flag or a checkpoint's) can ask for.
+pub const MAX_BUFFER_SIZE: usize = 100_000_000;
+
 /// Which replay buffer feeds the updates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -261,8 +265,11 @@ impl TrainConfig {
         if self.batch_size == 0 {
             return bad("--batch-size", "must be at least 1".into());
         }
-        if self.buffer_size == 0 {
-            return bad("--buffer-size", "must be at least 1".into());
+        if self.buffer_size == 0 || self.buffer_size > MAX_BUFFER_SIZE {
+            return bad(
+                "--buffer-size",
+                format!("must be in 1..={MAX_BUFFER_SIZE}, got {}", self.buffer_size),
+            );
         }
         if self.batch_size > self.buffer_size {
             return bad(
@@ -292,11 +299,11 @@ impl TrainConfig {
         if !self.solve_threshold.is_finite() {
             return bad("--solve-threshold", "must be a finite number".into());
         }
-        if self.max_episodes == 0 && self.max_steps == 0 {
-            return bad(
-                "--max-episodes",
-                "the run must be allowed at least one episode".into(),
-            );
+        if self.max_episodes == 0 {
+            return bad("--max-episodes", "must be at least 1".into());
+        }
+        if self.max_steps == 0 {
+            return bad("--max-steps", "must be at least 1".into());
         }
         crate::env::Task::from_name(&self.task).map(drop)
     }

@@ -22,7 +22,7 @@
 
 use crate::nn::{
     Actor, ActorGrad, ActorSpec, ActorWorkspace, Adam, AdamConfig, Critic, CriticGrad, CriticSpec,
-    HiddenSizes, Optimizer, TdBatch, Workspace, actor_loss_backward,
+    HiddenSizes, Optimizer, ParamView, TdBatch, Workspace, actor_loss_backward,
 };
 use perch_core::replay::Sample;
 use rand::Rng;
@@ -60,6 +60,45 @@ pub struct Networks {
     pub critic_opt: Adam,
 }
 
+impl Networks {
+    /// Whether these networks fit a run of `obs` observations, `act` actions and hidden
+    /// widths `hidden`: both actors and both critics of that shape, and each optimiser
+    /// holding one pair of moments per parameter. An update relies on all of it, so a
+    /// checkpoint's networks are checked before a resume uses them.
+    pub fn check(&self, obs: usize, act: usize, hidden: HiddenSizes) -> Result<(), String> {
+        let shape = |o: usize, h: HiddenSizes, a: usize| format!("{o}-{}-{}-{a}", h.h1, h.h2);
+        let want = shape(obs, hidden, act);
+        for (name, a) in [("actor", &self.actor), ("actor target", &self.actor_target)] {
+            let got = shape(a.obs_dim(), a.hidden(), a.act_dim());
+            if got != want {
+                return Err(format!("the {name} is {got}, the run's networks {want}"));
+            }
+        }
+        for (name, c) in [
+            ("critic", &self.critic),
+            ("critic target", &self.critic_target),
+        ] {
+            let got = shape(c.obs_dim(), c.hidden(), c.act_dim());
+            if got != want {
+                return Err(format!("the {name} is {got}, the run's networks {want}"));
+            }
+        }
+        let moments = [
+            ("actor", &self.actor_opt, self.actor.num_params()),
+            ("critic", &self.critic_opt, self.critic.num_params()),
+        ];
+        for (name, opt, n) in moments {
+            let (m, v) = (opt.first_moments().len(), opt.second_moments().len());
+            if m != n || v != n {
+                return Err(format!(
+                    "the {name} optimiser has {m} and {v} moments for {n} parameters"
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// What one update reports.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct UpdateOutcome {
@@ -82,6 +121,22 @@ pub struct ObsNorm {
 }
 
 impl ObsNorm {
+    /// Whether this normalisation fits `dim` observations: `dim` finite means and `dim`
+    /// finite standard deviations, each > 0.
+    pub fn check(&self, dim: usize) -> Result<(), String> {
+        let ok = self.mean.len() == dim
+            && self.std.len() == dim
+            && self.mean.iter().all(|m| m.is_finite())
+            && self.std.iter().all(|s| s.is_finite() && *s > 0.0);
+        if ok {
+            Ok(())
+        } else {
+            Err(format!(
+                "the observation normalisation is not {dim} finite means and positive deviations"
+            ))
+        }
+    }
+
     /// Statistics of `rows` (each `dim` long); a standard deviation below `floor` is
     /// raised to it so near-constant inputs are not blown up.
     pub fn from_rows<'a>(rows: impl Iterator<Item = &'a [f32]>, dim: usize, floor: f32) -> Self {

@@ -61,6 +61,18 @@ pub enum Error {
         /// Its value.
         value: f64,
     },
+    /// MuJoCo's warning counters show that a step made the simulation unstable (a
+    /// non-finite or huge position, velocity or acceleration). MuJoCo then resets its
+    /// state by itself, so the step's observation would be a silent restart: the episode
+    /// ends here instead.
+    Unstable {
+        /// MuJoCo's warning, e.g. `"bad qacc"`.
+        warning: &'static str,
+        /// The degree of freedom MuJoCo names.
+        dof: i32,
+        /// The environment step (from 1 since the reset) that became unstable.
+        step: usize,
+    },
     // ---- training (config, train, export, eval) ----
     /// A `perch train` setting is out of its range; raised before any work starts.
     InvalidConfig {
@@ -82,6 +94,17 @@ pub enum Error {
         path: std::path::PathBuf,
         /// What is wrong with it.
         why: String,
+    },
+    /// Another trainer holds the run folder's lock.
+    FolderBusy {
+        /// The run folder.
+        dir: std::path::PathBuf,
+    },
+    /// Training was interrupted (SIGINT, SIGTERM or SIGHUP) and stopped at an episode's
+    /// end, with its logs, blobs and checkpoint written.
+    Interrupted {
+        /// The run folder, to resume.
+        dir: std::path::PathBuf,
     },
     /// An update produced a non-finite loss or parameter; training stopped before
     /// writing anything, so the last checkpoint and blobs are intact.
@@ -174,7 +197,22 @@ impl fmt::Display for Error {
             Self::NonFiniteAction { index, value } => {
                 write!(f, "action[{index}] is {value}; actions must be finite")
             }
+            Self::Unstable { warning, dof, step } => write!(
+                f,
+                "the simulation became unstable at step {step} (MuJoCo: {warning} at DOF {dof}) \
+                 and MuJoCo reset it; the episode ends there"
+            ),
             Self::InvalidConfig { flag, why } => write!(f, "{flag}: {why}"),
+            Self::FolderBusy { dir } => write!(
+                f,
+                "{} is in use: another perch is training there",
+                dir.display()
+            ),
+            Self::Interrupted { dir } => write!(
+                f,
+                "interrupted; the run is saved; continue it with `perch train --resume {}`",
+                dir.display()
+            ),
             Self::Io { path, message } => write!(f, "{}: {message}", path.display()),
             Self::Checkpoint { path, why } => {
                 write!(f, "checkpoint {}: {why}", path.display())

@@ -16,9 +16,10 @@
 //!   over the resolved configuration's JSON without seed and folder ([`config_hash`]).
 //!   New defaults therefore give new folders beside the old ones, never a mix in one.
 //! - A folder with `summary.json` is finished and left alone; one with `checkpoint.bin`
-//!   is resumed with `perch train --resume`; any other is started afresh. Before skipping
-//!   or resuming, its `config.json` is checked against the run's configuration
-//!   ([`Error::ConfigMismatch`] otherwise).
+//!   is resumed with `perch train --resume`; any other is started afresh, after the
+//!   files an attempt that died before its first checkpoint left there are removed.
+//!   Before skipping, resuming or clearing, its `config.json` is checked against the
+//!   run's configuration ([`Error::ConfigMismatch`] otherwise).
 //! - While a child trains a run, the run's log `DIR/logs/{name}.log` is locked, and the
 //!   child holds the lock through its inherited stdout, so two experiments never train
 //!   one folder at once (a folder locked by another process is counted as busy and left).
@@ -512,6 +513,22 @@ enum Spawned {
     Finished,
 }
 
+/// Removes what an earlier attempt at `run` left in its folder before its first
+/// checkpoint (`perch train` refuses a folder with any run file in it); only after
+/// [`Plan::check_folder`] has found the folder's configuration to be the run's own.
+fn clear_unstarted(plan: &Plan, run: &Run) -> Result<(), Error> {
+    plan.check_folder(run)?;
+    for name in crate::train::RUN_FILES {
+        let path = run.dir.join(name);
+        match std::fs::remove_file(&path) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(Error::io(&path)(e)),
+        }
+    }
+    Ok(())
+}
+
 /// Starts run `i`, resuming it if it has a checkpoint.
 fn spawn(plan: &Plan, i: usize, exe: &Path) -> Result<Spawned, Error> {
     let run = &plan.runs[i];
@@ -534,7 +551,10 @@ fn spawn(plan: &Plan, i: usize, exe: &Path) -> Result<Spawned, Error> {
             "--resume".into(),
             run.dir.display().to_string(),
         ],
-        RunState::New => run.args.clone(),
+        RunState::New => {
+            clear_unstarted(plan, run)?;
+            run.args.clone()
+        }
     };
     let mut header = log.try_clone().map_err(Error::io(&log_path))?;
     let _ = writeln!(

@@ -1,10 +1,11 @@
 //! perch-trainer: the host side of perch. MuJoCo tasks ([`env`](mod@env)), the batched network
 //! engine ([`nn`]), the DDPG agent ([`ddpg`]), the training loop ([`train`]) with its
 //! configuration ([`config`]) and logs ([`runlog`]), blob export ([`export`]) and
-//! evaluation through perch-core's deployed actor ([`eval`]), multi-run experiments
+//! evaluation through perch-core's deployed actor ([`eval`]), checkpoints ([`checkpoint`]), multi-run experiments
 //! ([`experiment`]), their results pages ([`report`]) and figures ([`plot`]).
 
 mod atomic;
+pub mod checkpoint;
 pub mod config;
 pub mod ddpg;
 pub mod env;

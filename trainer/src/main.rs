@@ -1,21 +1,31 @@
 //! The `perch` command line (see [`cli`] for the subcommands and their contracts).
 //!
 //! Exit status: 0 on success, 1 on a runtime error (message on stderr), 2 on a usage error
-//! (clap's own message).
+//! (clap's own message), 130 when a signal stopped `perch train` (the run is saved and
+//! the message names the `--resume` command).
 
 mod cli;
 
 use std::process::ExitCode;
 
-use clap::Parser;
+use clap::{CommandFactory, FromArgMatches};
 
 fn main() -> ExitCode {
-    let args = cli::Cli::parse();
-    match cli::run(args) {
+    let matches = cli::Cli::command().get_matches();
+    let args = cli::Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    match cli::run(args, &matches) {
         Ok(()) => ExitCode::SUCCESS,
         Err(error) => {
-            eprintln!("perch: error: {error:#}");
-            ExitCode::FAILURE
+            let interrupted = matches!(
+                error.downcast_ref::<perch_trainer::Error>(),
+                Some(perch_trainer::Error::Interrupted { .. })
+            );
+            eprintln!(
+                "perch: {}{error:#}",
+                if interrupted { "" } else { "error: " }
+            );
+            // 128 + SIGINT, as a shell reports a program a Ctrl-C stopped.
+            ExitCode::from(if interrupted { 130 } else { 1 })
         }
     }
 }

@@ -175,10 +175,18 @@ pub struct Summary {
     pub steps_per_s: f64,
     /// Best average return seen, the one `best.perch` holds.
     pub best_avg100: f64,
+    /// Episodes that a simulator instability ended (each logged on stderr as it
+    /// happened); absent when there were none.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub unstable_episodes: u64,
     /// The machine that finished the run; absent in summaries written before perch
     /// recorded it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub machine: Option<crate::machine::Machine>,
+}
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
 }
 
 /// Writes `value` as pretty JSON to `dir/name`, atomically.
@@ -222,6 +230,15 @@ impl Progress {
         } else if row.episode.is_multiple_of(self.every) {
             let _ = writeln!(out, "{line}");
         }
+    }
+
+    /// Prints a message on its own line, in place of the live line if one is drawn.
+    pub fn note(&mut self, message: &str) {
+        let mut out = std::io::stdout().lock();
+        if self.live {
+            let _ = write!(out, "\r\x1b[K");
+        }
+        let _ = writeln!(out, "{message}");
     }
 
     /// Prints a final message on its own line.

@@ -17,6 +17,7 @@
 //!   them is overwritten, so the last good checkpoint and blobs survive.
 
 use crate::atomic;
+use crate::checkpoint;
 use crate::config::{IsNorm, ReplayKind, TrainConfig};
 use crate::ddpg::{Agent, DdpgParams, Networks, ObsNorm};
 use crate::env::{Env, Task};
@@ -25,28 +26,47 @@ use crate::export;
 use crate::nn::{AdamConfig, HiddenSizes};
 use crate::runlog::{self, EpisodeRow, Progress, SamplingWindow, Summary};
 use perch_core::noise::{OrnsteinUhlenbeck, OuParams};
-use perch_core::replay::{
-    self, HeapEntry, HostReplay, ReplayParams, Sample, Transition, WeightNorm,
-};
+use perch_core::replay::{self, HostReplay, ReplayParams, Sample, Transition, WeightNorm};
 use rand::{RngCore, SeedableRng};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
+use std::io::Write as _;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 /// Checkpoint file name inside a run folder.
-pub const CHECKPOINT: &str = "checkpoint.bin";
-/// Format version of [`CHECKPOINT`]; bumped whenever its layout changes. Version 4 added
-/// the sampled falls' ranks to the sampling windows; a version-3 checkpoint still
-/// resumes, its windows marked as not having recorded them.
-pub const CHECKPOINT_VERSION: u32 = 4;
-/// The oldest checkpoint version this perch resumes.
-const OLDEST_CHECKPOINT_VERSION: u32 = 3;
+pub const CHECKPOINT: &str = checkpoint::FILE;
 /// Smallest standard deviation an observation normalisation divides by.
 pub const OBS_STD_FLOOR: f32 = 1e-3;
 /// Updates per line of `sampling.csv`.
 pub const SAMPLING_WINDOW: u64 = 5_000;
+
+/// Set when a signal asked the run to stop; see [`stop_on_signals`].
+static STOP: AtomicBool = AtomicBool::new(false);
+
+/// Whether a signal asked training to stop.
+fn stop_requested() -> bool {
+    STOP.load(Ordering::Relaxed)
+}
+
+/// Makes SIGINT, SIGTERM and SIGHUP stop [`train`] at the end of the episode in
+/// progress, with its logs, blobs and checkpoint written ([`Error::Interrupted`]); a
+/// second signal ends the process at once (exit status 130), which the atomic writes
+/// make safe too. For the `perch train` command; call it once per process.
+pub fn stop_on_signals() -> Result<(), String> {
+    ctrlc::set_handler(|| {
+        if STOP.swap(true, Ordering::Relaxed) {
+            std::process::exit(130);
+        }
+        let _ = writeln!(
+            std::io::stderr(),
+            "\nperch: stopping at the end of this episode (signal again to stop at once)"
+        );
+    })
+    .map_err(|e| e.to_string())
+}
 
 /// The seed with which episode `episode` (from 1) resets the task.
 pub fn episode_seed(seed: u64, episode: u64) -> u64 {
@@ -59,88 +79,23 @@ pub fn episode_seed(seed: u64, episode: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// Everything a run needs to continue exactly where it stopped. `W` is the sampling
-/// window's layout: [`SamplingWindow`] now, [`SamplingWindowV3`] to read version 3.
-#[derive(Serialize, Deserialize)]
-struct Checkpoint<const OBS: usize, const ACT: usize, W = SamplingWindow> {
-    version: u32,
-    config: TrainConfig,
-    nets: Networks,
-    obs_norm: Option<ObsNorm>,
-    explore_rng: Pcg64,
-    replay_rng: Pcg64,
-    replay_pushes: u64,
-    replay_transitions: Vec<Transition<OBS, ACT>>,
-    replay_heap: Vec<HeapEntry>,
-    history: History<W>,
-    wall_s: f64,
-}
-
 /// Counters and records of a run so far: part of the run's state and of its checkpoint.
 #[derive(Clone, Serialize, Deserialize)]
-struct History<W = SamplingWindow> {
+struct History {
     total_steps: u64,
     updates: u64,
     rows: Vec<EpisodeRow>,
-    windows: Vec<W>,
-    window: W,
+    windows: Vec<SamplingWindow>,
+    window: SamplingWindow,
     solved_episode: Option<u64>,
     solved_steps: Option<u64>,
     best_avg: f64,
+    /// Episodes ended by a simulator instability (see [`Error::Unstable`]).
+    unstable_episodes: u64,
 }
 
-/// A sampling window as checkpoint version 3 stored it: without the falls' ranks.
-#[derive(Deserialize)]
-#[cfg_attr(test, derive(Serialize))]
-struct SamplingWindowV3 {
-    total_steps: u64,
-    updates: u64,
-    fill: u64,
-    rank_bins: Vec<u64>,
-    age_bins: Vec<u64>,
-}
-
-impl From<SamplingWindowV3> for SamplingWindow {
-    fn from(w: SamplingWindowV3) -> Self {
-        Self {
-            total_steps: w.total_steps,
-            updates: w.updates,
-            fill: w.fill,
-            rank_bins: w.rank_bins,
-            age_bins: w.age_bins,
-            fall_rank_bins: Vec::new(),
-        }
-    }
-}
-
-impl<const OBS: usize, const ACT: usize, W> Checkpoint<OBS, ACT, W> {
-    /// The same checkpoint as `version`, its sampling windows mapped by `f`.
-    fn map_windows<V>(self, version: u32, mut f: impl FnMut(W) -> V) -> Checkpoint<OBS, ACT, V> {
-        let h = self.history;
-        Checkpoint {
-            version,
-            config: self.config,
-            nets: self.nets,
-            obs_norm: self.obs_norm,
-            explore_rng: self.explore_rng,
-            replay_rng: self.replay_rng,
-            replay_pushes: self.replay_pushes,
-            replay_transitions: self.replay_transitions,
-            replay_heap: self.replay_heap,
-            history: History {
-                total_steps: h.total_steps,
-                updates: h.updates,
-                rows: h.rows,
-                windows: h.windows.into_iter().map(&mut f).collect(),
-                window: f(h.window),
-                solved_episode: h.solved_episode,
-                solved_steps: h.solved_steps,
-                best_avg: h.best_avg,
-            },
-            wall_s: self.wall_s,
-        }
-    }
-}
+/// A run's checkpoint.
+type Checkpoint<const OBS: usize, const ACT: usize> = checkpoint::Checkpoint<OBS, ACT, History>;
 
 /// What one environment step did.
 struct EnvStep {
@@ -207,6 +162,8 @@ struct Run<const OBS: usize, const ACT: usize> {
     action_high: [f32; ACT],
     h: History,
     wall_before: f64,
+    /// The run folder's lock, held while the run trains (none for a [`Stepper`]).
+    lock: Option<std::fs::File>,
 }
 
 /// Trains according to `config` (validated first), or resumes the run in
@@ -216,7 +173,7 @@ pub fn train(config: TrainConfig, resume: Option<&Path>) -> Result<(PathBuf, Sum
         // A resumed run keeps the configuration it was started with.
         Some(dir) => {
             crate::fpu::flush_subnormals();
-            peek(dir)?
+            checkpoint::read_config(dir)?
         }
         None => prepare(config)?,
     };
@@ -236,63 +193,53 @@ fn prepare(config: TrainConfig) -> Result<TrainConfig, Error> {
 
 /// The networks and observation normalisation of the checkpoint in run folder `dir`.
 pub fn load_networks(dir: &Path) -> Result<(Networks, Option<ObsNorm>), Error> {
-    match Task::from_name(&peek(dir)?.task)? {
+    match Task::from_name(&checkpoint::read_config(dir)?.task)? {
         Task::InvertedPendulum => {
-            let ck = read_checkpoint::<4, 1>(dir)?;
+            let ck: Checkpoint<4, 1> = checkpoint::read(dir)?;
             Ok((ck.nets, ck.obs_norm))
         }
     }
 }
 
-/// The configuration recorded in `dir`'s checkpoint (its first fields). The version
-/// is read first, so a checkpoint of another layout is named as such.
-fn peek(dir: &Path) -> Result<TrainConfig, Error> {
-    let path = dir.join(CHECKPOINT);
-    let bytes = std::fs::read(&path).map_err(Error::io(&path))?;
-    let bad = |why: String| Error::Checkpoint {
-        path: path.clone(),
-        why,
-    };
-    let (version, rest) =
-        postcard::take_from_bytes::<u32>(&bytes).map_err(|e| bad(e.to_string()))?;
-    supported_version(version).map_err(bad)?;
-    let (config, _) =
-        postcard::take_from_bytes::<TrainConfig>(rest).map_err(|e| bad(e.to_string()))?;
-    Ok(config)
-}
-
-fn read_checkpoint<const OBS: usize, const ACT: usize>(
-    dir: &Path,
-) -> Result<Checkpoint<OBS, ACT>, Error> {
-    let path = dir.join(CHECKPOINT);
-    let bytes = std::fs::read(&path).map_err(Error::io(&path))?;
-    let bad = |e: postcard::Error| Error::Checkpoint {
-        path: path.clone(),
-        why: e.to_string(),
-    };
-    let (version, _) = postcard::take_from_bytes::<u32>(&bytes).map_err(bad)?;
-    match version {
-        CHECKPOINT_VERSION => postcard::from_bytes(&bytes).map_err(bad),
-        OLDEST_CHECKPOINT_VERSION => {
-            postcard::from_bytes::<Checkpoint<OBS, ACT, SamplingWindowV3>>(&bytes)
-                .map(|ck| ck.map_windows(CHECKPOINT_VERSION, SamplingWindow::from))
-                .map_err(bad)
-        }
-        v => Err(Error::Checkpoint {
-            path,
-            why: supported_version(v).err().unwrap_or_default(),
-        }),
+/// Decodes `bytes` as a whole checkpoint of the task its configuration names, with
+/// every check [`checkpoint`] makes before a resume restores anything: the fuzz target's
+/// entry point.
+pub fn check_checkpoint(bytes: &[u8]) -> Result<(), String> {
+    let config = checkpoint::decode_config(bytes)?;
+    match Task::from_name(&config.task).map_err(|e| e.to_string())? {
+        Task::InvertedPendulum => check_restore::<4, 1>(bytes),
     }
 }
 
-/// `Ok` for a checkpoint version this perch reads, else the reason it does not.
-fn supported_version(version: u32) -> Result<(), String> {
-    if (OLDEST_CHECKPOINT_VERSION..=CHECKPOINT_VERSION).contains(&version) {
-        Ok(())
-    } else {
-        Err(format!(
-            "version {version} (this perch reads {OLDEST_CHECKPOINT_VERSION} to {CHECKPOINT_VERSION})"
-        ))
+fn check_restore<const OBS: usize, const ACT: usize>(bytes: &[u8]) -> Result<(), String> {
+    let ck: Checkpoint<OBS, ACT> = checkpoint::decode(bytes)?;
+    check_restorable(&ck)?;
+    let mut replay =
+        HostReplay::<OBS, ACT>::with_capacity(replay_params(&ck.config), ck.config.buffer_size)
+            .map_err(|e| e.to_string())?;
+    replay
+        .restore(ck.replay_pushes, &ck.replay_transitions, &ck.replay_heap)
+        .map_err(|e| e.to_string())
+}
+
+/// What a resume checks of a decoded checkpoint before it builds anything from it
+/// (the replay's own contents are checked as it restores them): the configuration
+/// passes [`TrainConfig::validate`], the networks and the normalisation fit the task and
+/// the configured sizes.
+fn check_restorable<const OBS: usize, const ACT: usize>(
+    ck: &Checkpoint<OBS, ACT>,
+) -> Result<(), String> {
+    ck.config
+        .validate()
+        .map_err(|e| format!("its configuration is invalid: {e}"))?;
+    let hidden = HiddenSizes {
+        h1: ck.config.hidden.h1,
+        h2: ck.config.hidden.h2,
+    };
+    ck.nets.check(OBS, ACT, hidden)?;
+    match &ck.obs_norm {
+        Some(norm) => norm.check(OBS),
+        None => Ok(()),
     }
 }
 
@@ -308,19 +255,97 @@ fn train_task<const OBS: usize, const ACT: usize>(
     Ok((run.dir, summary))
 }
 
-fn default_run_dir(config: &TrainConfig) -> PathBuf {
+/// The files a run writes into its folder (besides the lock and temporaries).
+pub const RUN_FILES: &[&str] = &[
+    "config.json",
+    "episodes.csv",
+    "sampling.csv",
+    "summary.json",
+    "policy.perch",
+    "best.perch",
+    CHECKPOINT,
+];
+
+/// The lock a trainer holds on its run folder for as long as it runs (an advisory
+/// `flock` on this file, released by the operating system when the process ends).
+pub const LOCK_FILE: &str = ".perch.lock";
+
+/// Refuses a folder `--out` names when it is a file or holds a file a run writes, so no
+/// record of another run is ever overwritten.
+fn refuse_used_folder(dir: &Path) -> Result<(), Error> {
+    let refuse = |why: String| Err(Error::InvalidConfig { flag: "--out", why });
+    if dir.exists() && !dir.is_dir() {
+        return refuse(format!("{} exists and is not a folder", dir.display()));
+    }
+    if dir.join(CHECKPOINT).exists() {
+        return refuse(format!(
+            "{} already holds a run; continue it with `perch train --resume {}`, or choose a new folder",
+            dir.display(),
+            dir.display()
+        ));
+    }
+    if let Some(file) = RUN_FILES.iter().find(|f| dir.join(f).exists()) {
+        return refuse(format!(
+            "{} already holds {file} of another run; choose a new folder",
+            dir.display()
+        ));
+    }
+    Ok(())
+}
+
+/// Takes the run folder's lock, or says which folder another trainer holds.
+fn lock_folder(dir: &Path) -> Result<std::fs::File, Error> {
+    let path = dir.join(LOCK_FILE);
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .map_err(Error::io(&path))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => Err(Error::FolderBusy {
+            dir: dir.to_path_buf(),
+        }),
+        Err(std::fs::TryLockError::Error(e)) => Err(Error::io(&path)(e)),
+    }
+}
+
+/// A new folder `{runs}/{task}__{replay}__{seed}__{unix_time}`, with `-2`, `-3`, … after
+/// it when runs started in the same second already took that name.
+fn new_run_dir(runs: &Path, config: &TrainConfig) -> Result<PathBuf, Error> {
     let unix = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map(|d| d.as_secs())
         .unwrap_or(0);
-    PathBuf::from("runs").join(format!(
+    let base = format!(
         "{}__{}__{}__{}",
         config.task,
         config.replay.name(),
         config.seed,
         unix
-    ))
+    );
+    std::fs::create_dir_all(runs).map_err(Error::io(runs))?;
+    for n in 1..=MAX_SAME_SECOND {
+        let dir = runs.join(if n == 1 {
+            base.clone()
+        } else {
+            format!("{base}-{n}")
+        });
+        match std::fs::create_dir(&dir) {
+            Ok(()) => return Ok(dir),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(Error::io(&dir)(e)),
+        }
+    }
+    Err(Error::InvalidConfig {
+        flag: "--out",
+        why: format!("{MAX_SAME_SECOND} runs named {base} exist; give the folder with --out"),
+    })
 }
+
+/// Runs of one name (task, replay, seed) that may start in the same second.
+const MAX_SAME_SECOND: u32 = 1_000;
 
 fn replay_params(config: &TrainConfig) -> ReplayParams {
     ReplayParams {
@@ -434,27 +459,25 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 solved_episode: None,
                 solved_steps: None,
                 best_avg: f64::NEG_INFINITY,
+                unstable_episodes: 0,
             },
             wall_before: 0.0,
+            lock: None,
         })
     }
 
     fn start(config: TrainConfig) -> Result<Self, Error> {
-        let dir = config
-            .out
-            .clone()
-            .unwrap_or_else(|| default_run_dir(&config));
-        std::fs::create_dir_all(&dir).map_err(Error::io(&dir))?;
-        if dir.join(CHECKPOINT).exists() {
-            return Err(Error::InvalidConfig {
-                flag: "--out",
-                why: format!(
-                    "{} already holds a run; use --resume {} to continue it",
-                    dir.display(),
-                    dir.display()
-                ),
-            });
-        }
+        let dir = match &config.out {
+            Some(dir) => {
+                refuse_used_folder(dir)?;
+                std::fs::create_dir_all(dir).map_err(Error::io(dir))?;
+                dir.clone()
+            }
+            None => new_run_dir(Path::new("runs"), &config)?,
+        };
+        let lock = lock_folder(&dir)?;
+        // Again under the lock: another trainer may have started here meanwhile.
+        refuse_used_folder(&dir)?;
         #[derive(Serialize)]
         struct ConfigFile<'a> {
             perch_version: &'static str,
@@ -470,25 +493,37 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             },
         )
         .map_err(Error::io(&dir))?;
-        Self::build(config, dir, None)
+        let mut run = Self::build(config, dir, None)?;
+        run.lock = Some(lock);
+        Ok(run)
     }
 
     fn resume(dir: &Path) -> Result<Self, Error> {
-        let ck = read_checkpoint::<OBS, ACT>(dir)?;
+        let lock = lock_folder(dir)?;
+        let ck: Checkpoint<OBS, ACT> = checkpoint::read(dir)?;
+        check_restorable(&ck).map_err(|why| Error::Checkpoint {
+            path: dir.join(CHECKPOINT),
+            why,
+        })?;
         let mut run = Self::build(ck.config, dir.to_path_buf(), Some(ck.nets))?;
         run.replay
-            .restore(ck.replay_pushes, &ck.replay_transitions, &ck.replay_heap)?;
+            .restore(ck.replay_pushes, &ck.replay_transitions, &ck.replay_heap)
+            .map_err(|e| Error::Checkpoint {
+                path: dir.join(CHECKPOINT),
+                why: format!("its replay contents: {e}"),
+            })?;
         run.agent.set_obs_norm(ck.obs_norm);
         run.explore_rng = ck.explore_rng;
         run.replay_rng = ck.replay_rng;
         run.h = ck.history;
         run.wall_before = ck.wall_s;
+        run.lock = Some(lock);
         Ok(run)
     }
 
     fn checkpoint(&self, wall_s: f64) -> Result<(), Error> {
         let ck = Checkpoint::<OBS, ACT> {
-            version: CHECKPOINT_VERSION,
+            version: checkpoint::VERSION,
             config: self.config.clone(),
             nets: self.agent.networks().clone(),
             obs_norm: self.agent.obs_norm().cloned(),
@@ -500,12 +535,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             history: self.h.clone(),
             wall_s,
         };
-        let path = self.dir.join(CHECKPOINT);
-        let bytes = postcard::to_stdvec(&ck).map_err(|e| Error::Checkpoint {
-            path: path.clone(),
-            why: e.to_string(),
-        })?;
-        atomic::write(&path, &bytes).map_err(Error::io(&path))
+        checkpoint::write(&self.dir, &ck)
     }
 
     fn write_logs(&self) -> Result<(), Error> {
@@ -570,7 +600,21 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             .rev()
             .collect();
         let steps_at_start = self.h.total_steps;
+        progress.note(&self.opening_line());
         while !self.finished() {
+            if stop_requested() {
+                self.write_logs()?;
+                self.write_blob("policy.perch")?;
+                self.checkpoint(wall(self.wall_before))?;
+                progress.finish(&format!(
+                    "stopped after episode {} ({} steps)",
+                    self.h.rows.len(),
+                    self.h.total_steps
+                ));
+                return Err(Error::Interrupted {
+                    dir: self.dir.clone(),
+                });
+            }
             let episode = self.h.rows.len() as u64 + 1;
             let (steps, ret, losses) = self.episode(episode)?;
             if recent.len() == window {
@@ -635,22 +679,66 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             } else {
                 f64::NAN
             },
+            unstable_episodes: self.h.unstable_episodes,
             machine: Some(crate::machine::Machine::this()),
         };
         runlog::write_json(&self.dir, "summary.json", &summary).map_err(Error::io(&self.dir))?;
-        progress.finish(&match summary.solved_episode {
-            Some(e) => format!(
-                "solved at episode {e} ({} steps); run folder {}",
-                summary.solved_steps.unwrap_or(0),
-                self.dir.display()
-            ),
-            None => format!(
-                "not solved after {} episodes; run folder {}",
-                summary.episodes,
-                self.dir.display()
-            ),
-        });
+        progress.finish(&format!(
+            "{}; run folder {}",
+            self.closing_line(),
+            self.dir.display()
+        ));
         Ok(summary)
+    }
+
+    /// What the run is, printed as it starts or resumes.
+    fn opening_line(&self) -> String {
+        let c = &self.config;
+        let verb = if self.h.rows.is_empty() {
+            "training".to_owned()
+        } else {
+            format!(
+                "resuming after episode {} ({} steps)",
+                self.h.rows.len(),
+                self.h.total_steps
+            )
+        };
+        format!(
+            "{verb} in {}: task {}, {} replay, seed {}; stops when solved (average of {} episodes >= {}), \
+             at {} steps or at {} episodes",
+            self.dir.display(),
+            c.task,
+            c.replay.name(),
+            c.seed,
+            c.solve_window,
+            c.solve_threshold,
+            c.max_steps,
+            c.max_episodes
+        )
+    }
+
+    /// Why the run stopped, once [`Run::finished`].
+    fn closing_line(&self) -> String {
+        let h = &self.h;
+        let mut line = match (h.solved_episode, h.solved_steps) {
+            (Some(e), Some(s)) => format!("solved at episode {e} ({s} steps)"),
+            _ if h.total_steps >= self.config.max_steps => format!(
+                "not solved: step limit (--max-steps {}) reached after {} episodes",
+                self.config.max_steps,
+                h.rows.len()
+            ),
+            _ => format!(
+                "not solved: episode limit (--max-episodes {}) reached after {} steps",
+                self.config.max_episodes, h.total_steps
+            ),
+        };
+        if h.unstable_episodes > 0 {
+            line.push_str(&format!(
+                "; {} episodes ended by a simulator instability",
+                h.unstable_episodes
+            ));
+        }
+        line
     }
 
     /// Runs one episode; returns its steps, return and mean (critic loss, actor loss, |δ|).
@@ -711,7 +799,26 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             }
         }
         let action_f64 = action.map(f64::from);
-        let step = self.env.step(&action_f64)?;
+        let step = match self.env.step(&action_f64) {
+            Ok(step) => step,
+            // MuJoCo reset the simulation: no transition to store (its next state would be
+            // the restart), the episode ends here, and the run counts it.
+            Err(unstable @ Error::Unstable { .. }) => {
+                self.h.total_steps += 1;
+                self.h.unstable_episodes += 1;
+                let _ = writeln!(
+                    std::io::stderr(),
+                    "warning: episode {}: {unstable}",
+                    self.h.rows.len() + 1
+                );
+                return Ok(EnvStep {
+                    reward: 0.0,
+                    done: true,
+                    update: None,
+                });
+            }
+            Err(e) => return Err(e),
+        };
         let next_obs: [f32; OBS] = to_array(&step.obs);
         self.replay.push(Transition {
             obs: *obs,
@@ -799,81 +906,281 @@ mod tests {
         }
     }
 
-    fn without_wall_clock(dir: &Path) -> Vec<String> {
-        let csv = std::fs::read_to_string(dir.join("episodes.csv")).unwrap();
-        csv.lines()
-            .map(|l| {
-                let mut cols: Vec<&str> = l.split(',').collect();
-                cols.remove(5);
-                cols.join(",")
-            })
-            .collect()
+    fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("perch-train-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        dir
     }
 
-    /// A version-3 checkpoint (made here from a version-4 one by dropping the fall
-    /// ranks) resumes to the same episodes as an uninterrupted run; the windows from
-    /// before the resume, the one then in progress included, have no fall ranks, the
-    /// later ones have them.
-    #[test]
-    fn a_version_3_checkpoint_resumes_without_fall_ranks_before_it() {
-        let base = std::env::temp_dir().join(format!("perch-ck3-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&base);
-        let (whole, part) = (base.join("whole"), base.join("part"));
-        let (_, summary) = train(small(&whole, 1_000_000), None).unwrap();
-        // The same run stopped at the first episode past the first sampling window's end
-        // (learning starts at step 300, a window is SAMPLING_WINDOW updates).
-        let first_window_end = 300 + SAMPLING_WINDOW;
-        let episodes = without_wall_clock(&whole);
-        let stop = episodes[1..]
-            .iter()
-            .position(|l| {
-                l.split(',').nth(4).unwrap().parse::<u64>().unwrap() > first_window_end + 500
+    /// Every file of `dir` with its bytes, sorted by name.
+    fn contents(dir: &Path) -> Vec<(std::ffi::OsString, Vec<u8>)> {
+        let mut files: Vec<_> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| {
+                let e = e.unwrap();
+                (e.file_name(), std::fs::read(e.path()).unwrap_or_default())
             })
-            .unwrap() as u64
-            + 1;
-        assert!(stop < summary.episodes, "the run goes on past the stop");
-        train(small(&part, stop), None).unwrap();
-        let path = part.join(CHECKPOINT);
-        let ck: Checkpoint<4, 1> = postcard::from_bytes(&std::fs::read(&path).unwrap()).unwrap();
-        assert!(
-            !ck.history.windows.is_empty(),
-            "a finished window to convert"
+            .collect();
+        files.sort();
+        files
+    }
+
+    /// A short finished run of [`small`] in a fresh folder `name`.
+    fn finished_run(name: &str) -> PathBuf {
+        let dir = scratch(name);
+        train(small(&dir, 12), None).unwrap();
+        dir
+    }
+
+    #[test]
+    fn a_folder_holding_any_record_of_a_run_is_refused_and_left_as_it_was() {
+        let done = finished_run("used");
+        for keep in RUN_FILES.iter().filter(|f| **f != CHECKPOINT) {
+            // A run folder as a kept record: one of the files, no checkpoint.
+            let dir = scratch(&format!("used-{keep}"));
+            std::fs::create_dir_all(&dir).unwrap();
+            std::fs::copy(done.join(keep), dir.join(keep)).unwrap();
+            let before = contents(&dir);
+            match train(small(&dir, 12), None) {
+                Err(Error::InvalidConfig { flag: "--out", why }) => {
+                    assert!(why.contains(keep), "{keep}: {why}")
+                }
+                other => panic!("{keep}: expected a refusal, got {:?}", other.map(|r| r.0)),
+            }
+            assert_eq!(contents(&dir), before, "{keep}: the folder changed");
+            let _ = std::fs::remove_dir_all(dir);
+        }
+        // With its checkpoint the refusal says how to continue the run.
+        let before = contents(&done);
+        match train(small(&done, 12), None) {
+            Err(Error::InvalidConfig { why, .. }) => assert!(why.contains("--resume"), "{why}"),
+            other => panic!("expected a refusal, got {:?}", other.map(|r| r.0)),
+        }
+        assert_eq!(contents(&done), before);
+        // A file where the folder should be.
+        let file = done.join("summary.json");
+        assert!(matches!(
+            train(small(&file, 12), None),
+            Err(Error::InvalidConfig { flag: "--out", .. })
+        ));
+        let _ = std::fs::remove_dir_all(done);
+    }
+
+    #[test]
+    fn a_folder_another_trainer_holds_is_refused_for_a_start_and_a_resume() {
+        let done = finished_run("busy");
+        let held = lock_folder(&done).unwrap();
+        assert_eq!(
+            train(TrainConfig::default(), Some(&done)).err(),
+            Some(Error::FolderBusy { dir: done.clone() })
         );
-        let old = |w: SamplingWindow| SamplingWindowV3 {
-            total_steps: w.total_steps,
-            updates: w.updates,
-            fill: w.fill,
-            rank_bins: w.rank_bins,
-            age_bins: w.age_bins,
-        };
-        let mut v3 = ck.map_windows(3, old);
-        // The prepared configuration, with the uninterrupted run's episode limit.
-        v3.config.max_episodes = 1_000_000;
-        let converted = v3.history.windows.len();
-        std::fs::write(&path, postcard::to_stdvec(&v3).unwrap()).unwrap();
-        train(TrainConfig::default(), Some(&part)).unwrap();
-        assert_eq!(without_wall_clock(&part), without_wall_clock(&whole));
-        let windows = crate::report::runs::parse_sampling(
-            &std::fs::read_to_string(part.join("sampling.csv")).unwrap(),
-        )
+        let fresh = scratch("busy-fresh");
+        std::fs::create_dir_all(&fresh).unwrap();
+        let other = lock_folder(&fresh).unwrap();
+        assert_eq!(
+            train(small(&fresh, 12), None).err(),
+            Some(Error::FolderBusy { dir: fresh.clone() })
+        );
+        drop((held, other));
+        // Released: the finished run resumes (and ends at once), the fresh one starts.
+        train(TrainConfig::default(), Some(&done)).unwrap();
+        train(small(&fresh, 12), None).unwrap();
+        for d in [done, fresh] {
+            let _ = std::fs::remove_dir_all(d);
+        }
+    }
+
+    #[test]
+    fn runs_started_in_the_same_second_get_their_own_folders() {
+        let parent = scratch("names");
+        let config = TrainConfig::default().resolved();
+        let dirs: Vec<PathBuf> = (0..3)
+            .map(|_| new_run_dir(&parent, &config).unwrap())
+            .collect();
+        assert!(dirs.iter().all(|d| d.is_dir()));
+        assert_ne!(dirs[0], dirs[1]);
+        assert_ne!(dirs[1], dirs[2]);
+        assert_ne!(dirs[0], dirs[2]);
+        let _ = std::fs::remove_dir_all(parent);
+    }
+
+    /// Every single-bit flip of a checkpoint (all bits of its first and last 256 bytes,
+    /// and 4,000 spread over the rest) is refused before anything is restored.
+    #[test]
+    fn a_checkpoint_with_any_flipped_bit_is_refused() {
+        let dir = finished_run("flips");
+        let bytes = std::fs::read(dir.join(CHECKPOINT)).unwrap();
+        check_checkpoint(&bytes).unwrap();
+        let n = bytes.len() * 8;
+        let edges = (0..2048).chain(n - 2048..n);
+        let spread = (0..4000).map(|k| 2048 + k * (n - 4096) / 4000);
+        for bit in edges.chain(spread) {
+            let mut bad = bytes.clone();
+            bad[bit / 8] ^= 1 << (bit % 8);
+            assert!(check_checkpoint(&bad).is_err(), "bit {bit} went unnoticed");
+        }
+        for len in [0, 1, 4, 5, bytes.len() / 2, bytes.len() - 1] {
+            assert!(
+                check_checkpoint(&bytes[..len]).is_err(),
+                "truncated to {len}"
+            );
+        }
+        let mut longer = bytes.clone();
+        longer.push(0);
+        assert!(check_checkpoint(&longer).is_err());
+
+        // Through a resume: a typed error naming the file, and nothing written.
+        let mut bad = bytes.clone();
+        bad[bytes.len() / 3] ^= 0x10;
+        std::fs::write(dir.join(CHECKPOINT), &bad).unwrap();
+        let before = contents(&dir);
+        match train(TrainConfig::default(), Some(&dir)) {
+            Err(Error::Checkpoint { path, why }) => {
+                assert_eq!(path, dir.join(CHECKPOINT));
+                assert!(why.contains("checksum"), "{why}");
+            }
+            other => panic!("expected a checkpoint error, got {:?}", other.map(|r| r.0)),
+        }
+        assert_eq!(contents(&dir), before);
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    /// A checkpoint whose (checksummed) configuration is out of range — edited by hand or
+    /// written by a buggy tool — is refused as invalid, never trained (it used to panic).
+    #[test]
+    fn a_resumed_configuration_is_validated() {
+        let dir = finished_run("resume-invalid");
+        let good = std::fs::read(dir.join(CHECKPOINT)).unwrap();
+        type Ck = Checkpoint<4, 1>;
+        type Spoiler = (&'static str, fn(&mut TrainConfig));
+        let spoilers: [Spoiler; 4] = [
+            ("--gamma", |c| c.gamma = 1.5),
+            ("--gamma", |c| c.gamma = f64::NAN),
+            ("--tau", |c| c.tau = 2.0),
+            ("--max-steps", |c| c.max_steps = 0),
+        ];
+        for (flag, spoil) in spoilers {
+            let mut ck: Ck = checkpoint::decode(&good).unwrap();
+            spoil(&mut ck.config);
+            ck.config.max_episodes = 1_000;
+            std::fs::write(dir.join(CHECKPOINT), checkpoint::encode(&ck).unwrap()).unwrap();
+            let before = contents(&dir);
+            match train(TrainConfig::default(), Some(&dir)) {
+                Err(Error::Checkpoint { why, .. }) => {
+                    assert!(why.contains("invalid") && why.contains(flag), "{why}")
+                }
+                other => panic!("{flag}: expected a refusal, got {:?}", other.map(|r| r.0)),
+            }
+            assert_eq!(contents(&dir), before, "{flag}");
+        }
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    /// An environment that reports an instability at its `at`-th step after each reset.
+    struct Unsteady {
+        inner: Box<dyn Env>,
+        at: usize,
+        steps: usize,
+    }
+
+    impl Env for Unsteady {
+        fn obs_dim(&self) -> usize {
+            self.inner.obs_dim()
+        }
+        fn action_dim(&self) -> usize {
+            self.inner.action_dim()
+        }
+        fn action_bounds(&self) -> crate::env::ActionBounds {
+            self.inner.action_bounds()
+        }
+        fn max_episode_steps(&self) -> usize {
+            self.inner.max_episode_steps()
+        }
+        fn control_dt(&self) -> f64 {
+            self.inner.control_dt()
+        }
+        fn reset(&mut self, seed: Option<u64>) -> Vec<f64> {
+            self.steps = 0;
+            self.inner.reset(seed)
+        }
+        fn step(&mut self, action: &[f64]) -> Result<crate::env::Step, Error> {
+            self.steps += 1;
+            if self.steps == self.at {
+                return Err(Error::Unstable {
+                    warning: "bad qacc",
+                    dof: 0,
+                    step: self.steps,
+                });
+            }
+            self.inner.step(action)
+        }
+        fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), Error> {
+            self.inner.set_state(qpos, qvel)
+        }
+    }
+
+    /// An instability ends the episode as an event the run counts: the step's
+    /// transition (whose next state would be MuJoCo's restart) is not stored, the
+    /// next episode starts, and the run goes on.
+    #[test]
+    fn an_instability_ends_the_episode_and_is_counted() {
+        let mut stepper = Stepper::<4, 1>::new(TrainConfig {
+            random_start: true,
+            ..small(Path::new(""), 10)
+        })
         .unwrap();
-        let whole_windows = crate::report::runs::parse_sampling(
-            &std::fs::read_to_string(whole.join("sampling.csv")).unwrap(),
-        )
-        .unwrap();
-        assert_eq!(windows.len(), whole_windows.len());
-        assert!(windows.len() > converted + 1, "windows after the resume");
-        for (i, (w, full)) in windows.iter().zip(&whole_windows).enumerate() {
-            assert_eq!(w.rank_bins, full.rank_bins, "window {i}");
-            if i <= converted {
-                assert!(
-                    w.fall_rank_bins.is_empty(),
-                    "window {i} predates the resume"
-                );
-            } else {
-                assert_eq!(w.fall_rank_bins, full.fall_rank_bins, "window {i}");
+        let inner = std::mem::replace(&mut stepper.run.env, Box::new(Dummy));
+        stepper.run.env = Box::new(Unsteady {
+            inner,
+            at: 3,
+            steps: 0,
+        });
+        for _ in 0..2 {
+            stepper.step().unwrap();
+        }
+        assert_eq!((stepper.episode, stepper.replay_len()), (1, 2));
+        stepper.step().unwrap();
+        assert_eq!(stepper.episode, 2, "the unstable step ends the episode");
+        assert_eq!(stepper.replay_len(), 2, "and stores nothing");
+        assert_eq!(stepper.run.h.unstable_episodes, 1);
+        assert_eq!(stepper.run.h.total_steps, 3);
+        stepper.step().unwrap();
+        assert_eq!(stepper.replay_len(), 3, "the next episode trains as before");
+    }
+
+    /// A placeholder environment, swapped in while the real one is moved.
+    struct Dummy;
+
+    impl Env for Dummy {
+        fn obs_dim(&self) -> usize {
+            0
+        }
+        fn action_dim(&self) -> usize {
+            0
+        }
+        fn action_bounds(&self) -> crate::env::ActionBounds {
+            crate::env::ActionBounds {
+                low: Vec::new(),
+                high: Vec::new(),
             }
         }
-        let _ = std::fs::remove_dir_all(base);
+        fn max_episode_steps(&self) -> usize {
+            0
+        }
+        fn control_dt(&self) -> f64 {
+            0.0
+        }
+        fn reset(&mut self, _: Option<u64>) -> Vec<f64> {
+            Vec::new()
+        }
+        fn step(&mut self, _: &[f64]) -> Result<crate::env::Step, Error> {
+            Err(Error::WrongActionLength {
+                expected: 0,
+                found: 0,
+            })
+        }
+        fn set_state(&mut self, _: &[f64], _: &[f64]) -> Result<(), Error> {
+            Ok(())
+        }
     }
 }

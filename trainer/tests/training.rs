@@ -55,6 +55,9 @@ fn invalid_settings_are_rejected_before_any_file_is_written() {
         ("--alpha", Box::new(|c| c.alpha = -0.1)),
         ("--beta0", Box::new(|c| c.beta0 = 1.5)),
         ("--batch-size", Box::new(|c| c.batch_size = 2_000)),
+        ("--max-steps", Box::new(|c| c.max_steps = 0)),
+        ("--max-episodes", Box::new(|c| c.max_episodes = 0)),
+        ("--buffer-size", Box::new(|c| c.buffer_size = 1 << 40)),
         (
             "--hidden",
             Box::new(|c| c.hidden = HiddenSizes { h1: 100, h2: 7 }),
@@ -299,6 +302,82 @@ fn a_run_killed_up_to_five_times_at_random_points_resumes_to_the_uninterrupted_r
     }
     assert!(kills >= 1, "the run ended before the first kill");
     assert!(child.wait().unwrap().success());
+    assert_same_as_uninterrupted(&dir);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// `perch train` with `args`, its stderr captured.
+fn perch_capturing(args: &[String]) -> std::process::Child {
+    std::process::Command::new(env!("CARGO_BIN_EXE_perch"))
+        .args(args)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// SIGINT (Ctrl-C) stops `perch train` at an episode's end with exit status 130 and the
+/// exact command that continues it; that command then ends as the uninterrupted run.
+#[test]
+fn ctrl_c_saves_the_run_and_names_the_resume_command() {
+    uninterrupted();
+    let dir = scratch("sigint");
+    let child = perch_capturing(&small_flags(&dir));
+    assert!(
+        wait_for(&dir.join(train::CHECKPOINT)),
+        "no first checkpoint"
+    );
+    let status = std::process::Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        !dir.join("summary.json").exists(),
+        "the run finished before the signal"
+    );
+    assert_eq!(out.status.code(), Some(130), "{stderr}");
+    let resume = format!("perch train --resume {}", dir.display());
+    assert!(stderr.contains(&resume), "{stderr}");
+    assert!(stdout.contains("stopped after episode"), "{stdout}");
+    assert!(
+        stdout.contains(&format!("training in {}", dir.display())),
+        "{stdout}"
+    );
+    assert!(perch(&resume_flags(&dir)).wait().unwrap().success());
+    assert_same_as_uninterrupted(&dir);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// Flags given with `--resume` and keys of an edited `config.json` are named as
+/// ignored; the checkpoint's configuration is what the run continues with.
+#[test]
+fn a_resume_warns_about_every_setting_it_ignores() {
+    let (whole, _) = uninterrupted();
+    let dir = scratch("resume-warn");
+    std::fs::create_dir_all(&dir).unwrap();
+    for f in std::fs::read_dir(whole).unwrap() {
+        let f = f.unwrap();
+        std::fs::copy(f.path(), dir.join(f.file_name())).unwrap();
+    }
+    let config = dir.join("config.json");
+    let text = std::fs::read_to_string(&config).unwrap();
+    std::fs::write(&config, text.replace("\"tau\": 0.01", "\"tau\": 0.5")).unwrap();
+    let mut args = resume_flags(&dir);
+    args.extend(["--gamma", "0.5", "--seed", "3"].map(String::from));
+    let out = perch_capturing(&args).wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("warning: --gamma ignored"), "{stderr}");
+    assert!(stderr.contains("warning: --seed ignored"), "{stderr}");
+    assert!(
+        stderr.contains("sets `tau` to 0.5, the checkpoint 0.01"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("`gamma`"), "{stderr}");
     assert_same_as_uninterrupted(&dir);
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -71,6 +71,7 @@ impl InvertedPendulum {
     /// # Errors
     /// [`Error::ModelLoad`] if MuJoCo rejects the embedded model.
     pub fn new(seed: u64) -> Result<Self, Error> {
+        super::quiet_mujoco();
         let model = MjModel::from_xml_string(MJCF).map_err(|e| Error::ModelLoad {
             task: "inverted-pendulum",
             message: e.to_string(),
@@ -212,10 +213,12 @@ impl Env for InvertedPendulum {
         }
         // Unclamped on purpose: MuJoCo applies the ctrl-limit, as under Gymnasium.
         self.data.ctrl_mut().copy_from_slice(action);
+        let before = super::instability_counts(&self.data);
+        self.elapsed_steps += 1;
         for _ in 0..FRAME_SKIP {
             self.data.step();
+            super::check_stable(&self.data, &before, self.elapsed_steps)?;
         }
-        self.elapsed_steps += 1;
 
         let obs = self.observation();
         let terminated = is_terminated(&obs);
@@ -450,6 +453,34 @@ mod tests {
             }
         );
         assert_eq!((env.qpos().to_vec(), env.qvel().to_vec()), before);
+    }
+
+    /// From an extreme state MuJoCo finds the simulation unstable and resets it; the step
+    /// says so instead of returning the restart as the next observation, and MuJoCo
+    /// writes no log file into the working directory.
+    #[test]
+    fn an_unstable_step_is_an_error_not_a_silent_reset() {
+        let log = std::path::Path::new("MUJOCO_LOG.TXT");
+        let _ = std::fs::remove_file(log);
+        for (qpos, qvel) in [([1e308, 0.0], [0.0, 0.0]), ([0.0, 0.0], [1e8, 0.0])] {
+            let mut env = env();
+            env.reset(Some(0));
+            env.set_state(&qpos, &qvel).unwrap();
+            match env.step(&[0.0]) {
+                Err(Error::Unstable { step: 1, .. }) => {}
+                other => panic!("{qpos:?} {qvel:?}: expected an instability, got {other:?}"),
+            }
+            // After a reset the environment steps as ever.
+            env.reset(Some(0));
+            assert!(env.step(&[0.0]).is_ok());
+        }
+        assert!(!log.exists(), "MuJoCo wrote {}", log.display());
+        // A step from an ordinary state reports nothing.
+        let mut env = env();
+        env.reset(Some(3));
+        for _ in 0..20 {
+            env.step(&[3.0]).unwrap();
+        }
     }
 
     #[test]

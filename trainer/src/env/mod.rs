@@ -9,7 +9,13 @@
 //! - state is MuJoCo's own `f64` `qpos`/`qvel`; observations are `f64` and the caller decides
 //!   when to narrow them;
 //! - a method that returns an [`Error`] has changed nothing (inputs are validated first), and
-//!   non-finite actions or states never reach MuJoCo;
+//!   non-finite actions or states never reach MuJoCo — except [`Error::Unstable`]: a step
+//!   whose simulation MuJoCo found unstable (its warning counters for bad positions,
+//!   velocities or accelerations rose) is reported as that error, never as a silent
+//!   restart, and leaves MuJoCo's own reset state behind, so the caller ends the episode;
+//! - MuJoCo's messages never reach stdout or a log file (`MUJOCO_LOG.TXT` is not
+//!   written): warnings surface as typed errors, and a fatal MuJoCo error is printed on
+//!   stderr before MuJoCo ends the process;
 //! - the environment's randomness comes only from its own RNG, seeded at construction and
 //!   re-seeded by `reset(Some(seed))`, so a seed fixes the whole trajectory.
 
@@ -18,6 +24,66 @@ mod inverted_pendulum;
 pub use inverted_pendulum::InvertedPendulum;
 
 use crate::Error;
+use mujoco_rs::prelude::{MjData, MjLogMessage, MjModel, MjtLogLevel, MjtWarning};
+use std::io::Write as _;
+
+/// MuJoCo's warnings that mean the simulation became unstable, with the names
+/// [`Error::Unstable`] gives them.
+const INSTABILITY_WARNINGS: [(MjtWarning, &str); 3] = [
+    (MjtWarning::mjWARN_BADQPOS, "bad qpos"),
+    (MjtWarning::mjWARN_BADQVEL, "bad qvel"),
+    (MjtWarning::mjWARN_BADQACC, "bad qacc"),
+];
+
+/// The counts of MuJoCo's [`INSTABILITY_WARNINGS`] in `data`, to compare before and after
+/// a step with [`check_stable`].
+pub(crate) fn instability_counts(data: &MjData<Box<MjModel>>) -> [i32; 3] {
+    let stats = data.warning();
+    INSTABILITY_WARNINGS.map(|(w, _)| stats[w as usize].number)
+}
+
+/// `Err(Error::Unstable)` if any instability warning of `data` rose since `before`
+/// (taken with [`instability_counts`]); `step` is the environment step just taken.
+pub(crate) fn check_stable(
+    data: &MjData<Box<MjModel>>,
+    before: &[i32; 3],
+    step: usize,
+) -> Result<(), Error> {
+    let stats = data.warning();
+    for ((w, name), was) in INSTABILITY_WARNINGS.iter().zip(before) {
+        let stat = &stats[*w as usize];
+        if stat.number != *was {
+            return Err(Error::Unstable {
+                warning: name,
+                dof: stat.lastinfo,
+                step,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Routes MuJoCo's messages away from stdout and `MUJOCO_LOG.TXT` (see the module doc);
+/// every task's constructor calls it before it touches MuJoCo, so it runs once, before
+/// any thread uses MuJoCo.
+pub(crate) fn quiet_mujoco() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        // SAFETY: every use of MuJoCo in this crate starts in a task constructor, which
+        // calls this first; `call_once` makes any other thread wait here until the
+        // handler is set, so no thread uses MuJoCo while it is installed.
+        unsafe { mujoco_rs::prelude::set_log_handler(mujoco_message) };
+    });
+}
+
+/// The MuJoCo message handler: errors (after which MuJoCo ends the process) are printed
+/// on stderr; warnings and information are dropped, instabilities being reported by
+/// [`check_stable`] instead.
+fn mujoco_message(message: &MjLogMessage) {
+    if message.level() == MjtLogLevel::mjLOG_ERROR {
+        let _ = writeln!(std::io::stderr(), "MuJoCo error: {}", message.subject());
+    }
+}
 
 /// What one environment step returns: the observation after the step and its outcome.
 #[derive(Debug, Clone, PartialEq)]
@@ -84,6 +150,8 @@ pub trait Env: Send {
     ///
     /// # Errors
     /// [`Error::WrongActionLength`] or [`Error::NonFiniteAction`]; the state is untouched then.
+    /// [`Error::Unstable`] if the simulation became unstable during the step; the state is
+    /// then MuJoCo's reset state, and the episode is over.
     fn step(&mut self, action: &[f64]) -> Result<Step, Error>;
 
     /// Overwrites the simulator's positions and velocities (and recomputes derived

@@ -1253,6 +1253,7 @@ mod tests {
                 wall_s: 1.0,
                 steps_per_s: 1.0,
                 best_avg100: 0.0,
+                unstable_episodes: 0,
                 machine: None,
             }),
             episodes: (1..=episodes)
