@@ -1,6 +1,7 @@
 //! The checks behind perch's fuzz targets, one public function per target.
 //!
-//! Each function takes the fuzzer's bytes, runs perch-core on them and panics if an
+//! Each function takes the fuzzer's bytes, runs perch-core (or perch-trainer's checkpoint
+//! checks) on them and panics if an
 //! invariant is broken (a panic is what libFuzzer reports as a crash). The binaries in
 //! `fuzz_targets/` are one-line wrappers, so the same checks replay the committed
 //! corpora (`fuzz/corpus/<target>/`) as plain tests on the stable toolchain:
@@ -15,15 +16,19 @@
 //!   (or a near miss), decoded into every shipped size.
 //! - [`replay_ops`]: a sequence of replay-buffer operations with arbitrary priorities,
 //!   checked against a shadow model after every operation.
+//! - [`checkpoint_decode`]: a training checkpoint (optionally with its checksum repaired)
+//!   through everything perch-trainer checks before a resume restores it.
 //!
 //! Invariant of this crate: a check never panics on a correct perch-core, whatever the
 //! input (the reader below pads a short input with zeros instead of failing).
 
 pub mod blob_checks;
+pub mod checkpoint_checks;
 pub mod input;
 pub mod replay_checks;
 
 pub use blob_checks::{blob_decode, blob_header};
+pub use checkpoint_checks::checkpoint_decode;
 pub use replay_checks::replay_ops;
 
 #[cfg(test)]
@@ -60,11 +65,17 @@ mod corpus_tests {
     }
 
     #[test]
+    fn checkpoint_decode_corpus() {
+        replay("checkpoint_decode", super::checkpoint_decode);
+    }
+
+    #[test]
     fn empty_and_short_inputs() {
         for data in [&[][..], &[0], &[0xff; 3], b"PRCH\x01\x00"] {
             super::blob_header(data);
             super::blob_decode(data);
             super::replay_ops(data);
+            super::checkpoint_decode(data);
         }
     }
 }
