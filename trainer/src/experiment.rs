@@ -644,6 +644,40 @@ mod tests {
         .unwrap()
     }
 
+    /// A run that died before its first checkpoint left files `perch train` would refuse
+    /// to start over: they are cleared when the folder is the run's own, and kept (with
+    /// a mismatch error) when it is not.
+    #[test]
+    fn an_unstarted_folder_is_cleared_only_when_it_is_the_runs_own() {
+        let root = std::env::temp_dir().join(format!("perch-clear-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        let mut p = plan(true);
+        p.out = root.clone();
+        for run in &mut p.runs {
+            run.dir = root.join(&run.name);
+        }
+        let run = &p.runs[0];
+        std::fs::create_dir_all(&run.dir).unwrap();
+        let config = parse_train_flags(&run.args[1..]).unwrap().resolved();
+        let mut json = serde_json::to_value(&config).unwrap();
+        std::fs::write(run.dir.join("config.json"), json.to_string()).unwrap();
+        std::fs::write(run.dir.join("episodes.csv"), "episode\n").unwrap();
+        std::fs::write(run.dir.join("notes.txt"), "mine").unwrap();
+        clear_unstarted(&p, run).unwrap();
+        assert!(!run.dir.join("config.json").exists());
+        assert!(!run.dir.join("episodes.csv").exists());
+        assert!(run.dir.join("notes.txt").exists(), "not a run file: kept");
+
+        json["tau"] = serde_json::json!(0.5);
+        std::fs::write(run.dir.join("config.json"), json.to_string()).unwrap();
+        assert!(matches!(
+            clear_unstarted(&p, run),
+            Err(Error::ConfigMismatch { .. })
+        ));
+        assert!(run.dir.join("config.json").exists());
+        let _ = std::fs::remove_dir_all(root);
+    }
+
     #[test]
     fn the_grid_dedupes_points_that_are_the_main_configuration() {
         let p = plan(false);
