@@ -5,7 +5,9 @@
 //! Invariants: `episodes.csv` is rewritten whole (atomically) from the episode history,
 //! so after a resume it holds exactly the episodes of the checkpoint plus those run
 //! since, never a torn or duplicated row. Every column but `wall_s` is a pure function of
-//! the seed and configuration.
+//! the seed and configuration. `summary.json`'s float fields are written as serde_json
+//! writes `f64`, so a NaN (no value yet, e.g. `best_avg100` of a run shorter than its
+//! solve window) is `null`; [`Summary`] reads `null` back as NaN.
 
 use crate::atomic;
 use serde::{Deserialize, Serialize};
@@ -162,6 +164,7 @@ pub struct Summary {
     /// Environment steps at that episode's end.
     pub solved_steps: Option<u64>,
     /// Average of the last `solve_window` returns at the end of the run.
+    #[serde(deserialize_with = "nan_if_null")]
     pub final_avg100: f64,
     /// Episodes run.
     pub episodes: u64,
@@ -170,15 +173,25 @@ pub struct Summary {
     /// Updates done.
     pub updates: u64,
     /// Wall-clock seconds of training (summed over resumed segments).
+    #[serde(deserialize_with = "nan_if_null")]
     pub wall_s: f64,
     /// Environment steps per wall-clock second.
+    #[serde(deserialize_with = "nan_if_null")]
     pub steps_per_s: f64,
     /// Best average return seen, the one `best.perch` holds.
+    #[serde(deserialize_with = "nan_if_null")]
     pub best_avg100: f64,
     /// The machine that finished the run; absent in summaries written before perch
     /// recorded it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub machine: Option<crate::machine::Machine>,
+}
+
+/// Reads a number that may be `null`: serde_json writes a NaN `f64` (e.g. the
+/// 100-episode average of a run shorter than 100 episodes) as `null`, which reads back
+/// as NaN, "no value". Anything else but a number is still an error.
+fn nan_if_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// Writes `value` as pretty JSON to `dir/name`, atomically.
@@ -258,6 +271,40 @@ mod tests {
         };
         old.record(1, 1, true);
         assert!(old.fall_rank_bins.is_empty());
+    }
+
+    #[test]
+    fn a_summary_with_nan_averages_reads_back() {
+        // A run shorter than its solve window has no 100-episode average: NaN, which
+        // serde_json writes as null.
+        let summary = Summary {
+            solved: false,
+            solved_episode: None,
+            solved_steps: None,
+            final_avg100: f64::NAN,
+            episodes: 40,
+            total_steps: 500,
+            updates: 0,
+            wall_s: 0.5,
+            steps_per_s: f64::NAN,
+            best_avg100: f64::NAN,
+            machine: None,
+        };
+        let text = serde_json::to_string(&summary).unwrap();
+        assert!(text.contains("\"best_avg100\":null"), "{text}");
+        let back: Summary = serde_json::from_str(&text).unwrap();
+        assert!(back.best_avg100.is_nan() && back.final_avg100.is_nan());
+        assert!(back.steps_per_s.is_nan());
+        assert_eq!((back.episodes, back.wall_s), (40, 0.5));
+        // Numbers still read as numbers, and a wrong type is still an error.
+        let number = text.replace("\"best_avg100\":null", "\"best_avg100\":1.5");
+        let back: Summary = serde_json::from_str(&number).unwrap();
+        assert_eq!(back.best_avg100, 1.5);
+        assert!(serde_json::from_str::<Summary>(&text.replace(
+            "\"best_avg100\":null",
+            "\"best_avg100\":\"x\""
+        ))
+        .is_err());
     }
 
     #[test]
