@@ -238,28 +238,40 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Report(args) => {
             let out = args.out.unwrap_or_else(|| args.dir.join("results.md"));
             let written = perch_trainer::report::report(&args.dir, &out)?;
+            for warning in &written.warnings {
+                eprintln!("warning: {warning}");
+            }
             if matches!(perch_trainer::plot::font(), Ok(None)) {
                 eprintln!("warning: {}", perch_trainer::plot::NO_FONT);
             }
             println!(
-                "{}: {} configurations from {} finished runs ({} unfinished), {} figures",
+                "{}: {} configurations from {} finished runs ({} unfinished, {} skipped), {} figures",
                 written.results.display(),
                 written.configurations,
                 written.finished,
                 written.unfinished,
+                written.skipped,
                 written.figures.len()
             );
             Ok(())
         }
         Command::Plot(args) => {
-            let n = perch_trainer::report::plot_runs(
+            let plotted = perch_trainer::report::plot_runs(
                 &args.runs,
                 &args.out,
                 args.metric,
                 args.x,
                 args.title.as_deref(),
             )?;
-            println!("{}: {n} runs", args.out.display());
+            for warning in &plotted.warnings {
+                eprintln!("warning: {warning}");
+            }
+            println!(
+                "{}: {} runs, {} skipped",
+                args.out.display(),
+                plotted.runs,
+                plotted.skipped
+            );
             if matches!(perch_trainer::plot::font(), Ok(None)) {
                 eprintln!("warning: {}", perch_trainer::plot::NO_FONT);
             }

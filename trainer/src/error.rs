@@ -121,6 +121,19 @@ pub enum Error {
         /// What went wrong.
         why: String,
     },
+    /// An output of `perch report` (the page, or its `figures/` folder) would lie at or
+    /// below a run folder, where it could replace the run's files; nothing was written.
+    OutputInRun {
+        /// The output.
+        out: std::path::PathBuf,
+        /// The run folder it would be inside.
+        run: std::path::PathBuf,
+    },
+    /// None of the runs `perch plot` was given could be drawn; nothing was written.
+    NoUsableRuns {
+        /// Each run folder, with why it was skipped.
+        skipped: Vec<(std::path::PathBuf, String)>,
+    },
 }
 
 impl From<perch_core::Error> for Error {
@@ -199,6 +212,21 @@ impl fmt::Display for Error {
             }
             Self::RunFile { path, why } => write!(f, "{}: {why}", path.display()),
             Self::Plot { path, why } => write!(f, "figure {}: {why}", path.display()),
+            Self::OutputInRun { out, run } => write!(
+                f,
+                "{} would be inside the run folder {}, where it could replace the run's \
+                 files; nothing was written: choose an --out outside every run folder",
+                out.display(),
+                run.display()
+            ),
+            Self::NoUsableRuns { skipped } => {
+                write!(f, "no run to draw:")?;
+                for (i, (dir, why)) in skipped.iter().enumerate() {
+                    let sep = if i == 0 { "" } else { ";" };
+                    write!(f, "{sep} {} ({why})", dir.display())?;
+                }
+                Ok(())
+            }
         }
     }
 }

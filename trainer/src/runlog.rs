@@ -300,11 +300,12 @@ mod tests {
         let number = text.replace("\"best_avg100\":null", "\"best_avg100\":1.5");
         let back: Summary = serde_json::from_str(&number).unwrap();
         assert_eq!(back.best_avg100, 1.5);
-        assert!(serde_json::from_str::<Summary>(&text.replace(
-            "\"best_avg100\":null",
-            "\"best_avg100\":\"x\""
-        ))
-        .is_err());
+        assert!(
+            serde_json::from_str::<Summary>(
+                &text.replace("\"best_avg100\":null", "\"best_avg100\":\"x\"")
+            )
+            .is_err()
+        );
     }
 
     #[test]

@@ -15,6 +15,15 @@
 //! - Only finished runs (with `summary.json`) enter tables and figures; unfinished ones
 //!   are listed. A run that did not solve counts as censored at the episodes (steps) it
 //!   ran; see [`stats`] for what that means for medians and the test.
+//! - A run folder that cannot be read whole is skipped, never an error for the others:
+//!   it is warned about ([`Written::warnings`]), counted in the page's header and listed
+//!   with its reason ([`runs`] says what is read, and how each run is visited once).
+//! - Nothing a user has is replaced: the page and its `figures/` folder must lie outside
+//!   every run folder found (links resolved), else [`report`] fails before writing
+//!   anything ([`Error::OutputInRun`]).
+//! - `perch plot` draws only runs with episodes: runs it cannot read are warned about
+//!   and counted, and if none is left it fails ([`Error::NoUsableRuns`]) instead of
+//!   drawing an empty figure.
 
 pub mod falls;
 pub mod runs;
@@ -23,7 +32,7 @@ pub mod stats;
 
 use crate::error::Error;
 use crate::machine::Machine;
-use crate::plot::{Corner, Figure, Series};
+use crate::plot::{Figure, Series};
 use runs::RunData;
 use serde_json::{Map, Value};
 use stats::{Obs, Quantile};
@@ -458,6 +467,10 @@ pub struct Written {
     pub finished: usize,
     /// Unfinished runs listed.
     pub unfinished: usize,
+    /// Run folders skipped (unreadable or incomplete), listed with their reasons.
+    pub skipped: usize,
+    /// What the user should know (see [`runs::Loaded::warnings`]), one line each.
+    pub warnings: Vec<String>,
 }
 
 /// One paper figure: which groups it holds.
@@ -527,20 +540,20 @@ impl PaperFigure {
 }
 
 /// Reads every run folder under `dir` and writes the results page `out` with its figures
-/// in `figures/` beside it.
+/// in `figures/` beside it; refuses (writing nothing) if either would lie inside a run
+/// folder.
 pub fn report(dir: &Path, out: &Path) -> Result<Written, Error> {
-    let dirs = runs::find_runs(dir)?;
-    let all: Vec<RunData> = dirs
-        .iter()
-        .map(|d| runs::load_run(d))
-        .collect::<Result<_, _>>()?;
-    let groups = group_runs(&all);
-    let unfinished: Vec<&RunData> = all.iter().filter(|r| r.summary.is_none()).collect();
+    let loaded = runs::load_runs(&[dir.to_path_buf()])?;
     let base = out
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
     let fig_dir = base.join("figures");
+    outside_runs(&[out, &fig_dir], &loaded.folders)?;
+    let all = &loaded.runs;
+    let skipped = &loaded.skipped;
+    let groups = group_runs(all);
+    let unfinished: Vec<&RunData> = all.iter().filter(|r| r.summary.is_none()).collect();
     std::fs::create_dir_all(&fig_dir).map_err(Error::io(&fig_dir))?;
     let mut figures = Vec::new();
     let mut md = String::new();
@@ -553,10 +566,11 @@ pub fn report(dir: &Path, out: &Path) -> Result<Written, Error> {
     let _ = writeln!(
         md,
         "Made by `perch report` from {} run folders under `{}`: {finished} finished, {} unfinished, \
-         in {} configurations. Every number and figure below comes from those folders.\n",
-        all.len(),
+         {} skipped, in {} configurations. Every number and figure below comes from those folders.\n",
+        all.len() + skipped.len(),
         dir.display(),
         unfinished.len(),
+        skipped.len(),
         groups.len()
     );
     write_criterion(&mut md, &groups);
@@ -614,6 +628,14 @@ pub fn report(dir: &Path, out: &Path) -> Result<Written, Error> {
         }
         md.push('\n');
     }
+    if !skipped.is_empty() {
+        let _ = writeln!(md, "## Skipped run folders (not counted)\n");
+        for s in skipped {
+            let name = s.dir.strip_prefix(dir).unwrap_or(&s.dir);
+            let _ = writeln!(md, "- `{}`: {}", name.display(), s.why);
+        }
+        md.push('\n');
+    }
     crate::atomic::write(out, md.as_bytes()).map_err(Error::io(out))?;
     Ok(Written {
         results: out.to_path_buf(),
@@ -621,7 +643,50 @@ pub fn report(dir: &Path, out: &Path) -> Result<Written, Error> {
         configurations: groups.len(),
         finished,
         unfinished: unfinished.len(),
+        skipped: skipped.len(),
+        warnings: loaded.warnings.clone(),
     })
+}
+
+/// Fails with [`Error::OutputInRun`] if any of `outputs` lies at or below one of the
+/// run `folders` (by canonical path, so `..` and links do not hide it).
+fn outside_runs(outputs: &[&Path], folders: &[runs::Found]) -> Result<(), Error> {
+    for out in outputs {
+        let at = resolved(out);
+        if let Some(f) = folders.iter().find(|f| at.starts_with(&f.canonical)) {
+            return Err(Error::OutputInRun {
+                out: out.to_path_buf(),
+                run: f.dir.clone(),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Where `path` would be written: its longest existing ancestor canonicalised (links
+/// and `..` resolved), the rest of it appended (`..` there taken lexically, as no link
+/// can hide in folders that do not exist yet).
+fn resolved(path: &Path) -> PathBuf {
+    use std::path::Component;
+    let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+    let parts: Vec<Component<'_>> = absolute.components().collect();
+    for existing in (1..=parts.len()).rev() {
+        let prefix: PathBuf = parts[..existing].iter().collect();
+        let Ok(mut at) = std::fs::canonicalize(&prefix) else {
+            continue;
+        };
+        for part in &parts[existing..] {
+            match part {
+                Component::ParentDir => {
+                    at.pop();
+                }
+                Component::Normal(name) => at.push(name),
+                _ => {}
+            }
+        }
+        return at;
+    }
+    absolute
 }
 
 fn write_criterion(md: &mut String, groups: &[Group<'_>]) {
@@ -934,7 +999,7 @@ fn curves_figure(title: &str, members: &[&Group<'_>], by_replay: bool) -> Figure
         y_label: format!("return (mean of {CURVE_SMOOTHING} episodes)"),
         series,
         reference: threshold.map(|t| (t, format!("solved: 100-episode mean {}", thousands(t)))),
-        legend: Corner::LowerRight,
+        ..Figure::default()
     }
 }
 
@@ -1155,23 +1220,39 @@ pub enum XAxis {
     Steps,
 }
 
+/// What [`plot_runs`] drew.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Plotted {
+    /// Runs drawn, one line each.
+    pub runs: usize,
+    /// Run folders skipped (unreadable, or without episodes).
+    pub skipped: usize,
+    /// What the user should know (see [`runs::Loaded::warnings`]), one line each.
+    pub warnings: Vec<String>,
+}
+
 /// `perch plot`: one line per run (folders under a given folder that is not a run are
-/// taken too), into `out` (`.svg` or `.png`). Returns the number of runs drawn.
+/// taken too; each run once), into `out` (`.svg` or `.png`). Runs that cannot be read
+/// are skipped with a warning; if no run is left, nothing is drawn and the error names
+/// every skipped run and why.
 pub fn plot_runs(
     dirs: &[PathBuf],
     out: &Path,
     metric: Metric,
     x: XAxis,
     title: Option<&str>,
-) -> Result<usize, Error> {
-    let mut run_dirs = Vec::new();
-    for d in dirs {
-        run_dirs.extend(runs::find_runs(d)?);
+) -> Result<Plotted, Error> {
+    let loaded = runs::load_runs(dirs)?;
+    let all = &loaded.runs;
+    if all.is_empty() && !loaded.skipped.is_empty() {
+        return Err(Error::NoUsableRuns {
+            skipped: loaded
+                .skipped
+                .iter()
+                .map(|s| (s.dir.clone(), s.why.clone()))
+                .collect(),
+        });
     }
-    let all: Vec<RunData> = run_dirs
-        .iter()
-        .map(|d| runs::load_run(d))
-        .collect::<Result<_, _>>()?;
     if all.is_empty() {
         return Err(Error::Plot {
             path: out.to_path_buf(),
@@ -1213,10 +1294,14 @@ pub fn plot_runs(
         },
         series,
         reference: threshold.map(|t| (t, format!("solved: {}", thousands(t)))),
-        legend: Corner::LowerRight,
+        ..Figure::default()
     };
     fig.write(out)?;
-    Ok(all.len())
+    Ok(Plotted {
+        runs: all.len(),
+        skipped: loaded.skipped.len(),
+        warnings: loaded.warnings.clone(),
+    })
 }
 
 /// Every episode of a short run, evenly thinned to about [`MAX_POINTS`] (keeping the last).

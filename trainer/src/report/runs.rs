@@ -1,15 +1,37 @@
 //! Reading run folders: `config.json`, `summary.json`, `episodes.csv` and `sampling.csv`
-//! as the trainer writes them (see [`crate::runlog`]).
+//! as the trainer writes them (see [`crate::runlog`]). Nothing here writes.
 //!
-//! Invariants: a configuration is kept as the JSON object `config.json` holds (minus
-//! `perch_version` and `out`), so folders written by other perch versions still load and
-//! group; CSV columns are found by their header names, not positions; a folder without
-//! `summary.json` is an unfinished run ([`RunData::summary`] is `None`).
+//! Invariants:
+//! - A configuration is kept as the JSON object `config.json` holds (minus
+//!   `perch_version` and `out`), so folders written by other perch versions still load
+//!   and group.
+//! - CSV columns are found by their header names, not positions; every row has as many
+//!   cells as the header.
+//! - The search ([`find_runs`]) follows symbolic links but enters each folder once, by
+//!   its canonical path: a link loop ends, and a second path to a run adds nothing.
+//!   Folders named `logs` and hidden folders are not searched; the order is by path.
+//! - A *run folder* holds `config.json` or, without it, another file a run leaves
+//!   ([`RUN_FILES`]). A run folder that cannot be read whole (no or a broken
+//!   `config.json`, a broken `summary.json` or `sampling.csv`, no `episodes.csv`, a broken
+//!   one or one without episodes) is *skipped* with its reason ([`Loaded::skipped`]); it
+//!   never stops the others from loading. A run that loads has a configuration object
+//!   and at least one episode; without `summary.json` it is unfinished
+//!   ([`RunData::summary`] is `None`).
 
 use crate::error::Error;
 use crate::runlog::{LOG2_BINS, SamplingWindow, Summary};
 use serde_json::{Map, Value};
+use std::collections::HashSet;
 use std::path::{Path, PathBuf};
+
+/// The files that make a folder a run folder (any one of them).
+pub const RUN_FILES: [&str; 5] = [
+    "config.json",
+    "summary.json",
+    "episodes.csv",
+    "sampling.csv",
+    crate::train::CHECKPOINT,
+];
 
 /// One episode of `episodes.csv`, the columns the report uses.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -52,60 +74,194 @@ impl RunData {
 
     /// The folder's last path component.
     pub fn name(&self) -> String {
-        self.dir
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| self.dir.display().to_string())
+        folder_name(&self.dir)
     }
 }
 
-/// Every folder at or below `root` that holds a `config.json`, sorted. Folders named
-/// `logs` and hidden folders are not searched.
-pub fn find_runs(root: &Path) -> Result<Vec<PathBuf>, Error> {
-    let mut out = Vec::new();
-    walk(root, &mut out)?;
-    out.sort();
-    Ok(out)
+/// A folder's last path component (the whole path if it has none).
+pub fn folder_name(dir: &Path) -> String {
+    dir.file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| dir.display().to_string())
 }
 
-fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> Result<(), Error> {
-    if dir.join("config.json").is_file() {
-        out.push(dir.to_path_buf());
-        return Ok(());
-    }
-    let entries = std::fs::read_dir(dir).map_err(Error::io(dir))?;
-    for entry in entries {
-        let path = entry.map_err(Error::io(dir))?.path();
-        let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
-        let skip = name.is_none_or(|n| n.starts_with('.') || n == "logs");
-        if path.is_dir() && !skip {
-            walk(&path, out)?;
+/// A run folder the search found.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Found {
+    /// The folder, as reached from the root it was found under.
+    pub dir: PathBuf,
+    /// Its canonical path (links resolved).
+    pub canonical: PathBuf,
+}
+
+/// What [`find_runs`] found.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct Search {
+    /// The run folders, each once, sorted by [`Found::dir`].
+    pub runs: Vec<Found>,
+    /// Folders that could not be searched, and roots with no run folder under them.
+    pub warnings: Vec<String>,
+}
+
+/// Every run folder at or below the `roots` (see the module doc). A root that cannot
+/// be read is an error; a folder below one that cannot be read is a warning.
+pub fn find_runs(roots: &[PathBuf]) -> Result<Search, Error> {
+    let mut seen = HashSet::new();
+    let mut search = Search::default();
+    for root in roots {
+        let canonical = std::fs::canonicalize(root).map_err(Error::io(root))?;
+        if seen.contains(&canonical) {
+            continue; // named twice, or below a root already searched
+        }
+        let before = search.runs.len();
+        if !has_run_file(root) {
+            std::fs::read_dir(root).map_err(Error::io(root))?;
+        }
+        walk(root, canonical, &mut seen, &mut search);
+        if search.runs.len() == before {
+            search
+                .warnings
+                .push(format!("no run folder under {}", root.display()));
         }
     }
-    Ok(())
+    search.runs.sort_by(|a, b| a.dir.cmp(&b.dir));
+    Ok(search)
 }
 
-/// Reads one run folder.
-pub fn load_run(dir: &Path) -> Result<RunData, Error> {
-    let path = dir.join("config.json");
-    let text = std::fs::read_to_string(&path).map_err(Error::io(&path))?;
-    let mut config: Map<String, Value> =
-        serde_json::from_str(&text).map_err(|e| bad(&path, e.to_string()))?;
+fn has_run_file(dir: &Path) -> bool {
+    RUN_FILES.iter().any(|f| dir.join(f).is_file())
+}
+
+fn walk(dir: &Path, canonical: PathBuf, seen: &mut HashSet<PathBuf>, search: &mut Search) {
+    if !seen.insert(canonical.clone()) {
+        return;
+    }
+    if has_run_file(dir) {
+        search.runs.push(Found {
+            dir: dir.to_path_buf(),
+            canonical,
+        });
+        return;
+    }
+    let entries = match std::fs::read_dir(dir) {
+        Ok(entries) => entries,
+        Err(e) => {
+            let warning = format!("{} was not searched: {e}", dir.display());
+            search.warnings.push(warning);
+            return;
+        }
+    };
+    let mut paths = Vec::new();
+    for entry in entries {
+        match entry {
+            Ok(entry) => paths.push(entry.path()),
+            Err(e) => {
+                let warning = format!("{} was not searched whole: {e}", dir.display());
+                search.warnings.push(warning);
+            }
+        }
+    }
+    paths.sort();
+    for path in paths {
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
+        if name.is_none_or(|n| n.starts_with('.') || n == "logs") || !path.is_dir() {
+            continue;
+        }
+        match std::fs::canonicalize(&path) {
+            Ok(canonical) => walk(&path, canonical, seen, search),
+            Err(e) => {
+                let warning = format!("{} was not searched: {e}", path.display());
+                search.warnings.push(warning);
+            }
+        }
+    }
+}
+
+/// A run folder that was not read, and why.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Skipped {
+    /// The folder.
+    pub dir: PathBuf,
+    /// What is wrong, naming the file (e.g. `episodes.csv: no episodes`).
+    pub why: String,
+}
+
+/// What [`load_runs`] read.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Loaded {
+    /// The runs read, sorted by folder.
+    pub runs: Vec<RunData>,
+    /// The run folders that were not.
+    pub skipped: Vec<Skipped>,
+    /// Every run folder found, read or skipped ([`Found::canonical`] beside it): what an
+    /// output must stay out of.
+    pub folders: Vec<Found>,
+    /// What the user should know: each skipped run, folders that could not be searched,
+    /// roots without runs, and two folders of one configuration and seed.
+    pub warnings: Vec<String>,
+}
+
+/// Finds ([`find_runs`]) and reads ([`load_run`]) the runs at or below `roots`.
+pub fn load_runs(roots: &[PathBuf]) -> Result<Loaded, Error> {
+    let search = find_runs(roots)?;
+    let mut loaded = Loaded {
+        warnings: search.warnings,
+        ..Loaded::default()
+    };
+    for found in search.runs {
+        match load_run(&found.dir) {
+            Ok(run) => loaded.runs.push(run),
+            Err(why) => {
+                loaded
+                    .warnings
+                    .push(format!("skipping the run {}: {why}", found.dir.display()));
+                loaded.skipped.push(Skipped {
+                    dir: found.dir.clone(),
+                    why,
+                });
+            }
+        }
+        loaded.folders.push(found);
+    }
+    for (i, a) in loaded.runs.iter().enumerate() {
+        for b in loaded.runs[i + 1..].iter().filter(|b| b.config == a.config) {
+            loaded.warnings.push(format!(
+                "{} and {} hold runs of the same configuration and seed ({}); both are counted",
+                a.dir.display(),
+                b.dir.display(),
+                a.seed()
+            ));
+        }
+    }
+    Ok(loaded)
+}
+
+/// Reads one run folder; the error says what is wrong, naming the file.
+pub fn load_run(dir: &Path) -> Result<RunData, String> {
+    let config = match read_optional(dir, "config.json")? {
+        None => return Err("config.json: missing".into()),
+        Some(text) => {
+            serde_json::from_str::<Value>(&text).map_err(|e| format!("config.json: {e}"))?
+        }
+    };
+    let Value::Object(mut config) = config else {
+        return Err("config.json: not a JSON object".into());
+    };
     config.remove("perch_version");
     config.remove("out");
-
-    let path = dir.join("summary.json");
-    let summary = match std::fs::read_to_string(&path) {
-        Ok(text) => Some(serde_json::from_str(&text).map_err(|e| bad(&path, e.to_string()))?),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => None,
-        Err(e) => return Err(Error::io(&path)(e)),
+    let summary = match read_optional(dir, "summary.json")? {
+        Some(text) => Some(serde_json::from_str(&text).map_err(|e| format!("summary.json: {e}"))?),
+        None => None,
     };
-    let episodes = match read_optional(&dir.join("episodes.csv"))? {
-        Some(text) => parse_episodes(&text).map_err(|why| bad(&dir.join("episodes.csv"), why))?,
-        None => Vec::new(),
+    let episodes = match read_optional(dir, "episodes.csv")? {
+        Some(text) => parse_episodes(&text).map_err(|why| format!("episodes.csv: {why}"))?,
+        None => return Err("episodes.csv: missing".into()),
     };
-    let sampling = match read_optional(&dir.join("sampling.csv"))? {
-        Some(text) => parse_sampling(&text).map_err(|why| bad(&dir.join("sampling.csv"), why))?,
+    if episodes.is_empty() {
+        return Err("episodes.csv: no episodes (a header only)".into());
+    }
+    let sampling = match read_optional(dir, "sampling.csv")? {
+        Some(text) => parse_sampling(&text).map_err(|why| format!("sampling.csv: {why}"))?,
         None => Vec::new(),
     };
     Ok(RunData {
@@ -117,11 +273,12 @@ pub fn load_run(dir: &Path) -> Result<RunData, Error> {
     })
 }
 
-fn read_optional(path: &Path) -> Result<Option<String>, Error> {
-    match std::fs::read_to_string(path) {
+/// `dir/name`'s text; `None` if there is no such file.
+fn read_optional(dir: &Path, name: &str) -> Result<Option<String>, String> {
+    match std::fs::read_to_string(dir.join(name)) {
         Ok(text) => Ok(Some(text)),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
-        Err(e) => Err(Error::io(path)(e)),
+        Err(e) => Err(format!("{name}: {e}")),
     }
 }
 
@@ -129,6 +286,19 @@ fn read_optional(path: &Path) -> Result<Option<String>, Error> {
 struct Columns<'a>(Vec<&'a str>);
 
 impl Columns<'_> {
+    /// The row's cells; an error unless there are as many as the header has.
+    fn cells<'l>(&self, row: &'l str, line: usize) -> Result<Vec<&'l str>, String> {
+        let cells: Vec<&str> = row.split(',').collect();
+        if cells.len() != self.0.len() {
+            return Err(format!(
+                "line {line}: {} cells where the header has {}",
+                cells.len(),
+                self.0.len()
+            ));
+        }
+        Ok(cells)
+    }
+
     fn index(&self, name: &str) -> Result<usize, String> {
         self.0
             .iter()
@@ -158,7 +328,7 @@ pub fn parse_episodes(text: &str) -> Result<Vec<Episode>, String> {
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
-            let cells: Vec<&str> = l.split(',').collect();
+            let cells = header.cells(l, i + 2)?;
             Ok(Episode {
                 episode: field(&cells, e, i + 2)?,
                 episode_return: field(&cells, r, i + 2)?,
@@ -191,7 +361,7 @@ pub fn parse_sampling(text: &str) -> Result<Vec<SamplingWindow>, String> {
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
-            let cells: Vec<&str> = l.split(',').collect();
+            let cells = header.cells(l, i + 2)?;
             let read = |cols: &[usize]| -> Result<Vec<u64>, String> {
                 cols.iter().map(|&c| field(&cells, c, i + 2)).collect()
             };
@@ -215,13 +385,6 @@ pub fn parse_sampling(text: &str) -> Result<Vec<SamplingWindow>, String> {
             })
         })
         .collect()
-}
-
-fn bad(path: &Path, why: String) -> Error {
-    Error::RunFile {
-        path: path.to_path_buf(),
-        why,
-    }
 }
 
 #[cfg(test)]
@@ -293,5 +456,25 @@ mod tests {
         );
         let err = parse_episodes("episode,return,avg100,total_steps\n1,x,2,3\n").unwrap_err();
         assert_eq!(err, "line 2: column 2 is not a number");
+    }
+
+    #[test]
+    fn rows_of_another_width_than_the_header_are_named() {
+        // A cell too many would shift nothing here, but says the file is not what the
+        // header claims: refused rather than read.
+        let header = "episode,return,avg100,total_steps\n";
+        let err = parse_episodes(&format!("{header}1,2,3,4\n2,2,3,4,5\n")).unwrap_err();
+        assert_eq!(err, "line 3: 5 cells where the header has 4");
+        let err = parse_episodes(&format!("{header}1,2,3\n")).unwrap_err();
+        assert_eq!(err, "line 2: 3 cells where the header has 4");
+        let back = parse_episodes(&format!("{header}1,2,3,4\n")).unwrap();
+        assert_eq!(back.len(), 1);
+        let csv = sampling_csv(&[SamplingWindow::new()]);
+        let wide = csv.trim_end().to_string() + ",7\n";
+        assert!(
+            parse_sampling(&wide)
+                .unwrap_err()
+                .contains("cells where the header")
+        );
     }
 }

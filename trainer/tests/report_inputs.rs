@@ -1,0 +1,384 @@
+//! `perch report` and `perch plot` on awkward folders, through the binary: outputs that
+//! would land inside a run folder, symbolic links (loops, a second path to a run), two
+//! folders of one configuration and seed, short runs (`best_avg100: null`) and broken or
+//! incomplete runs. The runs are copies of kept records from `docs/runs/paper`, so no
+//! training is needed.
+//!
+//! Contract checked: nothing a user has is replaced, every run counts once, and a run
+//! that cannot be read is skipped with a warning naming it and counted as skipped, never
+//! silently dropped or allowed to block the others.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+const EXE: &str = env!("CARGO_BIN_EXE_perch");
+const PAPER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/runs/paper");
+const PER_MAIN: &str = "inverted-pendulum__rank__main__6b958e46__0";
+const UNIFORM_MAIN: &str = "inverted-pendulum__uniform__main__7bc28d67__0";
+
+/// Runs `perch args`, killing it (and failing) if it takes longer than a minute.
+fn perch(args: &[&Path]) -> Output {
+    let mut child = Command::new(EXE)
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > Duration::from_secs(60) {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("perch {args:?} hung");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    child.wait_with_output().unwrap()
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+fn ok(args: &[&Path]) -> (String, String) {
+    let out = perch(args);
+    let (so, se) = (text(&out.stdout), text(&out.stderr));
+    assert!(out.status.success(), "perch {args:?} failed: {se}");
+    (so, se)
+}
+
+fn fails(args: &[&Path]) -> String {
+    let out = perch(args);
+    assert!(!out.status.success(), "perch {args:?} succeeded");
+    text(&out.stderr)
+}
+
+/// A fresh folder for one test.
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("perch-report-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Copies the kept run `name` of the paper grid to `to`.
+fn copy_run(name: &str, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for f in [
+        "config.json",
+        "episodes.csv",
+        "sampling.csv",
+        "summary.json",
+    ] {
+        std::fs::copy(Path::new(PAPER).join(name).join(f), to.join(f)).unwrap();
+    }
+}
+
+/// Every file under `dir` with its bytes, sorted.
+fn snapshot(dir: &Path) -> Vec<(PathBuf, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.push((p.clone(), std::fs::read(&p).unwrap()));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+fn a_line<'a>(md: &'a str, prefix: &str) -> &'a str {
+    md.lines()
+        .find(|l| l.starts_with(prefix))
+        .unwrap_or_else(|| panic!("no line {prefix}… in\n{md}"))
+}
+
+#[test]
+fn report_refuses_an_out_inside_a_run_folder() {
+    let root = scratch("out-inside");
+    let (a, b) = (root.join("a"), root.join("b"));
+    copy_run(PER_MAIN, &a);
+    copy_run(UNIFORM_MAIN, &b);
+    let before = snapshot(&root);
+    // The page on a run's file, in a run folder, deeper in one, the folder itself, and a
+    // page whose figures/ folder would be a run folder (here one named `figures`).
+    let figures_run = root.join("figures");
+    let cases: Vec<(PathBuf, &Path)> = vec![
+        (a.join("episodes.csv"), &a),
+        (a.join("results.md"), &a),
+        (b.join("sub/deeper/results.md"), &b),
+        (a.clone(), &a),
+        (a.join("../a/summary.json"), &a),
+    ];
+    for (out, run) in &cases {
+        let err = fails(&[Path::new("report"), &root, Path::new("--out"), out]);
+        let name = run.file_name().unwrap().to_str().unwrap();
+        assert!(
+            err.contains(&run.display().to_string()) || err.contains(name),
+            "{out:?}: {err}"
+        );
+        assert_eq!(snapshot(&root), before, "{out:?} wrote something");
+    }
+    // DIR itself a run: the default page (DIR/results.md) would be inside it.
+    let err = fails(&[Path::new("report"), &a]);
+    assert!(err.contains("--out"), "{err}");
+    assert_eq!(snapshot(&root), before);
+    // A run folder where the figures would go.
+    copy_run(PER_MAIN, &figures_run);
+    let before = snapshot(&root);
+    let err = fails(&[
+        Path::new("report"),
+        &root,
+        Path::new("--out"),
+        &root.join("results.md"),
+    ]);
+    assert!(err.contains("figures"), "{err}");
+    assert_eq!(snapshot(&root), before);
+    std::fs::remove_dir_all(&figures_run).unwrap();
+    // Outside every run folder: written.
+    let page = root.join("results.md");
+    ok(&[Path::new("report"), &root, Path::new("--out"), &page]);
+    assert!(page.is_file() && root.join("figures/fig2-main.svg").is_file());
+    let _ = std::fs::remove_dir_all(root);
+}
+
+#[cfg(unix)]
+#[test]
+fn links_never_loop_and_a_linked_run_counts_once() {
+    use std::os::unix::fs::symlink;
+    let root = scratch("links");
+    let runs = root.join("runs");
+    copy_run(PER_MAIN, &runs.join("per"));
+    copy_run(UNIFORM_MAIN, &runs.join("uniform"));
+    // A link back to the folder itself, two links forming a loop, and a second path to
+    // a run.
+    symlink(&runs, runs.join("self")).unwrap();
+    std::fs::create_dir_all(runs.join("x")).unwrap();
+    std::fs::create_dir_all(runs.join("y")).unwrap();
+    symlink(runs.join("y"), runs.join("x/to-y")).unwrap();
+    symlink(runs.join("x"), runs.join("y/to-x")).unwrap();
+    symlink(runs.join("per"), runs.join("per-again")).unwrap();
+    let page = root.join("results.md");
+    let (said, _) = ok(&[Path::new("report"), &runs, Path::new("--out"), &page]);
+    assert!(said.contains("from 2 finished runs"), "{said}");
+    let md = std::fs::read_to_string(&page).unwrap();
+    assert!(md.contains("from 2 run folders"), "{md}");
+    let per = a_line(&md, "| PER, main |");
+    assert!(per.contains("| 1 / 1 |"), "{per}");
+    let plot = root.join("all.svg");
+    let (said, _) = ok(&[Path::new("plot"), &runs, Path::new("--out"), &plot]);
+    assert!(said.contains(": 2 runs"), "{said}");
+    // The same run named twice on the command line is drawn once.
+    let (said, _) = ok(&[
+        Path::new("plot"),
+        &runs.join("per"),
+        &runs.join("per-again"),
+        Path::new("--out"),
+        &plot,
+    ]);
+    assert!(said.contains(": 1 runs"), "{said}");
+    let _ = std::fs::remove_dir_all(root);
+}
+
+#[test]
+fn two_folders_of_one_configuration_and_seed_are_warned_about() {
+    let root = scratch("twice");
+    let (first, second) = (root.join("first"), root.join("second"));
+    copy_run(PER_MAIN, &first);
+    copy_run(PER_MAIN, &second);
+    copy_run(UNIFORM_MAIN, &root.join("uniform"));
+    // As `perch train` would write it: `out` names the folder.
+    let config = second.join("config.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&config).unwrap()).unwrap();
+    v["out"] = serde_json::json!(second.display().to_string());
+    std::fs::write(&config, serde_json::to_string_pretty(&v).unwrap()).unwrap();
+    let page = root.join("page/results.md");
+    let (_, warned) = ok(&[Path::new("report"), &root, Path::new("--out"), &page]);
+    let line = warned
+        .lines()
+        .find(|l| l.contains("same configuration and seed"))
+        .unwrap_or_else(|| panic!("no warning in {warned}"));
+    assert!(
+        line.contains("first") && line.contains("second"),
+        "{warned}"
+    );
+    // The uniform run has no twin.
+    assert!(!line.contains("uniform"), "{line}");
+    let (_, warned) = ok(&[
+        Path::new("plot"),
+        &root,
+        Path::new("--out"),
+        &root.join("p.svg"),
+    ]);
+    assert!(warned.contains("same configuration and seed"), "{warned}");
+    let _ = std::fs::remove_dir_all(root);
+}
+
+#[test]
+fn a_short_run_whose_summary_has_null_averages_is_reported() {
+    let root = scratch("short");
+    let short = root.join("short");
+    copy_run(UNIFORM_MAIN, &short);
+    copy_run(PER_MAIN, &root.join("per"));
+    // What `perch train` writes for a run of fewer episodes than the solve window.
+    let csv = std::fs::read_to_string(short.join("episodes.csv")).unwrap();
+    let head: Vec<&str> = csv.lines().take(51).collect();
+    std::fs::write(short.join("episodes.csv"), head.join("\n") + "\n").unwrap();
+    // Learning had not started: no sampling window.
+    let sampling = std::fs::read_to_string(short.join("sampling.csv")).unwrap();
+    let header = sampling.lines().next().unwrap().to_string();
+    std::fs::write(short.join("sampling.csv"), header + "\n").unwrap();
+    std::fs::write(
+        short.join("summary.json"),
+        r#"{
+  "solved": false,
+  "solved_episode": null,
+  "solved_steps": null,
+  "final_avg100": 11.5,
+  "episodes": 50,
+  "total_steps": 575,
+  "updates": 0,
+  "wall_s": 0.2,
+  "steps_per_s": 2875.0,
+  "best_avg100": null
+}
+"#,
+    )
+    .unwrap();
+    let page = root.join("out/results.md");
+    let (said, warned) = ok(&[Path::new("report"), &root, Path::new("--out"), &page]);
+    assert!(said.contains("from 2 finished runs"), "{said} {warned}");
+    let md = std::fs::read_to_string(&page).unwrap();
+    assert!(md.contains("> 50 (> 575)"), "{md}");
+    let (said, _) = ok(&[
+        Path::new("plot"),
+        &short,
+        Path::new("--out"),
+        &root.join("short.svg"),
+    ]);
+    assert!(said.contains(": 1 runs"), "{said}");
+    let _ = std::fs::remove_dir_all(root);
+}
+
+#[test]
+fn broken_runs_are_skipped_with_a_warning_and_counted() {
+    let root = scratch("broken");
+    copy_run(PER_MAIN, &root.join("good-per"));
+    copy_run(UNIFORM_MAIN, &root.join("good-uniform"));
+    let broken = |name: &str| {
+        let dir = root.join(name);
+        copy_run(PER_MAIN, &dir);
+        dir
+    };
+    std::fs::write(
+        broken("bad-summary").join("summary.json"),
+        "{\"solved\": tr",
+    )
+    .unwrap();
+    std::fs::remove_file(broken("no-episodes").join("episodes.csv")).unwrap();
+    std::fs::write(
+        broken("header-only").join("episodes.csv"),
+        "episode,steps,return,avg100,total_steps,wall_s,critic_loss,actor_loss,mean_abs_td\n",
+    )
+    .unwrap();
+    std::fs::remove_file(broken("no-config").join("config.json")).unwrap();
+    std::fs::write(broken("bad-config").join("config.json"), "[1, 2]").unwrap();
+    let bad = [
+        ("bad-summary", "summary.json"),
+        ("no-episodes", "episodes.csv"),
+        ("header-only", "episodes.csv"),
+        ("no-config", "config.json"),
+        ("bad-config", "config.json"),
+    ];
+    let page = root.join("page/results.md");
+    let (said, warned) = ok(&[Path::new("report"), &root, Path::new("--out"), &page]);
+    for (name, file) in bad {
+        let line = warned
+            .lines()
+            .find(|l| l.contains(name))
+            .unwrap_or_else(|| panic!("no warning naming {name}: {warned}"));
+        assert!(
+            line.starts_with("warning:") && line.contains(file),
+            "{line}"
+        );
+    }
+    assert!(!warned.contains("good-"), "{warned}");
+    assert!(said.contains("from 2 finished runs"), "{said}");
+    assert!(said.contains("5 skipped"), "{said}");
+    let md = std::fs::read_to_string(&page).unwrap();
+    let header = a_line(&md, "Made by `perch report`");
+    assert!(
+        header.contains("2 finished, 0 unfinished, 5 skipped"),
+        "{header}"
+    );
+    assert!(a_line(&md, "| PER, main |").contains("| 1 / 1 |"));
+    for (name, _) in bad {
+        assert!(md.contains(&format!("- `{name}`: ")), "{name} not listed");
+    }
+    let _ = std::fs::remove_dir_all(root);
+}
+
+#[test]
+fn plot_of_unusable_runs_fails_and_skips_them_beside_good_ones() {
+    let root = scratch("plot-broken");
+    let good = root.join("good");
+    copy_run(PER_MAIN, &good);
+    let none = root.join("no-episodes");
+    copy_run(PER_MAIN, &none);
+    std::fs::remove_file(none.join("episodes.csv")).unwrap();
+    let header_only = root.join("header-only");
+    copy_run(PER_MAIN, &header_only);
+    std::fs::write(
+        header_only.join("episodes.csv"),
+        "episode,steps,return,avg100,total_steps,wall_s,critic_loss,actor_loss,mean_abs_td\n",
+    )
+    .unwrap();
+    let no_config = root.join("no-config");
+    copy_run(PER_MAIN, &no_config);
+    std::fs::remove_file(no_config.join("config.json")).unwrap();
+    let figure = root.join("fig.svg");
+    for dir in [&none, &header_only, &no_config] {
+        let err = fails(&[Path::new("plot"), dir, Path::new("--out"), &figure]);
+        let name = dir.file_name().unwrap().to_str().unwrap();
+        assert!(err.contains(name), "{err}");
+        assert!(!figure.exists(), "an empty figure for {name}");
+    }
+    let err = fails(&[
+        Path::new("plot"),
+        &none,
+        &header_only,
+        Path::new("--out"),
+        &figure,
+    ]);
+    assert!(
+        err.contains("no-episodes") && err.contains("header-only"),
+        "{err}"
+    );
+    assert!(!figure.exists());
+    let (said, warned) = ok(&[
+        Path::new("plot"),
+        &good,
+        &none,
+        &no_config,
+        Path::new("--out"),
+        &figure,
+    ]);
+    assert!(said.contains(": 1 runs, 2 skipped"), "{said}");
+    for name in ["no-episodes", "no-config"] {
+        assert!(
+            warned
+                .lines()
+                .any(|l| l.starts_with("warning:") && l.contains(name)),
+            "{warned}"
+        );
+    }
+    assert!(figure.is_file());
+    let _ = std::fs::remove_dir_all(root);
+}
