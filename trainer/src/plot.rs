@@ -1,24 +1,35 @@
 //! Line figures for `perch report` and `perch plot`: named lines, each with an optional
-//! shaded band (e.g. one standard error around a mean across seeds), drawn with `plotters` as SVG
-//! or PNG.
+//! shaded band (e.g. one standard error around a mean across seeds), drawn with
+//! `plotters` as SVG or PNG.
 //!
 //! Invariants:
 //! - A [`Figure`] is plain data; [`Figure::write`] draws it in the format its file
 //!   extension names (`.svg` or `.png`), and the file is replaced atomically, so a reader
 //!   never sees half a figure.
 //! - Non-finite points (a NaN loss, an empty bin) are skipped, never drawn at an
-//!   arbitrary place; the axes span every finite point, band and reference line.
+//!   arbitrary place; the axes span every finite point, band and reference line, unless
+//!   the figure fixes a range ([`Figure::x_range`], [`Figure::y_range`]). Lines and bands
+//!   are clipped to the axes either way: nothing is drawn outside the plotting area.
+//! - The plotting area is [`SIZE`]; the legend goes in a column to its right (the
+//!   canvas widens, and grows taller when the legend needs it), so it never covers a
+//!   curve. The reference line is drawn after (above) every measured line.
+//! - Series keep their palette index: [`PALETTE`] has 20 distinct colours; indices past
+//!   it repeat the colours dashed, then dotted ([`line_style`]).
+//! - Tick labels group thousands (`1,500,000`), like the report's tables.
 //! - Text needs a TrueType/OpenType font (plotters lays out labels with it in both
 //!   formats). The font is read once per process: `$PERCH_FONT` if set (`none`: no
 //!   font), else the first of [`FONT_PATHS`] that exists, else any `.ttf` under
 //!   `/usr/share/fonts` (`scripts/setup.sh` installs Debian's `fonts-dejavu-core`).
 //! - A missing font never fails a figure: without one, figures are drawn without text
-//!   (lines, bands and axes only) and [`font`] says so, so callers can warn. A font that
-//!   `$PERCH_FONT` names but that cannot be read or parsed is an error: it was asked for.
+//!   (lines, bands and axes only, no legend) and [`font`] says so, so callers can warn.
+//!   A font that `$PERCH_FONT` names but that cannot be read or parsed is an error: it
+//!   was asked for.
 
 use crate::error::Error;
 use plotters::coord::Shift;
+use plotters::element::DashedPathElement;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -34,7 +45,8 @@ pub const FONT_PATHS: &[&str] = &[
     "C:\\Windows\\Fonts\\arial.ttf",
 ];
 
-/// Figure size in pixels (SVG user units and PNG pixels alike).
+/// Size in pixels (SVG user units and PNG pixels alike) of the chart: title, axes and
+/// plotting area. The legend is added to its right.
 pub const SIZE: (u32, u32) = (960, 600);
 
 /// One named line of a figure.
@@ -48,21 +60,8 @@ pub struct Series {
     pub band: Vec<(f64, f64, f64)>,
     /// Draw the line dashed (e.g. an expectation beside a measurement).
     pub dashed: bool,
-    /// Index into the palette; series that share it share a colour.
+    /// Index into the palette; series that share it share a colour and line style.
     pub color: usize,
-}
-
-/// Where the legend goes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Corner {
-    /// Top left.
-    #[default]
-    UpperLeft,
-    /// Top right.
-    UpperRight,
-    /// Bottom right (learning curves rise from the bottom left to the top right, and the
-    /// solve threshold runs along the top).
-    LowerRight,
 }
 
 /// A figure: title, axis names, lines and optional horizontal reference line.
@@ -76,14 +75,20 @@ pub struct Figure {
     pub y_label: String,
     /// The lines, drawn in order (bands first, then every line on top).
     pub series: Vec<Series>,
-    /// A dashed grey horizontal line at `y` with its legend text (e.g. the solve threshold).
+    /// A dashed grey horizontal line at `y` with its legend text (e.g. the solve
+    /// threshold), drawn above the lines.
     pub reference: Option<(f64, String)>,
-    /// Legend position.
-    pub legend: Corner,
+    /// The x axis' range `(low, high)`, `low < high`; `None` (or an empty or non-finite
+    /// range): what the data span.
+    pub x_range: Option<(f64, f64)>,
+    /// The y axis' range, as [`Figure::x_range`].
+    pub y_range: Option<(f64, f64)>,
 }
 
-/// The palette (Tableau 10): distinct on screen and in grey-scale print.
-const PALETTE: [RGBColor; 10] = [
+/// The palette: Tableau 10 (distinct on screen and in grey-scale print), then ten
+/// colours picked to stay apart from those and from each other (no two of the twenty
+/// closer than 60 in RGB).
+pub const PALETTE: [RGBColor; 20] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
@@ -94,7 +99,52 @@ const PALETTE: [RGBColor; 10] = [
     RGBColor(127, 127, 127),
     RGBColor(188, 189, 34),
     RGBColor(23, 190, 207),
+    RGBColor(0, 0, 0),
+    RGBColor(0, 0, 128),
+    RGBColor(120, 0, 255),
+    RGBColor(128, 0, 0),
+    RGBColor(100, 160, 255),
+    RGBColor(0, 90, 0),
+    RGBColor(128, 128, 0),
+    RGBColor(0, 220, 0),
+    RGBColor(60, 60, 60),
+    RGBColor(240, 50, 230),
 ];
+
+/// How a line is stroked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Dash {
+    /// A solid line.
+    Solid,
+    /// Dashes.
+    Dashed,
+    /// Dots.
+    Dotted,
+}
+
+/// The colour and stroke of a series: palette colour `color % 20`; solid for the first
+/// 20 indices, dashed for the next 20, dotted for the 20 after, and so on round;
+/// `dashed` (a series asked to stand out as an expectation) moves it one style on.
+pub fn line_style(color: usize, dashed: bool) -> (RGBColor, Dash) {
+    let styles = [Dash::Solid, Dash::Dashed, Dash::Dotted];
+    let round = (color / PALETTE.len()) % styles.len();
+    let style = styles[(round + usize::from(dashed)) % styles.len()];
+    (PALETTE[color % PALETTE.len()], style)
+}
+
+/// The reference line's colour.
+const REFERENCE: RGBColor = RGBColor(90, 90, 90);
+
+/// Legend layout: row height, the line sample's length, the gap after it and the
+/// padding inside the legend's frame, in pixels; the longest label shown (characters).
+const LEGEND_ROW: u32 = 20;
+const LEGEND_SAMPLE: u32 = 28;
+const LEGEND_GAP: u32 = 8;
+const LEGEND_PAD: u32 = 10;
+const LEGEND_CHARS: usize = 72;
+/// Where the legend's frame starts below the canvas top (about where the plotting area
+/// begins, under the title).
+const LEGEND_TOP: u32 = 48;
 
 impl Figure {
     /// Draws the figure into `path`, as SVG or PNG by its extension.
@@ -104,12 +154,13 @@ impl Figure {
             why,
         };
         let text = font().map_err(fail)?.is_some();
+        let size = self.size(text);
         match path.extension().and_then(|e| e.to_str()) {
             Some("svg") => {
                 let mut svg = String::new();
                 draw(
                     self,
-                    SVGBackend::with_string(&mut svg, SIZE).into_drawing_area(),
+                    SVGBackend::with_string(&mut svg, size).into_drawing_area(),
                     text,
                 )
                 .map_err(fail)?;
@@ -122,7 +173,7 @@ impl Figure {
                 let tmp = PathBuf::from(tmp);
                 let drawn = draw(
                     self,
-                    BitMapBackend::new(&tmp, SIZE).into_drawing_area(),
+                    BitMapBackend::new(&tmp, size).into_drawing_area(),
                     text,
                 )
                 .and_then(|()| std::fs::rename(&tmp, path).map_err(|e| e.to_string()));
@@ -144,7 +195,60 @@ impl Figure {
         Ok(paths)
     }
 
-    /// The axes' ranges: every finite point, band edge and the reference line, padded.
+    /// The legend's entries: every series, then the reference line.
+    fn legend(&self) -> Vec<(String, RGBColor, Dash)> {
+        let mut entries: Vec<(String, RGBColor, Dash)> = self
+            .series
+            .iter()
+            .map(|s| {
+                let (color, dash) = line_style(s.color, s.dashed);
+                (shorten(&s.label), color, dash)
+            })
+            .collect();
+        if let Some((_, label)) = &self.reference {
+            entries.push((shorten(label), REFERENCE, Dash::Dashed));
+        }
+        entries
+    }
+
+    /// The legend's size in pixels, `(0, 0)` without text or entries.
+    fn legend_size(&self, text: bool) -> (u32, u32) {
+        let entries = self.legend();
+        if !text || entries.is_empty() {
+            return (0, 0);
+        }
+        let font = ("sans-serif", 14).into_font();
+        let widest = entries
+            .iter()
+            .map(|(label, _, _)| {
+                font.box_size(label)
+                    .map_or(8 * label.chars().count() as u32, |(w, _)| w)
+            })
+            .max()
+            .unwrap_or(0);
+        let rows = u32::try_from(entries.len()).unwrap_or(u32::MAX);
+        (
+            2 * LEGEND_PAD + LEGEND_SAMPLE + LEGEND_GAP + widest,
+            (2 * LEGEND_PAD).saturating_add(rows.saturating_mul(LEGEND_ROW)),
+        )
+    }
+
+    /// The canvas: [`SIZE`] plus the legend's column (with a margin each side), taller
+    /// when the legend needs it.
+    pub fn size(&self, text: bool) -> (u32, u32) {
+        let (w, h) = self.legend_size(text);
+        if w == 0 {
+            return SIZE;
+        }
+        (
+            SIZE.0 + w + 2 * LEGEND_PAD,
+            SIZE.1
+                .max(LEGEND_TOP.saturating_add(h).saturating_add(LEGEND_PAD)),
+        )
+    }
+
+    /// The axes' ranges: those the figure fixes, else every finite point, band edge and
+    /// the reference line, padded.
     fn ranges(&self) -> ((f64, f64), (f64, f64)) {
         let mut xs = Bounds::default();
         let mut ys = Bounds::default();
@@ -163,11 +267,29 @@ impl Figure {
                 }
             }
         }
-        if let Some((y, _)) = self.reference {
+        if let Some((y, _)) = self.reference
+            && y.is_finite()
+        {
             ys.add(y);
         }
-        (xs.padded(0.0), ys.padded(0.05))
+        let fixed = |r: Option<(f64, f64)>| {
+            r.filter(|(lo, hi)| lo.is_finite() && hi.is_finite() && lo < hi)
+        };
+        (
+            fixed(self.x_range).unwrap_or_else(|| xs.padded(0.0)),
+            fixed(self.y_range).unwrap_or_else(|| ys.padded(0.05)),
+        )
     }
+}
+
+/// A label cut to [`LEGEND_CHARS`] characters (`…` marks the cut).
+fn shorten(label: &str) -> String {
+    if label.chars().count() <= LEGEND_CHARS {
+        return label.to_string();
+    }
+    let mut s: String = label.chars().take(LEGEND_CHARS - 1).collect();
+    s.push('…');
+    s
 }
 
 /// Running minimum and maximum.
@@ -192,18 +314,170 @@ impl Bounds {
     }
 }
 
-/// A tick label: integers without a fraction, others with up to three digits.
+/// A tick label: integers without a fraction, others with up to three digits, the
+/// integer part's thousands grouped (`1,234.5`).
 fn tick(v: &f64) -> String {
-    if (v.round() - v).abs() < 1e-9 {
-        format!("{v:.0}")
-    } else {
-        let s = format!("{v:.3}");
-        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    let fixed = format!("{v:.3}");
+    let trimmed = fixed.trim_end_matches('0').trim_end_matches('.');
+    let (sign, digits) = match trimmed.strip_prefix('-') {
+        Some(rest) => ("-", rest),
+        None => ("", trimmed),
+    };
+    let (int, frac) = match digits.split_once('.') {
+        Some((i, f)) => (i, Some(f)),
+        None => (digits, None),
+    };
+    if int == "0" && frac.is_none() {
+        return "0".into(); // also -0.0001 (shown as 0, never as -0)
     }
+    let mut out = String::from(sign);
+    for (i, c) in int.chars().enumerate() {
+        if i > 0 && (int.len() - i).is_multiple_of(3) {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    if let Some(f) = frac {
+        out.push('.');
+        out.push_str(f);
+    }
+    out
 }
 
-/// Draws `fig` on `root`; `text: false` leaves out every caption, label and the legend
-/// (plotters cannot lay out text without a font).
+/// The plotting area in data coordinates: `(x0, x1, y0, y1)`.
+type Rect = (f64, f64, f64, f64);
+
+/// The pieces of the polyline `points` inside `rect` (Liang–Barsky on each segment);
+/// a piece ends where the line leaves the area. Non-finite points end a piece too.
+fn clip_polyline(points: &[(f64, f64)], rect: Rect) -> Vec<Vec<(f64, f64)>> {
+    let mut pieces: Vec<Vec<(f64, f64)>> = Vec::new();
+    let mut current: Vec<(f64, f64)> = Vec::new();
+    let finite: Vec<(f64, f64)> = points
+        .iter()
+        .copied()
+        .filter(|(x, y)| x.is_finite() && y.is_finite())
+        .collect();
+    if let [only] = finite.as_slice()
+        && inside(*only, rect)
+    {
+        return vec![vec![*only]];
+    }
+    for w in finite.windows(2) {
+        match clip_segment(w[0], w[1], rect) {
+            Some((a, b)) => {
+                if current.last() != Some(&a) {
+                    if current.len() > 1 {
+                        pieces.push(std::mem::take(&mut current));
+                    }
+                    current.clear();
+                    current.push(a);
+                }
+                current.push(b);
+            }
+            None => {
+                if current.len() > 1 {
+                    pieces.push(std::mem::take(&mut current));
+                }
+                current.clear();
+            }
+        }
+    }
+    if current.len() > 1 {
+        pieces.push(current);
+    }
+    pieces
+}
+
+fn inside((x, y): (f64, f64), (x0, x1, y0, y1): Rect) -> bool {
+    (x0..=x1).contains(&x) && (y0..=y1).contains(&y)
+}
+
+/// The part of the segment `a`–`b` inside `rect`, if any.
+fn clip_segment(
+    a: (f64, f64),
+    b: (f64, f64),
+    (x0, x1, y0, y1): Rect,
+) -> Option<((f64, f64), (f64, f64))> {
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for (p, q) in [
+        (-dx, a.0 - x0),
+        (dx, x1 - a.0),
+        (-dy, a.1 - y0),
+        (dy, y1 - a.1),
+    ] {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+        } else {
+            let r = q / p;
+            if p < 0.0 {
+                t0 = t0.max(r);
+            } else {
+                t1 = t1.min(r);
+            }
+        }
+    }
+    if t0 > t1 {
+        return None;
+    }
+    let at = |t: f64| {
+        if t == 0.0 {
+            a
+        } else if t == 1.0 {
+            b
+        } else {
+            (a.0 + t * dx, a.1 + t * dy)
+        }
+    };
+    Some((at(t0), at(t1)))
+}
+
+/// The polygon `points` clipped to `rect` (Sutherland–Hodgman; the area is convex).
+fn clip_polygon(points: &[(f64, f64)], (x0, x1, y0, y1): Rect) -> Vec<(f64, f64)> {
+    type Edge = (
+        fn((f64, f64), f64) -> bool,
+        fn((f64, f64), (f64, f64), f64) -> (f64, f64),
+        f64,
+    );
+    fn cross_x(a: (f64, f64), b: (f64, f64), x: f64) -> (f64, f64) {
+        (x, a.1 + (b.1 - a.1) * (x - a.0) / (b.0 - a.0))
+    }
+    fn cross_y(a: (f64, f64), b: (f64, f64), y: f64) -> (f64, f64) {
+        (a.0 + (b.0 - a.0) * (y - a.1) / (b.1 - a.1), y)
+    }
+    let edges: [Edge; 4] = [
+        (|p, v| p.0 >= v, cross_x, x0),
+        (|p, v| p.0 <= v, cross_x, x1),
+        (|p, v| p.1 >= v, cross_y, y0),
+        (|p, v| p.1 <= v, cross_y, y1),
+    ];
+    let mut poly: Vec<(f64, f64)> = points.to_vec();
+    for (keep, cross, v) in edges {
+        let mut out = Vec::with_capacity(poly.len() + 4);
+        for (i, &cur) in poly.iter().enumerate() {
+            let prev = poly[(i + poly.len() - 1) % poly.len()];
+            match (keep(prev, v), keep(cur, v)) {
+                (true, true) => out.push(cur),
+                (true, false) => out.push(cross(prev, cur, v)),
+                (false, true) => {
+                    out.push(cross(prev, cur, v));
+                    out.push(cur);
+                }
+                (false, false) => {}
+            }
+        }
+        poly = out;
+        if poly.is_empty() {
+            break;
+        }
+    }
+    poly
+}
+
+/// Draws `fig` on `root` (of [`Figure::size`]); `text: false` leaves out every caption,
+/// label and the legend (plotters cannot lay out text without a font).
 fn draw<DB: DrawingBackend>(
     fig: &Figure,
     root: DrawingArea<DB, Shift>,
@@ -214,14 +488,17 @@ where
 {
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(e)?;
+    let (chart_column, legend_column) = root.split_horizontally(SIZE.0);
+    let (chart_area, _) = chart_column.split_vertically(SIZE.1);
     let ((x0, x1), (y0, y1)) = fig.ranges();
-    let mut builder = ChartBuilder::on(&root);
+    let rect = (x0, x1, y0, y1);
+    let mut builder = ChartBuilder::on(&chart_area);
     builder.margin(14);
     if text {
         builder
             .caption(&fig.title, ("sans-serif", 22))
             .x_label_area_size(46)
-            .y_label_area_size(64);
+            .y_label_area_size(72);
     } else {
         builder.x_label_area_size(4).y_label_area_size(4);
     }
@@ -239,69 +516,109 @@ where
     }
     mesh.draw().map_err(e)?;
     for s in &fig.series {
+        let finite =
+            |(x, lo, hi): &&(f64, f64, f64)| x.is_finite() && lo.is_finite() && hi.is_finite();
         let band: Vec<(f64, f64)> = s
             .band
             .iter()
-            .filter(|(x, lo, hi)| x.is_finite() && lo.is_finite() && hi.is_finite())
+            .filter(finite)
             .map(|&(x, lo, _)| (x, lo))
             .chain(
                 s.band
                     .iter()
                     .rev()
-                    .filter(|(x, lo, hi)| x.is_finite() && lo.is_finite() && hi.is_finite())
+                    .filter(finite)
                     .map(|&(x, _, hi)| (x, hi)),
             )
             .collect();
+        let band = if band.len() >= 3 {
+            clip_polygon(&band, rect)
+        } else {
+            Vec::new()
+        };
         if band.len() >= 3 {
-            let color = PALETTE[s.color % PALETTE.len()].mix(0.18);
+            let (color, _) = line_style(s.color, s.dashed);
             chart
-                .draw_series(std::iter::once(Polygon::new(band, color.filled())))
+                .draw_series(std::iter::once(Polygon::new(
+                    band,
+                    color.mix(0.18).filled(),
+                )))
                 .map_err(e)?;
         }
     }
     for s in &fig.series {
-        let color = PALETTE[s.color % PALETTE.len()];
-        let style = color.stroke_width(2);
-        let points: Vec<(f64, f64)> = s
-            .points
-            .iter()
-            .copied()
-            .filter(|(x, y)| x.is_finite() && y.is_finite())
-            .collect();
-        let drawn = if s.dashed {
-            chart.draw_series(DashedLineSeries::new(points, 8, 5, style))
-        } else {
-            chart.draw_series(LineSeries::new(points, style))
-        };
-        let legend_dashed = s.dashed;
-        drawn.map_err(e)?.label(&s.label).legend(move |(x, y)| {
-            let end = if legend_dashed { x + 9 } else { x + 22 };
-            PathElement::new(vec![(x, y), (end, y)], color.stroke_width(2))
-        });
+        let (color, dash) = line_style(s.color, s.dashed);
+        for piece in clip_polyline(&s.points, rect) {
+            stroke(&mut chart, piece, color.stroke_width(2), dash).map_err(e)?;
+        }
     }
-    if let Some((y, label)) = &fig.reference {
-        let grey = RGBColor(90, 90, 90).stroke_width(1);
-        chart
-            .draw_series(DashedLineSeries::new(vec![(x0, *y), (x1, *y)], 6, 4, grey))
-            .map_err(e)?
-            .label(label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 9, y)], grey));
+    if let Some((y, _)) = &fig.reference {
+        for piece in clip_polyline(&[(x0, *y), (x1, *y)], rect) {
+            stroke(&mut chart, piece, REFERENCE.stroke_width(2), Dash::Dashed).map_err(e)?;
+        }
     }
-    if text && (!fig.series.is_empty() || fig.reference.is_some()) {
-        chart
-            .configure_series_labels()
-            .position(match fig.legend {
-                Corner::UpperLeft => SeriesLabelPosition::UpperLeft,
-                Corner::UpperRight => SeriesLabelPosition::UpperRight,
-                Corner::LowerRight => SeriesLabelPosition::LowerRight,
-            })
-            .background_style(WHITE.mix(0.85))
-            .border_style(RGBColor(160, 160, 160))
-            .label_font(("sans-serif", 14))
-            .draw()
-            .map_err(e)?;
+    if text {
+        draw_legend(fig, &legend_column).map_err(e)?;
     }
     root.present().map_err(e)
+}
+
+type Chart<'a, DB> = ChartContext<
+    'a,
+    DB,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// Draws one line in `dash`'s stroke.
+fn stroke<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    points: Vec<(f64, f64)>,
+    style: ShapeStyle,
+    dash: Dash,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    match dash {
+        Dash::Solid => chart.draw_series(LineSeries::new(points, style)).map(drop),
+        Dash::Dashed => chart
+            .draw_series(DashedLineSeries::new(points, 9, 5, style))
+            .map(drop),
+        Dash::Dotted => chart
+            .draw_series(DashedLineSeries::new(points, 2, 4, style))
+            .map(drop),
+    }
+}
+
+/// The legend, framed, at the top of `area` (the column right of the chart).
+fn draw_legend<DB: DrawingBackend>(
+    fig: &Figure,
+    area: &DrawingArea<DB, Shift>,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let entries = fig.legend();
+    let (w, h) = fig.legend_size(true);
+    if entries.is_empty() {
+        return Ok(());
+    }
+    let to_i = |v: u32| i32::try_from(v).unwrap_or(i32::MAX);
+    let (left, top) = (to_i(LEGEND_PAD), to_i(LEGEND_TOP));
+    area.draw(&Rectangle::new(
+        [(left, top), (left + to_i(w), top + to_i(h))],
+        RGBColor(160, 160, 160).stroke_width(1),
+    ))?;
+    let font =
+        TextStyle::from(("sans-serif", 14).into_font()).pos(Pos::new(HPos::Left, VPos::Center));
+    for (row, (label, color, dash)) in entries.iter().enumerate() {
+        let y = top + to_i(LEGEND_PAD) + to_i(LEGEND_ROW) * to_i(row as u32) + to_i(LEGEND_ROW) / 2;
+        let x = left + to_i(LEGEND_PAD);
+        let sample = [(x, y), (x + to_i(LEGEND_SAMPLE), y)];
+        let style = color.stroke_width(2);
+        match dash {
+            Dash::Solid => area.draw(&PathElement::new(sample, style))?,
+            Dash::Dashed => area.draw(&DashedPathElement::new(sample, 9, 5, style))?,
+            Dash::Dotted => area.draw(&DashedPathElement::new(sample, 2, 4, style))?,
+        }
+        let at = (x + to_i(LEGEND_SAMPLE + LEGEND_GAP), y);
+        area.draw(&Text::new(label.clone(), at, font.clone()))?;
+    }
+    Ok(())
 }
 
 /// The font the figures' text uses, registered once per process (see the module doc for
@@ -386,7 +703,8 @@ mod tests {
                 },
             ],
             reference: Some((10.0, "threshold".into())),
-            legend: Corner::UpperLeft,
+            x_range: None,
+            y_range: None,
         }
     }
 
@@ -399,10 +717,192 @@ mod tests {
     }
 
     #[test]
-    fn ticks_drop_needless_digits() {
-        assert_eq!(tick(&1000.0), "1000");
+    fn ticks_drop_needless_digits_and_group_thousands() {
+        assert_eq!(tick(&1000.0), "1,000");
+        assert_eq!(tick(&1_500_000.0), "1,500,000");
+        assert_eq!(tick(&-2500.0), "-2,500");
+        assert_eq!(tick(&950.0), "950");
+        assert_eq!(tick(&0.0), "0");
+        assert_eq!(tick(&1234.5), "1,234.5");
         assert_eq!(tick(&0.25), "0.25");
         assert_eq!(tick(&(0.1 + 0.2)), "0.3");
+        assert_eq!(tick(&-0.0001), "0");
+    }
+
+    /// The polylines of an SVG: stroke colour and points.
+    fn polylines(svg: &str) -> Vec<(String, Vec<(f64, f64)>)> {
+        svg.split("<polyline")
+            .skip(1)
+            .map(|p| {
+                let attr = |name: &str| {
+                    let start = p.find(&format!(" {name}=\"")).unwrap() + name.len() + 3;
+                    let len = p[start..].find('"').unwrap();
+                    p[start..start + len].to_string()
+                };
+                let points = attr("points")
+                    .split_whitespace()
+                    .map(|xy| {
+                        let (x, y) = xy.split_once(',').unwrap();
+                        (x.parse().unwrap(), y.parse().unwrap())
+                    })
+                    .collect();
+                (attr("stroke"), points)
+            })
+            .collect()
+    }
+
+    /// The x of the `<text>` element whose content is `label`.
+    fn text_x(svg: &str, label: &str) -> f64 {
+        svg.split("<text")
+            .skip(1)
+            .find_map(|t| {
+                let (tag, rest) = t.split_once('>')?;
+                let content = rest.split("</text>").next()?.trim();
+                if content != label {
+                    return None;
+                }
+                let x = tag.find(" x=\"")? + 4;
+                let len = tag[x..].find('"')?;
+                tag[x..x + len].parse().ok()
+            })
+            .unwrap_or_else(|| panic!("no text {label}"))
+    }
+
+    /// `fig` as [`Figure::write`] draws it.
+    fn svg_of(fig: &Figure, name: &str) -> String {
+        let path = std::env::temp_dir().join(format!("perch-{name}-{}.svg", std::process::id()));
+        fig.write(&path).unwrap();
+        let svg = std::fs::read_to_string(&path).unwrap();
+        let _ = std::fs::remove_file(path);
+        svg
+    }
+
+    #[test]
+    fn the_legend_is_beside_the_curves_not_over_them() {
+        if font().ok().flatten().is_none() {
+            return; // no font: no legend to place
+        }
+        let mut fig = figure();
+        fig.series[0].label = "legend-a".into();
+        fig.series[0].points = vec![(1.0, 2.0), (2.0, 4.0), (3.0, 5.0)];
+        fig.series[1].label = "legend-b".into();
+        fig.reference = Some((10.0, "legend-threshold".into()));
+        let svg = svg_of(&fig, "legend");
+        // The curves (three points: series a; the others are dashes or legend samples)
+        // reach the plotting area's right edge; every legend entry starts right of it.
+        let right = polylines(&svg)
+            .iter()
+            .filter(|(_, p)| p.len() >= 3)
+            .flat_map(|(_, p)| p.iter().map(|&(x, _)| x))
+            .fold(f64::NEG_INFINITY, f64::max);
+        assert!(right > 100.0, "{right}");
+        for label in ["legend-a", "legend-b", "legend-threshold"] {
+            let x = text_x(&svg, label);
+            assert!(x > right, "{label} at x = {x}, the curves reach {right}");
+        }
+    }
+
+    #[test]
+    fn past_twenty_series_the_colours_repeat_dashed_then_dotted() {
+        let colours: Vec<RGBColor> = (0..20).map(|i| line_style(i, false).0).collect();
+        for (i, a) in colours.iter().enumerate() {
+            for b in &colours[i + 1..] {
+                let dist = [(a.0, b.0), (a.1, b.1), (a.2, b.2)]
+                    .iter()
+                    .map(|&(x, y)| (f64::from(x) - f64::from(y)).powi(2))
+                    .sum::<f64>()
+                    .sqrt();
+                assert!(dist > 60.0, "{a:?} and {b:?} are {dist:.0} apart");
+            }
+        }
+        assert_eq!(line_style(3, false), (PALETTE[3], Dash::Solid));
+        assert_eq!(line_style(23, false), (PALETTE[3], Dash::Dashed));
+        assert_eq!(line_style(43, false), (PALETTE[3], Dash::Dotted));
+        assert_eq!(line_style(63, false), (PALETTE[3], Dash::Solid));
+        // A series asked to be dashed stays apart from its solid twin.
+        assert_eq!(line_style(3, true), (PALETTE[3], Dash::Dashed));
+        assert_eq!(line_style(23, true), (PALETTE[3], Dash::Dotted));
+    }
+
+    #[test]
+    fn lines_and_bands_are_clipped_to_the_axes() {
+        let rect = (0.0, 10.0, 0.0, 10.0);
+        // In, out through the top, back in: two pieces, cut at the edge.
+        let pieces = clip_polyline(&[(0.0, 0.0), (5.0, 20.0), (10.0, 0.0)], rect);
+        assert_eq!(
+            pieces,
+            vec![
+                vec![(0.0, 0.0), (2.5, 10.0)],
+                vec![(7.5, 10.0), (10.0, 0.0)]
+            ]
+        );
+        assert!(clip_polyline(&[(-5.0, 20.0), (20.0, 20.0)], rect).is_empty());
+        assert_eq!(
+            clip_polyline(&[(1.0, 1.0), (2.0, f64::NAN), (3.0, 3.0)], rect),
+            vec![vec![(1.0, 1.0), (3.0, 3.0)]]
+        );
+        let band = clip_polygon(&[(0.0, -5.0), (10.0, -5.0), (10.0, 5.0), (0.0, 5.0)], rect);
+        assert!(band.iter().all(|&p| inside(p, rect)), "{band:?}");
+        assert_eq!(band.len(), 4);
+        assert!(clip_polygon(&[(20.0, 20.0), (30.0, 20.0), (30.0, 30.0)], rect).is_empty());
+        // Drawn: with the y axis fixed at 0..10, a line up to 100 stays under the
+        // reference line at the axis' top.
+        let fig = Figure {
+            series: vec![Series {
+                label: "steep".into(),
+                points: vec![(0.0, 0.0), (1.0, 100.0), (2.0, 0.0)],
+                band: vec![(0.0, -50.0, 50.0), (2.0, -50.0, 50.0)],
+                ..Series::default()
+            }],
+            reference: Some((10.0, "top".into())),
+            y_range: Some((0.0, 10.0)),
+            ..figure()
+        };
+        let svg = svg_of(&fig, "clipped");
+        let lines = polylines(&svg);
+        let top = lines
+            .iter()
+            .filter(|(c, _)| c == "#5A5A5A")
+            .flat_map(|(_, p)| p.iter().map(|&(_, y)| y))
+            .fold(f64::INFINITY, f64::min);
+        let curve = lines.iter().filter(|(c, _)| c == "#1F77B4");
+        let highest = curve
+            .flat_map(|(_, p)| p.iter().map(|&(_, y)| y))
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            top.is_finite() && (highest - top).abs() <= 1.0,
+            "{highest} {top}"
+        );
+    }
+
+    #[test]
+    fn twenty_series_have_twenty_colours_and_the_reference_is_on_top() {
+        let series: Vec<Series> = (0..20)
+            .map(|i| Series {
+                label: format!("s{i}"),
+                points: vec![(0.0, i as f64), (1.0, i as f64 + 0.5), (2.0, i as f64)],
+                color: i,
+                ..Series::default()
+            })
+            .collect();
+        let fig = Figure {
+            series,
+            reference: Some((10.0, "threshold".into())),
+            ..figure()
+        };
+        let svg = svg_of(&fig, "colours");
+        let lines = polylines(&svg);
+        let curves: Vec<&(String, Vec<(f64, f64)>)> =
+            lines.iter().filter(|(_, p)| p.len() == 3).collect();
+        assert_eq!(curves.len(), 20);
+        let mut colours: Vec<&str> = curves.iter().map(|(c, _)| c.as_str()).collect();
+        colours.sort_unstable();
+        colours.dedup();
+        assert_eq!(colours.len(), 20, "{colours:?}");
+        // The reference line's dashes come after every measured line.
+        let last_curve = lines.iter().rposition(|(_, p)| p.len() == 3).unwrap();
+        let reference = lines.iter().position(|(c, _)| c == "#5A5A5A").unwrap();
+        assert!(reference > last_curve);
     }
 
     #[test]

@@ -20,7 +20,7 @@
 use super::runs::RunData;
 use super::thousands;
 use crate::error::Error;
-use crate::plot::{Corner, Figure, Series};
+use crate::plot::{Figure, Series};
 use crate::runlog::{LOG2_BINS, SamplingWindow};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -527,7 +527,8 @@ pub fn section(
         y_label: "share of samples".into(),
         series: rank_series,
         reference: None,
-        legend: Corner::UpperLeft,
+        x_range: None,
+        y_range: None,
     };
     figures.extend(rank_fig.write_svg_and_png(&fig_dir.join("ranks"))?);
     let _ = writeln!(md, "![Sampled ranks](figures/ranks.svg)\n");
@@ -597,7 +598,8 @@ pub fn section(
         y_label: "share of samples".into(),
         series: age_series,
         reference: None,
-        legend: Corner::UpperLeft,
+        x_range: None,
+        y_range: None,
     };
     figures.extend(age_fig.write_svg_and_png(&fig_dir.join("ages"))?);
     let _ = writeln!(md, "![Sampled ages](figures/ages.svg)\n");
@@ -643,7 +645,8 @@ pub fn section(
         y_label: "share of the window's samples".into(),
         series,
         reference: None,
-        legend: Corner::UpperRight,
+        x_range: None,
+        y_range: None,
     };
     figures.extend(fig.write_svg_and_png(&fig_dir.join("sampling-over-training"))?);
     let _ = writeln!(
