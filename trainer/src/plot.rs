@@ -11,8 +11,8 @@
 //!   the figure fixes a range ([`Figure::x_range`], [`Figure::y_range`]). Lines and bands
 //!   are clipped to the axes either way: nothing is drawn outside the plotting area.
 //! - The plotting area is [`SIZE`]; the legend goes in a column to its right (the
-//!   canvas widens, and grows taller when the legend needs it), so it never covers a
-//!   curve. The reference line is drawn after (above) every measured line.
+//!   canvas widens, and grows taller when the legend needs it, up to 50 rows: more
+//!   series are summed up in one row), so it never covers a curve. The reference line is drawn after (above) every measured line.
 //! - Series keep their palette index: [`PALETTE`] has 20 distinct colours; indices past
 //!   it repeat the colours dashed, then dotted ([`line_style`]).
 //! - Tick labels group thousands (`1,500,000`), like the report's tables.
@@ -142,6 +142,9 @@ const LEGEND_SAMPLE: u32 = 28;
 const LEGEND_GAP: u32 = 8;
 const LEGEND_PAD: u32 = 10;
 const LEGEND_CHARS: usize = 72;
+/// The most rows a legend has (see [`Figure::legend`]), so that a figure of hundreds of
+/// runs stays a reasonable size.
+const LEGEND_ROWS: usize = 50;
 /// Where the legend's frame starts below the canvas top (about where the plotting area
 /// begins, under the title).
 const LEGEND_TOP: u32 = 48;
@@ -196,18 +199,28 @@ impl Figure {
     }
 
     /// The legend's entries: every series, then the reference line.
-    fn legend(&self) -> Vec<(String, RGBColor, Dash)> {
-        let mut entries: Vec<(String, RGBColor, Dash)> = self
-            .series
+    /// At most [`LEGEND_ROWS`]: past that, the last series' rows become one
+    /// `… and n more runs` row, without a line sample.
+    fn legend(&self) -> Vec<(String, Option<(RGBColor, Dash)>)> {
+        let reference = self
+            .reference
+            .as_ref()
+            .map(|(_, label)| (shorten(label), Some((REFERENCE, Dash::Dashed))));
+        let room = LEGEND_ROWS - usize::from(reference.is_some());
+        let shown = if self.series.len() > room {
+            room - 1
+        } else {
+            self.series.len()
+        };
+        let mut entries: Vec<(String, Option<(RGBColor, Dash)>)> = self.series[..shown]
             .iter()
-            .map(|s| {
-                let (color, dash) = line_style(s.color, s.dashed);
-                (shorten(&s.label), color, dash)
-            })
+            .map(|s| (shorten(&s.label), Some(line_style(s.color, s.dashed))))
             .collect();
-        if let Some((_, label)) = &self.reference {
-            entries.push((shorten(label), REFERENCE, Dash::Dashed));
+        if shown < self.series.len() {
+            let rest = self.series.len() - shown;
+            entries.push((format!("… and {rest} more runs"), None));
         }
+        entries.extend(reference);
         entries
     }
 
@@ -220,7 +233,7 @@ impl Figure {
         let font = ("sans-serif", 14).into_font();
         let widest = entries
             .iter()
-            .map(|(label, _, _)| {
+            .map(|(label, _)| {
                 font.box_size(label)
                     .map_or(8 * label.chars().count() as u32, |(w, _)| w)
             })
@@ -605,15 +618,21 @@ fn draw_legend<DB: DrawingBackend>(
     ))?;
     let font =
         TextStyle::from(("sans-serif", 14).into_font()).pos(Pos::new(HPos::Left, VPos::Center));
-    for (row, (label, color, dash)) in entries.iter().enumerate() {
+    for (row, (label, sample_style)) in entries.iter().enumerate() {
         let y = top + to_i(LEGEND_PAD) + to_i(LEGEND_ROW) * to_i(row as u32) + to_i(LEGEND_ROW) / 2;
         let x = left + to_i(LEGEND_PAD);
         let sample = [(x, y), (x + to_i(LEGEND_SAMPLE), y)];
-        let style = color.stroke_width(2);
-        match dash {
-            Dash::Solid => area.draw(&PathElement::new(sample, style))?,
-            Dash::Dashed => area.draw(&DashedPathElement::new(sample, 9, 5, style))?,
-            Dash::Dotted => area.draw(&DashedPathElement::new(sample, 2, 4, style))?,
+        match sample_style {
+            Some((color, Dash::Solid)) => {
+                area.draw(&PathElement::new(sample, color.stroke_width(2)))?
+            }
+            Some((color, Dash::Dashed)) => {
+                area.draw(&DashedPathElement::new(sample, 9, 5, color.stroke_width(2)))?
+            }
+            Some((color, Dash::Dotted)) => {
+                area.draw(&DashedPathElement::new(sample, 2, 4, color.stroke_width(2)))?
+            }
+            None => {}
         }
         let at = (x + to_i(LEGEND_SAMPLE + LEGEND_GAP), y);
         area.draw(&Text::new(label.clone(), at, font.clone()))?;
@@ -800,6 +819,41 @@ mod tests {
             let x = text_x(&svg, label);
             assert!(x > right, "{label} at x = {x}, the curves reach {right}");
         }
+    }
+
+    #[test]
+    fn a_legend_of_hundreds_of_runs_stays_a_bounded_size() {
+        let many = |n: usize| Figure {
+            series: (0..n)
+                .map(|i| Series {
+                    label: format!("run {i}"),
+                    points: vec![(0.0, 0.0), (1.0, 1.0)],
+                    color: i,
+                    ..Series::default()
+                })
+                .collect(),
+            ..figure()
+        };
+        let legend = many(500).legend();
+        assert_eq!(legend.len(), LEGEND_ROWS);
+        let labels: Vec<&str> = legend.iter().map(|(l, _)| l.as_str()).collect();
+        assert_eq!(labels[0], "run 0");
+        assert_eq!(labels[LEGEND_ROWS - 3], format!("run {}", LEGEND_ROWS - 3));
+        let rest = 500 - (LEGEND_ROWS - 2);
+        assert_eq!(labels[LEGEND_ROWS - 2], format!("… and {rest} more runs"));
+        assert!(legend[LEGEND_ROWS - 2].1.is_none());
+        assert_eq!(labels[LEGEND_ROWS - 1], "threshold");
+        let (w, h) = many(500).size(true);
+        assert!(w < 2 * SIZE.0 && h < 2 * SIZE.1, "{w} x {h}");
+        // Up to the limit every series has its entry.
+        assert_eq!(many(LEGEND_ROWS - 1).legend().len(), LEGEND_ROWS);
+        assert!(
+            many(LEGEND_ROWS - 1)
+                .legend()
+                .iter()
+                .all(|(_, s)| s.is_some())
+        );
+        assert_eq!(many(3).size(false), SIZE);
     }
 
     #[test]
