@@ -164,6 +164,8 @@ fn links_never_loop_and_a_linked_run_counts_once() {
     symlink(runs.join("y"), runs.join("x/to-y")).unwrap();
     symlink(runs.join("x"), runs.join("y/to-x")).unwrap();
     symlink(runs.join("per"), runs.join("per-again")).unwrap();
+    // A link that sorts before the folder it points to: the folder's own name is kept.
+    symlink(runs.join("per"), runs.join("0-per")).unwrap();
     let page = root.join("results.md");
     let (said, _) = ok(&[Path::new("report"), &runs, Path::new("--out"), &page]);
     assert!(said.contains("from 2 finished runs"), "{said}");
@@ -174,6 +176,11 @@ fn links_never_loop_and_a_linked_run_counts_once() {
     let plot = root.join("all.svg");
     let (said, _) = ok(&[Path::new("plot"), &runs, Path::new("--out"), &plot]);
     assert!(said.contains(": 2 runs"), "{said}");
+    let svg = std::fs::read_to_string(&plot).unwrap();
+    assert!(
+        !svg.contains("0-per") && !svg.contains("per-again"),
+        "{svg}"
+    );
     // The same run named twice on the command line is drawn once.
     let (said, _) = ok(&[
         Path::new("plot"),

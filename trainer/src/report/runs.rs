@@ -9,7 +9,9 @@
 //!   cells as the header.
 //! - The search ([`find_runs`]) follows symbolic links but enters each folder once, by
 //!   its canonical path: a link loop ends, and a second path to a run adds nothing.
-//!   Folders named `logs` and hidden folders are not searched; the order is by path.
+//!   Within a folder, its subfolders are entered before its links, so a run reached
+//!   both ways keeps its own path. Folders named `logs` and hidden folders are not
+//!   searched; runs are listed by path.
 //! - A *run folder* holds `config.json` or, without it, another file a run leaves
 //!   ([`RUN_FILES`]). A run folder that cannot be read whole (no or a broken
 //!   `config.json`, a broken `summary.json` or `sampling.csv`, no `episodes.csv`, a broken
@@ -161,7 +163,8 @@ fn walk(dir: &Path, canonical: PathBuf, seen: &mut HashSet<PathBuf>, search: &mu
             }
         }
     }
-    paths.sort();
+    // Folders before links, so a run reached both ways keeps its own path.
+    paths.sort_by_key(|p| (p.is_symlink(), p.clone()));
     for path in paths {
         let name = path.file_name().map(|n| n.to_string_lossy().into_owned());
         if name.is_none_or(|n| n.starts_with('.') || n == "logs") || !path.is_dir() {
