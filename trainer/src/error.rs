@@ -183,6 +183,7 @@ impl fmt::Display for Error {
                 f,
                 "update {update} produced a non-finite loss or weight; stopped, keeping the last checkpoint and blobs"
             ),
+            // Transparent (see `source`).
             Self::Core(e) => write!(f, "{e}"),
             Self::ConfigMismatch { dir, key } => write!(
                 f,
@@ -206,7 +207,10 @@ impl fmt::Display for Error {
 impl core::error::Error for Error {
     fn source(&self) -> Option<&(dyn core::error::Error + 'static)> {
         match self {
-            Self::Core(e) => Some(e),
+            // Transparent: `Core` displays perch-core's message as its own, so its source
+            // is that error's source (none), not the error itself, which a chain printer
+            // (`{:#}`) would print a second time.
+            Self::Core(e) => core::error::Error::source(e),
             _ => None,
         }
     }
