@@ -3,27 +3,42 @@
 //! One [`Command`] variant per subcommand; [`run`] dispatches. This is the binary edge, so
 //! errors are `anyhow` here; the library below returns `perch_trainer::Error`.
 //!
+//! `perch eval` contract:
+//! - the blob is read up to [`perch_trainer::eval::max_blob_len`] bytes (the largest
+//!   shipped blob), never further;
+//! - the task is the blob's own; `--task`, if given, must name the same task (a blob of
+//!   another task is refused naming both);
+//! - the output names the blob's task, shape and training steps, and the returns' mean,
+//!   population standard deviation (`std`), min and max; `--json` prints the same fields.
+//!
 //! `perch rollout` contract:
 //! - the start state is `reset(seed)` (`--seed N`) or exactly `--qpos A,B --qvel C,D`;
 //! - actions come from `--actions FILE` (or `-` for stdin): one action per line, a bare
 //!   number or a JSON array (`[0.5]`; required when a task has several actuators); every line
-//!   is parsed and checked (count, finiteness; blank lines are errors) before the first step,
-//!   so bad input prints no steps;
+//!   is parsed and checked (count, finiteness; blank lines are errors; at least one line)
+//!   before the first step, so bad input prints no steps. The input is read up to
+//!   [`max_actions_len`] bytes (room for [`ACTION_FILE_EPISODES`] episodes of actions at
+//!   [`ACTION_LINE_BYTES`] per entry), never further;
 //! - without `--actions` the zero action is applied;
-//! - one JSON object per step goes to stdout,
-//!   `{"t":0,"obs":[...],"reward":1.0,"terminated":false,"truncated":false}`, where `t`
-//!   counts steps from 0 and floats use the shortest representation that parses back to the
+//! - the first stdout line is the start observation, what Gymnasium's `reset` returns:
+//!   `{"t":null,"obs":[...]}` (no reward, no flags: no step has run). Then one JSON object
+//!   per step, `{"t":0,"obs":[...],"reward":1.0,"terminated":false,"truncated":false}`, what
+//!   `step` returns, where `t` counts steps from 0. So the `obs` column read top to bottom
+//!   is o_0 (reset), o_1, ..., as Gymnasium gives them, and each step line carries the
+//!   outcome of its action. Floats use the shortest representation that parses back to the
 //!   same `f64`;
+//! - actions outside the task's bounds are legal and clamped by MuJoCo (as in Gymnasium);
+//!   the first such action applied prints one note on stderr per rollout;
 //! - it stops after the step that terminates or truncates the episode, or when the actions
 //!   run out (remaining actions after the episode ends are ignored); exit status 0.
-//! - Any bad input is reported on stderr with a non-zero exit status.
+//! - Any bad input, and any error of an environment step, is reported on stderr with a
+//!   non-zero exit status (the lines of the steps before it stay printed).
 
-use std::io::{self, BufRead, Write};
+use std::io::{self, Write};
 use std::path::PathBuf;
 
 use anyhow::{Context, bail, ensure};
 use clap::{ArgGroup, Args, Parser, Subcommand};
-use perch_trainer::env::make_env;
 use serde::Serialize;
 
 /// perch: DDPG with prioritized replay on MuJoCo tasks, deployable to microcontrollers.
@@ -42,12 +57,16 @@ pub enum Command {
     Train(Box<TrainArgs>),
     /// Evaluate an exported blob through perch-core's deployed actor, without noise.
     Eval(EvalArgs),
-    /// Replay actions through a task, printing one JSON object per step.
+    /// Replay actions through a task, printing the start observation, then one JSON object
+    /// per step.
     ///
-    /// Each stdout line is `{"t":0,"obs":[...],"reward":1.0,"terminated":false,
-    /// "truncated":false}`. The rollout stops after the step that ends the episode, or when
-    /// the actions run out. Actions: one per line, a number or a JSON array; all lines are
-    /// checked before the first step (blank, non-numeric or non-finite lines are errors).
+    /// The first stdout line is the start observation (Gymnasium's `reset`):
+    /// `{"t":null,"obs":[...]}`. Then one line per step (Gymnasium's `step`):
+    /// `{"t":0,"obs":[...],"reward":1.0,"terminated":false,"truncated":false}`. The rollout
+    /// stops after the step that ends the episode, or when the actions run out. Actions:
+    /// one per line, a number or a JSON array; all lines are checked before the first step
+    /// (an empty file, blank, non-numeric or non-finite lines are errors). Actions outside
+    /// the task's bounds are clamped by MuJoCo, noted once on stderr.
     Rollout(RolloutArgs),
     /// Run a grid of `perch train` runs (one folder each) as child processes.
     ///
@@ -152,9 +171,9 @@ pub struct TrainArgs {
 pub struct EvalArgs {
     /// The weight blob (`policy.perch`, `best.perch`).
     pub blob: PathBuf,
-    /// Task to evaluate on.
-    #[arg(long, default_value = "inverted-pendulum")]
-    pub task: String,
+    /// Task to evaluate on; must be the blob's own [default: the blob's task].
+    #[arg(long)]
+    pub task: Option<String>,
     /// Episodes to run.
     #[arg(long, default_value_t = 100)]
     pub episodes: u64,
@@ -196,8 +215,9 @@ pub struct RolloutArgs {
     )]
     pub qvel: Option<Vec<f64>>,
 
-    /// File of actions, one per line (`-` reads stdin). Default: the zero action until the
-    /// episode ends.
+    /// File of actions, one per line (`-` reads stdin); at least one line, at most
+    /// max_actions_len bytes (a few thousand episodes of actions). Default: the zero action
+    /// until the episode ends.
     #[arg(long, value_name = "FILE|-")]
     pub actions: Option<PathBuf>,
 }
@@ -210,28 +230,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             ensure!(summary.episodes > 0, "no episode ran in {}", dir.display());
             Ok(())
         }
-        Command::Eval(args) => {
-            let bytes = std::fs::read(&args.blob)
-                .with_context(|| format!("reading {}", args.blob.display()))?;
-            ensure!(args.episodes > 0, "--episodes must be at least 1");
-            let (report, _) =
-                perch_trainer::eval::evaluate(&bytes, &args.task, args.episodes, args.seed)
-                    .with_context(|| format!("evaluating {}", args.blob.display()))?;
-            if args.json {
-                println!("{}", serde_json::to_string(&report)?);
-            } else {
-                println!(
-                    "{} episodes: return {:.1} ± {:.1} (min {:.1}, max {:.1}), mean length {:.1}",
-                    report.episodes,
-                    report.mean_return,
-                    report.std_return,
-                    report.min_return,
-                    report.max_return,
-                    report.mean_length
-                );
-            }
-            Ok(())
-        }
+        Command::Eval(args) => eval(&args),
         Command::Experiment(ExperimentArgs {
             grid: Grid::Paper(args),
         }) => experiment_paper(&args),
@@ -274,6 +273,38 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             }
         }
     }
+}
+
+/// `perch eval`: the blob's statistics on its task (module doc).
+fn eval(args: &EvalArgs) -> anyhow::Result<()> {
+    ensure!(args.episodes > 0, "--episodes must be at least 1");
+    let bytes = perch_trainer::eval::read_blob(&args.blob)?;
+    let report = perch_trainer::eval::evaluate_with(
+        &bytes,
+        args.task.as_deref(),
+        args.episodes,
+        args.seed,
+        |_| {},
+    )
+    .with_context(|| format!("evaluating {}", args.blob.display()))?;
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+    } else {
+        println!(
+            "{} (task {}, {} training steps), {} episodes: return {:.1} (std {:.1}, min {:.1}, \
+             max {:.1}), mean length {:.1}",
+            report.shape,
+            report.task,
+            report.training_steps,
+            report.episodes,
+            report.mean_return,
+            report.std_return,
+            report.min_return,
+            report.max_return,
+            report.mean_length
+        );
+    }
+    Ok(())
 }
 
 /// `perch experiment paper`: print the commands, or run the grid.
@@ -329,7 +360,14 @@ fn is_broken_pipe(e: &anyhow::Error) -> bool {
         .any(|io| io.kind() == io::ErrorKind::BrokenPipe)
 }
 
-/// One line of `perch rollout` output.
+/// The first line of `perch rollout` output: the start observation (`t` is null).
+#[derive(Serialize)]
+struct ResetRecord<'a> {
+    t: Option<usize>,
+    obs: &'a [f64],
+}
+
+/// A step line of `perch rollout` output.
 #[derive(Serialize)]
 struct StepRecord<'a> {
     t: usize,
@@ -339,32 +377,107 @@ struct StepRecord<'a> {
     truncated: bool,
 }
 
-/// `perch rollout`: writes one JSON line per step to `out`.
+/// Episodes of actions an action file has room for (module doc): a rollout uses at most
+/// one, so this is only a bound against endless input, far above any real file.
+pub const ACTION_FILE_EPISODES: u64 = 2000;
+
+/// Bytes allowed per action entry in an action file: a shortest-representation `f64` is at
+/// most 24 characters (`-2.2250738585072014e-308`), plus a separator, brackets, spaces.
+pub const ACTION_LINE_BYTES: u64 = 40;
+
+/// The bound on an action file: [`ACTION_FILE_EPISODES`] episodes of `time_limit` steps
+/// of `action_dim` entries of [`ACTION_LINE_BYTES`] each (80 MB for the pendulum).
+pub fn max_actions_len(time_limit: u64, action_dim: usize) -> u64 {
+    ACTION_FILE_EPISODES
+        .saturating_mul(time_limit)
+        .saturating_mul(ACTION_LINE_BYTES)
+        .saturating_mul(u64::try_from(action_dim.max(1)).unwrap_or(u64::MAX))
+}
+
+/// The start observation after `--qpos/--qvel` (what the task's observation function gives
+/// for that state; the environment has no way to report it without stepping).
+fn state_observation(
+    task: perch_trainer::env::Task,
+    qpos: &[f64],
+    qvel: &[f64],
+) -> anyhow::Result<Vec<f64>> {
+    use perch_trainer::env::Task;
+    match task {
+        // Gymnasium's InvertedPendulum-v5 `_get_obs`: concatenate(qpos, qvel).
+        Task::InvertedPendulum => Ok(qpos.iter().chain(qvel).copied().collect()),
+        other => bail!("--qpos/--qvel: no start observation for task {other}"),
+    }
+}
+
+/// `[l, h]` per action entry, `×`-joined (just `[l, h]` for one entry or equal bounds).
+fn bounds_text(bounds: &perch_trainer::env::ActionBounds) -> String {
+    let pairs: Vec<(f64, f64)> = bounds
+        .low
+        .iter()
+        .copied()
+        .zip(bounds.high.iter().copied())
+        .collect();
+    match pairs.split_first() {
+        Some((first, rest)) if rest.iter().all(|p| p == first) => {
+            format!("[{}, {}]", first.0, first.1)
+        }
+        _ => pairs
+            .iter()
+            .map(|(l, h)| format!("[{l}, {h}]"))
+            .collect::<Vec<_>>()
+            .join(" × "),
+    }
+}
+
+/// Whether some entry of `action` lies outside `bounds`.
+fn out_of_bounds(action: &[f64], bounds: &perch_trainer::env::ActionBounds) -> bool {
+    action
+        .iter()
+        .zip(bounds.low.iter().zip(&bounds.high))
+        .any(|(a, (l, h))| a < l || a > h)
+}
+
+/// `perch rollout`: writes the start observation, then one JSON line per step, to `out`.
 fn rollout(args: &RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
-    let mut env = make_env(&args.task, args.seed.unwrap_or(0))?;
-    match (&args.qpos, &args.qvel) {
+    let task = perch_trainer::env::Task::from_name(&args.task)?;
+    let mut env = task.make(args.seed.unwrap_or(0))?;
+    let start = match (&args.qpos, &args.qvel) {
         (Some(qpos), Some(qvel)) => {
             env.reset(Some(0));
             env.set_state(qpos, qvel).context("invalid --qpos/--qvel")?;
+            state_observation(task, qpos, qvel)?
         }
-        _ => {
-            env.reset(args.seed);
-        }
-    }
+        _ => env.reset(args.seed),
+    };
 
     let actions = match &args.actions {
         None => None,
         Some(path) => {
-            let text = read_actions_source(path)?;
             let source = if path.as_os_str() == "-" {
-                "stdin".to_owned()
+                perch_trainer::eval::STDIN_NAME.to_owned()
             } else {
                 path.display().to_string()
             };
+            let limit = max_actions_len(task.time_limit(), env.action_dim());
+            let bytes = perch_trainer::eval::read_input(path, limit, "perch rollout action file")
+                .context("cannot read actions file")?;
+            let text = String::from_utf8(bytes)
+                .map_err(|e| anyhow::anyhow!("{source}: not UTF-8 text ({e})"))?;
             Some(parse_actions(&text, env.action_dim()).with_context(|| format!("in {source}"))?)
         }
     };
 
+    serde_json::to_writer(
+        &mut *out,
+        &ResetRecord {
+            t: None,
+            obs: &start,
+        },
+    )?;
+    out.write_all(b"\n")?;
+
+    let bounds = env.action_bounds();
+    let mut noted_clamp = false;
     let zero = vec![0.0; env.action_dim()];
     let mut t = 0;
     loop {
@@ -375,6 +488,13 @@ fn rollout(args: &RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
                 None => break,
             },
         };
+        if !noted_clamp && out_of_bounds(action, &bounds) {
+            noted_clamp = true;
+            eprintln!(
+                "perch: note: action entries outside {} were clamped by the simulator",
+                bounds_text(&bounds)
+            );
+        }
         let step = env.step(action).with_context(|| format!("step {t}"))?;
         let record = StepRecord {
             t,
@@ -394,23 +514,15 @@ fn rollout(args: &RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn read_actions_source(path: &std::path::Path) -> anyhow::Result<String> {
-    if path.as_os_str() == "-" {
-        let mut text = String::new();
-        for line in io::stdin().lock().lines() {
-            text.push_str(&line.context("cannot read actions from stdin")?);
-            text.push('\n');
-        }
-        Ok(text)
-    } else {
-        std::fs::read_to_string(path)
-            .with_context(|| format!("cannot read actions file {}", path.display()))
-    }
-}
-
 /// Parses one action per line: a bare number (single-actuator tasks) or a JSON array of
-/// `action_dim` numbers. Every entry must be finite; blank lines are rejected.
+/// `action_dim` numbers. Every entry must be finite; blank lines are rejected, and so is
+/// a text of no line at all.
 fn parse_actions(text: &str, action_dim: usize) -> anyhow::Result<Vec<Vec<f64>>> {
+    ensure!(
+        !text.is_empty(),
+        "no actions (the file is empty); give one action per line, or leave --actions out \
+         for the zero action"
+    );
     text.lines()
         .enumerate()
         .map(|(i, line)| {

@@ -1,10 +1,12 @@
 //! `perch rollout` end to end: runs the real binary and checks its output against the
-//! library's environment (bit for bit, so the printed floats round-trip), and its error
-//! paths (message on stderr, non-zero exit status, nothing on stdout).
+//! library's environment (bit for bit, so the printed floats round-trip): the reset line
+//! first, then one line per step; and its error paths (message on stderr, non-zero exit
+//! status, nothing on stdout), bounded input and the note on clamped actions.
 
 use std::io::Write;
 use std::path::PathBuf;
-use std::process::{Command, Output, Stdio};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
 use perch_trainer::env::make_env;
 use serde::Deserialize;
@@ -17,6 +19,14 @@ struct Line {
     reward: f64,
     terminated: bool,
     truncated: bool,
+}
+
+/// The first line: the reset observation, `t` null, no reward or flags.
+#[derive(Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+struct ResetLine {
+    t: Option<usize>,
+    obs: Vec<f64>,
 }
 
 fn perch(args: &[&str], stdin: Option<&str>) -> Output {
@@ -42,16 +52,27 @@ fn perch(args: &[&str], stdin: Option<&str>) -> Output {
     child.wait_with_output().unwrap()
 }
 
-fn lines(out: &Output) -> Vec<Line> {
+/// The reset observation and the step lines of a successful run.
+fn reset_and_lines(out: &Output) -> (Vec<f64>, Vec<Line>) {
     assert!(
         out.status.success(),
         "failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
     let text = String::from_utf8(out.stdout.clone()).unwrap();
-    text.lines()
+    let mut it = text.lines();
+    let first = it.next().expect("a reset line");
+    let reset: ResetLine = serde_json::from_str(first).expect("a JSON reset line");
+    assert_eq!(reset.t, None, "{first}");
+    let steps = it
         .map(|l| serde_json::from_str(l).expect("a JSON step line"))
-        .collect()
+        .collect();
+    (reset.obs, steps)
+}
+
+/// The step lines of a successful run (after its reset line).
+fn lines(out: &Output) -> Vec<Line> {
+    reset_and_lines(out).1
 }
 
 /// A file under the target directory, unique per test.
@@ -84,10 +105,10 @@ fn seeded_zero_action_rollout_matches_the_library_bit_for_bit() {
         &["rollout", "--task", "inverted-pendulum", "--seed", "3"],
         None,
     );
-    let got = lines(&out);
+    let (reset, got) = reset_and_lines(&out);
 
     let mut env = make_env("inverted-pendulum", 3).unwrap();
-    env.reset(Some(3));
+    assert_eq!(reset, env.reset(Some(3)));
     let mut expected = Vec::new();
     for t in 0.. {
         let step = env.step(&[0.0]).unwrap();
@@ -112,9 +133,16 @@ fn seeded_zero_action_rollout_matches_the_library_bit_for_bit() {
             .iter()
             .all(|l| !l.terminated && l.reward == 1.0)
     );
-    // The exact output format of a step line.
+    // The exact output format of the reset line and of a step line.
     let text = String::from_utf8(out.stdout).unwrap();
-    let first = text.lines().next().unwrap();
+    let mut text_lines = text.lines();
+    let reset_line = text_lines.next().unwrap();
+    assert!(
+        reset_line.starts_with(r#"{"t":null,"obs":["#),
+        "{reset_line}"
+    );
+    assert!(reset_line.ends_with("]}"), "{reset_line}");
+    let first = text_lines.next().unwrap();
     assert!(first.starts_with(r#"{"t":0,"obs":["#), "{first}");
     assert!(first.ends_with(r#"],"reward":1.0,"terminated":false,"truncated":false}"#));
 }
@@ -135,8 +163,10 @@ fn exact_start_and_actions_file_stop_when_actions_run_out() {
         "--actions",
         path,
     ];
-    let got = lines(&perch(&args, None));
+    let (reset, got) = reset_and_lines(&perch(&args, None));
     assert_eq!(got.len(), 4);
+    // The reset line shows the exact start: the observation is qpos then qvel.
+    assert_eq!(reset, [0.1, -0.05, -0.2, 0.3]);
 
     let mut env = make_env("inverted-pendulum", 0).unwrap();
     env.reset(Some(0));
@@ -297,4 +327,124 @@ fn usage_errors_exit_with_status_2() {
         None,
     );
     assert_fails(&out, 2, "invalid value");
+}
+
+/// Runs `perch` with stdin from `stdin`, killing it (and failing) after `limit`.
+fn perch_within(args: &[&str], stdin: Stdio, limit: Duration) -> Output {
+    let mut child: Child = Command::new(env!("CARGO_BIN_EXE_perch"))
+        .args(args)
+        .stdin(stdin)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("perch runs");
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("still running after {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn an_endless_actions_file_is_refused_at_its_bound() {
+    let args = [
+        "rollout",
+        "--task",
+        "inverted-pendulum",
+        "--seed",
+        "0",
+        "--actions",
+        "/dev/zero",
+    ];
+    let out = perch_within(&args, Stdio::null(), Duration::from_secs(20));
+    assert_fails(&out, 1, "/dev/zero: larger than");
+    assert_fails(&out, 1, " bytes");
+}
+
+#[test]
+fn endless_stdin_is_refused_at_the_same_bound() {
+    let args = [
+        "rollout",
+        "--task",
+        "inverted-pendulum",
+        "--seed",
+        "0",
+        "--actions",
+        "-",
+    ];
+    let zero = std::fs::File::open("/dev/zero").unwrap();
+    let out = perch_within(&args, Stdio::from(zero), Duration::from_secs(20));
+    assert_fails(&out, 1, "stdin: larger than");
+}
+
+#[test]
+fn an_empty_actions_file_is_an_error() {
+    let path = temp_file("empty.txt", "");
+    let args = [
+        "rollout",
+        "--task",
+        "inverted-pendulum",
+        "--seed",
+        "0",
+        "--actions",
+        path.to_str().unwrap(),
+    ];
+    assert_fails(&perch(&args, None), 1, "no actions");
+    let stdin_args = [
+        "rollout",
+        "--task",
+        "inverted-pendulum",
+        "--seed",
+        "0",
+        "--actions",
+        "-",
+    ];
+    assert_fails(&perch(&stdin_args, Some("")), 1, "in stdin: no actions");
+}
+
+#[test]
+fn clamped_actions_are_noted_once_on_stderr() {
+    let note = "action entries outside [-3, 3] were clamped by the simulator";
+    // Two out-of-range actions (one each way): one note. The steps are still printed.
+    let path = temp_file("clamped.txt", "0.5\n4\n-7\n0\n");
+    let args = [
+        "rollout",
+        "--task",
+        "inverted-pendulum",
+        "--qpos",
+        "0,0",
+        "--qvel",
+        "0,0",
+        "--actions",
+        path.to_str().unwrap(),
+    ];
+    let out = perch(&args, None);
+    assert_eq!(lines(&out).len(), 4);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(stderr.matches(note).count(), 1, "{stderr}");
+    // In-range actions (the bounds included): no note.
+    let path = temp_file("in_range.txt", "3\n-3\n0\n");
+    let args = [
+        "rollout",
+        "--task",
+        "inverted-pendulum",
+        "--qpos",
+        "0,0",
+        "--qvel",
+        "0,0",
+        "--actions",
+        path.to_str().unwrap(),
+    ];
+    let out = perch(&args, None);
+    assert_eq!(lines(&out).len(), 3);
+    assert!(
+        out.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
 }
