@@ -1,11 +1,20 @@
 //! `perch-deploy`: the host side of deployment.
 //!
-//! - `perch-deploy sim BLOB --task inverted-pendulum [--seconds T] [--seed N] [--realtime]
+//! - `perch-deploy sim BLOB [--task T] [--seconds T] [--seed N] [--realtime]
 //!   [--log FILE.csv] [--obs-out FILE]` runs the blob's actor in perch-deploy's control loop
 //!   with MuJoCo as the plant (see `perch_deploy::sim`) and prints time balanced, falls,
 //!   faults, overruns and compute-time percentiles.
-//! - `perch-deploy demo-blob OUT [--hidden H1,H2] [--seed N] [--noise X]` writes the
-//!   hand-made stabilising demo actor (see `perch_deploy::demo`) as a blob.
+//! - `perch-deploy demo-blob OUT [--hidden H1,H2] [--seed N] [--noise X] [--force]` writes
+//!   the hand-made stabilising demo actor (see `perch_deploy::demo`) as a blob.
+//!
+//! Contracts (the same as `perch eval`'s, through perch-trainer's shared helpers):
+//! - the blob is read up to `perch_trainer::eval::max_blob_len()` bytes, never further;
+//! - the task is the blob's own; `--task`, if given, must name the same one;
+//! - an output path that is a folder is refused in words; `--log` and `--obs-out` replace
+//!   an existing file (they are this run's records), `demo-blob` does not (the file may be
+//!   a trained policy) unless `--force`;
+//! - an environment step error (e.g. an unstable simulation) stops the run with a non-zero
+//!   exit status and the error on stderr.
 //!
 //! anyhow is used only here, at the edge; the library returns typed errors.
 
@@ -13,9 +22,10 @@ use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
 use perch_deploy::sim::{self, MujocoPlant, Outputs, Pacing, RunConfig, WallClock};
 use perch_deploy::{ControlLoop, pendulum};
+use perch_trainer::env::Task;
 use std::fs::File;
 use std::io::BufWriter;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Parser)]
 #[command(
@@ -34,9 +44,9 @@ enum Command {
     Sim {
         /// The weight blob (a shipped shape, e.g. 4-64-64-1).
         blob: PathBuf,
-        /// The task to run the plant for.
-        #[arg(long, default_value = "inverted-pendulum")]
-        task: String,
+        /// The task to run the plant for; must be the blob's own [default: the blob's task].
+        #[arg(long)]
+        task: Option<String>,
         /// Simulated seconds to run.
         #[arg(long, default_value_t = 60.0)]
         seconds: f64,
@@ -46,16 +56,18 @@ enum Command {
         /// Pace ticks by the wall clock (one per 40 ms) instead of as fast as possible.
         #[arg(long)]
         realtime: bool,
-        /// Write a CSV row per tick (t, observation, action, fault flags) to this file.
+        /// Write a CSV row per tick (t, observation, action, fault flags) to this file
+        /// (an existing file is replaced).
         #[arg(long)]
         log: Option<PathBuf>,
-        /// Write the observations as read (raw little-endian f32) to this file.
+        /// Write the observations as read (raw little-endian f32) to this file (an existing
+        /// file is replaced).
         #[arg(long)]
         obs_out: Option<PathBuf>,
     },
     /// Write the hand-made stabilising demo actor as a blob.
     DemoBlob {
-        /// Output file.
+        /// Output file (not overwritten unless --force).
         out: PathBuf,
         /// Hidden sizes, one of the shipped ones.
         #[arg(long, default_value = "64,64")]
@@ -66,6 +78,9 @@ enum Command {
         /// Scale of the extra units' weights into the output.
         #[arg(long, default_value_t = 1e-3)]
         noise: f32,
+        /// Replace OUT if it exists.
+        #[arg(long)]
+        force: bool,
     },
 }
 
@@ -79,13 +94,35 @@ fn main() -> Result<()> {
             realtime,
             log,
             obs_out,
-        } => sim_command(&blob, &task, seconds, seed, realtime, log, obs_out),
+        } => sim_command(
+            &blob,
+            task.as_deref(),
+            seconds,
+            seed,
+            realtime,
+            log,
+            obs_out,
+        ),
         Command::DemoBlob {
             out,
             hidden,
             seed,
             noise,
+            force,
         } => {
+            if out.is_dir() {
+                bail!(
+                    "{}: is a folder; give a file name for the blob",
+                    out.display()
+                );
+            }
+            if out.exists() && !force {
+                bail!(
+                    "{}: already exists (it may be a trained policy); remove it, choose \
+                     another name, or pass --force to replace it",
+                    out.display()
+                );
+            }
             let (h1, h2) = hidden
                 .split_once(',')
                 .and_then(|(a, b)| Some((a.trim().parse().ok()?, b.trim().parse().ok()?)))
@@ -104,24 +141,37 @@ fn main() -> Result<()> {
     }
 }
 
+/// Creates an output file for `flag`, refusing a folder in words.
+fn create_output(flag: &str, path: &Path) -> Result<BufWriter<File>> {
+    if path.is_dir() {
+        bail!("{flag} {}: is a folder; give a file name", path.display());
+    }
+    let file =
+        File::create(path).with_context(|| format!("{flag}: creating {}", path.display()))?;
+    Ok(BufWriter::new(file))
+}
+
 fn sim_command(
-    blob: &std::path::Path,
-    task: &str,
+    blob: &Path,
+    task: Option<&str>,
     seconds: f64,
     seed: u64,
     realtime: bool,
     log: Option<PathBuf>,
     obs_out: Option<PathBuf>,
 ) -> Result<()> {
-    if task != "inverted-pendulum" {
-        bail!("--task {task}: the simulator's guards are set up for inverted-pendulum only");
-    }
     if !(seconds.is_finite() && seconds > 0.0) {
         bail!("--seconds {seconds}: must be a positive number");
     }
-    let bytes = std::fs::read(blob).with_context(|| format!("reading {}", blob.display()))?;
+    let bytes = perch_trainer::eval::read_blob(blob)?;
     let header = perch_core::blob::decode_header(&bytes)
         .with_context(|| format!("decoding {}", blob.display()))?;
+    let task = perch_trainer::eval::blob_task(&header, task)
+        .with_context(|| format!("{}: choosing the task", blob.display()))?;
+    if task != Task::InvertedPendulum {
+        bail!("task {task}: the simulator's guards are set up for inverted-pendulum only");
+    }
+    let task = task.name();
     let actor = perch_core::shipped::decode_boxed::<{ pendulum::OBS }, { pendulum::ACT }>(&bytes)
         .with_context(|| format!("decoding {}", blob.display()))?;
     let mut plant = MujocoPlant::<{ pendulum::OBS }, { pendulum::ACT }>::new(task, seed)
@@ -129,18 +179,14 @@ fn sim_command(
     let period = plant.period_ns();
     let mut lp = ControlLoop::new(actor, pendulum::loop_config(period))?;
     let ticks = (seconds * 1e9 / period as f64).round() as u64;
-    let mut log_file = match &log {
-        Some(p) => Some(BufWriter::new(
-            File::create(p).with_context(|| format!("creating {}", p.display()))?,
-        )),
-        None => None,
-    };
-    let mut obs_file = match &obs_out {
-        Some(p) => Some(BufWriter::new(
-            File::create(p).with_context(|| format!("creating {}", p.display()))?,
-        )),
-        None => None,
-    };
+    let mut log_file = log
+        .as_deref()
+        .map(|p| create_output("--log", p))
+        .transpose()?;
+    let mut obs_file = obs_out
+        .as_deref()
+        .map(|p| create_output("--obs-out", p))
+        .transpose()?;
     let config = RunConfig {
         ticks,
         dt: period as f64 * 1e-9,
@@ -160,9 +206,9 @@ fn sim_command(
     }
     let s = &r.stats;
     println!(
-        "actor {} (task {:?}, seed {}, {} training steps), {} mode",
+        "actor {} (task {}, seed {}, {} training steps), {} mode",
         header.shape,
-        header.meta.task.as_str(),
+        task,
         header.meta.seed,
         header.meta.training_steps,
         if realtime { "realtime" } else { "fast" }

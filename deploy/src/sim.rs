@@ -18,8 +18,13 @@
 //!   (with the wall clock, the `late` and `overrun` columns stay 0 unless a tick really
 //!   overran the 40 ms period).
 //!
-//! Invariant: [`run`] writes exactly one log row per tick and its report's counters are
-//! the loop's [`Stats`]; nothing here panics (I/O errors are returned).
+//! - An environment step error (a MuJoCo simulation gone unstable, or any other error of
+//!   `Env::step`) is not a plant fault the loop can ride out: the simulated world is no
+//!   longer valid. [`MujocoPlant`] keeps the error and [`run`] stops at that tick with
+//!   [`RunError::Env`] naming it (the tick is still logged).
+//!
+//! Invariant: [`run`] writes exactly one log row per tick it runs and its report's counters
+//! are the loop's [`Stats`]; nothing here panics (I/O and environment errors are returned).
 
 use crate::control::{ControlLoop, Fault, TickRecord};
 use crate::plant::{Clock, Plant, PlantFailure, Policy};
@@ -39,6 +44,11 @@ pub trait Episodic {
     fn restart(&mut self);
     /// Episodes started so far, minus one (0 during the first).
     fn episode(&self) -> u64;
+    /// The error that broke the simulation, if a write failed for a reason the run cannot
+    /// go on from (taken: a second call returns `None`). Plants without one never break.
+    fn take_error(&mut self) -> Option<perch_trainer::Error> {
+        None
+    }
 }
 
 /// A MuJoCo environment as a plant (module doc). `OBS`/`ACT` must match the task's.
@@ -48,6 +58,7 @@ pub struct MujocoPlant<const OBS: usize, const ACT: usize> {
     seed: u64,
     episode: u64,
     fell: bool,
+    error: Option<perch_trainer::Error>,
 }
 
 impl<const OBS: usize, const ACT: usize> MujocoPlant<OBS, ACT> {
@@ -57,10 +68,18 @@ impl<const OBS: usize, const ACT: usize> MujocoPlant<OBS, ACT> {
     /// perch-trainer's error for an unknown task or a model that fails to load, or a
     /// message if the task's dimensions are not `OBS` and `ACT`.
     pub fn new(task: &str, seed: u64) -> Result<Self, String> {
-        let mut env = perch_trainer::env::make_env(task, seed).map_err(|e| e.to_string())?;
+        let env = perch_trainer::env::make_env(task, seed).map_err(|e| e.to_string())?;
+        Self::from_env(env, seed).map_err(|e| std::format!("task {task} {e}"))
+    }
+
+    /// Wraps an environment already built, resetting it with `seed`.
+    ///
+    /// # Errors
+    /// A message if the environment's dimensions are not `OBS` and `ACT`.
+    pub fn from_env(mut env: Box<dyn Env>, seed: u64) -> Result<Self, String> {
         if env.obs_dim() != OBS || env.action_dim() != ACT {
             return Err(std::format!(
-                "task {task} has {} observations and {} actions, this build runs {OBS} and {ACT}",
+                "has {} observations and {} actions, this build runs {OBS} and {ACT}",
                 env.obs_dim(),
                 env.action_dim()
             ));
@@ -72,6 +91,7 @@ impl<const OBS: usize, const ACT: usize> MujocoPlant<OBS, ACT> {
             seed,
             episode: 0,
             fell: false,
+            error: None,
         })
     }
 
@@ -100,7 +120,10 @@ impl<const OBS: usize, const ACT: usize> Plant<OBS, ACT> for MujocoPlant<OBS, AC
 
     fn write(&mut self, action: &[f32; ACT]) -> Result<(), PlantFailure> {
         let wide = action.map(f64::from);
-        let step = self.env.step(&wide).map_err(|_| PlantFailure)?;
+        let step = self.env.step(&wide).map_err(|e| {
+            self.error = Some(e);
+            PlantFailure
+        })?;
         self.obs = step.obs;
         self.fell = step.terminated;
         Ok(())
@@ -118,6 +141,9 @@ impl<const OBS: usize, const ACT: usize> Episodic for MujocoPlant<OBS, ACT> {
     }
     fn episode(&self) -> u64 {
         self.episode
+    }
+    fn take_error(&mut self) -> Option<perch_trainer::Error> {
+        self.error.take()
     }
 }
 
@@ -290,17 +316,59 @@ pub struct Outputs<'a> {
     pub observations: Option<&'a mut dyn Write>,
 }
 
+/// Why [`run`] stopped before its last tick.
+#[derive(Debug)]
+pub enum RunError {
+    /// Writing the log or the observation record failed.
+    Io(io::Error),
+    /// The environment's step failed (module doc); the run stopped at this tick.
+    Env {
+        /// The tick whose write failed (from 0).
+        tick: u64,
+        /// Simulated seconds at that tick.
+        seconds: f64,
+        /// The environment's error.
+        error: perch_trainer::Error,
+    },
+}
+
+impl core::fmt::Display for RunError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        // Each variant shows its cause here, so `source` returns none (printed once).
+        match self {
+            RunError::Io(e) => write!(f, "writing the simulator's output: {e}"),
+            RunError::Env {
+                tick,
+                seconds,
+                error,
+            } => write!(
+                f,
+                "the simulation failed at tick {tick} ({seconds:.2} s simulated): {error}"
+            ),
+        }
+    }
+}
+
+impl core::error::Error for RunError {}
+
+impl From<io::Error> for RunError {
+    fn from(e: io::Error) -> Self {
+        RunError::Io(e)
+    }
+}
+
 /// Runs `lp` against `plant` for `config.ticks` ticks, timed by `clock` (module doc).
 ///
 /// # Errors
-/// An I/O error from one of the outputs; the run stops there.
+/// [`RunError::Io`] from one of the outputs, or [`RunError::Env`] when the plant's
+/// environment fails ([`Episodic::take_error`]); the run stops there.
 pub fn run<A, P, C, const OBS: usize, const ACT: usize>(
     lp: &mut ControlLoop<A, OBS, ACT>,
     plant: &mut P,
     clock: &mut C,
     config: RunConfig,
     mut out: Outputs<'_>,
-) -> io::Result<Report>
+) -> Result<Report, RunError>
 where
     A: Policy<OBS, ACT>,
     P: Plant<OBS, ACT> + Episodic,
@@ -334,6 +402,18 @@ where
                 o.write_all(&x.to_le_bytes())?;
             }
         }
+        if let Some(error) = plant.take_error() {
+            if let Some(log) = out.log.as_deref_mut() {
+                // The environment's error is the one to report; a failing flush on top of
+                // it would hide it, so the flush is best effort here.
+                let _ = log.flush();
+            }
+            return Err(RunError::Env {
+                tick: r.tick,
+                seconds: r.tick as f64 * config.dt,
+                error,
+            });
+        }
         if plant.fell() {
             falls = falls.saturating_add(1);
             streak = 0;
@@ -363,6 +443,92 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
+    use perch_trainer::env::{ActionBounds, Step};
+
+    /// A 4-observation, 1-action environment whose step number `fail_at` (from 0) fails.
+    struct Breaks {
+        steps: u64,
+        fail_at: u64,
+    }
+
+    impl Env for Breaks {
+        fn obs_dim(&self) -> usize {
+            4
+        }
+        fn action_dim(&self) -> usize {
+            1
+        }
+        fn action_bounds(&self) -> ActionBounds {
+            ActionBounds {
+                low: std::vec![-3.0],
+                high: std::vec![3.0],
+            }
+        }
+        fn max_episode_steps(&self) -> usize {
+            1000
+        }
+        fn control_dt(&self) -> f64 {
+            0.04
+        }
+        fn reset(&mut self, _seed: Option<u64>) -> Vec<f64> {
+            std::vec![0.0; 4]
+        }
+        fn step(&mut self, _action: &[f64]) -> Result<Step, perch_trainer::Error> {
+            let k = self.steps;
+            self.steps += 1;
+            if k == self.fail_at {
+                // Stands in for any step error (e.g. MuJoCo reporting an unstable state).
+                return Err(perch_trainer::Error::WrongActionLength {
+                    expected: 7,
+                    found: 1,
+                });
+            }
+            Ok(Step {
+                obs: std::vec![0.0; 4],
+                reward: 1.0,
+                terminated: false,
+                truncated: false,
+            })
+        }
+        fn set_state(&mut self, _qpos: &[f64], _qvel: &[f64]) -> Result<(), perch_trainer::Error> {
+            Ok(())
+        }
+    }
+
+    struct Still;
+
+    impl Policy<4, 1> for Still {
+        fn act(&self, _obs: &[f32; 4]) -> [f32; 1] {
+            [0.0]
+        }
+    }
+
+    #[test]
+    fn a_step_error_ends_the_run_with_that_error() {
+        let env = Box::new(Breaks {
+            steps: 0,
+            fail_at: 5,
+        });
+        let mut plant = MujocoPlant::<4, 1>::from_env(env, 0).unwrap();
+        let mut lp = ControlLoop::new(Still, crate::pendulum::loop_config(40_000_000)).unwrap();
+        let mut log = Vec::new();
+        let config = RunConfig {
+            ticks: 50,
+            dt: 0.04,
+            pacing: Pacing::Fast,
+        };
+        let outputs = Outputs {
+            log: Some(&mut log),
+            observations: None,
+        };
+        let r = run(&mut lp, &mut plant, &mut WallClock::new(), config, outputs);
+        let e = r.err().expect("the run stops with an error");
+        let text = e.to_string();
+        assert!(text.contains("tick 5"), "{text}");
+        assert!(text.contains("must have 7 entries"), "{text}");
+        // Ticks 0..=5 ran (the failing one included) and were logged; nothing after.
+        assert_eq!(String::from_utf8(log).unwrap().lines().count(), 1 + 6);
+    }
 
     #[test]
     fn percentiles_use_the_nearest_rank() {

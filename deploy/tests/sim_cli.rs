@@ -1,8 +1,11 @@
 //! The `perch-deploy` binary end to end: `demo-blob` writes a blob, `sim` runs it and
-//! reports, two runs log the same rows, and bad blobs fail with a clear message.
+//! reports, two runs log the same rows, and bad blobs fail with a clear message; input is
+//! read up to a bound, the task comes from the blob, and output paths that would lose
+//! something (a folder, an existing blob) are refused in words.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
 fn bin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_perch-deploy"))
@@ -37,13 +40,15 @@ fn rows_without_overrun(path: &Path) -> Vec<String> {
 fn demo_blob_then_sim_twice_gives_the_same_log() {
     let blob = scratch("demo32.blob");
     ok(bin()
-        .args(["demo-blob", "--hidden", "32,32"])
+        .args(["demo-blob", "--force", "--hidden", "32,32"])
         .arg(&blob)
         .output()
         .unwrap());
     let mut logs = Vec::new();
     for run in 0..2 {
         let log = scratch(&format!("run{run}.csv"));
+        // An existing log is replaced (as the help says): a leftover of an earlier run.
+        std::fs::write(&log, "stale").unwrap();
         let text = ok(bin()
             .arg("sim")
             .arg(&blob)
@@ -98,4 +103,124 @@ fn unshipped_and_corrupt_blobs_fail_with_a_message() {
     let out = bin().arg("sim").arg(&bad).output().unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("CRC"));
+}
+
+/// A valid 4-16-16-1 blob naming `task`.
+fn blob_of_task(task: &str) -> Vec<u8> {
+    use perch_core::blob::{Meta, encode_actor, max_encoded_len};
+    type Small = perch_core::mlp::Actor<4, 16, 16, 1>;
+    let mut a = Small::zeroed();
+    a.action_scale = [3.0];
+    let meta = Meta::new(task, 0, 7).unwrap();
+    let mut buf = vec![0u8; max_encoded_len(Small::SHAPE)];
+    let n = encode_actor(&a, &meta, &mut buf).unwrap();
+    buf.truncate(n);
+    buf
+}
+
+/// Fails with status 1 and returns stderr.
+fn failure(out: &Output) -> String {
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    err
+}
+
+fn wait_at_most(mut child: Child, limit: Duration) -> Output {
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("still running after {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn an_endless_blob_file_is_refused_at_the_bound() {
+    let child = bin()
+        .args(["sim", "/dev/zero", "--seconds", "1"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let err = failure(&wait_at_most(child, Duration::from_secs(10)));
+    let bound = perch_trainer::eval::max_blob_len();
+    assert!(
+        err.contains("/dev/zero") && err.contains(&format!("larger than {bound} bytes")),
+        "{err}"
+    );
+}
+
+#[test]
+fn the_task_comes_from_the_blob_and_another_is_refused() {
+    let hopper = scratch("hopper.blob");
+    std::fs::write(&hopper, blob_of_task("hopper")).unwrap();
+    let out = bin()
+        .arg("sim")
+        .arg(&hopper)
+        .args(["--seconds", "1"])
+        .output()
+        .unwrap();
+    assert!(failure(&out).contains("hopper"));
+    let out = bin()
+        .arg("sim")
+        .arg(&hopper)
+        .args(["--seconds", "1", "--task", "inverted-pendulum"])
+        .output()
+        .unwrap();
+    let err = failure(&out);
+    assert!(
+        err.contains("`hopper`") && err.contains("`inverted-pendulum`"),
+        "{err}"
+    );
+    // A pendulum blob runs without --task, and its task is reported.
+    let pendulum = scratch("pendulum16.blob");
+    std::fs::write(&pendulum, blob_of_task("inverted-pendulum")).unwrap();
+    let text = ok(bin()
+        .arg("sim")
+        .arg(&pendulum)
+        .args(["--seconds", "1"])
+        .output()
+        .unwrap());
+    assert!(text.contains("inverted-pendulum"), "{text}");
+}
+
+#[test]
+fn output_paths_that_would_lose_something_are_refused_in_words() {
+    let pendulum = scratch("pendulum16b.blob");
+    std::fs::write(&pendulum, blob_of_task("inverted-pendulum")).unwrap();
+    let folder = scratch("a-folder");
+    std::fs::create_dir_all(&folder).unwrap();
+    for flag in ["--log", "--obs-out"] {
+        let out = bin()
+            .arg("sim")
+            .arg(&pendulum)
+            .args(["--seconds", "1", flag])
+            .arg(&folder)
+            .output()
+            .unwrap();
+        let err = failure(&out);
+        assert!(err.contains(flag) && err.contains("is a folder"), "{err}");
+    }
+    // demo-blob does not overwrite an existing file (it may be a trained policy).
+    let policy = scratch("policy.perch");
+    std::fs::write(&policy, b"a trained policy").unwrap();
+    let out = bin().arg("demo-blob").arg(&policy).output().unwrap();
+    let err = failure(&out);
+    assert!(
+        err.contains("already exists") && err.contains("--force"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read(&policy).unwrap(), b"a trained policy");
+    let out = bin().arg("demo-blob").arg(&folder).output().unwrap();
+    assert!(failure(&out).contains("is a folder"));
+    ok(bin()
+        .args(["demo-blob", "--force"])
+        .arg(&policy)
+        .output()
+        .unwrap());
+    assert_ne!(std::fs::read(&policy).unwrap(), b"a trained policy");
 }
