@@ -30,8 +30,8 @@ if [ -z "$host_bin" ]; then
   ( unset CARGO_TARGET_DIR; cargo build -q -p perch-deploy --features sim --bin perch-deploy --locked )
   host_bin="$root/target/debug/perch-deploy"
 fi
-"$host_bin" demo-blob "$out/demo64.blob" --hidden 64,64 >&2
-"$host_bin" demo-blob "$out/demo400.blob" --hidden 400,300 >&2
+"$host_bin" demo-blob --force "$out/demo64.blob" --hidden 64,64 >&2
+"$host_bin" demo-blob --force "$out/demo400.blob" --hidden 400,300 >&2
 
 build() { # blob bench
   ( cd deploy/firmware && PERCH_FIRMWARE_BLOB="$1" PERCH_FIRMWARE_BENCH="$2" \
