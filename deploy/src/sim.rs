@@ -377,7 +377,15 @@ where
     if let Some(log) = out.log.as_deref_mut() {
         writeln!(log, "{}", log_header::<OBS, ACT>())?;
     }
-    let mut compute = Vec::with_capacity(usize::try_from(config.ticks).unwrap_or(0));
+    // At most 2^20 ticks (8 MiB, 11.6 simulated hours of the pendulum) reserved up front:
+    // `ticks` comes from the user's `--seconds`, and reserving a huge one would abort. The
+    // vector grows by 8 bytes a tick from there.
+    const RESERVE_MAX: usize = 1 << 20;
+    let mut compute = Vec::with_capacity(
+        usize::try_from(config.ticks)
+            .unwrap_or(RESERVE_MAX)
+            .min(RESERVE_MAX),
+    );
     let (mut falls, mut balanced, mut streak, mut longest) = (0u64, 0u64, 0u64, 0u64);
     if config.pacing == Pacing::Realtime {
         lp.start(clock.now());

@@ -224,3 +224,27 @@ fn output_paths_that_would_lose_something_are_refused_in_words() {
         .unwrap());
     assert_ne!(std::fs::read(&policy).unwrap(), b"a trained policy");
 }
+
+#[test]
+fn a_huge_duration_runs_instead_of_crashing() {
+    let pendulum = scratch("pendulum16c.blob");
+    std::fs::write(&pendulum, blob_of_task("inverted-pendulum")).unwrap();
+    let mut child = bin()
+        .arg("sim")
+        .arg(&pendulum)
+        .args(["--seconds", "1e12"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // It runs (a very long simulation) instead of failing to allocate at the start.
+    std::thread::sleep(Duration::from_secs(2));
+    let status = child.try_wait().unwrap();
+    let _ = child.kill();
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        status.is_none(),
+        "exited with {status:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
