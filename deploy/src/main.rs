@@ -10,9 +10,10 @@
 //! Contracts (the same as `perch eval`'s, through perch-trainer's shared helpers):
 //! - the blob is read up to `perch_trainer::eval::max_blob_len()` bytes, never further;
 //! - the task is the blob's own; `--task`, if given, must name the same one;
-//! - an output path that is a folder is refused in words; `--log` and `--obs-out` replace
-//!   an existing file (they are this run's records), `demo-blob` does not (the file may be
-//!   a trained policy) unless `--force`;
+//! - an output path that is a folder, the blob itself, or the other output is refused in
+//!   words before anything is written; `--log` and `--obs-out` replace an existing file
+//!   (they are this run's records), `demo-blob` does not (the file may be a trained
+//!   policy) unless `--force`;
 //! - an environment step error (e.g. an unstable simulation) stops the run with a non-zero
 //!   exit status and the error on stderr.
 //!
@@ -141,6 +142,30 @@ fn main() -> Result<()> {
     }
 }
 
+/// Refuses output paths that name the blob (it would be overwritten) or each other.
+fn check_outputs(blob: &Path, outputs: &[(&str, &Path)]) -> Result<()> {
+    // Paths that do not exist yet have no canonical form; those are compared as written.
+    let id = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
+    let blob_id = id(blob);
+    for (i, (flag, path)) in outputs.iter().enumerate() {
+        let path_id = id(path);
+        if path_id == blob_id {
+            bail!(
+                "{flag} {}: is the blob being run; writing there would destroy it, give \
+                 another file name",
+                path.display()
+            );
+        }
+        if let Some((other, _)) = outputs[..i].iter().find(|(_, o)| id(o) == path_id) {
+            bail!(
+                "{other} and {flag} name the same file {}; give each its own",
+                path.display()
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Creates an output file for `flag`, refusing a folder in words.
 fn create_output(flag: &str, path: &Path) -> Result<BufWriter<File>> {
     if path.is_dir() {
@@ -179,6 +204,12 @@ fn sim_command(
     let period = plant.period_ns();
     let mut lp = ControlLoop::new(actor, pendulum::loop_config(period))?;
     let ticks = (seconds * 1e9 / period as f64).round() as u64;
+    let outputs: Vec<(&str, &Path)> =
+        [("--log", log.as_deref()), ("--obs-out", obs_out.as_deref())]
+            .into_iter()
+            .filter_map(|(flag, p)| Some((flag, p?)))
+            .collect();
+    check_outputs(blob, &outputs)?;
     let mut log_file = log
         .as_deref()
         .map(|p| create_output("--log", p))

@@ -530,7 +530,7 @@ mod tests {
             observations: None,
         };
         let r = run(&mut lp, &mut plant, &mut WallClock::new(), config, outputs);
-        let e = r.err().expect("the run stops with an error");
+        let e = r.expect_err("the run stops with an error");
         let text = e.to_string();
         assert!(text.contains("tick 5"), "{text}");
         assert!(text.contains("must have 7 entries"), "{text}");

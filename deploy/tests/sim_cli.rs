@@ -248,3 +248,37 @@ fn a_huge_duration_runs_instead_of_crashing() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+#[test]
+fn an_output_path_naming_the_blob_or_the_other_output_is_refused() {
+    let pendulum = scratch("pendulum16d.blob");
+    let bytes = blob_of_task("inverted-pendulum");
+    std::fs::write(&pendulum, &bytes).unwrap();
+    for flag in ["--log", "--obs-out"] {
+        let out = bin()
+            .arg("sim")
+            .arg(&pendulum)
+            .args(["--seconds", "1", flag])
+            .arg(&pendulum)
+            .output()
+            .unwrap();
+        let err = failure(&out);
+        assert!(err.contains(flag) && err.contains("is the blob"), "{err}");
+        assert_eq!(
+            std::fs::read(&pendulum).unwrap(),
+            bytes,
+            "the blob is intact"
+        );
+    }
+    let same = scratch("both.out");
+    let out = bin()
+        .arg("sim")
+        .arg(&pendulum)
+        .args(["--seconds", "1", "--log"])
+        .arg(&same)
+        .arg("--obs-out")
+        .arg(&same)
+        .output()
+        .unwrap();
+    assert!(failure(&out).contains("the same file"));
+}
