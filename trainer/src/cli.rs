@@ -215,9 +215,9 @@ pub struct RolloutArgs {
     )]
     pub qvel: Option<Vec<f64>>,
 
-    /// File of actions, one per line (`-` reads stdin); at least one line, at most
-    /// max_actions_len bytes (a few thousand episodes of actions). Default: the zero action
-    /// until the episode ends.
+    /// File of actions, one per line (`-` reads stdin); at least one line, and at most
+    /// 2000 episodes' worth at 40 bytes per action entry (80 MB for the pendulum).
+    /// Default: the zero action until the episode ends.
     #[arg(long, value_name = "FILE|-")]
     pub actions: Option<PathBuf>,
 }
@@ -577,6 +577,15 @@ mod tests {
         let parsed = parse_actions(&format!("{x}\n[{x}]\n"), 1).unwrap();
         assert_eq!(parsed[0][0].to_bits(), x.to_bits());
         assert_eq!(parsed[1][0].to_bits(), x.to_bits());
+    }
+
+    #[test]
+    fn the_action_file_bound_is_the_one_the_help_states() {
+        // `--actions` help: 2000 episodes at 40 bytes per entry, 80 MB for the pendulum.
+        let pendulum = perch_trainer::env::Task::InvertedPendulum;
+        assert_eq!(max_actions_len(pendulum.time_limit(), 1), 80_000_000);
+        assert_eq!(max_actions_len(1000, 3), 240_000_000);
+        assert!(error_of("", 1).starts_with("no actions"));
     }
 
     fn error_of(text: &str, dim: usize) -> String {
