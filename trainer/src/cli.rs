@@ -11,6 +11,9 @@
 //! - the output names the blob's task, shape and training steps, and the returns' mean,
 //!   population standard deviation (`std`), min and max; `--json` prints the same fields.
 //!
+//! `perch experiment paper`: `--out` is a folder (new or existing); an existing file there
+//! is refused before anything is written.
+//!
 //! `perch rollout` contract:
 //! - the start state is `reset(seed)` (`--seed N`) or exactly `--qpos A,B --qvel C,D`;
 //! - actions come from `--actions FILE` (or `-` for stdin): one action per line, a bare
@@ -310,6 +313,12 @@ fn eval(args: &EvalArgs) -> anyhow::Result<()> {
 /// `perch experiment paper`: print the commands, or run the grid.
 fn experiment_paper(args: &PaperArgs) -> anyhow::Result<()> {
     use perch_trainer::experiment;
+    ensure!(
+        !args.out.exists() || args.out.is_dir(),
+        "--out {}: is a file, not a folder; the experiment writes its run folders under \
+         --out, give a folder (new or existing)",
+        args.out.display()
+    );
     let seeds = args.seeds.unwrap_or(if args.quick { 2 } else { 5 });
     let plan = experiment::paper(&experiment::PaperOptions {
         seeds,
