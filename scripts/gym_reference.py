@@ -5,11 +5,16 @@ Writes tests/data/gym_inverted_pendulum_v5.jsonl, which trainer/tests/gym_parity
 through perch's own environment (same initial state via set_state, same actions) and compares
 step by step: observations to 1e-9, reward/terminated/truncated exactly.
 
+With `--task inverted-double-pendulum` it writes tests/data/gym_inverted_double_pendulum_v5.jsonl
+instead (InvertedDoublePendulum-v5; episodes also carry "obs0", the reset observation, since
+that task's observation is not its state), replayed by the same test.
+
 Regenerate (from the repository root; the venv lives outside the repo):
 
     python3 -m venv /tmp/gymvenv
     /tmp/gymvenv/bin/pip install gymnasium imageio packaging mujoco==3.17.0  # envs.mujoco needs the two
     /tmp/gymvenv/bin/python scripts/gym_reference.py            # or: ... --out PATH
+    /tmp/gymvenv/bin/python scripts/gym_reference.py --task inverted-double-pendulum
 
 The output is deterministic for a given gymnasium/mujoco version (the header line records
 them; made with gymnasium 1.4.0 and mujoco 3.17.0).
@@ -121,12 +126,144 @@ def run_episode(env, seed, name, policy):
             return record
 
 
+def state_lqr_gain(model, frame_skip, q_diag, r=1.0, eps=1e-6):
+    """Discrete LQR gain K on the full state (qpos, qvel) about the rest state, for one env
+    step of `frame_skip` MuJoCo steps, from a central-difference linearisation."""
+    data = mujoco.MjData(model)
+    nq, nv = model.nq, model.nv
+    n = nq + nv
+
+    def env_step(s, u):
+        mujoco.mj_resetData(model, data)
+        data.qpos[:] = s[:nq]
+        data.qvel[:] = s[nq:]
+        data.ctrl[:] = u
+        for _ in range(frame_skip):
+            mujoco.mj_step(model, data)
+        return np.concatenate([data.qpos, data.qvel])
+
+    zero = np.zeros(n)
+    ak = np.zeros((n, n))
+    for i in range(n):
+        d = np.zeros(n)
+        d[i] = eps
+        ak[:, i] = (env_step(zero + d, [0.0]) - env_step(zero - d, [0.0])) / (2 * eps)
+    bk = ((env_step(zero, [eps]) - env_step(zero, [-eps])) / (2 * eps)).reshape(n, 1)
+    q = np.diag(q_diag)
+    rr = np.array([[r]])
+    p = q.copy()
+    for _ in range(20000):
+        k = np.linalg.solve(rr + bk.T @ p @ bk, bk.T @ p @ ak)
+        p_next = q + ak.T @ p @ (ak - bk @ k)
+        if np.max(np.abs(p_next - p)) < 1e-12 * np.max(np.abs(p)):
+            p = p_next
+            break
+        p = p_next
+    return np.linalg.solve(rr + bk.T @ p @ bk, bk.T @ p @ ak)
+
+
+def run_state_episode(env, seed, name, policy):
+    """Like run_episode, for a task whose observation is not its state: policy(t, state)
+    reads (qpos, qvel); the record holds the reset state and every observation."""
+    obs, _ = env.reset(seed=seed)
+    data = env.unwrapped.data
+    record = {
+        "kind": "episode",
+        "name": name,
+        "seed": seed,
+        "qpos0": [float(v) for v in data.qpos],
+        "qvel0": [float(v) for v in data.qvel],
+        "obs0": [float(v) for v in obs],
+        "actions": [],
+        "obs": [],
+        "reward": [],
+        "terminated": [],
+        "truncated": [],
+    }
+    t = 0
+    while True:
+        state = np.concatenate([data.qpos, data.qvel])
+        action = float(policy(t, state))
+        obs, reward, terminated, truncated, _ = env.step(np.array([action], dtype=np.float64))
+        record["actions"].append(action)
+        record["obs"].append([float(v) for v in obs])
+        record["reward"].append(float(reward))
+        record["terminated"].append(bool(terminated))
+        record["truncated"].append(bool(truncated))
+        t += 1
+        if terminated or truncated:
+            return record
+
+
+def double_pendulum_episodes():
+    """InvertedDoublePendulum-v5: random and out-of-range actions, zero action, and a
+    state-feedback LQR that keeps both poles up for the whole 1,000 steps (with noise and
+    kicks), then variants that drift off and that drive the cart into the slider's limit."""
+    env = gym.make("InvertedDoublePendulum-v5")
+    frame_skip = env.unwrapped.frame_skip
+    gain = state_lqr_gain(env.unwrapped.model, frame_skip, [1.0, 100.0, 100.0, 1.0, 1.0, 1.0])
+
+    def lqr(state, set_point=0.0):
+        s = np.asarray(state).copy()
+        s[0] -= set_point
+        return -(gain @ s)[0]
+
+    episodes = []
+    for seed in SEEDS:
+        rng = np.random.default_rng(3000 + seed)
+        episodes.append(run_state_episode(env, seed, "uniform", lambda t, s: rng.uniform(-2.0, 2.0)))
+        cycle = [1.0, -1.0, 2.0, -2.0, 0.0, 0.5, -0.5, 1.0000001, -1e6, 1e6]
+        episodes.append(run_state_episode(env, seed, "extremes",
+                                          lambda t, s: cycle[(t + seed) % len(cycle)]))
+        episodes.append(run_state_episode(env, seed, "zero", lambda t, s: 0.0))
+    kicks = {150: 0.25, 450: -0.25, 750: 0.25}
+    for seed in SEEDS[:2]:
+        rng = np.random.default_rng(4000 + seed)
+        episodes.append(run_state_episode(
+            env, seed, "lqr", lambda t, s: kicks.get(t, lqr(s) + rng.normal(0.0, 0.02))))
+    episodes.append(run_state_episode(
+        env, SEEDS[0], "lqr-then-drift", lambda t, s: lqr(s) if t < 300 else 0.2))
+    episodes.append(run_state_episode(
+        env, SEEDS[1], "lqr-to-wall", lambda t, s: lqr(s, min(1.5, 0.002 * t))))
+    return episodes
+
+
+def write(path, env_id, episodes):
+    for ep in episodes:
+        last = len(ep["actions"])
+        kind = "truncated" if ep["truncated"][-1] else "terminated"
+        print(f"{env_id} {ep['name']:>15} seed {ep['seed']}: {last:4d} steps, {kind}, "
+              f"return {sum(ep['reward'])}")
+    header = {
+        "kind": "header",
+        "env": env_id,
+        "gymnasium": gym.__version__,
+        "mujoco": mujoco.__version__,
+        "generator": "scripts/gym_reference.py",
+    }
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w") as f:
+        for line in [header] + episodes:
+            f.write(json.dumps(line, separators=(",", ":")) + "\n")
+    print(f"wrote {path} ({path.stat().st_size} bytes)")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     root = pathlib.Path(__file__).resolve().parent.parent
-    parser.add_argument("--out", type=pathlib.Path,
-                        default=root / "tests" / "data" / "gym_inverted_pendulum_v5.jsonl")
+    data = root / "tests" / "data"
+    parser.add_argument("--task", choices=["inverted-pendulum", "inverted-double-pendulum"],
+                        default="inverted-pendulum")
+    parser.add_argument("--out", type=pathlib.Path, default=None)
     args = parser.parse_args()
+    if args.task == "inverted-double-pendulum":
+        episodes = double_pendulum_episodes()
+        assert any(ep["truncated"][-1] and not ep["terminated"][-1] for ep in episodes)
+        assert any(ep["terminated"][-1] and len(ep["actions"]) > 300 for ep in episodes)
+        write(args.out or data / "gym_inverted_double_pendulum_v5.jsonl",
+              "InvertedDoublePendulum-v5", episodes)
+        return
+    args.out = args.out or data / "gym_inverted_pendulum_v5.jsonl"
 
     env = gym.make(ENV_ID)
     frame_skip = env.unwrapped.frame_skip

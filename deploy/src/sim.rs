@@ -481,6 +481,9 @@ mod tests {
         fn reset(&mut self, _seed: Option<u64>) -> Vec<f64> {
             std::vec![0.0; 4]
         }
+        fn observation(&self) -> Vec<f64> {
+            std::vec![0.0; 4]
+        }
         fn step(&mut self, _action: &[f64]) -> Result<Step, perch_trainer::Error> {
             let k = self.steps;
             self.steps += 1;

@@ -473,21 +473,6 @@ pub fn max_actions_len(time_limit: u64, action_dim: usize) -> u64 {
         .saturating_mul(u64::try_from(action_dim.max(1)).unwrap_or(u64::MAX))
 }
 
-/// The start observation after `--qpos/--qvel` (what the task's observation function gives
-/// for that state; the environment has no way to report it without stepping).
-fn state_observation(
-    task: perch_trainer::env::Task,
-    qpos: &[f64],
-    qvel: &[f64],
-) -> anyhow::Result<Vec<f64>> {
-    use perch_trainer::env::Task;
-    match task {
-        // Gymnasium's InvertedPendulum-v5 `_get_obs`: concatenate(qpos, qvel).
-        Task::InvertedPendulum => Ok(qpos.iter().chain(qvel).copied().collect()),
-        other => bail!("--qpos/--qvel: no start observation for task {other}"),
-    }
-}
-
 /// `[l, h]` per action entry, `×`-joined (just `[l, h]` for one entry or equal bounds).
 fn bounds_text(bounds: &perch_trainer::env::ActionBounds) -> String {
     let pairs: Vec<(f64, f64)> = bounds
@@ -524,7 +509,7 @@ fn rollout(args: &RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
         (Some(qpos), Some(qvel)) => {
             env.reset(Some(0));
             env.set_state(qpos, qvel).context("invalid --qpos/--qvel")?;
-            state_observation(task, qpos, qvel)?
+            env.observation()
         }
         _ => env.reset(args.seed),
     };

@@ -168,9 +168,11 @@ pub struct TrainConfig {
     /// Normaliser of the importance-sampling weights.
     #[arg(long, value_enum, default_value_t = IsNorm::Batch)]
     pub is_norm: IsNorm,
-    /// Average return over the last `--solve-window` episodes that counts as solved.
-    #[arg(long, default_value_t = 950.0)]
-    pub solve_threshold: f64,
+    /// Average return over the last `--solve-window` episodes that counts as solved
+    /// [default: the task's, Gymnasium's reward_threshold: 950 for inverted-pendulum,
+    /// 9100 for inverted-double-pendulum].
+    #[arg(long)]
+    pub solve_threshold: Option<f64>,
     /// Episodes averaged for the solve criterion.
     #[arg(long, default_value_t = 100)]
     pub solve_window: usize,
@@ -211,6 +213,10 @@ impl TrainConfig {
         self.critic_lr.get_or_insert(critic);
         self.critic_l2.get_or_insert(l2);
         self.beta_steps.get_or_insert(self.max_steps);
+        if let Ok(task) = crate::env::Task::from_name(&self.task) {
+            self.solve_threshold
+                .get_or_insert(task.spec().solve_threshold);
+        }
         let per_turnover = (self.buffer_size / self.batch_size.max(1)) as u64;
         self.rebalance_every
             .get_or_insert(per_turnover.max(DEFAULT_REBALANCE_EVERY));
@@ -296,7 +302,7 @@ impl TrainConfig {
         if self.solve_window == 0 {
             return bad("--solve-window", "must be at least 1".into());
         }
-        if !self.solve_threshold.is_finite() {
+        if !self.solve_threshold.is_none_or(f64::is_finite) {
             return bad("--solve-threshold", "must be a finite number".into());
         }
         if self.max_episodes == 0 {

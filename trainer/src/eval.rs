@@ -61,9 +61,7 @@ pub struct EvalEpisode {
 
 /// The shipped shapes of `task`'s actors (its observation and action sizes fixed).
 fn task_shapes(task: Task) -> &'static [perch_core::mlp::Shape] {
-    match task {
-        Task::InvertedPendulum => shipped_shapes::<4, 1>(),
-    }
+    crate::with_task_dims!(task, |OBS, ACT| shipped_shapes::<OBS, ACT>())
 }
 
 /// The largest blob any shipped shape of any task encodes to: the bound on a blob file's
@@ -192,12 +190,10 @@ pub fn evaluate_with(
     }
     let header = blob::decode_header(blob)?;
     let task = blob_task(&header, task)?;
-    let stats = match task {
-        Task::InvertedPendulum => {
-            let actor = decode_boxed::<4, 1>(blob)?;
-            run::<4, 1>(&*actor, task, episodes, seed, on_episode)?
-        }
-    };
+    let stats = crate::with_task_dims!(task, |OBS, ACT| {
+        let actor = decode_boxed::<OBS, ACT>(blob)?;
+        run::<OBS, ACT>(&*actor, task, episodes, seed, on_episode)?
+    });
     Ok(EvalReport {
         task: task.name().to_owned(),
         shape: header.shape.to_string(),
@@ -306,10 +302,14 @@ mod tests {
 
     #[test]
     fn the_blob_bound_is_the_largest_shipped_blob() {
-        assert_eq!(
-            max_blob_len(),
-            max_encoded_len(Shape::new(4, 400, 300, 1)) as u64
-        );
+        let largest = Task::ALL
+            .iter()
+            .map(|t| {
+                let spec = t.spec();
+                max_encoded_len(Shape::new(spec.obs_dim, 400, 300, spec.action_dim)) as u64
+            })
+            .max();
+        assert_eq!(Some(max_blob_len()), largest);
     }
 
     #[test]

@@ -177,9 +177,9 @@ pub fn train(config: TrainConfig, resume: Option<&Path>) -> Result<(PathBuf, Sum
         }
         None => prepare(config)?,
     };
-    match Task::from_name(&config.task)? {
-        Task::InvertedPendulum => train_task::<4, 1>(config, resume),
-    }
+    crate::with_task_dims!(Task::from_name(&config.task)?, |OBS, ACT| {
+        train_task::<OBS, ACT>(config, resume)
+    })
 }
 
 /// What every new run starts with: subnormals flushed on this thread, the preset
@@ -193,12 +193,11 @@ fn prepare(config: TrainConfig) -> Result<TrainConfig, Error> {
 
 /// The networks and observation normalisation of the checkpoint in run folder `dir`.
 pub fn load_networks(dir: &Path) -> Result<(Networks, Option<ObsNorm>), Error> {
-    match Task::from_name(&checkpoint::read_config(dir)?.task)? {
-        Task::InvertedPendulum => {
-            let ck: Checkpoint<4, 1> = checkpoint::read(dir)?;
-            Ok((ck.nets, ck.obs_norm))
-        }
-    }
+    let task = Task::from_name(&checkpoint::read_config(dir)?.task)?;
+    crate::with_task_dims!(task, |OBS, ACT| {
+        let ck: Checkpoint<OBS, ACT> = checkpoint::read(dir)?;
+        Ok((ck.nets, ck.obs_norm))
+    })
 }
 
 /// Decodes `bytes` as a whole checkpoint of the task its configuration names, with
@@ -206,9 +205,8 @@ pub fn load_networks(dir: &Path) -> Result<(Networks, Option<ObsNorm>), Error> {
 /// entry point.
 pub fn check_checkpoint(bytes: &[u8]) -> Result<(), String> {
     let config = checkpoint::decode_config(bytes)?;
-    match Task::from_name(&config.task).map_err(|e| e.to_string())? {
-        Task::InvertedPendulum => check_restore::<4, 1>(bytes),
-    }
+    let task = Task::from_name(&config.task).map_err(|e| e.to_string())?;
+    crate::with_task_dims!(task, |OBS, ACT| check_restore::<OBS, ACT>(bytes))
 }
 
 fn check_restore<const OBS: usize, const ACT: usize>(bytes: &[u8]) -> Result<(), String> {
@@ -570,6 +568,14 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         (self.config.beta0 + (1.0 - self.config.beta0) * frac) as f32
     }
 
+    /// The average that counts as solved (the task's unless the flag set one).
+    fn solve_threshold(&self) -> f64 {
+        let task = Task::from_name(&self.config.task).map(|t| t.spec().solve_threshold);
+        self.config
+            .solve_threshold
+            .unwrap_or_else(|| task.unwrap_or(f64::INFINITY))
+    }
+
     /// Whether enough transitions are stored for updates to run.
     fn learning(&self) -> bool {
         self.replay.len() as u64
@@ -643,7 +649,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 self.write_blob("best.perch")?;
             }
             if recent.len() == window
-                && avg >= self.config.solve_threshold
+                && avg >= self.solve_threshold()
                 && self.h.solved_episode.is_none()
             {
                 self.h.solved_episode = Some(episode);
@@ -711,7 +717,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             c.replay.name(),
             c.seed,
             c.solve_window,
-            c.solve_threshold,
+            self.solve_threshold(),
             c.max_steps,
             c.max_episodes
         )
@@ -1114,6 +1120,9 @@ mod tests {
             }
             self.inner.step(action)
         }
+        fn observation(&self) -> Vec<f64> {
+            self.inner.observation()
+        }
         fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), Error> {
             self.inner.set_state(qpos, qvel)
         }
@@ -1178,6 +1187,9 @@ mod tests {
                 expected: 0,
                 found: 0,
             })
+        }
+        fn observation(&self) -> Vec<f64> {
+            Vec::new()
         }
         fn set_state(&mut self, _: &[f64], _: &[f64]) -> Result<(), Error> {
             Ok(())

@@ -35,6 +35,9 @@ struct Episode {
     reward: Vec<f64>,
     terminated: Vec<bool>,
     truncated: Vec<bool>,
+    /// The reset observation (recorded for tasks whose observation is not their state).
+    #[serde(default)]
+    obs0: Option<Vec<f64>>,
 }
 
 fn data_path() -> PathBuf {
@@ -160,4 +163,104 @@ fn reference_data_exercises_what_it_claims() {
         .flat_map(|ep| &ep.obs)
         .any(|o| o[0].abs() > 1.0);
     assert!(at_wall, "no trajectory reaches the slider limit");
+}
+
+/// InvertedDoublePendulum-v5 (`gym_inverted_double_pendulum_v5.jsonl`, made by
+/// `scripts/gym_reference.py --task inverted-double-pendulum`): open loop from each
+/// recorded reset state, observations to [`OBS_TOLERANCE`], rewards to 1e-9, the flags
+/// exactly. Its observation (sines, cosines, clipped velocities, the slider's constraint
+/// force) is not its state, so the one-step re-synchronisation does not apply.
+mod double_pendulum {
+    use super::*;
+    use perch_trainer::env::InvertedDoublePendulum;
+
+    fn load() -> Vec<Episode> {
+        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../tests/data/gym_inverted_double_pendulum_v5.jsonl");
+        let text = std::fs::read_to_string(path).expect("reference data readable");
+        let mut lines = text.lines();
+        let header: serde_json::Value = serde_json::from_str(lines.next().unwrap()).unwrap();
+        assert_eq!(header["env"], "InvertedDoublePendulum-v5");
+        assert_eq!(header["mujoco"], "3.17.0");
+        lines.map(|l| serde_json::from_str(l).unwrap()).collect()
+    }
+
+    #[test]
+    fn open_loop_replay_matches_gymnasium() {
+        let episodes = load();
+        let mut env = InvertedDoublePendulum::new(0).unwrap();
+        let (mut max_obs, mut max_reward, mut steps, mut identical) = (0.0f64, 0.0f64, 0, 0);
+        for ep in &episodes {
+            env.reset(Some(ep.seed));
+            env.set_state(&ep.qpos0, &ep.qvel0).unwrap();
+            let obs0 = ep.obs0.as_ref().expect("reset observation recorded");
+            let diff0 = env
+                .observation()
+                .iter()
+                .zip(obs0)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f64::max);
+            assert!(diff0 <= OBS_TOLERANCE, "{}: reset observation", ep.name);
+            for (t, action) in ep.actions.iter().enumerate() {
+                let step = env.step(&[*action]).unwrap();
+                let context = format!("{} seed {} step {t}", ep.name, ep.seed);
+                assert_eq!(step.obs.len(), 9, "{context}");
+                for (ours, theirs) in step.obs.iter().zip(&ep.obs[t]) {
+                    max_obs = max_obs.max((ours - theirs).abs());
+                }
+                assert!(
+                    max_obs <= OBS_TOLERANCE,
+                    "{context}: obs {:?} vs {:?}",
+                    step.obs,
+                    ep.obs[t]
+                );
+                max_reward = max_reward.max((step.reward - ep.reward[t]).abs());
+                assert!(
+                    max_reward <= 1e-9,
+                    "{context}: reward {} vs {}",
+                    step.reward,
+                    ep.reward[t]
+                );
+                assert_eq!(step.terminated, ep.terminated[t], "{context}: terminated");
+                assert_eq!(step.truncated, ep.truncated[t], "{context}: truncated");
+                identical += usize::from(step.obs == ep.obs[t] && step.reward == ep.reward[t]);
+                steps += 1;
+            }
+        }
+        eprintln!(
+            "gym parity (double pendulum, open loop): {} episodes, {steps} steps, max |obs \
+             difference| = {max_obs:e}, max |reward difference| = {max_reward:e}, {identical} \
+             steps bit-identical",
+            episodes.len()
+        );
+    }
+
+    #[test]
+    fn reference_data_exercises_what_it_claims() {
+        let episodes = load();
+        let ended = |ep: &Episode, truncated: bool| {
+            if truncated {
+                *ep.truncated.last().unwrap()
+            } else {
+                *ep.terminated.last().unwrap()
+            }
+        };
+        let long_up = episodes
+            .iter()
+            .filter(|ep| ep.actions.len() == 1000 && ended(ep, true) && !ended(ep, false))
+            .count();
+        assert!(long_up >= 2, "{long_up} episodes balanced for 1,000 steps");
+        assert!(episodes.iter().filter(|ep| ended(ep, false)).count() >= 9);
+        let clamped = episodes
+            .iter()
+            .flat_map(|ep| &ep.actions)
+            .filter(|a| a.abs() > 1.0)
+            .count();
+        assert!(clamped >= 10, "only {clamped} out-of-range actions");
+        let at_wall = episodes
+            .iter()
+            .flat_map(|ep| &ep.obs)
+            .any(|o| o[0].abs() > 0.99);
+        assert!(at_wall, "no trajectory reaches the slider's limit");
+    }
 }

@@ -30,7 +30,7 @@ use mujoco_rs::prelude::{MjData, MjModel};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
-use super::{ActionBounds, Env, Step};
+use super::{ActionBounds, Env, Step, check_state};
 use crate::Error;
 
 /// The task's MJCF model, embedded so that the binary runs from anywhere.
@@ -47,6 +47,19 @@ pub const MAX_EPISODE_STEPS: usize = 1000;
 
 /// The episode terminates once `|theta|` exceeds this angle, in radians.
 pub const ANGLE_LIMIT: f64 = 0.2;
+
+/// The task's definition in the registry.
+pub const SPEC: super::TaskSpec = super::TaskSpec {
+    name: "inverted-pendulum",
+    gymnasium_id: "InvertedPendulum-v5",
+    obs_dim: NQ + NV,
+    action_dim: NU,
+    // 1 for a step that leaves the pole up, 0 for the one that terminates.
+    reward_range: (0.0, 1.0),
+    time_limit: MAX_EPISODE_STEPS as u64,
+    solve_threshold: 950.0,
+    make: |seed| Ok(Box::new(InvertedPendulum::new(seed)?)),
+};
 
 /// Half-width of the uniform noise added to each `qpos` and `qvel` entry on reset.
 pub const RESET_NOISE_SCALE: f64 = 0.01;
@@ -108,7 +121,7 @@ impl InvertedPendulum {
         self.data.time()
     }
 
-    fn observation(&self) -> Vec<f64> {
+    fn current_observation(&self) -> Vec<f64> {
         let mut obs = Vec::with_capacity(NQ + NV);
         obs.extend_from_slice(self.data.qpos());
         obs.extend_from_slice(self.data.qvel());
@@ -123,25 +136,6 @@ impl fmt::Debug for InvertedPendulum {
             .field("qvel", &self.qvel())
             .field("elapsed_steps", &self.elapsed_steps)
             .finish_non_exhaustive()
-    }
-}
-
-/// Checks that `values` has `expected` entries, all finite.
-fn check_state(part: &'static str, values: &[f64], expected: usize) -> Result<(), Error> {
-    if values.len() != expected {
-        return Err(Error::WrongStateLength {
-            part,
-            expected,
-            found: values.len(),
-        });
-    }
-    match values.iter().position(|v| !v.is_finite()) {
-        Some(index) => Err(Error::NonFiniteState {
-            part,
-            index,
-            value: values[index],
-        }),
-        None => Ok(()),
     }
 }
 
@@ -195,7 +189,7 @@ impl Env for InvertedPendulum {
         self.data.qvel_mut().copy_from_slice(&qvel);
         self.data.forward();
         self.elapsed_steps = 0;
-        self.observation()
+        self.current_observation()
     }
 
     fn step(&mut self, action: &[f64]) -> Result<Step, Error> {
@@ -220,7 +214,7 @@ impl Env for InvertedPendulum {
             super::check_stable(&self.data, &before, self.elapsed_steps)?;
         }
 
-        let obs = self.observation();
+        let obs = self.current_observation();
         let terminated = is_terminated(&obs);
         Ok(Step {
             reward: if terminated { 0.0 } else { 1.0 },
@@ -228,6 +222,10 @@ impl Env for InvertedPendulum {
             truncated: self.elapsed_steps >= MAX_EPISODE_STEPS,
             obs,
         })
+    }
+
+    fn observation(&self) -> Vec<f64> {
+        self.current_observation()
     }
 
     fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), Error> {

@@ -19,8 +19,10 @@
 //! - the environment's randomness comes only from its own RNG, seeded at construction and
 //!   re-seeded by `reset(Some(seed))`, so a seed fixes the whole trajectory.
 
+mod inverted_double_pendulum;
 mod inverted_pendulum;
 
+pub use inverted_double_pendulum::InvertedDoublePendulum;
 pub use inverted_pendulum::InvertedPendulum;
 
 use crate::Error;
@@ -82,6 +84,29 @@ pub(crate) fn quiet_mujoco() {
 fn mujoco_message(message: &MjLogMessage) {
     if message.level() == MjtLogLevel::mjLOG_ERROR {
         let _ = writeln!(std::io::stderr(), "MuJoCo error: {}", message.subject());
+    }
+}
+
+/// Checks that `values` has `expected` entries, all finite.
+pub(crate) fn check_state(
+    part: &'static str,
+    values: &[f64],
+    expected: usize,
+) -> Result<(), Error> {
+    if values.len() != expected {
+        return Err(Error::WrongStateLength {
+            part,
+            expected,
+            found: values.len(),
+        });
+    }
+    match values.iter().position(|v| !v.is_finite()) {
+        Some(index) => Err(Error::NonFiniteState {
+            part,
+            index,
+            value: values[index],
+        }),
+        None => Ok(()),
     }
 }
 
@@ -154,6 +179,10 @@ pub trait Env: Send {
     /// then MuJoCo's reset state, and the episode is over.
     fn step(&mut self, action: &[f64]) -> Result<Step, Error>;
 
+    /// The observation of the current state (what [`reset`](Env::reset) and
+    /// [`step`](Env::step) return), e.g. after [`set_state`](Env::set_state).
+    fn observation(&self) -> Vec<f64>;
+
     /// Overwrites the simulator's positions and velocities (and recomputes derived
     /// quantities), like Gymnasium's `set_state`. The step counter is left alone.
     ///
@@ -162,58 +191,112 @@ pub trait Env: Send {
     fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), Error>;
 }
 
-/// The registry of tasks this crate can build.
+/// Everything one task is, in one definition (a `SPEC` const in each task's module):
+/// what the trainer, the evaluator, the reports and the deploy simulator read of it.
+#[derive(Debug, Clone, Copy)]
+pub struct TaskSpec {
+    /// The command-line name, e.g. `"inverted-pendulum"`.
+    pub name: &'static str,
+    /// The Gymnasium environment id the task reproduces.
+    pub gymnasium_id: &'static str,
+    /// Observation entries (the actor's input).
+    pub obs_dim: usize,
+    /// Action entries (actuators).
+    pub action_dim: usize,
+    /// The least and greatest reward one step can give, `(r_min, r_max)` (either may be
+    /// infinite). Every return then lies in `[r_min, r_max] / (1 − γ)`, the range
+    /// `--clip-targets` holds the TD targets to.
+    pub reward_range: (f64, f64),
+    /// An episode is truncated after this many steps.
+    pub time_limit: u64,
+    /// Gymnasium's `reward_threshold`: the 100-episode average that counts as solved.
+    pub solve_threshold: f64,
+    /// Builds the task's environment with its reset RNG seeded from the argument.
+    pub make: fn(u64) -> Result<Box<dyn Env>, Error>,
+}
+
+/// The registry of tasks this crate can build. Adding a task: its module (model file and
+/// [`Env`]), its [`TaskSpec`], a variant here with its line in [`Task::ALL`] and
+/// [`Task::spec`], and its arm in [`with_task_dims!`](crate::with_task_dims).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[non_exhaustive]
 pub enum Task {
     /// Cart-pole balancing, Gymnasium's `InvertedPendulum-v5` (see [`InvertedPendulum`]).
     InvertedPendulum,
+    /// A double pendulum on a cart, Gymnasium's `InvertedDoublePendulum-v5` (see
+    /// [`InvertedDoublePendulum`]).
+    InvertedDoublePendulum,
+}
+
+/// Runs `$body` with `$obs` and `$act` bound as `const`s to `$task`'s observation and
+/// action dimensions: the one dispatch from a [`Task`] to code monomorphised over a
+/// task's fixed sizes (the replay, perch-core's actor, checkpoints).
+#[macro_export]
+macro_rules! with_task_dims {
+    ($task:expr, |$obs:ident, $act:ident| $body:expr) => {
+        match $task {
+            $crate::env::Task::InvertedPendulum => {
+                const $obs: usize = 4;
+                const $act: usize = 1;
+                $body
+            }
+            $crate::env::Task::InvertedDoublePendulum => {
+                const $obs: usize = 9;
+                const $act: usize = 1;
+                $body
+            }
+        }
+    };
 }
 
 impl Task {
     /// Every task, in registry order.
-    pub const ALL: &'static [Task] = &[Task::InvertedPendulum];
+    pub const ALL: &'static [Task] = &[Task::InvertedPendulum, Task::InvertedDoublePendulum];
 
     /// The command-line names of [`Task::ALL`], in the same order.
-    pub const NAMES: &'static [&'static str] = &["inverted-pendulum"];
+    pub const NAMES: &'static [&'static str] = &[
+        inverted_pendulum::SPEC.name,
+        inverted_double_pendulum::SPEC.name,
+    ];
+
+    /// The task's definition.
+    pub fn spec(self) -> &'static TaskSpec {
+        match self {
+            Task::InvertedPendulum => &inverted_pendulum::SPEC,
+            Task::InvertedDoublePendulum => &inverted_double_pendulum::SPEC,
+        }
+    }
 
     /// The task's command-line name, e.g. `"inverted-pendulum"`.
     pub fn name(self) -> &'static str {
-        match self {
-            Task::InvertedPendulum => "inverted-pendulum",
-        }
+        self.spec().name
     }
 
     /// The Gymnasium environment id this task reproduces.
     pub fn gymnasium_id(self) -> &'static str {
-        match self {
-            Task::InvertedPendulum => "InvertedPendulum-v5",
-        }
+        self.spec().gymnasium_id
     }
 
-    /// The least and greatest reward one step can give, `(r_min, r_max)`. Every return
-    /// then lies in `[r_min / (1 − γ), r_max / (1 − γ)]`, the range
-    /// `--clip-targets` holds the TD targets to.
+    /// See [`TaskSpec::reward_range`].
     pub fn reward_range(self) -> (f64, f64) {
-        match self {
-            Task::InvertedPendulum => (0.0, 1.0),
-        }
+        self.spec().reward_range
     }
 
     /// The time limit: an episode is truncated after this many steps.
     pub fn time_limit(self) -> u64 {
-        match self {
-            Task::InvertedPendulum => inverted_pendulum::MAX_EPISODE_STEPS as u64,
-        }
+        self.spec().time_limit
     }
 
     /// Whether an episode of `steps` steps that returned `episode_return` ended by
     /// termination (a fall) rather than by the time limit or a cut-off run. The pendulum
     /// pays 1 for every step after which it is still healthy and 0 for the terminating
-    /// one, so a terminated episode returns `steps − 1` and any other `steps`.
+    /// one, so a terminated episode returns `steps − 1` and any other `steps`; for other
+    /// tasks an episode shorter than the time limit counts as terminated (which is wrong
+    /// only for the last episode of a run cut off by its step limit).
     pub fn ended_by_termination(self, steps: u64, episode_return: f64) -> bool {
         match self {
             Task::InvertedPendulum => steps > 0 && episode_return < steps as f64 - 0.5,
+            _ => steps > 0 && steps < self.time_limit(),
         }
     }
 
@@ -237,9 +320,7 @@ impl Task {
     /// # Errors
     /// [`Error::ModelLoad`] if MuJoCo rejects the embedded model.
     pub fn make(self, seed: u64) -> Result<Box<dyn Env>, Error> {
-        match self {
-            Task::InvertedPendulum => Ok(Box::new(InvertedPendulum::new(seed)?)),
-        }
+        (self.spec().make)(seed)
     }
 }
 
@@ -279,6 +360,23 @@ mod tests {
         }
     }
 
+    /// Each definition agrees with the environment it builds and with the dispatch.
+    #[test]
+    fn every_spec_matches_its_environment_and_dispatch() {
+        for task in Task::ALL {
+            let spec = task.spec();
+            let env = task.make(0).unwrap();
+            assert_eq!(env.obs_dim(), spec.obs_dim, "{task}");
+            assert_eq!(env.action_dim(), spec.action_dim, "{task}");
+            assert_eq!(env.max_episode_steps() as u64, spec.time_limit, "{task}");
+            let dims = crate::with_task_dims!(*task, |O, A| (O, A));
+            assert_eq!(dims, (spec.obs_dim, spec.action_dim), "{task}");
+            let (lo, hi) = spec.reward_range;
+            assert!(lo < hi && !hi.is_nan() && !lo.is_nan(), "{task}");
+            assert!(spec.solve_threshold.is_finite(), "{task}");
+        }
+    }
+
     #[test]
     fn make_env_builds_the_pendulum() {
         let env = make_env("inverted-pendulum", 0).unwrap();
@@ -293,7 +391,7 @@ mod tests {
             err,
             Error::UnknownTask {
                 name: "InvertedPendulum-v5".into(),
-                known: &["inverted-pendulum"]
+                known: Task::NAMES
             }
         );
         assert!(err.to_string().contains("inverted-pendulum"));

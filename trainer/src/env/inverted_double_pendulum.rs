@@ -1,0 +1,346 @@
+//! A double pendulum on a cart on MuJoCo: perch's reproduction of Gymnasium's
+//! `InvertedDoublePendulum-v5`.
+//!
+//! The model (`trainer/assets/inverted_double_pendulum.xml`, embedded in the binary)
+//! compiles to the arrays of Gymnasium's model but for names. The environment rules, from
+//! `gymnasium/envs/mujoco/inverted_double_pendulum_v5.py` (gymnasium 1.4.0) and its
+//! `TimeLimit` wrapper:
+//!
+//! - **action** `[u]`: written unchanged into `ctrl`; MuJoCo clamps it to `[-1, 1]` (the
+//!   motor is ctrl-limited, gear 500). Non-finite actions are rejected with
+//!   [`Error::NonFiniteAction`] instead.
+//! - **step**: [`FRAME_SKIP`] = 5 MuJoCo steps of 0.01 s, so [`CONTROL_DT`] = 0.05 s.
+//! - **observation**, 9 entries: cart `x`; `sin` of both hinge angles; `cos` of both;
+//!   the three velocities clipped to `[-10, 10]`; the slider's constraint force
+//!   (`qfrc_constraint[0]`) clipped to `[-10, 10]`.
+//! - **terminated** iff the height (world z) of the site `tip` at the end of the second
+//!   pole is at most [`TIP_HEIGHT_LIMIT`] = 1 m.
+//! - **reward** `10·[not terminated] − (0.01·x_tip² + (z_tip − 2)²) − (1e-3·ω₁² + 5e-3·ω₂²)`,
+//!   with the tip's world x and z and the hinges' unclipped angular velocities.
+//! - **truncated** once [`MAX_EPISODE_STEPS`] = 1000 steps have been taken since the
+//!   last reset, whatever `terminated` says.
+//! - **reset**: `mj_resetData`; `qpos = qpos0 + U[-0.1, 0.1)^3`, then
+//!   `qvel = 0.1 · N(0, 1)^3` (positions drawn first); `mj_forward`. The draws come from a
+//!   [`Pcg64`] seeded with [`SeedableRng::seed_from_u64`]: Gymnasium's distributions and
+//!   order, not numpy's exact stream.
+
+use core::fmt;
+
+use mujoco_rs::prelude::{MjData, MjModel};
+use rand::{Rng, SeedableRng};
+use rand_distr::StandardNormal;
+use rand_pcg::Pcg64;
+
+use super::{ActionBounds, Env, Step, check_state};
+use crate::Error;
+
+/// The task's MJCF model, embedded so that the binary runs from anywhere.
+pub const MJCF: &str = include_str!("../../assets/inverted_double_pendulum.xml");
+
+/// MuJoCo steps per environment step.
+pub const FRAME_SKIP: usize = 5;
+
+/// Simulated seconds per environment step (`FRAME_SKIP` times the 0.01 s model timestep).
+pub const CONTROL_DT: f64 = 0.05;
+
+/// Steps after which an episode is truncated.
+pub const MAX_EPISODE_STEPS: usize = 1000;
+
+/// The episode terminates once the tip's height is at most this, in metres (upright: 1.2).
+pub const TIP_HEIGHT_LIMIT: f64 = 1.0;
+
+/// The reward of every step that does not terminate, before the penalties.
+pub const HEALTHY_REWARD: f64 = 10.0;
+
+/// Half-width of the uniform position noise, and standard deviation of the Gaussian
+/// velocity noise, of a reset.
+pub const RESET_NOISE_SCALE: f64 = 0.1;
+
+/// Velocities and the constraint force enter the observation clipped to `±OBS_CLIP`.
+pub const OBS_CLIP: f64 = 10.0;
+
+/// The task's definition in the registry.
+pub const SPEC: super::TaskSpec = super::TaskSpec {
+    name: "inverted-double-pendulum",
+    gymnasium_id: "InvertedDoublePendulum-v5",
+    obs_dim: OBS,
+    action_dim: NU,
+    // The bonus less penalties that are never negative; no lower bound (the velocity
+    // penalty grows without one).
+    reward_range: (f64::NEG_INFINITY, HEALTHY_REWARD),
+    time_limit: MAX_EPISODE_STEPS as u64,
+    solve_threshold: 9100.0,
+    make: |seed| Ok(Box::new(InvertedDoublePendulum::new(seed)?)),
+};
+
+const NQ: usize = 3;
+const NV: usize = 3;
+const NU: usize = 1;
+/// Observation entries: `x`, two sines, two cosines, three velocities, one force.
+const OBS: usize = 9;
+
+/// The double-pendulum environment (Gymnasium `InvertedDoublePendulum-v5`). See the
+/// module docs.
+pub struct InvertedDoublePendulum {
+    data: MjData<Box<MjModel>>,
+    rng: Pcg64,
+    elapsed_steps: usize,
+}
+
+impl InvertedDoublePendulum {
+    /// Compiles the embedded model and seeds the reset RNG with `seed`; the simulator
+    /// starts at rest, upright.
+    ///
+    /// # Errors
+    /// [`Error::ModelLoad`] if MuJoCo rejects the embedded model.
+    pub fn new(seed: u64) -> Result<Self, Error> {
+        super::quiet_mujoco();
+        let model = MjModel::from_xml_string(MJCF).map_err(|e| Error::ModelLoad {
+            task: "inverted-double-pendulum",
+            message: e.to_string(),
+        })?;
+        let mut data = MjData::new(Box::new(model));
+        data.forward();
+        Ok(Self {
+            data,
+            rng: Pcg64::seed_from_u64(seed),
+            elapsed_steps: 0,
+        })
+    }
+
+    /// Current generalised positions `[x, theta1, theta2]`.
+    pub fn qpos(&self) -> &[f64] {
+        self.data.qpos()
+    }
+
+    /// Current generalised velocities `[x_dot, omega1, omega2]`.
+    pub fn qvel(&self) -> &[f64] {
+        self.data.qvel()
+    }
+
+    /// The tip's world position `(x, y, z)`.
+    fn tip(&self) -> [f64; 3] {
+        self.data
+            .site_xpos()
+            .first()
+            .copied()
+            .unwrap_or([f64::NAN; 3])
+    }
+
+    fn current_observation(&self) -> Vec<f64> {
+        let (q, v) = (self.data.qpos(), self.data.qvel());
+        let force = self
+            .data
+            .qfrc_constraint()
+            .first()
+            .copied()
+            .unwrap_or(f64::NAN);
+        let mut obs = Vec::with_capacity(OBS);
+        obs.push(q[0]);
+        obs.extend(q[1..].iter().map(|a| a.sin()));
+        obs.extend(q[1..].iter().map(|a| a.cos()));
+        obs.extend(v.iter().map(|w| w.clamp(-OBS_CLIP, OBS_CLIP)));
+        obs.push(force.clamp(-OBS_CLIP, OBS_CLIP));
+        obs
+    }
+}
+
+impl fmt::Debug for InvertedDoublePendulum {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("InvertedDoublePendulum")
+            .field("qpos", &self.qpos())
+            .field("qvel", &self.qvel())
+            .field("elapsed_steps", &self.elapsed_steps)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Env for InvertedDoublePendulum {
+    fn obs_dim(&self) -> usize {
+        OBS
+    }
+
+    fn action_dim(&self) -> usize {
+        NU
+    }
+
+    fn action_bounds(&self) -> ActionBounds {
+        let ranges = self.data.model().actuator_ctrlrange();
+        ActionBounds {
+            low: ranges.iter().map(|r| r[0]).collect(),
+            high: ranges.iter().map(|r| r[1]).collect(),
+        }
+    }
+
+    fn max_episode_steps(&self) -> usize {
+        MAX_EPISODE_STEPS
+    }
+
+    fn control_dt(&self) -> f64 {
+        CONTROL_DT
+    }
+
+    fn reset(&mut self, seed: Option<u64>) -> Vec<f64> {
+        if let Some(seed) = seed {
+            self.rng = Pcg64::seed_from_u64(seed);
+        }
+        self.data.reset();
+        let s = RESET_NOISE_SCALE;
+        // Position noise first, then velocity noise: Gymnasium's draw order.
+        let mut qpos = [0.0; NQ];
+        for (q, q0) in qpos.iter_mut().zip(self.data.model().qpos0()) {
+            *q = q0 + self.rng.random_range(-s..s);
+        }
+        let mut qvel = [0.0; NV];
+        for v in &mut qvel {
+            *v = self.rng.sample::<f64, _>(StandardNormal) * s;
+        }
+        self.data.qpos_mut().copy_from_slice(&qpos);
+        self.data.qvel_mut().copy_from_slice(&qvel);
+        self.data.forward();
+        self.elapsed_steps = 0;
+        self.current_observation()
+    }
+
+    fn step(&mut self, action: &[f64]) -> Result<Step, Error> {
+        if action.len() != NU {
+            return Err(Error::WrongActionLength {
+                expected: NU,
+                found: action.len(),
+            });
+        }
+        if let Some(index) = action.iter().position(|a| !a.is_finite()) {
+            return Err(Error::NonFiniteAction {
+                index,
+                value: action[index],
+            });
+        }
+        self.data.ctrl_mut().copy_from_slice(action);
+        let before = super::instability_counts(&self.data);
+        self.elapsed_steps += 1;
+        for _ in 0..FRAME_SKIP {
+            self.data.step();
+            super::check_stable(&self.data, &before, self.elapsed_steps)?;
+        }
+        let [x, _, z] = self.tip();
+        let terminated = z <= TIP_HEIGHT_LIMIT;
+        let (w1, w2) = (self.data.qvel()[1], self.data.qvel()[2]);
+        // Gymnasium's order of operations: 0.01 * x**2 + (y - 2)**2, 1e-3 * v1**2 + ...
+        let distance_penalty = 0.01 * (x * x) + (z - 2.0) * (z - 2.0);
+        let velocity_penalty = 1e-3 * (w1 * w1) + 5e-3 * (w2 * w2);
+        let alive = if terminated { 0.0 } else { HEALTHY_REWARD };
+        Ok(Step {
+            reward: alive - distance_penalty - velocity_penalty,
+            terminated,
+            truncated: self.elapsed_steps >= MAX_EPISODE_STEPS,
+            obs: self.current_observation(),
+        })
+    }
+
+    fn observation(&self) -> Vec<f64> {
+        self.current_observation()
+    }
+
+    fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), Error> {
+        check_state("qpos", qpos, NQ)?;
+        check_state("qvel", qvel, NV)?;
+        self.data.qpos_mut().copy_from_slice(qpos);
+        self.data.qvel_mut().copy_from_slice(qvel);
+        self.data.forward();
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dimensions_bounds_and_timing() {
+        let env = InvertedDoublePendulum::new(0).unwrap();
+        assert_eq!((env.obs_dim(), env.action_dim()), (9, 1));
+        assert_eq!(
+            env.action_bounds(),
+            ActionBounds {
+                low: vec![-1.0],
+                high: vec![1.0]
+            }
+        );
+        assert_eq!(env.max_episode_steps(), 1000);
+        assert_eq!(
+            env.data.model().opt().timestep * FRAME_SKIP as f64,
+            CONTROL_DT
+        );
+    }
+
+    /// Upright at rest the tip stands at 1.2 m: the reward is the healthy bonus less
+    /// the distance penalty (1.2 − 2)² = 0.64 and the episode goes on.
+    #[test]
+    fn upright_at_rest_pays_the_bonus_less_the_height_penalty() {
+        let mut env = InvertedDoublePendulum::new(0).unwrap();
+        env.reset(Some(0));
+        env.set_state(&[0.0; 3], &[0.0; 3]).unwrap();
+        let step = env.step(&[0.0]).unwrap();
+        assert!(!step.terminated && !step.truncated);
+        assert!(
+            (step.reward - (10.0 - 0.64)).abs() < 1e-3,
+            "{}",
+            step.reward
+        );
+        assert_eq!(&step.obs[3..5], &[1.0, 1.0], "cosines of upright poles");
+    }
+
+    #[test]
+    fn a_fallen_pole_terminates_and_earns_no_bonus() {
+        let mut env = InvertedDoublePendulum::new(0).unwrap();
+        env.reset(Some(0));
+        // The first pole horizontal: the tip is at height 0.
+        env.set_state(&[0.0, std::f64::consts::FRAC_PI_2, 0.0], &[0.0; 3])
+            .unwrap();
+        let step = env.step(&[0.0]).unwrap();
+        assert!(step.terminated);
+        assert!(step.reward < 0.0, "{}", step.reward);
+    }
+
+    #[test]
+    fn velocities_and_the_force_are_clipped_in_the_observation() {
+        let mut env = InvertedDoublePendulum::new(0).unwrap();
+        env.reset(Some(0));
+        env.set_state(&[0.0; 3], &[50.0, -50.0, 50.0]).unwrap();
+        let step = env.step(&[1.0]).unwrap();
+        assert!(
+            step.obs[5..].iter().all(|v| v.abs() <= OBS_CLIP),
+            "{:?}",
+            step.obs
+        );
+        assert!(
+            env.qvel().iter().any(|w| w.abs() > OBS_CLIP),
+            "the state itself is not clipped: {:?}",
+            env.qvel()
+        );
+    }
+
+    #[test]
+    fn reset_noise_is_seeded_uniform_positions_and_gaussian_velocities() {
+        let mut env = InvertedDoublePendulum::new(0).unwrap();
+        let first = env.reset(Some(42));
+        let (q, v) = (env.qpos().to_vec(), env.qvel().to_vec());
+        assert!(q.iter().all(|x| x.abs() < RESET_NOISE_SCALE), "{q:?}");
+        assert_eq!(env.reset(Some(42)), first);
+        assert_ne!(env.reset(Some(43)), first);
+        // Over many resets the velocity noise has the Gaussian's spread (std 0.1) and
+        // exceeds the uniform range sometimes.
+        let (mut sum_sq, mut beyond, n) = (0.0, 0, 3000);
+        for _ in 0..n {
+            env.reset(None);
+            for w in env.qvel() {
+                sum_sq += w * w;
+                beyond += usize::from(w.abs() > RESET_NOISE_SCALE);
+            }
+        }
+        let std = (sum_sq / (3 * n) as f64).sqrt();
+        assert!((std - 0.1).abs() < 0.005, "velocity noise std {std}");
+        assert!(beyond > 0, "no velocity beyond one standard deviation");
+        assert_eq!(v.len(), 3);
+    }
+}
