@@ -34,7 +34,7 @@ fn filled(replay: ReplayKind, batch: usize) -> Stepper<4, 1> {
         batch_size: batch,
         buffer_size: REPLAY,
         learning_starts: REPLAY as u64,
-        max_steps: u64::MAX / 2,
+        max_steps: Some(u64::MAX / 2),
         ..TrainConfig::default()
     };
     let mut stepper = Stepper::<4, 1>::new(config).expect("valid configuration");

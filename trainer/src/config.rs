@@ -71,12 +71,15 @@ pub struct TrainConfig {
     /// Run folder (default: runs/{task}__{replay}__{seed}__{unix_time}).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Stop after this many episodes if not solved.
-    #[arg(long, default_value_t = 3000)]
-    pub max_episodes: u64,
-    /// Stop after this many environment steps if not solved.
-    #[arg(long, default_value_t = 1_500_000)]
-    pub max_steps: u64,
+    /// Stop after this many episodes if not solved [default: the task's: 3000 for
+    /// inverted-pendulum, 1000000 for inverted-double-pendulum, whose first episodes last a
+    /// few steps].
+    #[arg(long)]
+    pub max_episodes: Option<u64>,
+    /// Stop after this many environment steps if not solved [default: the task's:
+    /// 1500000 for inverted-pendulum, 300000 for inverted-double-pendulum].
+    #[arg(long)]
+    pub max_steps: Option<u64>,
     /// Learning-rate preset; the flags below override single values.
     #[arg(long, value_enum, default_value_t = Preset::Paper)]
     pub preset: Preset,
@@ -203,6 +206,16 @@ fn parse_hidden(s: &str) -> Result<HiddenSizes, String> {
 }
 
 impl TrainConfig {
+    /// The step limit (`--max-steps`, the task's once [resolved](Self::resolved)).
+    pub fn step_limit(&self) -> u64 {
+        self.max_steps.unwrap_or(u64::MAX)
+    }
+
+    /// The episode limit (`--max-episodes`, the task's once [resolved](Self::resolved)).
+    pub fn episode_limit(&self) -> u64 {
+        self.max_episodes.unwrap_or(u64::MAX)
+    }
+
     /// The configuration with the preset's learning rates and L2 filled in.
     pub fn resolved(mut self) -> Self {
         let (actor, critic, l2) = match self.preset {
@@ -212,11 +225,13 @@ impl TrainConfig {
         self.actor_lr.get_or_insert(actor);
         self.critic_lr.get_or_insert(critic);
         self.critic_l2.get_or_insert(l2);
-        self.beta_steps.get_or_insert(self.max_steps);
         if let Ok(task) = crate::env::Task::from_name(&self.task) {
-            self.solve_threshold
-                .get_or_insert(task.spec().solve_threshold);
+            let spec = task.spec();
+            self.solve_threshold.get_or_insert(spec.solve_threshold);
+            self.max_steps.get_or_insert(spec.default_max_steps);
+            self.max_episodes.get_or_insert(spec.default_max_episodes);
         }
+        self.beta_steps.get_or_insert(self.step_limit());
         let per_turnover = (self.buffer_size / self.batch_size.max(1)) as u64;
         self.rebalance_every
             .get_or_insert(per_turnover.max(DEFAULT_REBALANCE_EVERY));
@@ -305,10 +320,10 @@ impl TrainConfig {
         if !self.solve_threshold.is_none_or(f64::is_finite) {
             return bad("--solve-threshold", "must be a finite number".into());
         }
-        if self.max_episodes == 0 {
+        if self.max_episodes == Some(0) {
             return bad("--max-episodes", "must be at least 1".into());
         }
-        if self.max_steps == 0 {
+        if self.max_steps == Some(0) {
             return bad("--max-steps", "must be at least 1".into());
         }
         crate::env::Task::from_name(&self.task).map(drop)

@@ -562,7 +562,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         let steps = self
             .config
             .beta_steps
-            .unwrap_or(self.config.max_steps)
+            .unwrap_or(self.config.step_limit())
             .max(1) as f64;
         let frac = (self.h.total_steps as f64 / steps).min(1.0);
         (self.config.beta0 + (1.0 - self.config.beta0) * frac) as f32
@@ -587,8 +587,8 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
 
     fn finished(&self) -> bool {
         self.h.solved_episode.is_some()
-            || self.h.rows.len() as u64 >= self.config.max_episodes
-            || self.h.total_steps >= self.config.max_steps
+            || self.h.rows.len() as u64 >= self.config.episode_limit()
+            || self.h.total_steps >= self.config.step_limit()
     }
 
     fn run(&mut self) -> Result<Summary, Error> {
@@ -718,8 +718,8 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             c.seed,
             c.solve_window,
             self.solve_threshold(),
-            c.max_steps,
-            c.max_episodes
+            c.step_limit(),
+            c.episode_limit()
         )
     }
 
@@ -728,14 +728,15 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         let h = &self.h;
         let mut line = match (h.solved_episode, h.solved_steps) {
             (Some(e), Some(s)) => format!("solved at episode {e} ({s} steps)"),
-            _ if h.total_steps >= self.config.max_steps => format!(
+            _ if h.total_steps >= self.config.step_limit() => format!(
                 "not solved: step limit (--max-steps {}) reached after {} episodes",
-                self.config.max_steps,
+                self.config.step_limit(),
                 h.rows.len()
             ),
             _ => format!(
                 "not solved: episode limit (--max-episodes {}) reached after {} steps",
-                self.config.max_episodes, h.total_steps
+                self.config.episode_limit(),
+                h.total_steps
             ),
         };
         if h.unstable_episodes > 0 {
@@ -763,7 +764,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 sums[2] += f64::from(out.mean_abs_td);
                 n_updates += 1;
             }
-            if step.done || self.h.total_steps >= self.config.max_steps {
+            if step.done || self.h.total_steps >= self.config.step_limit() {
                 break;
             }
         }
@@ -903,8 +904,8 @@ mod tests {
             out: Some(out.to_path_buf()),
             seed: 9,
             hidden: crate::nn::HiddenSizes { h1: 16, h2: 16 },
-            max_steps: 16_000,
-            max_episodes,
+            max_steps: Some(16_000),
+            max_episodes: Some(max_episodes),
             learning_starts: 300,
             buffer_size: 2_000,
             checkpoint_every: 0,
@@ -1063,12 +1064,12 @@ mod tests {
             ("--gamma", |c| c.gamma = 1.5),
             ("--gamma", |c| c.gamma = f64::NAN),
             ("--tau", |c| c.tau = 2.0),
-            ("--max-steps", |c| c.max_steps = 0),
+            ("--max-steps", |c| c.max_steps = Some(0)),
         ];
         for (flag, spoil) in spoilers {
             let mut ck: Ck = checkpoint::decode(&good).unwrap();
             spoil(&mut ck.config);
-            ck.config.max_episodes = 1_000;
+            ck.config.max_episodes = Some(1_000);
             std::fs::write(dir.join(CHECKPOINT), checkpoint::encode(&ck).unwrap()).unwrap();
             let before = contents(&dir);
             match train(TrainConfig::default(), Some(&dir)) {

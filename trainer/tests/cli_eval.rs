@@ -87,10 +87,11 @@ fn failure(out: &Output) -> String {
 #[test]
 fn an_endless_blob_file_is_refused_at_the_largest_blobs_size() {
     let bound = perch_trainer::eval::max_blob_len();
-    // The largest shipped shape (4-400-300-1) bounds every blob, with room for its header.
+    // The largest shipped shape of the largest task (9-400-300-1, the double pendulum)
+    // bounds every blob, with room for its header.
     assert_eq!(
         bound,
-        max_encoded_len(perch_core::mlp::Shape::new(4, 400, 300, 1)) as u64
+        max_encoded_len(perch_core::mlp::Shape::new(9, 400, 300, 1)) as u64
     );
     let out = wait_at_most(spawn(&["eval", "/dev/zero"]), Duration::from_secs(10));
     let err = failure(&out);

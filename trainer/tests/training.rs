@@ -20,7 +20,7 @@ fn small(out: &Path, seed: u64) -> TrainConfig {
         out: Some(out.to_path_buf()),
         seed,
         hidden: HiddenSizes { h1: 16, h2: 16 },
-        max_steps: 1_500,
+        max_steps: Some(1_500),
         learning_starts: 300,
         buffer_size: 1_000,
         checkpoint_every: 10,
@@ -55,8 +55,8 @@ fn invalid_settings_are_rejected_before_any_file_is_written() {
         ("--alpha", Box::new(|c| c.alpha = -0.1)),
         ("--beta0", Box::new(|c| c.beta0 = 1.5)),
         ("--batch-size", Box::new(|c| c.batch_size = 2_000)),
-        ("--max-steps", Box::new(|c| c.max_steps = 0)),
-        ("--max-episodes", Box::new(|c| c.max_episodes = 0)),
+        ("--max-steps", Box::new(|c| c.max_steps = Some(0))),
+        ("--max-episodes", Box::new(|c| c.max_episodes = Some(0))),
         ("--buffer-size", Box::new(|c| c.buffer_size = 1 << 40)),
         (
             "--hidden",
@@ -390,7 +390,7 @@ fn returns_rise_well_above_a_random_policy_on_small_networks() {
         seed: 0,
         hidden: HiddenSizes { h1: 64, h2: 64 },
         preset: perch_trainer::config::Preset::Lillicrap,
-        max_steps: 9_000,
+        max_steps: Some(9_000),
         learning_starts: 2_000,
         checkpoint_every: 0,
         ..TrainConfig::default()

@@ -70,6 +70,8 @@ pub const SPEC: super::TaskSpec = super::TaskSpec {
     reward_range: (f64::NEG_INFINITY, HEALTHY_REWARD),
     time_limit: MAX_EPISODE_STEPS as u64,
     solve_threshold: 9100.0,
+    default_max_steps: 300_000,
+    default_max_episodes: 1_000_000,
     make: |seed| Ok(Box::new(InvertedDoublePendulum::new(seed)?)),
 };
 

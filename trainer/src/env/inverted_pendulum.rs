@@ -58,6 +58,8 @@ pub const SPEC: super::TaskSpec = super::TaskSpec {
     reward_range: (0.0, 1.0),
     time_limit: MAX_EPISODE_STEPS as u64,
     solve_threshold: 950.0,
+    default_max_steps: 1_500_000,
+    default_max_episodes: 3_000,
     make: |seed| Ok(Box::new(InvertedPendulum::new(seed)?)),
 };
 

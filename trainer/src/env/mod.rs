@@ -211,6 +211,10 @@ pub struct TaskSpec {
     pub time_limit: u64,
     /// Gymnasium's `reward_threshold`: the 100-episode average that counts as solved.
     pub solve_threshold: f64,
+    /// The default `--max-steps`.
+    pub default_max_steps: u64,
+    /// The default `--max-episodes`.
+    pub default_max_episodes: u64,
     /// Builds the task's environment with its reset RNG seeded from the argument.
     pub make: fn(u64) -> Result<Box<dyn Env>, Error>,
 }
