@@ -37,11 +37,14 @@ pub struct EpisodeRow {
     pub actor_loss: f64,
     /// Mean |δ| of the sampled transitions over the episode's updates.
     pub mean_abs_td: f64,
+    /// The episode ended by termination (a fall), not by the time limit, a simulator
+    /// instability or the run's step limit.
+    pub terminated: bool,
 }
 
 /// The `episodes.csv` header.
 pub const EPISODES_HEADER: &str =
-    "episode,steps,return,avg100,total_steps,wall_s,critic_loss,actor_loss,mean_abs_td";
+    "episode,steps,return,avg100,total_steps,wall_s,critic_loss,actor_loss,mean_abs_td,terminated";
 
 /// Renders the episode history as CSV (floats in shortest round-trip form).
 pub fn episodes_csv(rows: &[EpisodeRow]) -> String {
@@ -51,7 +54,7 @@ pub fn episodes_csv(rows: &[EpisodeRow]) -> String {
     for r in rows {
         let _ = writeln!(
             out,
-            "{},{},{},{},{},{:.3},{},{},{}",
+            "{},{},{},{},{},{:.3},{},{},{},{}",
             r.episode,
             r.steps,
             r.episode_return,
@@ -60,7 +63,8 @@ pub fn episodes_csv(rows: &[EpisodeRow]) -> String {
             r.wall_s,
             r.critic_loss,
             r.actor_loss,
-            r.mean_abs_td
+            r.mean_abs_td,
+            u8::from(r.terminated)
         );
     }
     out
@@ -338,11 +342,15 @@ mod tests {
             critic_loss: 0.1 + 0.2,
             actor_loss: f64::NAN,
             mean_abs_td: 1.5,
+            terminated: true,
         };
         let csv = episodes_csv(&[row]);
         let lines: Vec<&str> = csv.lines().collect();
         assert_eq!(lines[0], EPISODES_HEADER);
-        assert_eq!(lines[1], "1,12,11,11,12,0.500,0.30000000000000004,NaN,1.5");
+        assert_eq!(
+            lines[1],
+            "1,12,11,11,12,0.500,0.30000000000000004,NaN,1.5,1"
+        );
         assert_eq!(lines.len(), 2);
     }
 }

@@ -102,6 +102,8 @@ struct EnvStep {
     reward: f64,
     /// The episode ended (terminated or truncated).
     done: bool,
+    /// It ended by termination.
+    terminated: bool,
     /// The update made after the step, if learning had started.
     update: Option<crate::ddpg::UpdateOutcome>,
 }
@@ -622,7 +624,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 });
             }
             let episode = self.h.rows.len() as u64 + 1;
-            let (steps, ret, losses) = self.episode(episode)?;
+            let (steps, ret, losses, terminated) = self.episode(episode)?;
             if recent.len() == window {
                 recent.pop_front();
             }
@@ -639,6 +641,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 critic_loss: losses[0],
                 actor_loss: losses[1],
                 mean_abs_td: losses[2],
+                terminated,
             };
             let sps = (self.h.total_steps - steps_at_start) as f64
                 / started.elapsed().as_secs_f64().max(1e-9);
@@ -748,13 +751,14 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         line
     }
 
-    /// Runs one episode; returns its steps, return and mean (critic loss, actor loss, |δ|).
-    fn episode(&mut self, episode: u64) -> Result<(u64, f64, [f64; 3]), Error> {
+    /// Runs one episode; returns its steps, return, mean (critic loss, actor loss, |δ|)
+    /// and whether it ended by termination.
+    fn episode(&mut self, episode: u64) -> Result<(u64, f64, [f64; 3], bool), Error> {
         let mut obs = self.reset(episode);
         let (mut steps, mut ret) = (0u64, 0.0f64);
         let mut sums = [0.0f64; 3];
         let mut n_updates = 0u64;
-        loop {
+        let terminated = loop {
             let step = self.env_step(&mut obs)?;
             steps += 1;
             ret += step.reward;
@@ -765,15 +769,15 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 n_updates += 1;
             }
             if step.done || self.h.total_steps >= self.config.step_limit() {
-                break;
+                break step.terminated;
             }
-        }
+        };
         let means = if n_updates == 0 {
             [f64::NAN; 3]
         } else {
             sums.map(|s| s / n_updates as f64)
         };
-        Ok((steps, ret, means))
+        Ok((steps, ret, means, terminated))
     }
 
     /// Starts episode `episode`: resets the task with its seed and the noise; returns the
@@ -821,6 +825,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 return Ok(EnvStep {
                     reward: 0.0,
                     done: true,
+                    terminated: false,
                     update: None,
                 });
             }
@@ -850,6 +855,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         Ok(EnvStep {
             reward: step.reward,
             done: step.done(),
+            terminated: step.terminated,
             update,
         })
     }
@@ -995,6 +1001,24 @@ mod tests {
         for d in [done, fresh] {
             let _ = std::fs::remove_dir_all(d);
         }
+    }
+
+    /// `episodes.csv` records how each episode ended; on the pendulum, whose rewards tell
+    /// it too, the two agree for every episode.
+    #[test]
+    fn episodes_record_their_termination() {
+        let dir = finished_run("terminated");
+        let text = std::fs::read_to_string(dir.join("episodes.csv")).unwrap();
+        let episodes = crate::report::runs::parse_episodes(&text).unwrap();
+        let mut previous = 0;
+        for e in &episodes {
+            let steps = e.total_steps - previous;
+            previous = e.total_steps;
+            let by_reward = Task::InvertedPendulum.ended_by_termination(steps, e.episode_return);
+            assert_eq!(e.terminated, Some(by_reward), "episode {}", e.episode);
+        }
+        assert!(episodes.iter().any(|e| e.terminated == Some(true)));
+        let _ = std::fs::remove_dir_all(dir);
     }
 
     #[test]

@@ -6,8 +6,9 @@
 //! - every environment step stores one transition, so after `t` steps the buffer holds
 //!   transitions `t − capacity + 1 ..= t` (numbered from 1); a terminal transition
 //!   stored at step `e` stays in it for steps `e ..= e + capacity − 1`;
-//! - whether an episode ended in a fall (its last transition terminal) is read off its
-//!   length and return by the task's rule ([`Task::ended_by_termination`]): exact for
+//! - whether an episode ended in a fall (its last transition terminal) is its
+//!   `episodes.csv` row's `terminated` column; in files written before that column it is
+//!   read off its length and return by the task's rule ([`Task::ended_by_termination`]): exact for
 //!   the pendulum, including a fall on the very
 //!   last step and a run cut off mid-episode by its step limit (not a fall);
 //! - the *late phase* runs from the end of the first episode that reached the time limit
@@ -50,7 +51,10 @@ fn fall_steps(run: &RunData, rule: EpisodeRule) -> (Vec<u64>, Option<u64>) {
     for e in &run.episodes {
         let length = e.total_steps.saturating_sub(previous);
         previous = e.total_steps;
-        if rule.task.ended_by_termination(length, e.episode_return) {
+        let fell = e
+            .terminated
+            .unwrap_or_else(|| rule.task.ended_by_termination(length, e.episode_return));
+        if fell {
             falls.push(e.total_steps);
         }
         if length >= rule.time_limit && first_full.is_none() {
@@ -247,6 +251,7 @@ mod tests {
                     episode_return: if fell { l as f64 - 1.0 } else { l as f64 },
                     avg100: 0.0,
                     total_steps: total,
+                    terminated: None,
                 }
             })
             .collect();

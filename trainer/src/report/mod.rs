@@ -1347,6 +1347,7 @@ mod tests {
                     episode_return: e as f64,
                     avg100: e as f64,
                     total_steps: e * 500,
+                    terminated: None,
                 })
                 .collect(),
             sampling: Vec::new(),

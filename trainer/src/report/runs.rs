@@ -46,6 +46,9 @@ pub struct Episode {
     pub avg100: f64,
     /// Environment steps since the start of the run.
     pub total_steps: u64,
+    /// Whether it ended by termination, from the `terminated` column; `None` in files
+    /// written before perch recorded it.
+    pub terminated: Option<bool>,
 }
 
 /// Everything the report reads from one run folder.
@@ -327,6 +330,7 @@ pub fn parse_episodes(text: &str) -> Result<Vec<Episode>, String> {
         header.index("avg100")?,
         header.index("total_steps")?,
     );
+    let terminated = header.index("terminated").ok();
     lines
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
@@ -337,6 +341,10 @@ pub fn parse_episodes(text: &str) -> Result<Vec<Episode>, String> {
                 episode_return: field(&cells, r, i + 2)?,
                 avg100: field(&cells, a, i + 2)?,
                 total_steps: field(&cells, t, i + 2)?,
+                terminated: match terminated {
+                    Some(k) => Some(field::<u8>(&cells, k, i + 2)? == 1),
+                    None => None,
+                },
             })
         })
         .collect()
@@ -408,6 +416,7 @@ mod tests {
                 critic_loss: f64::NAN,
                 actor_loss: 0.5,
                 mean_abs_td: 0.1,
+                terminated: e == 2,
             })
             .collect();
         let episodes = parse_episodes(&episodes_csv(&rows)).unwrap();
@@ -418,8 +427,21 @@ mod tests {
                 episode: 3,
                 episode_return: 30.25,
                 avg100: 15.0,
-                total_steps: 180
+                total_steps: 180,
+                terminated: Some(false),
             }
+        );
+        assert_eq!(episodes[1].terminated, Some(true));
+        // A file of before the column reads with no termination record.
+        let old: String = episodes_csv(&rows)
+            .lines()
+            .map(|l| format!("{}\n", &l[..l.rfind(',').unwrap()]))
+            .collect();
+        assert!(
+            parse_episodes(&old)
+                .unwrap()
+                .iter()
+                .all(|e| e.terminated.is_none())
         );
         let mut w = SamplingWindow::new();
         w.total_steps = 6000;
