@@ -31,6 +31,9 @@ step "firmware (deploy/firmware): fmt, clippy, release build for thumbv7em-none-
 # from the workspace). The checks live in the library, so the committed corpora replay
 # here as stable tests (no nightly, no cargo-fuzz); fuzz/README.md says how to fuzz.
 step "fuzz (fuzz/): fmt, clippy, committed corpora replayed as stable tests"
+# checkpoint_decode links perch-trainer, so MuJoCo: the binaries' rpath looks in
+# fuzz/target/mujoco/lib, which is the provisioned copy.
+mkdir -p fuzz/target && ln -sfn ../../target/mujoco fuzz/target/mujoco
 (cd fuzz && cargo fmt -- --check \
   && cargo clippy --all-targets --locked -- -D warnings \
   && cargo test --lib --no-default-features --locked)
