@@ -37,6 +37,7 @@ extern crate std;
 pub mod control;
 #[cfg(feature = "std")]
 pub mod demo;
+pub mod double_pendulum;
 pub mod error;
 pub mod pendulum;
 pub mod plant;

@@ -21,8 +21,9 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
+use perch_deploy::control::LoopConfig;
 use perch_deploy::sim::{self, MujocoPlant, Outputs, Pacing, RunConfig, WallClock};
-use perch_deploy::{ControlLoop, pendulum};
+use perch_deploy::{ControlLoop, double_pendulum, pendulum};
 use perch_trainer::env::Task;
 use std::fs::File;
 use std::io::BufWriter;
@@ -54,7 +55,8 @@ enum Command {
         /// Seed of the first episode (episode k after k falls uses seed + k).
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Pace ticks by the wall clock (one per 40 ms) instead of as fast as possible.
+        /// Pace ticks by the wall clock (one per control period: 40 ms for the pendulum, 50 ms
+        /// for the double pendulum) instead of as fast as possible.
         #[arg(long)]
         realtime: bool,
         /// Write a CSV row per tick (t, observation, action, fault flags) to this file
@@ -193,16 +195,65 @@ fn sim_command(
         .with_context(|| format!("decoding {}", blob.display()))?;
     let task = perch_trainer::eval::blob_task(&header, task)
         .with_context(|| format!("{}: choosing the task", blob.display()))?;
-    if task != Task::InvertedPendulum {
-        bail!("task {task}: the simulator's guards are set up for inverted-pendulum only");
+    let run = SimRun {
+        blob,
+        bytes: &bytes,
+        header: &header,
+        task,
+        seconds,
+        seed,
+        realtime,
+        log,
+        obs_out,
+    };
+    // Each task with its own guards and clamps (deploy's per-task parameters).
+    match task {
+        Task::InvertedPendulum => {
+            simulate::<{ pendulum::OBS }, { pendulum::ACT }>(run, pendulum::loop_config)
+        }
+        Task::InvertedDoublePendulum => simulate::<
+            { double_pendulum::OBS },
+            { double_pendulum::ACT },
+        >(run, double_pendulum::loop_config),
+        other => bail!("task {other}: perch-deploy has no guard parameters for it"),
     }
+}
+
+/// One `perch-deploy sim` run, its arguments checked and its blob read.
+struct SimRun<'a> {
+    blob: &'a Path,
+    bytes: &'a [u8],
+    header: &'a perch_core::blob::Header,
+    task: Task,
+    seconds: f64,
+    seed: u64,
+    realtime: bool,
+    log: Option<PathBuf>,
+    obs_out: Option<PathBuf>,
+}
+
+/// Runs the blob's actor for `run.task` in a loop configured by `loop_config`.
+fn simulate<const OBS: usize, const ACT: usize>(
+    run: SimRun<'_>,
+    loop_config: fn(u64) -> LoopConfig<OBS, ACT>,
+) -> Result<()> {
+    let SimRun {
+        blob,
+        bytes,
+        header,
+        task,
+        seconds,
+        seed,
+        realtime,
+        log,
+        obs_out,
+    } = run;
     let task = task.name();
-    let actor = perch_core::shipped::decode_boxed::<{ pendulum::OBS }, { pendulum::ACT }>(&bytes)
+    let actor = perch_core::shipped::decode_boxed::<OBS, ACT>(bytes)
         .with_context(|| format!("decoding {}", blob.display()))?;
-    let mut plant = MujocoPlant::<{ pendulum::OBS }, { pendulum::ACT }>::new(task, seed)
-        .map_err(anyhow::Error::msg)?;
+    let mut plant = MujocoPlant::<OBS, ACT>::new(task, seed).map_err(anyhow::Error::msg)?;
     let period = plant.period_ns();
-    let mut lp = ControlLoop::new(actor, pendulum::loop_config(period))?;
+    let mut lp = ControlLoop::new(actor, loop_config(period))?;
     let ticks = (seconds * 1e9 / period as f64).round() as u64;
     let outputs: Vec<(&str, &Path)> =
         [("--log", log.as_deref()), ("--obs-out", obs_out.as_deref())]

@@ -282,3 +282,42 @@ fn an_output_path_naming_the_blob_or_the_other_output_is_refused() {
         .unwrap();
     assert!(failure(&out).contains("the same file"));
 }
+
+/// The double pendulum runs with its own period (50 ms) and guards; a zero actor lets
+/// it fall, which the report counts. A blob of the pendulum's shape that names the double
+/// pendulum is refused for its shape.
+#[test]
+fn the_double_pendulum_runs_with_its_own_period_and_a_wrong_shape_is_refused() {
+    use perch_core::blob::{Meta, encode_actor, max_encoded_len};
+    type Small = perch_core::mlp::Actor<9, 16, 16, 1>;
+    let mut a = Small::zeroed();
+    a.action_scale = [1.0];
+    let meta = Meta::new("inverted-double-pendulum", 0, 7).unwrap();
+    let mut buf = vec![0u8; max_encoded_len(Small::SHAPE)];
+    let n = encode_actor(&a, &meta, &mut buf).unwrap();
+    let blob = scratch("double16.blob");
+    std::fs::write(&blob, &buf[..n]).unwrap();
+    let text = ok(bin()
+        .arg("sim")
+        .arg(&blob)
+        .args(["--seconds", "5"])
+        .output()
+        .unwrap());
+    assert!(text.contains("task inverted-double-pendulum"), "{text}");
+    assert!(text.contains("ticks of 50 ms"), "{text}");
+    assert!(
+        !text.contains(" 0 falls"),
+        "a zero action lets the poles fall: {text}"
+    );
+
+    let wrong = scratch("double-as-pendulum.blob");
+    std::fs::write(&wrong, blob_of_task("inverted-double-pendulum")).unwrap();
+    let out = bin()
+        .arg("sim")
+        .arg(&wrong)
+        .args(["--seconds", "1"])
+        .output()
+        .unwrap();
+    let err = failure(&out);
+    assert!(err.contains("shape") || err.contains("4-16-16-1"), "{err}");
+}
