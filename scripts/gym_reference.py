@@ -57,42 +57,10 @@ BALANCED_ANGLE = -0.0016667  # rest angle of the tilted pole (see the task notes
 
 
 def lqr_gain(model: mujoco.MjModel, frame_skip: int) -> np.ndarray:
-    """Discrete LQR gain K (u = -K (s - s*)) for one env step of `frame_skip` MuJoCo steps.
-
-    The linearisation is by central differences of the env step itself
-    (mjd_transitionFD does not support RK4).
-    """
-    data = mujoco.MjData(model)
-    nq, nv = model.nq, model.nv
+    """Discrete LQR gain K (u = -K (s - s*)) for one env step of `frame_skip` MuJoCo steps,
+    about the pendulum's balanced state s*."""
     s_star = np.array([0.0, BALANCED_ANGLE, 0.0, 0.0])
-
-    def env_step(s, u):
-        mujoco.mj_resetData(model, data)
-        data.qpos[:] = s[:nq]
-        data.qvel[:] = s[nq:]
-        data.ctrl[:] = u
-        for _ in range(frame_skip):
-            mujoco.mj_step(model, data)
-        return np.concatenate([data.qpos, data.qvel])
-
-    n, eps = nq + nv, 1e-6
-    ak = np.zeros((n, n))
-    for i in range(n):
-        d = np.zeros(n)
-        d[i] = eps
-        ak[:, i] = (env_step(s_star + d, [0.0]) - env_step(s_star - d, [0.0])) / (2 * eps)
-    bk = ((env_step(s_star, [eps]) - env_step(s_star, [-eps])) / (2 * eps)).reshape(n, 1)
-    q = np.diag([1.0, 10.0, 0.1, 0.1])
-    r = np.array([[1.0]])
-    p = q.copy()
-    for _ in range(5000):  # Riccati iteration to convergence
-        k = np.linalg.solve(r + bk.T @ p @ bk, bk.T @ p @ ak)
-        p_next = q + ak.T @ p @ (ak - bk @ k)
-        if np.max(np.abs(p_next - p)) < 1e-12 * np.max(np.abs(p)):
-            p = p_next
-            break
-        p = p_next
-    return np.linalg.solve(r + bk.T @ p @ bk, bk.T @ p @ ak)
+    return state_lqr_gain(model, frame_skip, [1.0, 10.0, 0.1, 0.1], s_star)
 
 
 def run_episode(env, seed, name, policy):
@@ -126,9 +94,10 @@ def run_episode(env, seed, name, policy):
             return record
 
 
-def state_lqr_gain(model, frame_skip, q_diag, r=1.0, eps=1e-6):
-    """Discrete LQR gain K on the full state (qpos, qvel) about the rest state, for one env
-    step of `frame_skip` MuJoCo steps, from a central-difference linearisation."""
+def state_lqr_gain(model, frame_skip, q_diag, s_star=None, r=1.0, eps=1e-6):
+    """Discrete LQR gain K on the full state (qpos, qvel) about `s_star` (default: the rest
+    state), for one env step of `frame_skip` MuJoCo steps. The linearisation is by central
+    differences of the env step itself (mjd_transitionFD does not support RK4)."""
     data = mujoco.MjData(model)
     nq, nv = model.nq, model.nv
     n = nq + nv
@@ -142,7 +111,7 @@ def state_lqr_gain(model, frame_skip, q_diag, r=1.0, eps=1e-6):
             mujoco.mj_step(model, data)
         return np.concatenate([data.qpos, data.qvel])
 
-    zero = np.zeros(n)
+    zero = np.zeros(n) if s_star is None else np.asarray(s_star)
     ak = np.zeros((n, n))
     for i in range(n):
         d = np.zeros(n)

@@ -167,11 +167,7 @@ impl Env for InvertedDoublePendulum {
     }
 
     fn action_bounds(&self) -> ActionBounds {
-        let ranges = self.data.model().actuator_ctrlrange();
-        ActionBounds {
-            low: ranges.iter().map(|r| r[0]).collect(),
-            high: ranges.iter().map(|r| r[1]).collect(),
-        }
+        super::ctrl_bounds(&self.data)
     }
 
     fn max_episode_steps(&self) -> usize {
@@ -197,33 +193,15 @@ impl Env for InvertedDoublePendulum {
         for v in &mut qvel {
             *v = self.rng.sample::<f64, _>(StandardNormal) * s;
         }
-        self.data.qpos_mut().copy_from_slice(&qpos);
-        self.data.qvel_mut().copy_from_slice(&qvel);
-        self.data.forward();
+        super::write_state(&mut self.data, &qpos, &qvel);
         self.elapsed_steps = 0;
         self.current_observation()
     }
 
     fn step(&mut self, action: &[f64]) -> Result<Step, Error> {
-        if action.len() != NU {
-            return Err(Error::WrongActionLength {
-                expected: NU,
-                found: action.len(),
-            });
-        }
-        if let Some(index) = action.iter().position(|a| !a.is_finite()) {
-            return Err(Error::NonFiniteAction {
-                index,
-                value: action[index],
-            });
-        }
-        self.data.ctrl_mut().copy_from_slice(action);
-        let before = super::instability_counts(&self.data);
+        super::check_action(action, NU)?;
         self.elapsed_steps += 1;
-        for _ in 0..FRAME_SKIP {
-            self.data.step();
-            super::check_stable(&self.data, &before, self.elapsed_steps)?;
-        }
+        super::advance(&mut self.data, action, FRAME_SKIP, self.elapsed_steps)?;
         let [x, _, z] = self.tip();
         let terminated = z <= TIP_HEIGHT_LIMIT;
         let (w1, w2) = (self.data.qvel()[1], self.data.qvel()[2]);
@@ -246,9 +224,7 @@ impl Env for InvertedDoublePendulum {
     fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), Error> {
         check_state("qpos", qpos, NQ)?;
         check_state("qvel", qvel, NV)?;
-        self.data.qpos_mut().copy_from_slice(qpos);
-        self.data.qvel_mut().copy_from_slice(qvel);
-        self.data.forward();
+        super::write_state(&mut self.data, qpos, qvel);
         Ok(())
     }
 }

@@ -65,6 +65,59 @@ pub(crate) fn check_stable(
     Ok(())
 }
 
+/// Checks that `action` has `expected` entries, all finite ([`Error::WrongActionLength`],
+/// [`Error::NonFiniteAction`]), before it goes near MuJoCo.
+pub(crate) fn check_action(action: &[f64], expected: usize) -> Result<(), Error> {
+    if action.len() != expected {
+        return Err(Error::WrongActionLength {
+            expected,
+            found: action.len(),
+        });
+    }
+    match action.iter().position(|a| !a.is_finite()) {
+        Some(index) => Err(Error::NonFiniteAction {
+            index,
+            value: action[index],
+        }),
+        None => Ok(()),
+    }
+}
+
+/// Writes a checked `action` into `ctrl` unclamped (MuJoCo applies the actuators' ctrl
+/// limits, as under Gymnasium) and runs `frame_skip` physics steps, checking after each
+/// that the simulation stayed stable; `step` is the environment step being taken.
+pub(crate) fn advance(
+    data: &mut MjData<Box<MjModel>>,
+    action: &[f64],
+    frame_skip: usize,
+    step: usize,
+) -> Result<(), Error> {
+    data.ctrl_mut().copy_from_slice(action);
+    let before = instability_counts(data);
+    for _ in 0..frame_skip {
+        data.step();
+        check_stable(data, &before, step)?;
+    }
+    Ok(())
+}
+
+/// The actuators' control ranges as the action space's bounds.
+pub(crate) fn ctrl_bounds(data: &MjData<Box<MjModel>>) -> ActionBounds {
+    let ranges = data.model().actuator_ctrlrange();
+    ActionBounds {
+        low: ranges.iter().map(|r| r[0]).collect(),
+        high: ranges.iter().map(|r| r[1]).collect(),
+    }
+}
+
+/// Writes `qpos` and `qvel` into `data` and recomputes what follows from them
+/// (`mj_forward`), as Gymnasium's `set_state` does.
+pub(crate) fn write_state(data: &mut MjData<Box<MjModel>>, qpos: &[f64], qvel: &[f64]) {
+    data.qpos_mut().copy_from_slice(qpos);
+    data.qvel_mut().copy_from_slice(qvel);
+    data.forward();
+}
+
 /// Routes MuJoCo's messages away from stdout and `MUJOCO_LOG.TXT` (see the module doc);
 /// every task's constructor calls it before it touches MuJoCo, so it runs once, before
 /// any thread uses MuJoCo.
