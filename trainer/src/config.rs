@@ -179,6 +179,14 @@ pub struct TrainConfig {
     /// Episodes averaged for the solve criterion.
     #[arg(long, default_value_t = 100)]
     pub solve_window: usize,
+    /// Evaluate the actor without noise every this many environment steps (0: never),
+    /// on --eval-episodes episodes of their own environment, written to evals.csv; with
+    /// it, best.perch is the actor of the best evaluation.
+    #[arg(long, default_value_t = 0)]
+    pub eval_every: u64,
+    /// Episodes per evaluation (the same start states every time).
+    #[arg(long, default_value_t = 10)]
+    pub eval_episodes: u64,
     /// Write a checkpoint every this many episodes (0: only at the end).
     #[arg(long, default_value_t = 25)]
     pub checkpoint_every: u64,
@@ -319,6 +327,12 @@ impl TrainConfig {
         }
         if !self.solve_threshold.is_none_or(f64::is_finite) {
             return bad("--solve-threshold", "must be a finite number".into());
+        }
+        if self.eval_every > 0 && self.eval_episodes == 0 {
+            return bad(
+                "--eval-episodes",
+                "must be at least 1 with --eval-every".into(),
+            );
         }
         if self.max_episodes == Some(0) {
             return bad("--max-episodes", "must be at least 1".into());

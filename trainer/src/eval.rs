@@ -20,7 +20,7 @@
 use std::io::Read;
 use std::path::Path;
 
-use crate::env::Task;
+use crate::env::{Env, Task};
 use crate::error::Error;
 use crate::train::episode_seed;
 use perch_core::blob::{self, Header};
@@ -208,13 +208,13 @@ pub fn evaluate_with(
 }
 
 /// Running statistics of the returns (Welford) and lengths.
-struct Running {
-    n: u64,
-    mean: f64,
+pub(crate) struct Running {
+    pub(crate) n: u64,
+    pub(crate) mean: f64,
     m2: f64,
-    min: f64,
-    max: f64,
-    mean_length: f64,
+    pub(crate) min: f64,
+    pub(crate) max: f64,
+    pub(crate) mean_length: f64,
 }
 
 impl Running {
@@ -241,7 +241,7 @@ impl Running {
     }
 
     /// Population standard deviation.
-    fn std(&self) -> f64 {
+    pub(crate) fn std(&self) -> f64 {
         if self.n == 0 {
             0.0
         } else {
@@ -255,9 +255,30 @@ fn run<const OBS: usize, const ACT: usize>(
     task: Task,
     episodes: u64,
     seed: u64,
-    mut on_episode: impl FnMut(EvalEpisode),
+    on_episode: impl FnMut(EvalEpisode),
 ) -> Result<Running, Error> {
     let mut env = task.make(seed)?;
+    let policy = |obs: &[f64]| {
+        let mut x = [0.0f32; OBS];
+        for (xi, o) in x.iter_mut().zip(obs) {
+            *xi = *o as f32;
+        }
+        actor.forward(&x)
+    };
+    rollouts(&mut *env, episodes, seed, false, policy, on_episode)
+}
+
+/// Runs `episodes` episodes of the deterministic `policy` on `env`, episode `e` reset
+/// with `episode_seed(seed, e)`, and returns their statistics. A simulator instability
+/// is an error, or with `end_on_instability` the end of that episode.
+pub(crate) fn rollouts<const ACT: usize>(
+    env: &mut dyn Env,
+    episodes: u64,
+    seed: u64,
+    end_on_instability: bool,
+    mut policy: impl FnMut(&[f64]) -> [f32; ACT],
+    mut on_episode: impl FnMut(EvalEpisode),
+) -> Result<Running, Error> {
     let mut stats = Running::new();
     for e in 1..=episodes {
         let mut obs = env.reset(Some(episode_seed(seed, e)));
@@ -266,12 +287,12 @@ fn run<const OBS: usize, const ACT: usize>(
             actions: Vec::new(),
         };
         loop {
-            let mut x = [0.0f32; OBS];
-            for (xi, o) in x.iter_mut().zip(&obs) {
-                *xi = *o as f32;
-            }
-            let a = actor.forward(&x);
-            let step = env.step(&a.map(f64::from))?;
+            let a = policy(&obs);
+            let step = match env.step(&a.map(f64::from)) {
+                Ok(step) => step,
+                Err(Error::Unstable { .. }) if end_on_instability => break,
+                Err(e) => return Err(e),
+            };
             ep.actions.push(a.to_vec());
             ep.episode_return += step.reward;
             let done = step.done();

@@ -42,6 +42,49 @@ pub struct EpisodeRow {
     pub terminated: bool,
 }
 
+/// One evaluation during training, as `evals.csv` records it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalRow {
+    /// Environment steps of training when it was made.
+    pub total_steps: u64,
+    /// Training episodes finished by then.
+    pub episode: u64,
+    /// Mean return of its episodes.
+    pub mean_return: f64,
+    /// Population standard deviation of their returns.
+    pub std_return: f64,
+    /// Lowest return.
+    pub min_return: f64,
+    /// Highest return.
+    pub max_return: f64,
+    /// Mean episode length in steps.
+    pub mean_length: f64,
+}
+
+/// The `evals.csv` header.
+pub const EVALS_HEADER: &str =
+    "total_steps,episode,mean_return,std_return,min_return,max_return,mean_length";
+
+/// Renders the evaluations as CSV (floats in shortest round-trip form).
+pub fn evals_csv(rows: &[EvalRow]) -> String {
+    let mut out = String::from(EVALS_HEADER);
+    out.push('\n');
+    for r in rows {
+        let _ = writeln!(
+            out,
+            "{},{},{},{},{},{},{}",
+            r.total_steps,
+            r.episode,
+            r.mean_return,
+            r.std_return,
+            r.min_return,
+            r.max_return,
+            r.mean_length
+        );
+    }
+    out
+}
+
 /// The `episodes.csv` header.
 pub const EPISODES_HEADER: &str =
     "episode,steps,return,avg100,total_steps,wall_s,critic_loss,actor_loss,mean_abs_td,terminated";
@@ -185,6 +228,13 @@ pub struct Summary {
     /// Best average return seen, the one `best.perch` holds.
     #[serde(deserialize_with = "nan_if_null")]
     pub best_avg100: f64,
+    /// The best evaluation's mean return (`--eval-every`), the one `best.perch` holds;
+    /// absent without evaluations.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_eval: Option<f64>,
+    /// The last evaluation's mean return; absent without evaluations.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub final_eval: Option<f64>,
     /// Episodes that a simulator instability ended (each logged on stderr as it
     /// happened); absent when there were none.
     #[serde(default, skip_serializing_if = "is_zero")]
@@ -309,6 +359,8 @@ mod tests {
             wall_s: 0.5,
             steps_per_s: f64::NAN,
             best_avg100: f64::NAN,
+            best_eval: None,
+            final_eval: None,
             unstable_episodes: 0,
             machine: None,
         };

@@ -24,7 +24,7 @@ use crate::env::{Env, Task};
 use crate::error::Error;
 use crate::export;
 use crate::nn::{AdamConfig, HiddenSizes};
-use crate::runlog::{self, EpisodeRow, Progress, SamplingWindow, Summary};
+use crate::runlog::{self, EpisodeRow, EvalRow, Progress, SamplingWindow, Summary};
 use perch_core::noise::{OrnsteinUhlenbeck, OuParams};
 use perch_core::replay::{self, HostReplay, ReplayParams, Sample, Transition, WeightNorm};
 use rand::{RngCore, SeedableRng};
@@ -92,6 +92,10 @@ struct History {
     best_avg: f64,
     /// Episodes ended by a simulator instability (see [`Error::Unstable`]).
     unstable_episodes: u64,
+    /// The evaluations so far (`--eval-every`).
+    evals: Vec<EvalRow>,
+    /// The best evaluation's mean return (−∞ before the first).
+    best_eval: f64,
 }
 
 /// A run's checkpoint.
@@ -152,6 +156,8 @@ struct Run<const OBS: usize, const ACT: usize> {
     config: TrainConfig,
     dir: PathBuf,
     env: Box<dyn Env>,
+    /// The environment of the evaluations (`--eval-every`), apart from training's.
+    eval_env: Option<Box<dyn Env>>,
     agent: Agent,
     replay: HostReplay<OBS, ACT>,
     noise: OrnsteinUhlenbeck<ACT>,
@@ -259,6 +265,7 @@ fn train_task<const OBS: usize, const ACT: usize>(
 pub const RUN_FILES: &[&str] = &[
     "config.json",
     "episodes.csv",
+    "evals.csv",
     "sampling.csv",
     "summary.json",
     "policy.perch",
@@ -344,6 +351,10 @@ fn new_run_dir(runs: &Path, config: &TrainConfig) -> Result<PathBuf, Error> {
     })
 }
 
+/// The stream of [`episode_seed`] the evaluations' start states come from (apart from
+/// the training episodes' and the three random streams').
+const EVAL_SEED_STREAM: u64 = u64::MAX - 3;
+
 /// Runs of one name (task, replay, seed) that may start in the same second.
 const MAX_SAME_SECOND: u32 = 1_000;
 
@@ -407,6 +418,10 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
     fn build(config: TrainConfig, dir: PathBuf, nets: Option<Networks>) -> Result<Self, Error> {
         let task = Task::from_name(&config.task)?;
         let env = task.make(config.seed)?;
+        let eval_env = match config.eval_every {
+            0 => None,
+            _ => Some(task.make(config.seed)?),
+        };
         if env.obs_dim() != OBS || env.action_dim() != ACT {
             return Err(Error::InvalidConfig {
                 flag: "--task",
@@ -443,6 +458,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             config,
             dir,
             env,
+            eval_env,
             agent,
             replay,
             noise,
@@ -460,6 +476,8 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 solved_steps: None,
                 best_avg: f64::NEG_INFINITY,
                 unstable_episodes: 0,
+                evals: Vec::new(),
+                best_eval: f64::NEG_INFINITY,
             },
             wall_before: 0.0,
             lock: None,
@@ -542,9 +560,56 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         let csv = runlog::episodes_csv(&self.h.rows);
         let path = self.dir.join("episodes.csv");
         atomic::write(&path, csv.as_bytes()).map_err(Error::io(&path))?;
+        if self.config.eval_every > 0 {
+            let path = self.dir.join("evals.csv");
+            atomic::write(&path, runlog::evals_csv(&self.h.evals).as_bytes())
+                .map_err(Error::io(&path))?;
+        }
         let path = self.dir.join("sampling.csv");
         atomic::write(&path, runlog::sampling_csv(&self.h.windows).as_bytes())
             .map_err(Error::io(&path))
+    }
+
+    /// One evaluation of the current actor, without noise, on `--eval-episodes` episodes
+    /// whose start states are the same at every evaluation; the best one so far is
+    /// exported as `best.perch`. Training's environment and random streams are untouched,
+    /// so a run trains the same with evaluations as without.
+    fn evaluate(&mut self) -> Result<(), Error> {
+        let Some(env) = self.eval_env.as_mut() else {
+            return Ok(());
+        };
+        let agent = &mut self.agent;
+        let policy = |obs: &[f64]| {
+            let mut action = [0.0f32; ACT];
+            for (a, m) in action.iter_mut().zip(agent.act(&to_array::<OBS>(obs))) {
+                *a = *m;
+            }
+            action
+        };
+        let seed = episode_seed(self.config.seed, EVAL_SEED_STREAM);
+        let stats = crate::eval::rollouts(
+            &mut **env,
+            self.config.eval_episodes,
+            seed,
+            true,
+            policy,
+            |_| {},
+        )?;
+        let row = EvalRow {
+            total_steps: self.h.total_steps,
+            episode: self.h.rows.len() as u64,
+            mean_return: stats.mean,
+            std_return: stats.std(),
+            min_return: stats.min,
+            max_return: stats.max,
+            mean_length: stats.mean_length,
+        };
+        if row.mean_return > self.h.best_eval {
+            self.h.best_eval = row.mean_return;
+            self.write_blob("best.perch")?;
+        }
+        self.h.evals.push(row);
+        Ok(())
     }
 
     fn write_blob(&self, name: &str) -> Result<(), Error> {
@@ -649,7 +714,9 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             self.h.rows.push(row);
             if recent.len() == window && avg > self.h.best_avg {
                 self.h.best_avg = avg;
-                self.write_blob("best.perch")?;
+                if self.config.eval_every == 0 {
+                    self.write_blob("best.perch")?;
+                }
             }
             if recent.len() == window
                 && avg >= self.solve_threshold()
@@ -665,8 +732,13 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 self.checkpoint(wall(self.wall_before))?;
             }
         }
-        if self.h.best_avg == f64::NEG_INFINITY {
-            // Fewer episodes than the window: the final policy is the best we know.
+        let no_best = match self.config.eval_every {
+            0 => self.h.best_avg == f64::NEG_INFINITY,
+            _ => self.h.best_eval == f64::NEG_INFINITY,
+        };
+        if no_best {
+            // Fewer episodes than the window, or no evaluation yet: the final policy is the
+            // best we know.
             self.write_blob("best.perch")?;
         }
         self.write_blob("policy.perch")?;
@@ -688,6 +760,8 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             } else {
                 f64::NAN
             },
+            best_eval: (!self.h.evals.is_empty()).then_some(self.h.best_eval),
+            final_eval: self.h.evals.last().map(|e| e.mean_return),
             unstable_episodes: self.h.unstable_episodes,
             machine: Some(crate::machine::Machine::this()),
         };
@@ -742,6 +816,12 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 h.total_steps
             ),
         };
+        if let Some(last) = h.evals.last() {
+            line.push_str(&format!(
+                "; evaluation at {} steps {:.1} (best {:.1})",
+                last.total_steps, last.mean_return, h.best_eval
+            ));
+        }
         if h.unstable_episodes > 0 {
             line.push_str(&format!(
                 "; {} episodes ended by a simulator instability",
@@ -852,6 +932,9 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             }
             update = Some(self.update()?);
         }
+        if self.config.eval_every > 0 && self.h.total_steps.is_multiple_of(self.config.eval_every) {
+            self.evaluate()?;
+        }
         Ok(EnvStep {
             reward: step.reward,
             done: step.done(),
@@ -952,7 +1035,11 @@ mod tests {
             // A run folder as a kept record: one of the files, no checkpoint.
             let dir = scratch(&format!("used-{keep}"));
             std::fs::create_dir_all(&dir).unwrap();
-            std::fs::copy(done.join(keep), dir.join(keep)).unwrap();
+            match std::fs::copy(done.join(keep), dir.join(keep)) {
+                Ok(_) => {}
+                // A file this run did not write (evals.csv without --eval-every).
+                Err(_) => std::fs::write(dir.join(keep), "kept").unwrap(),
+            }
             let before = contents(&dir);
             match train(small(&dir, 12), None) {
                 Err(Error::InvalidConfig { flag: "--out", why }) => {
@@ -1019,6 +1106,73 @@ mod tests {
         }
         assert!(episodes.iter().any(|e| e.terminated == Some(true)));
         let _ = std::fs::remove_dir_all(dir);
+    }
+
+    /// Evaluations leave training as it was (the same episodes and sampling, bit for
+    /// bit), come at every multiple of --eval-every steps, hold best.perch to the best of
+    /// them, and resume from a checkpoint to the same rows.
+    #[test]
+    fn evaluations_leave_training_unchanged_and_resume_exactly() {
+        let plain = scratch("eval-off");
+        let with = scratch("eval-on");
+        let part = scratch("eval-part");
+        let eval = |dir: &Path, episodes: u64| TrainConfig {
+            eval_every: 100,
+            eval_episodes: 3,
+            ..small(dir, episodes)
+        };
+        train(small(&plain, 60), None).unwrap();
+        let (_, summary) = train(eval(&with, 60), None).unwrap();
+        let no_wall = |dir: &Path| -> Vec<String> {
+            std::fs::read_to_string(dir.join("episodes.csv"))
+                .unwrap()
+                .lines()
+                .map(|l| {
+                    let mut cols: Vec<&str> = l.split(',').collect();
+                    cols.remove(5);
+                    cols.join(",")
+                })
+                .collect()
+        };
+        assert_eq!(no_wall(&plain), no_wall(&with));
+        let read = |dir: &Path, f: &str| std::fs::read(dir.join(f)).unwrap();
+        assert_eq!(read(&plain, "sampling.csv"), read(&with, "sampling.csv"));
+        assert_eq!(read(&plain, "policy.perch"), read(&with, "policy.perch"));
+        assert!(!plain.join("evals.csv").exists());
+
+        let evals = std::fs::read_to_string(with.join("evals.csv")).unwrap();
+        let rows: Vec<Vec<f64>> = evals
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').map(|c| c.parse().unwrap()).collect())
+            .collect();
+        assert!(rows.len() >= 3, "{evals}");
+        assert_eq!(rows.len() as u64, summary.total_steps / 100, "{evals}");
+        for (k, r) in rows.iter().enumerate() {
+            assert_eq!(r[0], 100.0 * (k + 1) as f64, "row {k}");
+            assert!(
+                r[4] <= r[2] && r[2] <= r[5],
+                "min <= mean <= max in row {k}"
+            );
+        }
+        let best = rows.iter().map(|r| r[2]).fold(f64::NEG_INFINITY, f64::max);
+        assert_eq!(summary.best_eval, Some(best));
+        assert_eq!(summary.final_eval, rows.last().map(|r| r[2]));
+
+        // Stopped after 30 episodes and resumed with the whole run's limit.
+        train(eval(&part, 30), None).unwrap();
+        let mut ck: Checkpoint<4, 1> = checkpoint::decode(&read(&part, CHECKPOINT)).unwrap();
+        ck.config.max_episodes = Some(60);
+        std::fs::write(part.join(CHECKPOINT), checkpoint::encode(&ck).unwrap()).unwrap();
+        std::fs::remove_file(part.join("summary.json")).unwrap();
+        train(TrainConfig::default(), Some(&part)).unwrap();
+        assert_eq!(no_wall(&part), no_wall(&with));
+        for f in ["evals.csv", "best.perch", "policy.perch"] {
+            assert_eq!(read(&part, f), read(&with, f), "{f}");
+        }
+        for d in [plain, with, part] {
+            let _ = std::fs::remove_dir_all(d);
+        }
     }
 
     #[test]

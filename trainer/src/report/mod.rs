@@ -1338,6 +1338,8 @@ mod tests {
                 wall_s: 1.0,
                 steps_per_s: 1.0,
                 best_avg100: 0.0,
+                best_eval: None,
+                final_eval: None,
                 unstable_episodes: 0,
                 machine: None,
             }),
