@@ -415,3 +415,56 @@ fn returns_rise_well_above_a_random_policy_on_small_networks() {
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// The double pendulum learns on small networks: after 20,000 steps the noise-free
+/// evaluation returns several times what zero or random actions earn (about 70 and 35:
+/// both let the poles fall within a few steps). The Lillicrap preset (actor 1e-4, critic
+/// 1e-3 with L2) is the one that learns this task.
+#[test]
+fn the_double_pendulum_learns_well_above_zero_and_random_actions() {
+    use perch_trainer::env::Task;
+    use rand::{Rng, SeedableRng};
+    let task = Task::from_name("inverted-double-pendulum").unwrap();
+    let mut env = task.make(0).unwrap();
+    let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
+    let mut baseline = 0.0f64;
+    for random in [false, true] {
+        let mut total = 0.0;
+        for e in 0..5 {
+            env.reset(Some(e));
+            loop {
+                let a = if random {
+                    rng.random_range(-1.0..1.0)
+                } else {
+                    0.0
+                };
+                let step = env.step(&[a]).unwrap();
+                total += step.reward;
+                if step.done() {
+                    break;
+                }
+            }
+        }
+        baseline = baseline.max(total / 5.0);
+    }
+    let dir = scratch("learn-double");
+    let config = TrainConfig {
+        out: Some(dir.clone()),
+        task: task.name().into(),
+        seed: 0,
+        hidden: HiddenSizes { h1: 64, h2: 64 },
+        preset: perch_trainer::config::Preset::Lillicrap,
+        max_steps: Some(20_000),
+        eval_every: 5_000,
+        eval_episodes: 5,
+        checkpoint_every: 0,
+        ..TrainConfig::default()
+    };
+    let (_, summary) = train::train(config, None).unwrap();
+    let last = summary.final_eval.unwrap();
+    assert!(
+        last > 3.0 * baseline,
+        "evaluation {last} after 20,000 steps vs {baseline} for zero or random actions"
+    );
+    let _ = std::fs::remove_dir_all(dir);
+}
