@@ -66,7 +66,7 @@ impl TryFrom<CriticRepr> for Critic {
     fn try_from(r: CriticRepr) -> Result<Self, String> {
         let [l1, l2, l3] = &r.layers;
         if r.act_dim == 0
-            || l1.out_dim() + r.act_dim != l2.in_dim()
+            || l1.out_dim().checked_add(r.act_dim) != Some(l2.in_dim())
             || l2.out_dim() != l3.in_dim()
             || l3.out_dim() != 1
         {

@@ -49,7 +49,8 @@ impl TryFrom<DenseRepr> for Dense {
                 r.in_dim, r.out_dim
             ));
         }
-        if r.weight.len() != r.in_dim * r.out_dim || r.bias.len() != r.out_dim {
+        // Checked: a decoded (e.g. corrupt) checkpoint may claim any dimensions.
+        if r.in_dim.checked_mul(r.out_dim) != Some(r.weight.len()) || r.bias.len() != r.out_dim {
             return Err(format!(
                 "dense layer {}→{}: {} weights and {} biases",
                 r.in_dim,
@@ -344,6 +345,19 @@ impl ParamViewMut for DenseGrad {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Dimensions whose product overflows are a decoding error, not a panic (found by the
+    /// checkpoint_decode fuzz target: `attempt to multiply with overflow`).
+    #[test]
+    fn dimensions_whose_product_overflows_are_refused() {
+        let repr = DenseRepr {
+            in_dim: usize::MAX / 2 + 1,
+            out_dim: 2,
+            weight: Vec::new(),
+            bias: vec![0.0; 2],
+        };
+        assert!(Dense::try_from(repr).is_err());
+    }
     use rand::SeedableRng;
     use rand_pcg::Pcg64Mcg;
 
