@@ -195,6 +195,8 @@ fn sim_command(
         .with_context(|| format!("decoding {}", blob.display()))?;
     let task = perch_trainer::eval::blob_task(&header, task)
         .with_context(|| format!("{}: choosing the task", blob.display()))?;
+    perch_trainer::eval::check_shape(&header, task)
+        .with_context(|| format!("{}: checking the actor's shape", blob.display()))?;
     let run = SimRun {
         blob,
         bytes: &bytes,

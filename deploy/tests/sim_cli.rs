@@ -319,5 +319,8 @@ fn the_double_pendulum_runs_with_its_own_period_and_a_wrong_shape_is_refused() {
         .output()
         .unwrap();
     let err = failure(&out);
-    assert!(err.contains("shape") || err.contains("4-16-16-1"), "{err}");
+    assert!(
+        err.contains("4-16-16-1") && err.contains("9 observations"),
+        "{err}"
+    );
 }

@@ -190,6 +190,7 @@ pub fn evaluate_with(
     }
     let header = blob::decode_header(blob)?;
     let task = blob_task(&header, task)?;
+    check_shape(&header, task)?;
     let stats = crate::with_task_dims!(task, |OBS, ACT| {
         let actor = decode_boxed::<OBS, ACT>(blob)?;
         run::<OBS, ACT>(&*actor, task, episodes, seed, on_episode)?
@@ -204,6 +205,22 @@ pub fn evaluate_with(
         max_return: stats.max,
         mean_length: stats.mean_length,
         episodes,
+    })
+}
+
+/// Refuses a blob whose actor does not take `task`'s observations or give its actions,
+/// naming the blob's shape and the task's sizes.
+pub fn check_shape(header: &Header, task: Task) -> Result<(), Error> {
+    let spec = task.spec();
+    if header.shape.obs == spec.obs_dim && header.shape.act == spec.action_dim {
+        return Ok(());
+    }
+    Err(Error::InvalidConfig {
+        flag: "--task",
+        why: format!(
+            "the blob's actor is {}, but task {} has {} observations and {} actions",
+            header.shape, spec.name, spec.obs_dim, spec.action_dim
+        ),
     })
 }
 
@@ -319,6 +336,21 @@ mod tests {
         let mut buf = vec![0u8; max_encoded_len(A::SHAPE)];
         let n = encode_actor(&A::zeroed(), &meta, &mut buf).unwrap();
         blob::decode_header(&buf[..n]).unwrap()
+    }
+
+    /// A pendulum-shaped blob that names the double pendulum is refused with both
+    /// shapes named, before anything runs.
+    #[test]
+    fn a_blob_of_another_shape_than_its_task_is_refused_naming_both() {
+        let wrong = header("inverted-double-pendulum");
+        let task = Task::from_name("inverted-double-pendulum").unwrap();
+        let err = check_shape(&wrong, task).unwrap_err().to_string();
+        assert!(
+            err.contains("4-16-16-1")
+                && err.contains("inverted-double-pendulum has 9 observations"),
+            "{err}"
+        );
+        assert!(check_shape(&header("inverted-pendulum"), Task::InvertedPendulum).is_ok());
     }
 
     #[test]
