@@ -13,7 +13,15 @@
 //! (subnormals included) is stored exactly, `-0.0` as `+0.0`; a negative, NaN or
 //! infinite one is rejected with [`Error::ReplayBadPriority`] (its index in the
 //! argument) and changes nothing, not even the other priorities of the same
-//! `update_priorities` call. After every operation:
+//! `update_priorities` call. The full check below, `O(fill)`, runs after every operation
+//! while the fill is at most [`FULL_CHECK_FILL`] (every heap level up to 7, and the
+//! wrap-around of every capacity up to 64); on a larger fill it runs every
+//! [`FULL_CHECK_EVERY`] operations, before every operation that could erase a broken
+//! state (`rebalance`, `clear`; a checkpoint round trip validates the whole heap
+//! itself) and after the last one, while every operation is still followed by the
+//! `O(1)` checks (fill, pushes, root, errors, a few accessors) and by a check of the
+//! entries it wrote, their parent and children. So a large buffer costs a few full
+//! passes per input instead of one per operation, and nothing it breaks goes unseen:
 //!
 //! - heap order, `heap[(k - 1) / 2].priority >= heap[k].priority`;
 //! - the position map, `rank(heap[k].slot) == k + 1`, each filled slot once;
@@ -45,6 +53,13 @@ const MAX_OPS: usize = 128;
 /// The largest batch the harness asks for.
 const MAX_BATCH: usize = 70;
 
+/// Fill up to which every operation is followed by the full, `O(fill)` check.
+pub const FULL_CHECK_FILL: usize = 64;
+
+/// On a larger fill, the full check runs every this many operations (and before
+/// `rebalance`, `clear` and after the last operation).
+pub const FULL_CHECK_EVERY: usize = 32;
+
 /// The transition of push number `born`: every field tells which push wrote it.
 fn transition(born: u64) -> Transition<1, 1> {
     let x = born as f32;
@@ -65,14 +80,29 @@ fn accepted(p: f32) -> Option<f32> {
 /// What the buffer must hold: per filled slot its priority and the push that wrote it.
 struct Model {
     cap: usize,
+    alpha: f64,
     pushes: u64,
     priority: Vec<f32>,
     born: Vec<u64>,
+    /// `cum[r] = sum_{i <= r} i^-alpha`, `cum[0] = 0`, grown on demand (see [`Model::cum`]).
+    cum: Vec<f64>,
 }
 
 impl Model {
     fn len(&self) -> usize {
         self.priority.len()
+    }
+
+    /// Grows `cum` to the current fill `n` (each term computed once per input, not once
+    /// per sample), so `cum[..=n]` is the table for this fill.
+    fn grow_cum(&mut self) {
+        if self.cum.is_empty() {
+            self.cum.push(0.0);
+        }
+        for r in self.cum.len()..=self.len() {
+            let before = self.cum[r - 1];
+            self.cum.push(before + (r as f64).powf(-self.alpha));
+        }
     }
 
     fn age(&self, slot: usize) -> usize {
@@ -87,17 +117,12 @@ fn heap_bits(b: &Buffer) -> Vec<(u32, u32)> {
         .collect()
 }
 
-/// Every invariant of the module doc, against the model.
+/// Every invariant of the module doc, against the model: [`check_cheap`] and the
+/// `O(fill)` pass over the heap.
 fn check_state(b: &Buffer, m: &Model) {
+    check_cheap(b, m, 64);
     let n = m.len();
-    assert_eq!(b.len(), n);
-    assert_eq!(n as u64, m.pushes.min(m.cap as u64));
-    assert_eq!(b.pushes(), m.pushes);
-    assert_eq!(b.capacity(), m.cap);
-    assert_eq!(b.is_empty(), n == 0);
     let heap = b.heap_entries();
-    assert_eq!(heap.len(), n);
-    assert_eq!(b.transitions().len(), n);
     let mut seen = vec![false; n];
     for (k, e) in heap.iter().enumerate() {
         let slot = e.slot as usize;
@@ -117,9 +142,24 @@ fn check_state(b: &Buffer, m: &Model) {
         }
         assert_eq!(b.rank(slot), Ok(k + 1), "position map at {k}");
     }
-    // The per-slot accessors, on a few slots (all of them while the fill is small).
-    let step = (n / 32).max(1);
-    for slot in (0..n).step_by(step) {
+}
+
+/// The `O(1)` invariants: fill, pushes, capacity, the root as `max_priority`, the
+/// out-of-range errors, and the accessors on about `slots` slots spread over the fill
+/// (every slot while the fill is at most `slots`).
+fn check_cheap(b: &Buffer, m: &Model, slots: usize) {
+    let n = m.len();
+    assert_eq!(b.len(), n);
+    assert_eq!(n as u64, m.pushes.min(m.cap as u64));
+    assert_eq!(b.pushes(), m.pushes);
+    assert_eq!(b.capacity(), m.cap);
+    assert_eq!(b.is_empty(), n == 0);
+    let heap = b.heap_entries();
+    assert_eq!(heap.len(), n);
+    assert_eq!(b.transitions().len(), n);
+    let step = n.div_ceil(slots).max(1);
+    // The last slot too: the newest or the one the ring wraps at.
+    for slot in (0..n).step_by(step).chain(n.checked_sub(1)) {
         assert_eq!(
             b.priority(slot).map(f32::to_bits),
             Ok(m.priority[slot].to_bits())
@@ -136,6 +176,25 @@ fn check_state(b: &Buffer, m: &Model) {
     assert_eq!(b.age(n).map(|_| ()), out_of_range);
 }
 
+/// The entry of a slot an operation just wrote: where the position map puts it, its
+/// priority bit for bit, and the heap order with its parent and children.
+fn check_entry(b: &Buffer, m: &Model, slot: usize) {
+    let heap = b.heap_entries();
+    let rank = b.rank(slot).unwrap();
+    let k = rank - 1;
+    let e = heap[k];
+    assert_eq!(e.slot as usize, slot, "position map at {k}");
+    assert_eq!(e.priority.to_bits(), m.priority[slot].to_bits(), "slot {slot}");
+    if k > 0 {
+        assert!(heap[(k - 1) / 2].priority >= e.priority, "heap order at {k}");
+    }
+    for child in [2 * k + 1, 2 * k + 2] {
+        if let Some(c) = heap.get(child) {
+            assert!(e.priority >= c.priority, "heap order at {child}");
+        }
+    }
+}
+
 fn push(b: &mut Buffer, m: &mut Model) {
     let max = b.max_priority();
     let slot = b.push(transition(m.pushes));
@@ -150,6 +209,7 @@ fn push(b: &mut Buffer, m: &mut Model) {
     m.pushes += 1;
     assert_eq!(b.priority(slot).map(f32::to_bits), Ok(max.to_bits()));
     assert_eq!(b.rank(slot), Ok(1), "a new transition takes rank 1");
+    assert_eq!(b.heap_entries()[0].slot as usize, slot, "position map at 0");
 }
 
 /// A slot: usually filled, sometimes just past the fill, rarely `usize::MAX`.
@@ -176,6 +236,7 @@ fn update_one(b: &mut Buffer, m: &mut Model, input: &mut Input<'_>) {
         Ok(q) => {
             assert_eq!(got, Ok(()), "priority {p:e}");
             m.priority[s] = q;
+            check_entry(b, m, s);
         }
         Err(e) => {
             assert_eq!(got, Err(e));
@@ -222,6 +283,9 @@ fn update_many(b: &mut Buffer, m: &mut Model, input: &mut Input<'_>) {
         for (&s, &p) in slots.iter().zip(&priorities) {
             m.priority[s] = accepted(p).unwrap();
         }
+        for &s in &slots {
+            check_entry(b, m, s);
+        }
     } else {
         assert_eq!(heap_bits(b), before, "a failed update changed the heap");
     }
@@ -237,7 +301,7 @@ fn beta(input: &mut Input<'_>) -> f32 {
     }
 }
 
-fn sample(b: &Buffer, m: &Model, input: &mut Input<'_>) {
+fn sample(b: &Buffer, m: &mut Model, input: &mut Input<'_>) {
     let k = usize::from(input.u8()) % (MAX_BATCH + 1);
     let beta = beta(input);
     let seed = input.u64();
@@ -267,16 +331,14 @@ fn sample(b: &Buffer, m: &Model, input: &mut Input<'_>) {
     assert!(again[..k] == *batch, "sampling is not deterministic");
 }
 
-fn check_samples(b: &Buffer, m: &Model, beta: f32, batch: &[Sample<1, 1>]) {
+fn check_samples(b: &Buffer, m: &mut Model, beta: f32, batch: &[Sample<1, 1>]) {
     let n = m.len();
     let heap = b.heap_entries();
     let params = b.params();
-    // cum[r] = sum_{i <= r} i^-alpha, cum[0] = 0.
-    let alpha = f64::from(params.alpha);
-    let mut cum = vec![0.0f64; n + 1];
-    for r in 1..=n {
-        cum[r] = cum[r - 1] + (r as f64).powf(-alpha);
-    }
+    assert_eq!(m.alpha, f64::from(params.alpha));
+    m.grow_cum();
+    let m = &*m;
+    let cum = &m.cum[..=n];
     let total = cum[n];
     let k_count = batch.len() as f64;
     for (k, s) in batch.iter().enumerate() {
@@ -441,9 +503,14 @@ pub fn replay_ops(data: &[u8]) {
             WeightNorm::Buffer
         },
     };
-    let cap = match input.u8() % 16 {
-        0..=11 => 1 + usize::from(input.u8() % 16),
-        12..=14 => 1 + usize::from(input.u8()),
+    // Capacity: 1 to 16 (heap depths 1 to 5, every wrap-around), 1 to 256 (depths to 9),
+    // or 2,040 to 2,103, past the rank sampler's GUESS_MIN_FILL = 2,048 (depths 11 and
+    // 12). A large buffer costs about 2,048 pushes before anything else happens, so it is
+    // picked rarely (2 selector values in 256): the fuzzer still reaches it, without it
+    // taking most of the executions.
+    let cap = match input.u8() {
+        0..=191 => 1 + usize::from(input.u8() % 16),
+        192..=253 => 1 + usize::from(input.u8()),
         _ => 2040 + usize::from(input.u8() % 64),
     };
     assert_eq!(
@@ -470,26 +537,30 @@ pub fn replay_ops(data: &[u8]) {
     };
     let mut m = Model {
         cap,
+        alpha: f64::from(a),
         pushes: 0,
         priority: Vec::new(),
         born: Vec::new(),
+        cum: Vec::new(),
     };
     check_state(&b, &m);
-    for _ in 0..MAX_OPS {
+    for op in 0..MAX_OPS {
         if input.is_empty() {
             break;
         }
         match input.u8() % 10 {
             0 | 1 => push(&mut b, &mut m),
             2 => {
-                for _ in 0..usize::from(input.u16()) % (2 * cap + 2) {
+                // Up to a whole ring plus one: every slot overwritten, the ring wrapped.
+                for _ in 0..usize::from(input.u16()) % (cap + 2) {
                     push(&mut b, &mut m);
                 }
             }
             3 => update_one(&mut b, &mut m, &mut input),
             4 => update_many(&mut b, &mut m, &mut input),
-            5 | 6 => sample(&b, &m, &mut input),
+            5 | 6 => sample(&b, &mut m, &mut input),
             7 => {
+                check_state(&b, &m);
                 b.rebalance();
                 check_rebalanced(&b, &m);
             }
@@ -500,6 +571,7 @@ pub fn replay_ops(data: &[u8]) {
             }
             _ => {
                 if input.u8().is_multiple_of(4) {
+                    check_state(&b, &m);
                     b.clear();
                     m.pushes = 0;
                     m.priority.clear();
@@ -507,8 +579,13 @@ pub fn replay_ops(data: &[u8]) {
                 }
             }
         }
-        check_state(&b, &m);
+        if m.len() <= FULL_CHECK_FILL || op % FULL_CHECK_EVERY == FULL_CHECK_EVERY - 1 {
+            check_state(&b, &m);
+        } else {
+            check_cheap(&b, &m, 8);
+        }
     }
+    check_state(&b, &m);
 }
 
 #[cfg(test)]
@@ -517,10 +594,11 @@ mod tests {
 
     #[test]
     fn a_long_program_on_a_guess_path_buffer() {
-        // Rank, alpha 0.7, capacity 2040 + 10; push 2,100 twice (wraps), update, sample.
-        let mut data = vec![0u8, 0, 15, 10];
+        // Rank, alpha 0.7, capacity 2040 + 10; push 2,049 twice (past the guess path's
+        // 2,048, then wraps), update, sample.
+        let mut data = vec![0u8, 0, 255, 10];
         for _ in 0..2 {
-            data.extend_from_slice(&[2, 0x34, 0x08]); // push 0x834 = 2100
+            data.extend_from_slice(&[2, 0x01, 0x08]); // push 0x801 = 2049
         }
         data.extend_from_slice(&[3, 5, 0, 2]); // slot 5 := subnormal
         data.extend_from_slice(&[3, 6, 0, 16]); // slot 6 := NaN, rejected
