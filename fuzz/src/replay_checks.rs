@@ -184,9 +184,16 @@ fn check_entry(b: &Buffer, m: &Model, slot: usize) {
     let k = rank - 1;
     let e = heap[k];
     assert_eq!(e.slot as usize, slot, "position map at {k}");
-    assert_eq!(e.priority.to_bits(), m.priority[slot].to_bits(), "slot {slot}");
+    assert_eq!(
+        e.priority.to_bits(),
+        m.priority[slot].to_bits(),
+        "slot {slot}"
+    );
     if k > 0 {
-        assert!(heap[(k - 1) / 2].priority >= e.priority, "heap order at {k}");
+        assert!(
+            heap[(k - 1) / 2].priority >= e.priority,
+            "heap order at {k}"
+        );
     }
     for child in [2 * k + 1, 2 * k + 2] {
         if let Some(c) = heap.get(child) {
