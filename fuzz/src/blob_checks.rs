@@ -22,7 +22,16 @@ use perch_core::shipped::{self, SHIPPED_HIDDEN, boxed_zeroed};
 use rand_core::RngCore;
 use std::cell::RefCell;
 
-const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+/// The harness's own CRC (the same CRC-32 as perch-core's, slice-by-16): sixteen bytes
+/// per step, so resealing and restating the CRC check of a 490 kB blob stay cheap under
+/// the fuzzer's per-comparison tracing.
+const CRC32: crc::Crc<u32, crc::Table<16>> =
+    crc::Crc::<u32, crc::Table<16>>::new(&crc::CRC_32_ISO_HDLC);
+
+/// Values generated at most for a shape read as four raw `u32`s (none of them shipped):
+/// a body this long is complete up to about `4-40-40-1`, and a longer one is cut short,
+/// so it must fail as truncated (or invalid) whatever its nominal length.
+const MAX_ANY_SHAPE_VALUES: usize = 1 << 12;
 
 /// The shortest and longest possible postcard header (`docs/blob-format.md`).
 const HEADER_LEN: core::ops::RangeInclusive<usize> = 11..=77;
@@ -320,6 +329,8 @@ thread_local! {
 /// How [`blob_decode`] assembles a blob from its input.
 struct Plan {
     shape: [u32; 4],
+    /// The shape is four raw `u32`s: at most [`MAX_ANY_SHAPE_VALUES`] body values.
+    any_shape: bool,
     normalised_byte: u8,
     activations: [u8; 3],
     pad_varints: bool,
@@ -331,17 +342,23 @@ impl Plan {
         let select = input.u8();
         let flags = input.u8();
         let shipped = |i: u8| SHIPPED_HIDDEN[usize::from(i) % SHIPPED_HIDDEN.len()];
-        // The two large sizes are picked rarely: their blobs take far longer to check.
-        let shape = match select % 16 {
-            s @ (0 | 1) => [4, shipped(s).0 as u32, shipped(s).1 as u32, 1],
-            s @ 2..=12 => {
-                let (h1, h2) = shipped(2 + (s - 2) % 3);
+        // The two large sizes (490 and 270 kB blobs, every decode CRC-checks all of
+        // them) are picked by 4 selector values in 256, their near misses included: the
+        // fuzzer still reaches them, without them taking most of the executions.
+        let shape = match select {
+            // 64-64, 32-32, 16-16.
+            0..=207 => {
+                let (h1, h2) = shipped(2 + select % 3);
                 [4, h1 as u32, h2 as u32, 1]
             }
-            13 => {
-                // A near miss: shipped hidden widths, other observation/action sizes.
+            // A near miss: shipped hidden widths, other observation/action sizes.
+            208..=223 | 252 | 253 => {
                 let b = input.u8();
-                let (h1, h2) = shipped(b >> 3);
+                let (h1, h2) = if select >= 252 {
+                    shipped(select & 1)
+                } else {
+                    shipped(2 + (b >> 3) % 3)
+                };
                 [
                     3 + u32::from(b % 3),
                     h1 as u32,
@@ -349,8 +366,10 @@ impl Plan {
                     1 + u32::from((b >> 2) & 1),
                 ]
             }
-            14 => [4, u32::from(input.u8() % 40), u32::from(input.u8() % 40), 1],
-            _ => [input.u32(), input.u32(), input.u32(), input.u32()],
+            224..=239 => [4, u32::from(input.u8() % 40), u32::from(input.u8() % 40), 1],
+            240..=251 => [input.u32(), input.u32(), input.u32(), input.u32()],
+            // 400-300, 256-256.
+            _ => [4, shipped(select & 1).0 as u32, shipped(select & 1).1 as u32, 1],
         };
         let activations = if flags & 2 == 2 {
             input.bytes::<3>().map(|b| b % 4)
@@ -364,6 +383,7 @@ impl Plan {
         };
         Self {
             shape,
+            any_shape: (240..=251).contains(&select),
             normalised_byte,
             activations,
             pad_varints: flags & 16 == 16,
@@ -410,14 +430,22 @@ impl Plan {
 
         let [obs, h1, h2, act] = self.shape.map(|d| d as usize);
         let shape = Shape::new(obs, h1, h2, act);
-        // Huge shapes get a short body (they must fail as truncated or invalid).
-        let values = (body_bytes(shape, self.normalised_byte == 1) / 4).min(1 << 18) as usize;
+        // Huge shapes get a short body (they must fail as truncated or invalid), and so
+        // do raw shapes beyond MAX_ANY_SHAPE_VALUES (the shipped ones and their near
+        // misses get their whole body, 122,412 values for 400-300).
+        let max = if self.any_shape {
+            MAX_ANY_SHAPE_VALUES
+        } else {
+            1 << 18
+        };
+        let values = (body_bytes(shape, self.normalised_byte == 1) / 4).min(max as u128) as usize;
         let std = if self.normalised_byte == 1 {
             obs..2 * obs
         } else {
             0..0
         };
         let mut rng = rng(input.u64());
+        out.reserve(4 * values + CRC_LEN + 64);
         let body_start = out.len();
         for i in 0..values {
             let unit = (rng.next_u32() >> 8) as f32 / (1 << 24) as f32; // [0, 1)
@@ -514,12 +542,12 @@ mod tests {
 
     #[test]
     fn clean_blobs_of_every_shipped_size_decode() {
-        for select in 0..5u8 {
+        for (size, select) in [254, 255, 0, 1, 2u8].into_iter().enumerate() {
             for flags in [0, 1, 1 | 16] {
-                // Selectors 0 to 4 pick 400-300, 256-256, 64-64, 32-32, 16-16.
+                // Selectors 254, 255, 0, 1, 2 pick 400-300, 256-256, 64-64, 32-32, 16-16.
                 let data = clean(select, flags);
                 let h = blob::decode_header(&assemble(&data).0).unwrap();
-                let (h1, h2) = SHIPPED_HIDDEN[usize::from(select)];
+                let (h1, h2) = SHIPPED_HIDDEN[size];
                 assert_eq!(h.shape, Shape::new(4, h1, h2, 1));
                 assert_eq!(
                     (h.normalised, h.meta.task.as_str()),
@@ -532,7 +560,7 @@ mod tests {
 
     #[test]
     fn a_patched_nan_is_caught() {
-        let mut data = clean(4, 1);
+        let mut data = clean(2, 1);
         let n = data.len();
         data[n - 2] = 1; // one patch
         data.splice(n - 1..n - 1, [0, 0, 0, 0, 16]); // value 0 := NaN

@@ -14,7 +14,8 @@
 //! - [`blob_decode`]: a blob assembled from the input for one of the shipped actor sizes
 //!   (or a near miss), decoded into every shipped size.
 //! - [`replay_ops`]: a sequence of replay-buffer operations with arbitrary priorities,
-//!   checked against a shadow model after every operation.
+//!   checked against a shadow model (in full after every operation on a small fill, at
+//!   checkpoints on a large one).
 //!
 //! Invariant of this crate: a check never panics on a correct perch-core, whatever the
 //! input (the reader below pads a short input with zeros instead of failing).
