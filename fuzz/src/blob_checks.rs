@@ -346,9 +346,13 @@ impl Plan {
         // them) are picked by 4 selector values in 256, their near misses included: the
         // fuzzer still reaches them, without them taking most of the executions.
         let shape = match select {
-            // 64-64, 32-32, 16-16.
+            // 64-64, 32-32, 16-16 in proportions 1 : 2 : 5 (18, 5 and 1.5 kB blobs).
             0..=207 => {
-                let (h1, h2) = shipped(2 + select % 3);
+                let (h1, h2) = shipped(match select % 8 {
+                    0 => 2,
+                    1 | 2 => 3,
+                    _ => 4,
+                });
                 [4, h1 as u32, h2 as u32, 1]
             }
             // A near miss: shipped hidden widths, other observation/action sizes.
@@ -369,7 +373,10 @@ impl Plan {
             224..=239 => [4, u32::from(input.u8() % 40), u32::from(input.u8() % 40), 1],
             240..=251 => [input.u32(), input.u32(), input.u32(), input.u32()],
             // 400-300, 256-256.
-            _ => [4, shipped(select & 1).0 as u32, shipped(select & 1).1 as u32, 1],
+            _ => {
+                let (h1, h2) = shipped(select & 1);
+                [4, h1 as u32, h2 as u32, 1]
+            }
         };
         let activations = if flags & 2 == 2 {
             input.bytes::<3>().map(|b| b % 4)
@@ -542,9 +549,9 @@ mod tests {
 
     #[test]
     fn clean_blobs_of_every_shipped_size_decode() {
-        for (size, select) in [254, 255, 0, 1, 2u8].into_iter().enumerate() {
+        for (size, select) in [254, 255, 0, 1, 3u8].into_iter().enumerate() {
             for flags in [0, 1, 1 | 16] {
-                // Selectors 254, 255, 0, 1, 2 pick 400-300, 256-256, 64-64, 32-32, 16-16.
+                // Selectors 254, 255, 0, 1, 3 pick 400-300, 256-256, 64-64, 32-32, 16-16.
                 let data = clean(select, flags);
                 let h = blob::decode_header(&assemble(&data).0).unwrap();
                 let (h1, h2) = SHIPPED_HIDDEN[size];
@@ -560,7 +567,7 @@ mod tests {
 
     #[test]
     fn a_patched_nan_is_caught() {
-        let mut data = clean(2, 1);
+        let mut data = clean(3, 1);
         let n = data.len();
         data[n - 2] = 1; // one patch
         data.splice(n - 1..n - 1, [0, 0, 0, 0, 16]); // value 0 := NaN
