@@ -343,11 +343,12 @@ impl Plan {
         let flags = input.u8();
         let shipped = |i: u8| SHIPPED_HIDDEN[usize::from(i) % SHIPPED_HIDDEN.len()];
         // The two large sizes (490 and 270 kB blobs, every decode CRC-checks all of
-        // them) are picked by 4 selector values in 256, their near misses included: the
-        // fuzzer still reaches them, without them taking most of the executions.
+        // them) are picked by one selector value each, and their near misses by one
+        // each: the fuzzer still reaches them, without them taking most of the
+        // executions (the values are not 0x00 or 0xff, which mutations write often).
         let shape = match select {
             // 64-64, 32-32, 16-16 in proportions 1 : 2 : 5 (18, 5 and 1.5 kB blobs).
-            0..=207 => {
+            0..=199 => {
                 let (h1, h2) = shipped(match select % 8 {
                     0 => 2,
                     1 | 2 => 3,
@@ -355,13 +356,17 @@ impl Plan {
                 });
                 [4, h1 as u32, h2 as u32, 1]
             }
+            // 400-300, 256-256.
+            200 | 201 => {
+                let (h1, h2) = shipped(select - 200);
+                [4, h1 as u32, h2 as u32, 1]
+            }
             // A near miss: shipped hidden widths, other observation/action sizes.
-            208..=223 | 252 | 253 => {
+            202..=219 => {
                 let b = input.u8();
-                let (h1, h2) = if select >= 252 {
-                    shipped(select & 1)
-                } else {
-                    shipped(2 + (b >> 3) % 3)
+                let (h1, h2) = match select {
+                    202 | 203 => shipped(select - 202),
+                    _ => shipped(2 + (b >> 3) % 3),
                 };
                 [
                     3 + u32::from(b % 3),
@@ -370,13 +375,8 @@ impl Plan {
                     1 + u32::from((b >> 2) & 1),
                 ]
             }
-            224..=239 => [4, u32::from(input.u8() % 40), u32::from(input.u8() % 40), 1],
-            240..=251 => [input.u32(), input.u32(), input.u32(), input.u32()],
-            // 400-300, 256-256.
-            _ => {
-                let (h1, h2) = shipped(select & 1);
-                [4, h1 as u32, h2 as u32, 1]
-            }
+            220..=237 => [4, u32::from(input.u8() % 40), u32::from(input.u8() % 40), 1],
+            238..=255 => [input.u32(), input.u32(), input.u32(), input.u32()],
         };
         let activations = if flags & 2 == 2 {
             input.bytes::<3>().map(|b| b % 4)
@@ -390,7 +390,7 @@ impl Plan {
         };
         Self {
             shape,
-            any_shape: (240..=251).contains(&select),
+            any_shape: select >= 238,
             normalised_byte,
             activations,
             pad_varints: flags & 16 == 16,
@@ -549,9 +549,9 @@ mod tests {
 
     #[test]
     fn clean_blobs_of_every_shipped_size_decode() {
-        for (size, select) in [254, 255, 0, 1, 3u8].into_iter().enumerate() {
+        for (size, select) in [200, 201, 0, 1, 3u8].into_iter().enumerate() {
             for flags in [0, 1, 1 | 16] {
-                // Selectors 254, 255, 0, 1, 3 pick 400-300, 256-256, 64-64, 32-32, 16-16.
+                // Selectors 200, 201, 0, 1, 3 pick 400-300, 256-256, 64-64, 32-32, 16-16.
                 let data = clean(select, flags);
                 let h = blob::decode_header(&assemble(&data).0).unwrap();
                 let (h1, h2) = SHIPPED_HIDDEN[size];

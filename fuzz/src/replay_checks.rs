@@ -513,12 +513,12 @@ pub fn replay_ops(data: &[u8]) {
     // Capacity: 1 to 16 (heap depths 1 to 5, every wrap-around), 1 to 256 (depths to 9),
     // or 2,040 to 2,103, past the rank sampler's GUESS_MIN_FILL = 2,048 (depths 11 and
     // 12). A large buffer costs about 2,048 pushes before anything else happens, so it is
-    // picked rarely (2 selector values in 256): the fuzzer still reaches it, without it
-    // taking most of the executions.
+    // picked rarely (2 selector values in 256, not 0x00 or 0xff, which mutations write
+    // often): the fuzzer still reaches it, without it taking most of the executions.
     let cap = match input.u8() {
         0..=191 => 1 + usize::from(input.u8() % 16),
-        192..=253 => 1 + usize::from(input.u8()),
-        _ => 2040 + usize::from(input.u8() % 64),
+        200 | 201 => 2040 + usize::from(input.u8() % 64),
+        _ => 1 + usize::from(input.u8()),
     };
     assert_eq!(
         Buffer::with_capacity(params, 0).err(),
@@ -603,7 +603,7 @@ mod tests {
     fn a_long_program_on_a_guess_path_buffer() {
         // Rank, alpha 0.7, capacity 2040 + 10; push 2,049 twice (past the guess path's
         // 2,048, then wraps), update, sample.
-        let mut data = vec![0u8, 0, 255, 10];
+        let mut data = vec![0u8, 0, 200, 10];
         for _ in 0..2 {
             data.extend_from_slice(&[2, 0x01, 0x08]); // push 0x801 = 2049
         }
