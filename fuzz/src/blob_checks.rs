@@ -309,9 +309,11 @@ impl<const H1: usize, const H2: usize> Dest<H1, H2> {
     }
 }
 
-/// Blobs longer than this (the 256-256 and 400-300 sizes) skip most mismatching sizes:
-/// every decode checks the CRC of the whole blob first, which dominates the time.
-const BIG_BLOB: usize = 1 << 16;
+/// Blobs longer than this (the 32-32 size and up) skip the mismatching sizes but the
+/// smallest: every decode checks the CRC of the whole blob first, which dominates the
+/// time. The mismatch into every size is checked on the shorter blobs (16-16, its near
+/// misses, small raw shapes).
+const BIG_BLOB: usize = 1 << 12;
 
 /// Every shipped size (the list is checked against [`SHIPPED_HIDDEN`]).
 struct Dests {
