@@ -299,10 +299,20 @@ impl<const H1: usize, const H2: usize> Dest<H1, H2> {
     }
 
     /// Decodes `bytes`; on success the actor's output for [`PROBE`] as bits. A blob
-    /// over [`BIG_BLOB`] bytes is decoded only into its own size and the smallest one.
-    fn check(&mut self, bytes: &[u8], header: &Result<Header, Error>, own: Shape) -> Option<u32> {
+    /// over [`BIG_BLOB`] bytes is decoded only into its own size and the smallest one,
+    /// a shorter one into the 400-300 and 256-256 sizes (other than its own) only when
+    /// `large` (the plan's flag bit 5): checking that a failed decode left them
+    /// untouched compares 490 or 270 kB, more than the rest of such an execution.
+    fn check(
+        &mut self,
+        bytes: &[u8],
+        header: &Result<Header, Error>,
+        own: Shape,
+        large: bool,
+    ) -> Option<u32> {
         let shape = Actor::<4, H1, H2, 1>::SHAPE;
-        if bytes.len() > BIG_BLOB && shape != own && (H1, H2) != (16, 16) {
+        let skip = bytes.len() > BIG_BLOB || (H1 >= 256 && !large);
+        if skip && shape != own && (H1, H2) != (16, 16) {
             return None;
         }
         check_into(bytes, header, &mut *self.actor, &self.sentinel).map(|a| a[0].to_bits())
@@ -342,6 +352,8 @@ struct Plan {
 impl Plan {
     fn read(input: &mut Input<'_>) -> Self {
         let select = input.u8();
+        // Bits: 0 normalised, 1 activations, 2 reseal after edits, 3 normalisation byte,
+        // 4 padded varints, 5 decode a short blob into the large sizes (`blob_decode`).
         let flags = input.u8();
         let shipped = |i: u8| SHIPPED_HIDDEN[usize::from(i) % SHIPPED_HIDDEN.len()];
         // The two large sizes (490 and 270 kB blobs, every decode CRC-checks all of
@@ -503,6 +515,7 @@ fn assemble(data: &[u8]) -> (Vec<u8>, Shape) {
 /// patched values; edits before or after the CRC) and decodes it into every shipped size.
 pub fn blob_decode(data: &[u8]) {
     let (bytes, own) = assemble(data);
+    let large = data.get(1).is_some_and(|flags| flags & 32 == 32);
     let header = checked_header(&bytes);
     let boxed = check_boxed(&bytes, &header);
     DESTS.with(|cell| {
@@ -515,11 +528,11 @@ pub fn blob_decode(data: &[u8]) {
             d16: Dest::new(),
         });
         let outputs = [
-            d.d400.check(&bytes, &header, own),
-            d.d256.check(&bytes, &header, own),
-            d.d64.check(&bytes, &header, own),
-            d.d32.check(&bytes, &header, own),
-            d.d16.check(&bytes, &header, own),
+            d.d400.check(&bytes, &header, own, large),
+            d.d256.check(&bytes, &header, own, large),
+            d.d64.check(&bytes, &header, own, large),
+            d.d32.check(&bytes, &header, own, large),
+            d.d16.check(&bytes, &header, own, large),
         ];
         let decoded: Vec<u32> = outputs.into_iter().flatten().collect();
         assert!(decoded.len() <= 1, "one blob decoded into two sizes");
