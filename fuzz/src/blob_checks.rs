@@ -22,7 +22,16 @@ use perch_core::shipped::{self, SHIPPED_HIDDEN, boxed_zeroed};
 use rand_core::RngCore;
 use std::cell::RefCell;
 
-const CRC32: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+/// The harness's own CRC (the same CRC-32 as perch-core's, slice-by-16): sixteen bytes
+/// per step, so resealing and restating the CRC check of a 490 kB blob stay cheap under
+/// the fuzzer's per-comparison tracing.
+const CRC32: crc::Crc<u32, crc::Table<16>> =
+    crc::Crc::<u32, crc::Table<16>>::new(&crc::CRC_32_ISO_HDLC);
+
+/// Values generated at most for a shape read as four raw `u32`s (none of them shipped):
+/// a body this long is complete up to about `4-40-40-1`, and a longer one is cut short,
+/// so it must fail as truncated (or invalid) whatever its nominal length.
+const MAX_ANY_SHAPE_VALUES: usize = 1 << 12;
 
 /// The shortest and longest possible postcard header (`docs/blob-format.md`).
 const HEADER_LEN: core::ops::RangeInclusive<usize> = 11..=77;
@@ -290,19 +299,31 @@ impl<const H1: usize, const H2: usize> Dest<H1, H2> {
     }
 
     /// Decodes `bytes`; on success the actor's output for [`PROBE`] as bits. A blob
-    /// over [`BIG_BLOB`] bytes is decoded only into its own size and the smallest one.
-    fn check(&mut self, bytes: &[u8], header: &Result<Header, Error>, own: Shape) -> Option<u32> {
+    /// over [`BIG_BLOB`] bytes is decoded only into its own size and the smallest one,
+    /// a shorter one into the 400-300 and 256-256 sizes (other than its own) only when
+    /// `large` (the plan's flag bit 5): checking that a failed decode left them
+    /// untouched compares 490 or 270 kB, more than the rest of such an execution.
+    fn check(
+        &mut self,
+        bytes: &[u8],
+        header: &Result<Header, Error>,
+        own: Shape,
+        large: bool,
+    ) -> Option<u32> {
         let shape = Actor::<4, H1, H2, 1>::SHAPE;
-        if bytes.len() > BIG_BLOB && shape != own && (H1, H2) != (16, 16) {
+        let skip = bytes.len() > BIG_BLOB || (H1 >= 256 && !large);
+        if skip && shape != own && (H1, H2) != (16, 16) {
             return None;
         }
         check_into(bytes, header, &mut *self.actor, &self.sentinel).map(|a| a[0].to_bits())
     }
 }
 
-/// Blobs longer than this (the 256-256 and 400-300 sizes) skip most mismatching sizes:
-/// every decode checks the CRC of the whole blob first, which dominates the time.
-const BIG_BLOB: usize = 1 << 16;
+/// Blobs longer than this (the 32-32 size and up) skip the mismatching sizes but the
+/// smallest: every decode checks the CRC of the whole blob first, which dominates the
+/// time. The mismatch into every size is checked on the shorter blobs (16-16, its near
+/// misses, small raw shapes).
+const BIG_BLOB: usize = 1 << 12;
 
 /// Every shipped size (the list is checked against [`SHIPPED_HIDDEN`]).
 struct Dests {
@@ -320,6 +341,8 @@ thread_local! {
 /// How [`blob_decode`] assembles a blob from its input.
 struct Plan {
     shape: [u32; 4],
+    /// The shape is four raw `u32`s: at most [`MAX_ANY_SHAPE_VALUES`] body values.
+    any_shape: bool,
     normalised_byte: u8,
     activations: [u8; 3],
     pad_varints: bool,
@@ -329,19 +352,36 @@ struct Plan {
 impl Plan {
     fn read(input: &mut Input<'_>) -> Self {
         let select = input.u8();
+        // Bits: 0 normalised, 1 activations, 2 reseal after edits, 3 normalisation byte,
+        // 4 padded varints, 5 decode a short blob into the large sizes (`blob_decode`).
         let flags = input.u8();
         let shipped = |i: u8| SHIPPED_HIDDEN[usize::from(i) % SHIPPED_HIDDEN.len()];
-        // The two large sizes are picked rarely: their blobs take far longer to check.
-        let shape = match select % 16 {
-            s @ (0 | 1) => [4, shipped(s).0 as u32, shipped(s).1 as u32, 1],
-            s @ 2..=12 => {
-                let (h1, h2) = shipped(2 + (s - 2) % 3);
+        // The two large sizes (490 and 270 kB blobs, every decode CRC-checks all of
+        // them) are picked by one selector value each, and their near misses by one
+        // each: the fuzzer still reaches them, without them taking most of the
+        // executions (the values are not 0x00 or 0xff, which mutations write often).
+        let shape = match select {
+            // 64-64, 32-32, 16-16 in proportions 1 : 2 : 5 (18, 5 and 1.5 kB blobs).
+            0..=199 => {
+                let (h1, h2) = shipped(match select % 8 {
+                    0 => 2,
+                    1 | 2 => 3,
+                    _ => 4,
+                });
                 [4, h1 as u32, h2 as u32, 1]
             }
-            13 => {
-                // A near miss: shipped hidden widths, other observation/action sizes.
+            // 400-300, 256-256.
+            200 | 201 => {
+                let (h1, h2) = shipped(select - 200);
+                [4, h1 as u32, h2 as u32, 1]
+            }
+            // A near miss: shipped hidden widths, other observation/action sizes.
+            202..=219 => {
                 let b = input.u8();
-                let (h1, h2) = shipped(b >> 3);
+                let (h1, h2) = match select {
+                    202 | 203 => shipped(select - 202),
+                    _ => shipped(2 + (b >> 3) % 3),
+                };
                 [
                     3 + u32::from(b % 3),
                     h1 as u32,
@@ -349,8 +389,8 @@ impl Plan {
                     1 + u32::from((b >> 2) & 1),
                 ]
             }
-            14 => [4, u32::from(input.u8() % 40), u32::from(input.u8() % 40), 1],
-            _ => [input.u32(), input.u32(), input.u32(), input.u32()],
+            220..=237 => [4, u32::from(input.u8() % 40), u32::from(input.u8() % 40), 1],
+            238..=255 => [input.u32(), input.u32(), input.u32(), input.u32()],
         };
         let activations = if flags & 2 == 2 {
             input.bytes::<3>().map(|b| b % 4)
@@ -364,6 +404,7 @@ impl Plan {
         };
         Self {
             shape,
+            any_shape: select >= 238,
             normalised_byte,
             activations,
             pad_varints: flags & 16 == 16,
@@ -410,14 +451,22 @@ impl Plan {
 
         let [obs, h1, h2, act] = self.shape.map(|d| d as usize);
         let shape = Shape::new(obs, h1, h2, act);
-        // Huge shapes get a short body (they must fail as truncated or invalid).
-        let values = (body_bytes(shape, self.normalised_byte == 1) / 4).min(1 << 18) as usize;
+        // Huge shapes get a short body (they must fail as truncated or invalid), and so
+        // do raw shapes beyond MAX_ANY_SHAPE_VALUES (the shipped ones and their near
+        // misses get their whole body, 122,412 values for 400-300).
+        let max = if self.any_shape {
+            MAX_ANY_SHAPE_VALUES
+        } else {
+            1 << 18
+        };
+        let values = (body_bytes(shape, self.normalised_byte == 1) / 4).min(max as u128) as usize;
         let std = if self.normalised_byte == 1 {
             obs..2 * obs
         } else {
             0..0
         };
         let mut rng = rng(input.u64());
+        out.reserve(4 * values + CRC_LEN + 64);
         let body_start = out.len();
         for i in 0..values {
             let unit = (rng.next_u32() >> 8) as f32 / (1 << 24) as f32; // [0, 1)
@@ -466,6 +515,7 @@ fn assemble(data: &[u8]) -> (Vec<u8>, Shape) {
 /// patched values; edits before or after the CRC) and decodes it into every shipped size.
 pub fn blob_decode(data: &[u8]) {
     let (bytes, own) = assemble(data);
+    let large = data.get(1).is_some_and(|flags| flags & 32 == 32);
     let header = checked_header(&bytes);
     let boxed = check_boxed(&bytes, &header);
     DESTS.with(|cell| {
@@ -478,11 +528,11 @@ pub fn blob_decode(data: &[u8]) {
             d16: Dest::new(),
         });
         let outputs = [
-            d.d400.check(&bytes, &header, own),
-            d.d256.check(&bytes, &header, own),
-            d.d64.check(&bytes, &header, own),
-            d.d32.check(&bytes, &header, own),
-            d.d16.check(&bytes, &header, own),
+            d.d400.check(&bytes, &header, own, large),
+            d.d256.check(&bytes, &header, own, large),
+            d.d64.check(&bytes, &header, own, large),
+            d.d32.check(&bytes, &header, own, large),
+            d.d16.check(&bytes, &header, own, large),
         ];
         let decoded: Vec<u32> = outputs.into_iter().flatten().collect();
         assert!(decoded.len() <= 1, "one blob decoded into two sizes");
@@ -514,12 +564,12 @@ mod tests {
 
     #[test]
     fn clean_blobs_of_every_shipped_size_decode() {
-        for select in 0..5u8 {
+        for (size, select) in [200, 201, 0, 1, 3u8].into_iter().enumerate() {
             for flags in [0, 1, 1 | 16] {
-                // Selectors 0 to 4 pick 400-300, 256-256, 64-64, 32-32, 16-16.
+                // Selectors 200, 201, 0, 1, 3 pick 400-300, 256-256, 64-64, 32-32, 16-16.
                 let data = clean(select, flags);
                 let h = blob::decode_header(&assemble(&data).0).unwrap();
-                let (h1, h2) = SHIPPED_HIDDEN[usize::from(select)];
+                let (h1, h2) = SHIPPED_HIDDEN[size];
                 assert_eq!(h.shape, Shape::new(4, h1, h2, 1));
                 assert_eq!(
                     (h.normalised, h.meta.task.as_str()),
@@ -532,7 +582,7 @@ mod tests {
 
     #[test]
     fn a_patched_nan_is_caught() {
-        let mut data = clean(4, 1);
+        let mut data = clean(3, 1);
         let n = data.len();
         data[n - 2] = 1; // one patch
         data.splice(n - 1..n - 1, [0, 0, 0, 0, 16]); // value 0 := NaN

@@ -15,7 +15,8 @@
 //! - [`blob_decode`]: a blob assembled from the input for one of the shipped actor sizes
 //!   (or a near miss), decoded into every shipped size.
 //! - [`replay_ops`]: a sequence of replay-buffer operations with arbitrary priorities,
-//!   checked against a shadow model after every operation.
+//!   checked against a shadow model (in full after every operation on a small fill, at
+//!   checkpoints on a large one).
 //! - [`checkpoint_decode`]: a training checkpoint (optionally with its checksum repaired)
 //!   through everything perch-trainer checks before a resume restores it.
 //!
