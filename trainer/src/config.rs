@@ -59,7 +59,7 @@ pub enum IsNorm {
 /// The `perch train` configuration.
 #[derive(Debug, Clone, PartialEq, Args, Serialize, Deserialize)]
 pub struct TrainConfig {
-    /// Task to learn.
+    /// Task to learn: inverted-pendulum or inverted-double-pendulum (docs/tasks.md).
     #[arg(long, default_value = "inverted-pendulum")]
     pub task: String,
     /// Replay buffer: rank-based prioritized or uniform.
