@@ -65,6 +65,13 @@ def lqr_gain(model: mujoco.MjModel, frame_skip: int) -> np.ndarray:
 
 def run_episode(env, seed, name, policy):
     """Resets with `seed`, then applies policy(t, obs) until the episode ends."""
+    return record_episode(env, seed, name, policy, by_state=False)
+
+
+def record_episode(env, seed, name, policy, by_state):
+    """Resets with `seed`, then applies policy(t, x) until the episode ends, where x is the
+    observation, or with `by_state` the state (qpos, qvel); a record of the latter also
+    holds the reset observation ("obs0"), which is then not the state."""
     obs, _ = env.reset(seed=seed)
     data = env.unwrapped.data
     record = {
@@ -73,16 +80,16 @@ def run_episode(env, seed, name, policy):
         "seed": seed,
         "qpos0": [float(v) for v in data.qpos],
         "qvel0": [float(v) for v in data.qvel],
-        "actions": [],
-        "obs": [],
-        "reward": [],
-        "terminated": [],
-        "truncated": [],
     }
-    assert list(obs) == record["qpos0"] + record["qvel0"]
+    if by_state:
+        record["obs0"] = [float(v) for v in obs]
+    else:
+        assert list(obs) == record["qpos0"] + record["qvel0"]
+    record.update({"actions": [], "obs": [], "reward": [], "terminated": [], "truncated": []})
     t = 0
     while True:
-        action = float(policy(t, obs))
+        x = np.concatenate([data.qpos, data.qvel]) if by_state else obs
+        action = float(policy(t, x))
         obs, reward, terminated, truncated, _ = env.step(np.array([action], dtype=np.float64))
         record["actions"].append(action)
         record["obs"].append([float(v) for v in obs])
@@ -134,34 +141,7 @@ def state_lqr_gain(model, frame_skip, q_diag, s_star=None, r=1.0, eps=1e-6):
 def run_state_episode(env, seed, name, policy):
     """Like run_episode, for a task whose observation is not its state: policy(t, state)
     reads (qpos, qvel); the record holds the reset state and every observation."""
-    obs, _ = env.reset(seed=seed)
-    data = env.unwrapped.data
-    record = {
-        "kind": "episode",
-        "name": name,
-        "seed": seed,
-        "qpos0": [float(v) for v in data.qpos],
-        "qvel0": [float(v) for v in data.qvel],
-        "obs0": [float(v) for v in obs],
-        "actions": [],
-        "obs": [],
-        "reward": [],
-        "terminated": [],
-        "truncated": [],
-    }
-    t = 0
-    while True:
-        state = np.concatenate([data.qpos, data.qvel])
-        action = float(policy(t, state))
-        obs, reward, terminated, truncated, _ = env.step(np.array([action], dtype=np.float64))
-        record["actions"].append(action)
-        record["obs"].append([float(v) for v in obs])
-        record["reward"].append(float(reward))
-        record["terminated"].append(bool(terminated))
-        record["truncated"].append(bool(truncated))
-        t += 1
-        if terminated or truncated:
-            return record
+    return record_episode(env, seed, name, policy, by_state=True)
 
 
 def double_pendulum_episodes():
