@@ -175,10 +175,7 @@ impl Env for InvertedPendulum {
         self.data.reset();
         let s = RESET_NOISE_SCALE;
         // Position noise first, then velocity noise: Gymnasium's draw order.
-        let mut qpos = [0.0; NQ];
-        for (q, q0) in qpos.iter_mut().zip(self.data.model().qpos0()) {
-            *q = q0 + self.rng.random_range(-s..s);
-        }
+        let qpos: [f64; NQ] = super::noisy_rest_positions(&self.data, &mut self.rng, s);
         let mut qvel = [0.0; NV];
         for v in &mut qvel {
             *v = self.rng.random_range(-s..s);

@@ -110,6 +110,21 @@ pub(crate) fn ctrl_bounds(data: &MjData<Box<MjModel>>) -> ActionBounds {
     }
 }
 
+/// The model's rest positions `qpos0`, each plus noise uniform on `[-scale, scale)`, drawn
+/// in order from `rng` (Gymnasium's reset draws its position noise first, so callers draw
+/// the velocity noise after this).
+pub(crate) fn noisy_rest_positions<const NQ: usize>(
+    data: &MjData<Box<MjModel>>,
+    rng: &mut impl rand::Rng,
+    scale: f64,
+) -> [f64; NQ] {
+    let mut qpos = [0.0; NQ];
+    for (q, q0) in qpos.iter_mut().zip(data.model().qpos0()) {
+        *q = q0 + rng.random_range(-scale..scale);
+    }
+    qpos
+}
+
 /// Writes `qpos` and `qvel` into `data` and recomputes what follows from them
 /// (`mj_forward`), as Gymnasium's `set_state` does.
 pub(crate) fn write_state(data: &mut MjData<Box<MjModel>>, qpos: &[f64], qvel: &[f64]) {
