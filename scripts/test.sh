@@ -15,9 +15,10 @@ cargo fmt --all -- --check
 step "cargo clippy (workspace, all targets, -D warnings)"
 cargo clippy --workspace --all-targets --locked -- -D warnings
 
-step "perch-core no_std build for thumbv7em-none-eabihf (Cortex-M4F)"
+step "no_std builds for thumbv7em-none-eabihf (Cortex-M4F): perch-core, perch-tasks, perch-deploy"
 cargo build -p perch-core --target thumbv7em-none-eabihf --locked
 cargo build -p perch-core --target thumbv7em-none-eabihf --features fast-tanh --locked
+cargo build -p perch-tasks -p perch-deploy --target thumbv7em-none-eabihf --locked
 
 # deploy: the Cortex-M4F firmware is its own package, excluded from the workspace (own
 # Cargo.lock, target/firmware), so fmt/clippy/build it here; tests/tests/firmware_qemu.rs

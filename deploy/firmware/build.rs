@@ -8,8 +8,10 @@
 //!   counting (`scripts/firmware-measure.sh`).
 //!
 //! Outputs in `OUT_DIR`: `policy.blob`, `obs.bin` (copies, so `include_bytes!` has fixed
-//! paths) and `config.rs` with `type FwActor = Actor<obs, h1, h2, act>` read from the
-//! blob's header. A blob that does not decode fails the build with perch-core's message.
+//! paths) and `config.rs` with `type FwActor = Actor<obs, h1, h2, act>` and the task
+//! `TASK` (whose loop configuration the firmware runs), both read from the blob's header.
+//! A blob that does not decode, names no registered task or does not fit its task fails
+//! the build with a message saying so.
 
 use std::env;
 use std::fs;
@@ -45,6 +47,25 @@ fn main() {
     let blob = read(&blob_path);
     let header = perch_core::blob::decode_header(&blob)
         .unwrap_or_else(|e| panic!("{}: {e}", blob_path.display()));
+    let task = perch_tasks::Task::find(header.meta.task.as_str()).unwrap_or_else(|| {
+        panic!(
+            "{}: the blob names task {:?}; the firmware knows {:?}",
+            blob_path.display(),
+            header.meta.task.as_str(),
+            perch_tasks::Task::NAMES
+        )
+    });
+    let spec = task.spec();
+    if (header.shape.obs, header.shape.act) != (spec.obs_dim, spec.action_dim) {
+        panic!(
+            "{}: the actor is {}, but task {} has {} observations and {} actions",
+            blob_path.display(),
+            header.shape,
+            spec.name,
+            spec.obs_dim,
+            spec.action_dim
+        );
+    }
     let obs = read(&obs_path);
     let row = 4 * header.shape.obs;
     if obs.is_empty() || !obs.len().is_multiple_of(row) {
@@ -63,6 +84,8 @@ fn main() {
          pub type FwActor = perch_core::mlp::Actor<{}, {}, {}, {}>;\n\
          /// Observation entries per tick.\npub const OBS: usize = {};\n\
          /// Action entries per tick.\npub const ACT: usize = {};\n\
+         /// The task the blob was trained on (its loop configuration is the firmware's).\n\
+         pub const TASK: perch_tasks::Task = perch_tasks::Task::{task:?};\n\
          /// Extra back-to-back inferences after the replay (0: none).\n\
          pub const BENCH: u32 = {bench};\n",
         s.obs, s.h1, s.h2, s.act, s.obs, s.act

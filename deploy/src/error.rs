@@ -22,6 +22,15 @@ pub enum Error {
     },
     /// The weight blob could not be decoded into the loop's actor.
     Blob(perch_core::Error),
+    /// A loop's observation or action size is not its task's.
+    TaskShape {
+        /// The task.
+        task: &'static str,
+        /// The task's observation entries.
+        obs: usize,
+        /// The task's action entries.
+        act: usize,
+    },
 }
 
 impl fmt::Display for Error {
@@ -43,6 +52,10 @@ impl fmt::Display for Error {
                 )
             }
             Error::Blob(e) => write!(f, "blob: {e}"),
+            Error::TaskShape { task, obs, act } => write!(
+                f,
+                "config: task {task} has {obs} observations and {act} actions, not the loop's sizes"
+            ),
         }
     }
 }

@@ -9,7 +9,8 @@
 //! in every [`TickRecord`].
 //!
 //! - [`policy`]: perch-core actors as policies, [`decode_loop`] from a blob.
-//! - [`pendulum`]: the inverted pendulum's bounds and period, shared by host and device.
+//! - [`task`]: a task's loop configuration ([`loop_config`]) from its definition in
+//!   perch-tasks, shared by host and device.
 //! - `demo` (feature `std`): hand-made stabilising demo actors and their blobs.
 //! - `sim` (feature `sim`): the MuJoCo host simulator behind the `perch-deploy` binary.
 //! - The Cortex-M4F firmware example is its own package in `deploy/firmware/`.
@@ -37,17 +38,17 @@ extern crate std;
 pub mod control;
 #[cfg(feature = "std")]
 pub mod demo;
-pub mod double_pendulum;
 pub mod error;
-pub mod pendulum;
 pub mod plant;
 pub mod policy;
 #[cfg(feature = "sim")]
 pub mod sim;
 pub mod stats;
+pub mod task;
 
 pub use control::{ControlLoop, Fault, LoopConfig, SafeAction, TickRecord};
 pub use error::Error;
 pub use plant::{Clock, Plant, Policy};
 pub use policy::decode_loop;
 pub use stats::Stats;
+pub use task::loop_config;

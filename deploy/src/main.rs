@@ -7,8 +7,8 @@
 //! - `perch-deploy demo-blob OUT [--hidden H1,H2] [--seed N] [--noise X] [--force]` writes
 //!   the hand-made stabilising demo actor (see `perch_deploy::demo`) as a blob.
 //!
-//! Contracts (the same as `perch eval`'s, through perch-trainer's shared helpers):
-//! - the blob is read up to `perch_trainer::eval::max_blob_len()` bytes, never further;
+//! Contracts (the same as `perch eval`'s, through perch-tasks' `blob` helpers):
+//! - the blob is read up to `perch_tasks::blob::max_blob_len()` bytes, never further;
 //! - the task is the blob's own; `--task`, if given, must name the same one;
 //! - an output path that is a folder, the blob itself, or the other output is refused in
 //!   words before anything is written; `--log` and `--obs-out` replace an existing file
@@ -21,10 +21,9 @@
 
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand};
-use perch_deploy::control::LoopConfig;
+use perch_deploy::ControlLoop;
 use perch_deploy::sim::{self, MujocoPlant, Outputs, Pacing, RunConfig, WallClock};
-use perch_deploy::{ControlLoop, double_pendulum, pendulum};
-use perch_trainer::env::Task;
+use perch_tasks::Task;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
@@ -190,12 +189,12 @@ fn sim_command(
     if !(seconds.is_finite() && seconds > 0.0) {
         bail!("--seconds {seconds}: must be a positive number");
     }
-    let bytes = perch_trainer::eval::read_blob(blob)?;
+    let bytes = perch_tasks::blob::read_blob(blob)?;
     let header = perch_core::blob::decode_header(&bytes)
         .with_context(|| format!("decoding {}", blob.display()))?;
-    let task = perch_trainer::eval::blob_task(&header, task)
+    let task = perch_tasks::blob::blob_task(&header, task)
         .with_context(|| format!("{}: choosing the task", blob.display()))?;
-    perch_trainer::eval::check_shape(&header, task)
+    perch_tasks::blob::check_shape(&header, task)
         .with_context(|| format!("{}: checking the actor's shape", blob.display()))?;
     let run = SimRun {
         blob,
@@ -208,17 +207,8 @@ fn sim_command(
         log,
         obs_out,
     };
-    // Each task with its own guards and clamps (deploy's per-task parameters).
-    match task {
-        Task::InvertedPendulum => {
-            simulate::<{ pendulum::OBS }, { pendulum::ACT }>(run, pendulum::loop_config)
-        }
-        Task::InvertedDoublePendulum => simulate::<
-            { double_pendulum::OBS },
-            { double_pendulum::ACT },
-        >(run, double_pendulum::loop_config),
-        other => bail!("task {other}: perch-deploy has no guard parameters for it"),
-    }
+    // Each task with its own guards, clamps and period (its definition in perch-tasks).
+    perch_tasks::with_task_dims!(task, |OBS, ACT| simulate::<OBS, ACT>(run))
 }
 
 /// One `perch-deploy sim` run, its arguments checked and its blob read.
@@ -234,11 +224,8 @@ struct SimRun<'a> {
     obs_out: Option<PathBuf>,
 }
 
-/// Runs the blob's actor for `run.task` in a loop configured by `loop_config`.
-fn simulate<const OBS: usize, const ACT: usize>(
-    run: SimRun<'_>,
-    loop_config: fn(u64) -> LoopConfig<OBS, ACT>,
-) -> Result<()> {
+/// Runs the blob's actor for `run.task` in the task's loop configuration.
+fn simulate<const OBS: usize, const ACT: usize>(run: SimRun<'_>) -> Result<()> {
     let SimRun {
         blob,
         bytes,
@@ -250,12 +237,11 @@ fn simulate<const OBS: usize, const ACT: usize>(
         log,
         obs_out,
     } = run;
-    let task = task.name();
     let actor = perch_core::shipped::decode_boxed::<OBS, ACT>(bytes)
         .with_context(|| format!("decoding {}", blob.display()))?;
-    let mut plant = MujocoPlant::<OBS, ACT>::new(task, seed).map_err(anyhow::Error::msg)?;
+    let mut plant = MujocoPlant::<OBS, ACT>::new(task.name(), seed).map_err(anyhow::Error::msg)?;
     let period = plant.period_ns();
-    let mut lp = ControlLoop::new(actor, loop_config(period))?;
+    let mut lp = ControlLoop::new(actor, perch_deploy::loop_config(task, period)?)?;
     let ticks = (seconds * 1e9 / period as f64).round() as u64;
     let outputs: Vec<(&str, &Path)> =
         [("--log", log.as_deref()), ("--obs-out", obs_out.as_deref())]

@@ -1,4 +1,4 @@
-//! The host simulator: a [`ControlLoop`] driving a MuJoCo task from perch-trainer.
+//! The host simulator: a [`ControlLoop`] driving a MuJoCo task from perch-tasks.
 //!
 //! - [`MujocoPlant`] is the plant: it narrows MuJoCo's `f64` observation to `f32` on
 //!   read and widens the loop's `f32` action to `f64` on write; each write advances the
@@ -29,7 +29,7 @@
 use crate::control::{ControlLoop, Fault, TickRecord};
 use crate::plant::{Clock, Plant, PlantFailure, Policy};
 use crate::stats::Stats;
-use perch_trainer::env::Env;
+use perch_tasks::Env;
 use std::boxed::Box;
 use std::io::{self, Write};
 use std::string::{String, ToString};
@@ -46,7 +46,7 @@ pub trait Episodic {
     fn episode(&self) -> u64;
     /// The error that broke the simulation, if a write failed for a reason the run cannot
     /// go on from (taken: a second call returns `None`). Plants without one never break.
-    fn take_error(&mut self) -> Option<perch_trainer::Error> {
+    fn take_error(&mut self) -> Option<perch_tasks::Error> {
         None
     }
 }
@@ -58,7 +58,7 @@ pub struct MujocoPlant<const OBS: usize, const ACT: usize> {
     seed: u64,
     episode: u64,
     fell: bool,
-    error: Option<perch_trainer::Error>,
+    error: Option<perch_tasks::Error>,
 }
 
 impl<const OBS: usize, const ACT: usize> MujocoPlant<OBS, ACT> {
@@ -68,7 +68,7 @@ impl<const OBS: usize, const ACT: usize> MujocoPlant<OBS, ACT> {
     /// perch-trainer's error for an unknown task or a model that fails to load, or a
     /// message if the task's dimensions are not `OBS` and `ACT`.
     pub fn new(task: &str, seed: u64) -> Result<Self, String> {
-        let env = perch_trainer::env::make_env(task, seed).map_err(|e| e.to_string())?;
+        let env = perch_tasks::make_env(task, seed).map_err(|e| e.to_string())?;
         Self::from_env(env, seed).map_err(|e| std::format!("task {task} {e}"))
     }
 
@@ -142,7 +142,7 @@ impl<const OBS: usize, const ACT: usize> Episodic for MujocoPlant<OBS, ACT> {
     fn episode(&self) -> u64 {
         self.episode
     }
-    fn take_error(&mut self) -> Option<perch_trainer::Error> {
+    fn take_error(&mut self) -> Option<perch_tasks::Error> {
         self.error.take()
     }
 }
@@ -328,7 +328,7 @@ pub enum RunError {
         /// Simulated seconds at that tick.
         seconds: f64,
         /// The environment's error.
-        error: perch_trainer::Error,
+        error: perch_tasks::Error,
     },
 }
 
@@ -451,7 +451,7 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
-    use perch_trainer::env::{ActionBounds, Step};
+    use perch_tasks::{ActionBounds, Step};
 
     /// A 4-observation, 1-action environment whose step number `fail_at` (from 0) fails.
     struct Breaks {
@@ -484,12 +484,12 @@ mod tests {
         fn observation(&self) -> Vec<f64> {
             std::vec![0.0; 4]
         }
-        fn step(&mut self, _action: &[f64]) -> Result<Step, perch_trainer::Error> {
+        fn step(&mut self, _action: &[f64]) -> Result<Step, perch_tasks::Error> {
             let k = self.steps;
             self.steps += 1;
             if k == self.fail_at {
                 // Stands in for any step error (e.g. MuJoCo reporting an unstable state).
-                return Err(perch_trainer::Error::WrongActionLength {
+                return Err(perch_tasks::Error::WrongActionLength {
                     expected: 7,
                     found: 1,
                 });
@@ -501,7 +501,7 @@ mod tests {
                 truncated: false,
             })
         }
-        fn set_state(&mut self, _qpos: &[f64], _qvel: &[f64]) -> Result<(), perch_trainer::Error> {
+        fn set_state(&mut self, _qpos: &[f64], _qvel: &[f64]) -> Result<(), perch_tasks::Error> {
             Ok(())
         }
     }
@@ -521,7 +521,11 @@ mod tests {
             fail_at: 5,
         });
         let mut plant = MujocoPlant::<4, 1>::from_env(env, 0).unwrap();
-        let mut lp = ControlLoop::new(Still, crate::pendulum::loop_config(40_000_000)).unwrap();
+        let mut lp = ControlLoop::new(
+            Still,
+            crate::loop_config::<4, 1>(perch_tasks::Task::InvertedPendulum, 40_000_000).unwrap(),
+        )
+        .unwrap();
         let mut log = Vec::new();
         let config = RunConfig {
             ticks: 50,

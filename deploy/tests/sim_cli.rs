@@ -147,7 +147,7 @@ fn an_endless_blob_file_is_refused_at_the_bound() {
         .spawn()
         .unwrap();
     let err = failure(&wait_at_most(child, Duration::from_secs(10)));
-    let bound = perch_trainer::eval::max_blob_len();
+    let bound = perch_tasks::blob::max_blob_len();
     assert!(
         err.contains("/dev/zero") && err.contains(&format!("larger than {bound} bytes")),
         "{err}"

@@ -19,11 +19,25 @@
 
 use perch_core::mlp::Actor;
 use perch_deploy::plant::PlantFailure;
-use perch_deploy::{
-    Clock, ControlLoop, Fault, LoopConfig, Plant, Policy, SafeAction, Stats, pendulum,
-};
+use perch_deploy::{Clock, ControlLoop, Fault, LoopConfig, Plant, Policy, SafeAction, Stats};
 use proptest::prelude::Rng;
 use proptest::test_runner::{RngAlgorithm, TestRng};
+
+/// The inverted pendulum's loop parameters, from its definition in perch-tasks.
+mod pendulum {
+    use perch_deploy::LoopConfig;
+    use perch_tasks::inverted_pendulum::SPEC;
+
+    pub const OBS: usize = SPEC.obs_dim;
+    pub const ACT: usize = SPEC.action_dim;
+    pub const OBS_LOW: &[f32] = SPEC.guard.obs_low;
+    pub const OBS_HIGH: &[f32] = SPEC.guard.obs_high;
+    pub const CONTROL_PERIOD_US: u64 = SPEC.control_period_us;
+
+    pub fn loop_config(period_ticks: u64) -> LoopConfig<OBS, ACT> {
+        perch_deploy::loop_config(perch_tasks::Task::InvertedPendulum, period_ticks).unwrap()
+    }
+}
 
 type Obs = [f32; pendulum::OBS];
 type Act = [f32; pendulum::ACT];

@@ -15,7 +15,7 @@
 
 use perch_core::mlp::Actor;
 use perch_deploy::plant::PlantFailure;
-use perch_deploy::{Clock, ControlLoop, Plant, pendulum, sim};
+use perch_deploy::{Clock, ControlLoop, Plant, sim};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -53,7 +53,7 @@ fn regenerate() {
     let actor = perch_core::shipped::decode_boxed::<4, 1>(&blob).unwrap();
     let mut plant = sim::MujocoPlant::<4, 1>::new("inverted-pendulum", 0).unwrap();
     let period = plant.period_ns();
-    let mut lp = ControlLoop::new(actor, pendulum::loop_config(period)).unwrap();
+    let mut lp = ControlLoop::new(actor, pendulum_loop(period)).unwrap();
     let mut obs = Vec::new();
     let config = sim::RunConfig {
         ticks: RECORDED_TICKS,
@@ -115,7 +115,7 @@ fn host_lines(blob: &[u8], obs: &[u8]) -> Vec<String> {
     let mut actor = Box::new(Actor::<4, 64, 64, 1>::zeroed());
     // The firmware's period: 25 MHz SysTick × 40 ms (only the schedule depends on it).
     let (mut lp, _) =
-        perch_deploy::decode_loop(blob, &mut actor, pendulum::loop_config(1_000_000)).unwrap();
+        perch_deploy::decode_loop(blob, &mut actor, pendulum_loop(1_000_000)).unwrap();
     let mut plant = Replay {
         rows: obs.chunks_exact(16),
     };
@@ -228,4 +228,9 @@ fn firmware_under_qemu_matches_the_host_bit_for_bit() {
         )),
         "{stdout}"
     );
+}
+
+/// The inverted pendulum's loop configuration at `period_ticks` ticks per period.
+fn pendulum_loop(period_ticks: u64) -> perch_deploy::LoopConfig<4, 1> {
+    perch_deploy::loop_config(perch_tasks::Task::InvertedPendulum, period_ticks).unwrap()
 }

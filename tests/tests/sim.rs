@@ -14,7 +14,7 @@
 use perch_core::shipped::{ShippedActor, decode_boxed};
 use perch_deploy::plant::PlantFailure;
 use perch_deploy::sim::{self, Episodic, MujocoPlant, Outputs, Pace, Pacing, RunConfig};
-use perch_deploy::{Clock, ControlLoop, Plant, demo, pendulum};
+use perch_deploy::{Clock, ControlLoop, Plant, demo};
 use std::collections::BTreeMap;
 
 const PERIOD_NS: u64 = 40_000_000;
@@ -26,7 +26,7 @@ fn demo_loop(gains: [f32; 4]) -> Loop {
     demo::pendulum_actor(&mut a, gains, 1e-3, 1);
     let blob = demo::encode(&*a, 1).unwrap();
     let actor = decode_boxed::<4, 1>(&blob).unwrap();
-    ControlLoop::new(actor, pendulum::loop_config(PERIOD_NS)).unwrap()
+    ControlLoop::new(actor, pendulum_loop(PERIOD_NS)).unwrap()
 }
 
 fn plant(seed: u64) -> MujocoPlant<4, 1> {
@@ -309,4 +309,9 @@ fn a_late_waking_clock_and_slow_ticks_are_counted_exactly() {
     assert_eq!(r.compute.max, 50_000_000);
     assert_eq!(r.compute.p50, 30_000);
     assert!(rows.iter().all(|r| r[8] == "ok"));
+}
+
+/// The inverted pendulum's loop configuration at `period_ticks` ticks per period.
+fn pendulum_loop(period_ticks: u64) -> perch_deploy::LoopConfig<4, 1> {
+    perch_deploy::loop_config(perch_tasks::Task::InvertedPendulum, period_ticks).unwrap()
 }

@@ -4,7 +4,7 @@
 
 use perch_core::shipped::decode_boxed;
 use perch_deploy::sim::MujocoPlant;
-use perch_deploy::{Clock, ControlLoop, pendulum};
+use perch_deploy::{Clock, ControlLoop};
 use perch_trainer::config::TrainConfig;
 use perch_trainer::nn::HiddenSizes;
 use perch_trainer::train::{self, episode_seed};
@@ -46,7 +46,7 @@ fn the_control_loop_takes_the_same_actions_as_perch_eval() {
         let mut plant =
             MujocoPlant::<4, 1>::new("inverted-pendulum", episode_seed(eval_seed, e as u64 + 1))
                 .unwrap();
-        let mut lp = ControlLoop::new(&*actor, pendulum::loop_config(1_000_000)).unwrap();
+        let mut lp = ControlLoop::new(&*actor, pendulum_loop(1_000_000)).unwrap();
         let mut clock = Virtual(0);
         for (t, expected) in episode.actions.iter().enumerate() {
             let record = lp.tick(&mut plant, &mut clock);
@@ -56,4 +56,9 @@ fn the_control_loop_takes_the_same_actions_as_perch_eval() {
         assert_eq!(lp.stats().ticks as usize, episode.actions.len());
     }
     let _ = std::fs::remove_dir_all(dir);
+}
+
+/// The inverted pendulum's loop configuration at `period_ticks` ticks per period.
+fn pendulum_loop(period_ticks: u64) -> perch_deploy::LoopConfig<4, 1> {
+    perch_deploy::loop_config(perch_tasks::Task::InvertedPendulum, period_ticks).unwrap()
 }

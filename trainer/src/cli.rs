@@ -4,7 +4,7 @@
 //! errors are `anyhow` here; the library below returns `perch_trainer::Error`.
 //!
 //! `perch eval` contract:
-//! - the blob is read up to [`perch_trainer::eval::max_blob_len`] bytes (the largest
+//! - the blob is read up to [`perch_tasks::blob::max_blob_len`] bytes (the largest
 //!   shipped blob), never further;
 //! - the task is the blob's own; `--task`, if given, must name the same task (a blob of
 //!   another task is refused naming both);
@@ -351,7 +351,7 @@ fn warn_resume_ignores(dir: &std::path::Path, given: &[String]) -> anyhow::Resul
 /// `perch eval`: the blob's statistics on its task (module doc).
 fn eval(args: &EvalArgs) -> anyhow::Result<()> {
     ensure!(args.episodes > 0, "--episodes must be at least 1");
-    let bytes = perch_trainer::eval::read_blob(&args.blob)?;
+    let bytes = perch_tasks::blob::read_blob(&args.blob)?;
     let report = perch_trainer::eval::evaluate_with(
         &bytes,
         args.task.as_deref(),
@@ -474,7 +474,7 @@ pub fn max_actions_len(time_limit: u64, action_dim: usize) -> u64 {
 }
 
 /// `[l, h]` per action entry, `×`-joined (just `[l, h]` for one entry or equal bounds).
-fn bounds_text(bounds: &perch_trainer::env::ActionBounds) -> String {
+fn bounds_text(bounds: &perch_tasks::ActionBounds) -> String {
     let pairs: Vec<(f64, f64)> = bounds
         .low
         .iter()
@@ -494,7 +494,7 @@ fn bounds_text(bounds: &perch_trainer::env::ActionBounds) -> String {
 }
 
 /// Whether some entry of `action` lies outside `bounds`.
-fn out_of_bounds(action: &[f64], bounds: &perch_trainer::env::ActionBounds) -> bool {
+fn out_of_bounds(action: &[f64], bounds: &perch_tasks::ActionBounds) -> bool {
     action
         .iter()
         .zip(bounds.low.iter().zip(&bounds.high))
@@ -503,7 +503,7 @@ fn out_of_bounds(action: &[f64], bounds: &perch_trainer::env::ActionBounds) -> b
 
 /// `perch rollout`: writes the start observation, then one JSON line per step, to `out`.
 fn rollout(args: &RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
-    let task = perch_trainer::env::Task::from_name(&args.task)?;
+    let task = perch_tasks::Task::from_name(&args.task)?;
     let mut env = task.make(args.seed.unwrap_or(0))?;
     let start = match (&args.qpos, &args.qvel) {
         (Some(qpos), Some(qvel)) => {
@@ -518,12 +518,12 @@ fn rollout(args: &RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
         None => None,
         Some(path) => {
             let source = if path.as_os_str() == "-" {
-                perch_trainer::eval::STDIN_NAME.to_owned()
+                perch_tasks::blob::STDIN_NAME.to_owned()
             } else {
                 path.display().to_string()
             };
             let limit = max_actions_len(task.time_limit(), env.action_dim());
-            let bytes = perch_trainer::eval::read_input(path, limit, "perch rollout action file")
+            let bytes = perch_tasks::blob::read_input(path, limit, "perch rollout action file")
                 .context("cannot read actions file")?;
             let text = String::from_utf8(bytes)
                 .map_err(|e| anyhow::anyhow!("{source}: not UTF-8 text ({e})"))?;
@@ -646,7 +646,7 @@ mod tests {
     #[test]
     fn the_action_file_bound_is_the_one_the_help_states() {
         // `--actions` help: 2000 episodes at 40 bytes per entry, 80 MB for the pendulum.
-        let pendulum = perch_trainer::env::Task::InvertedPendulum;
+        let pendulum = perch_tasks::Task::InvertedPendulum;
         assert_eq!(max_actions_len(pendulum.time_limit(), 1), 80_000_000);
         assert_eq!(max_actions_len(1000, 3), 240_000_000);
         assert!(error_of("", 1).starts_with("no actions"));

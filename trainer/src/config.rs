@@ -233,7 +233,7 @@ impl TrainConfig {
         self.actor_lr.get_or_insert(actor);
         self.critic_lr.get_or_insert(critic);
         self.critic_l2.get_or_insert(l2);
-        if let Ok(task) = crate::env::Task::from_name(&self.task) {
+        if let Ok(task) = perch_tasks::Task::from_name(&self.task) {
             let spec = task.spec();
             self.solve_threshold.get_or_insert(spec.solve_threshold);
             self.max_steps.get_or_insert(spec.default_max_steps);
@@ -340,7 +340,9 @@ impl TrainConfig {
         if self.max_steps == Some(0) {
             return bad("--max-steps", "must be at least 1".into());
         }
-        crate::env::Task::from_name(&self.task).map(drop)
+        perch_tasks::Task::from_name(&self.task)
+            .map(drop)
+            .map_err(Error::Task)
     }
 }
 

@@ -1,4 +1,4 @@
-//! perch-trainer: the host side of perch. MuJoCo tasks ([`env`](mod@env)), the batched network
+//! perch-trainer: the host side of perch, on perch-tasks' environments. The batched network
 //! engine ([`nn`]), the DDPG agent ([`ddpg`]), the training loop ([`train`]) with its
 //! configuration ([`config`]) and logs ([`runlog`]), blob export ([`export`]) and
 //! evaluation through perch-core's deployed actor ([`eval`]), checkpoints ([`checkpoint`]), multi-run experiments
@@ -8,7 +8,6 @@ mod atomic;
 pub mod checkpoint;
 pub mod config;
 pub mod ddpg;
-pub mod env;
 pub mod error;
 pub mod eval;
 pub mod experiment;

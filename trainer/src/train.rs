@@ -20,13 +20,13 @@ use crate::atomic;
 use crate::checkpoint;
 use crate::config::{IsNorm, ReplayKind, TrainConfig};
 use crate::ddpg::{Agent, DdpgParams, Networks, ObsNorm};
-use crate::env::{Env, Task};
 use crate::error::Error;
 use crate::export;
 use crate::nn::{AdamConfig, HiddenSizes};
 use crate::runlog::{self, EpisodeRow, EvalRow, Progress, SamplingWindow, Summary};
 use perch_core::noise::{OrnsteinUhlenbeck, OuParams};
 use perch_core::replay::{self, HostReplay, ReplayParams, Sample, Transition, WeightNorm};
+use perch_tasks::{Env, Task};
 use rand::{RngCore, SeedableRng};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
@@ -185,7 +185,7 @@ pub fn train(config: TrainConfig, resume: Option<&Path>) -> Result<(PathBuf, Sum
         }
         None => prepare(config)?,
     };
-    crate::with_task_dims!(Task::from_name(&config.task)?, |OBS, ACT| {
+    perch_tasks::with_task_dims!(Task::from_name(&config.task)?, |OBS, ACT| {
         train_task::<OBS, ACT>(config, resume)
     })
 }
@@ -202,7 +202,7 @@ fn prepare(config: TrainConfig) -> Result<TrainConfig, Error> {
 /// The networks and observation normalisation of the checkpoint in run folder `dir`.
 pub fn load_networks(dir: &Path) -> Result<(Networks, Option<ObsNorm>), Error> {
     let task = Task::from_name(&checkpoint::read_config(dir)?.task)?;
-    crate::with_task_dims!(task, |OBS, ACT| {
+    perch_tasks::with_task_dims!(task, |OBS, ACT| {
         let ck: Checkpoint<OBS, ACT> = checkpoint::read(dir)?;
         Ok((ck.nets, ck.obs_norm))
     })
@@ -214,7 +214,7 @@ pub fn load_networks(dir: &Path) -> Result<(Networks, Option<ObsNorm>), Error> {
 pub fn check_checkpoint(bytes: &[u8]) -> Result<(), String> {
     let config = checkpoint::decode_config(bytes)?;
     let task = Task::from_name(&config.task).map_err(|e| e.to_string())?;
-    crate::with_task_dims!(task, |OBS, ACT| check_restore::<OBS, ACT>(bytes))
+    perch_tasks::with_task_dims!(task, |OBS, ACT| check_restore::<OBS, ACT>(bytes))
 }
 
 fn check_restore<const OBS: usize, const ACT: usize>(bytes: &[u8]) -> Result<(), String> {
@@ -894,7 +894,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             Ok(step) => step,
             // MuJoCo reset the simulation: no transition to store (its next state would be
             // the restart), the episode ends here, and the run counts it.
-            Err(unstable @ Error::Unstable { .. }) => {
+            Err(unstable @ perch_tasks::Error::Unstable { .. }) => {
                 self.h.total_steps += 1;
                 self.h.unstable_episodes += 1;
                 let _ = writeln!(
@@ -909,7 +909,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                     update: None,
                 });
             }
-            Err(e) => return Err(e),
+            Err(e) => return Err(e.into()),
         };
         let next_obs: [f32; OBS] = to_array(&step.obs);
         self.replay.push(Transition {
@@ -1275,7 +1275,7 @@ mod tests {
         fn action_dim(&self) -> usize {
             self.inner.action_dim()
         }
-        fn action_bounds(&self) -> crate::env::ActionBounds {
+        fn action_bounds(&self) -> perch_tasks::ActionBounds {
             self.inner.action_bounds()
         }
         fn max_episode_steps(&self) -> usize {
@@ -1288,10 +1288,10 @@ mod tests {
             self.steps = 0;
             self.inner.reset(seed)
         }
-        fn step(&mut self, action: &[f64]) -> Result<crate::env::Step, Error> {
+        fn step(&mut self, action: &[f64]) -> Result<perch_tasks::Step, perch_tasks::Error> {
             self.steps += 1;
             if self.steps == self.at {
-                return Err(Error::Unstable {
+                return Err(perch_tasks::Error::Unstable {
                     warning: "bad qacc",
                     dof: 0,
                     step: self.steps,
@@ -1302,7 +1302,7 @@ mod tests {
         fn observation(&self) -> Vec<f64> {
             self.inner.observation()
         }
-        fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), Error> {
+        fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), perch_tasks::Error> {
             self.inner.set_state(qpos, qvel)
         }
     }
@@ -1346,8 +1346,8 @@ mod tests {
         fn action_dim(&self) -> usize {
             0
         }
-        fn action_bounds(&self) -> crate::env::ActionBounds {
-            crate::env::ActionBounds {
+        fn action_bounds(&self) -> perch_tasks::ActionBounds {
+            perch_tasks::ActionBounds {
                 low: Vec::new(),
                 high: Vec::new(),
             }
@@ -1361,8 +1361,8 @@ mod tests {
         fn reset(&mut self, _: Option<u64>) -> Vec<f64> {
             Vec::new()
         }
-        fn step(&mut self, _: &[f64]) -> Result<crate::env::Step, Error> {
-            Err(Error::WrongActionLength {
+        fn step(&mut self, _: &[f64]) -> Result<perch_tasks::Step, perch_tasks::Error> {
+            Err(perch_tasks::Error::WrongActionLength {
                 expected: 0,
                 found: 0,
             })
@@ -1370,7 +1370,7 @@ mod tests {
         fn observation(&self) -> Vec<f64> {
             Vec::new()
         }
-        fn set_state(&mut self, _: &[f64], _: &[f64]) -> Result<(), Error> {
+        fn set_state(&mut self, _: &[f64], _: &[f64]) -> Result<(), perch_tasks::Error> {
             Ok(())
         }
     }

@@ -86,7 +86,7 @@ fn failure(out: &Output) -> String {
 
 #[test]
 fn an_endless_blob_file_is_refused_at_the_largest_blobs_size() {
-    let bound = perch_trainer::eval::max_blob_len();
+    let bound = perch_tasks::blob::max_blob_len();
     // The largest shipped shape of the largest task (9-400-300-1, the double pendulum)
     // bounds every blob, with room for its header.
     assert_eq!(
@@ -101,7 +101,7 @@ fn an_endless_blob_file_is_refused_at_the_largest_blobs_size() {
 
 #[test]
 fn a_blob_one_byte_over_the_bound_is_refused_and_one_at_it_is_read() {
-    let bound = perch_trainer::eval::max_blob_len() as usize;
+    let bound = perch_tasks::blob::max_blob_len() as usize;
     let over = temp_file("over.perch", &vec![0u8; bound + 1]);
     let err = failure(&perch(&["eval", over.to_str().unwrap()]));
     assert!(err.contains(&format!("larger than {bound} bytes")), "{err}");

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use perch_trainer::env::make_env;
+use perch_tasks::make_env;
 use serde::Deserialize;
 
 #[derive(Debug, Deserialize, PartialEq)]

@@ -18,7 +18,7 @@
 
 use std::path::PathBuf;
 
-use perch_trainer::env::{Env, InvertedPendulum};
+use perch_tasks::{Env, InvertedPendulum};
 use serde::Deserialize;
 
 /// Largest allowed absolute difference of any observation entry.
@@ -172,7 +172,7 @@ fn reference_data_exercises_what_it_claims() {
 /// force) is not its state, so the one-step re-synchronisation does not apply.
 mod double_pendulum {
     use super::*;
-    use perch_trainer::env::InvertedDoublePendulum;
+    use perch_tasks::InvertedDoublePendulum;
 
     fn load() -> Vec<Episode> {
         let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))

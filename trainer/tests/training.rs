@@ -75,7 +75,7 @@ fn invalid_settings_are_rejected_before_any_file_is_written() {
     c.task = "hopper".into();
     assert!(matches!(
         train::train(c, None),
-        Err(Error::UnknownTask { .. })
+        Err(Error::Task(perch_tasks::Error::UnknownTask { .. }))
     ));
     assert!(
         !dir.exists(),
@@ -422,7 +422,7 @@ fn returns_rise_well_above_a_random_policy_on_small_networks() {
 /// 1e-3 with L2) is the one that learns this task.
 #[test]
 fn the_double_pendulum_learns_well_above_zero_and_random_actions() {
-    use perch_trainer::env::Task;
+    use perch_tasks::Task;
     use rand::{Rng, SeedableRng};
     let task = Task::from_name("inverted-double-pendulum").unwrap();
     let mut env = task.make(0).unwrap();

@@ -38,7 +38,7 @@ use cortex_m::peripheral::syst::SystClkSource;
 use cortex_m_rt::{ExceptionFrame, entry, exception};
 use cortex_m_semihosting::{debug, hio, hprintln};
 use perch_deploy::plant::PlantFailure;
-use perch_deploy::{Clock, ControlLoop, Fault, Plant, pendulum};
+use perch_deploy::{Clock, ControlLoop, Fault, Plant};
 
 include!(concat!(env!("OUT_DIR"), "/config.rs"));
 
@@ -245,8 +245,15 @@ fn main() -> ! {
     }
     let _ = writeln!(out, "# dot2 matches dot bit for bit (N = 8, 16, 24)");
 
-    let period = CORE_HZ * pendulum::CONTROL_PERIOD_US / 1_000_000;
-    let mut lp = match ControlLoop::new(actor, pendulum::loop_config(period)) {
+    let period = CORE_HZ * TASK.spec().control_period_us / 1_000_000;
+    let config = match perch_deploy::loop_config(TASK, period) {
+        Ok(config) => config,
+        Err(e) => {
+            hprintln!("# config error: {}", e);
+            exit(false)
+        }
+    };
+    let mut lp = match ControlLoop::new(actor, config) {
         Ok(lp) => lp,
         Err(e) => {
             hprintln!("# config error: {}", e);

@@ -20,7 +20,7 @@
 
 use super::runs::RunData;
 use super::sampling::RankLaw;
-use crate::env::Task;
+use perch_tasks::Task;
 
 /// How a task's episodes end, as far as the count needs it.
 #[derive(Debug, Clone, Copy)]

@@ -1047,7 +1047,7 @@ fn write_falls(md: &mut String, groups: &[Group<'_>]) {
         .iter()
         .filter_map(|g| {
             let task = g.config.get("task").and_then(Value::as_str)?;
-            let rule = falls::EpisodeRule::of(crate::env::Task::from_name(task).ok()?);
+            let rule = falls::EpisodeRule::of(perch_tasks::Task::from_name(task).ok()?);
             let capacity = g.number("buffer_size")? as u64;
             let (mut late, mut sampled) = (Vec::new(), Vec::new());
             for r in &g.runs {

@@ -1,85 +1,17 @@
-//! A double pendulum on a cart on MuJoCo: perch's reproduction of Gymnasium's
-//! `InvertedDoublePendulum-v5`.
-//!
-//! The model (`trainer/assets/inverted_double_pendulum.xml`, embedded in the binary)
-//! compiles to the arrays of Gymnasium's model but for names. The environment rules, from
-//! `gymnasium/envs/mujoco/inverted_double_pendulum_v5.py` (gymnasium 1.4.0) and its
-//! `TimeLimit` wrapper:
-//!
-//! - **action** `[u]`: written unchanged into `ctrl`; MuJoCo clamps it to `[-1, 1]` (the
-//!   motor is ctrl-limited, gear 500). Non-finite actions are rejected with
-//!   [`Error::NonFiniteAction`] instead.
-//! - **step**: [`FRAME_SKIP`] = 5 MuJoCo steps of 0.01 s, so [`CONTROL_DT`] = 0.05 s.
-//! - **observation**, 9 entries: cart `x`; `sin` of both hinge angles; `cos` of both;
-//!   the three velocities clipped to `[-10, 10]`; the slider's constraint force
-//!   (`qfrc_constraint[0]`) clipped to `[-10, 10]`.
-//! - **terminated** iff the height (world z) of the site `tip` at the end of the second
-//!   pole is at most [`TIP_HEIGHT_LIMIT`] = 1 m.
-//! - **reward** `10·[not terminated] − (0.01·x_tip² + (z_tip − 2)²) − (1e-3·ω₁² + 5e-3·ω₂²)`,
-//!   with the tip's world x and z and the hinges' unclipped angular velocities.
-//! - **truncated** once [`MAX_EPISODE_STEPS`] = 1000 steps have been taken since the
-//!   last reset, whatever `terminated` says.
-//! - **reset**: `mj_resetData`; `qpos = qpos0 + U[-0.1, 0.1)^3`, then
-//!   `qvel = 0.1 · N(0, 1)^3` (positions drawn first); `mj_forward`. The draws come from a
-//!   [`Pcg64`] seeded with [`SeedableRng::seed_from_u64`]: Gymnasium's distributions and
-//!   order, not numpy's exact stream.
+//! The double pendulum's MuJoCo environment (host only): the rules in the parent module's
+//! doc, on the embedded model [`MJCF`].
 
+use super::*;
+use crate::Error;
+use crate::env::{ActionBounds, Env, Step, check_state};
 use core::fmt;
-
 use mujoco_rs::prelude::{MjData, MjModel};
 use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
 use rand_pcg::Pcg64;
 
-use super::{ActionBounds, Env, Step, check_state};
-use crate::Error;
-
-/// The task's MJCF model, embedded so that the binary runs from anywhere.
-pub const MJCF: &str = include_str!("../../assets/inverted_double_pendulum.xml");
-
-/// MuJoCo steps per environment step.
-pub const FRAME_SKIP: usize = 5;
-
-/// Simulated seconds per environment step (`FRAME_SKIP` times the 0.01 s model timestep).
-pub const CONTROL_DT: f64 = 0.05;
-
-/// Steps after which an episode is truncated.
-pub const MAX_EPISODE_STEPS: usize = 1000;
-
-/// The episode terminates once the tip's height is at most this, in metres (upright: 1.2).
-pub const TIP_HEIGHT_LIMIT: f64 = 1.0;
-
-/// The reward of every step that does not terminate, before the penalties.
-pub const HEALTHY_REWARD: f64 = 10.0;
-
-/// Half-width of the uniform position noise, and standard deviation of the Gaussian
-/// velocity noise, of a reset.
-pub const RESET_NOISE_SCALE: f64 = 0.1;
-
-/// Velocities and the constraint force enter the observation clipped to `±OBS_CLIP`.
-pub const OBS_CLIP: f64 = 10.0;
-
-/// The task's definition in the registry.
-pub const SPEC: super::TaskSpec = super::TaskSpec {
-    name: "inverted-double-pendulum",
-    gymnasium_id: "InvertedDoublePendulum-v5",
-    obs_dim: OBS,
-    action_dim: NU,
-    // The bonus less penalties that are never negative; no lower bound (the velocity
-    // penalty grows without one).
-    reward_range: (f64::NEG_INFINITY, HEALTHY_REWARD),
-    time_limit: MAX_EPISODE_STEPS as u64,
-    solve_threshold: 9100.0,
-    default_max_steps: 300_000,
-    default_max_episodes: 1_000_000,
-    make: |seed| Ok(Box::new(InvertedDoublePendulum::new(seed)?)),
-};
-
 const NQ: usize = 3;
 const NV: usize = 3;
-const NU: usize = 1;
-/// Observation entries: `x`, two sines, two cosines, three velocities, one force.
-const OBS: usize = 9;
 
 /// The double-pendulum environment (Gymnasium `InvertedDoublePendulum-v5`). See the
 /// module docs.
@@ -96,7 +28,7 @@ impl InvertedDoublePendulum {
     /// # Errors
     /// [`Error::ModelLoad`] if MuJoCo rejects the embedded model.
     pub fn new(seed: u64) -> Result<Self, Error> {
-        super::quiet_mujoco();
+        crate::env::quiet_mujoco();
         let model = MjModel::from_xml_string(MJCF).map_err(|e| Error::ModelLoad {
             task: "inverted-double-pendulum",
             message: e.to_string(),
@@ -167,7 +99,7 @@ impl Env for InvertedDoublePendulum {
     }
 
     fn action_bounds(&self) -> ActionBounds {
-        super::ctrl_bounds(&self.data)
+        crate::env::ctrl_bounds(&self.data)
     }
 
     fn max_episode_steps(&self) -> usize {
@@ -185,20 +117,20 @@ impl Env for InvertedDoublePendulum {
         self.data.reset();
         let s = RESET_NOISE_SCALE;
         // Position noise first, then velocity noise: Gymnasium's draw order.
-        let qpos: [f64; NQ] = super::noisy_rest_positions(&self.data, &mut self.rng, s);
+        let qpos: [f64; NQ] = crate::env::noisy_rest_positions(&self.data, &mut self.rng, s);
         let mut qvel = [0.0; NV];
         for v in &mut qvel {
             *v = self.rng.sample::<f64, _>(StandardNormal) * s;
         }
-        super::write_state(&mut self.data, &qpos, &qvel);
+        crate::env::write_state(&mut self.data, &qpos, &qvel);
         self.elapsed_steps = 0;
         self.current_observation()
     }
 
     fn step(&mut self, action: &[f64]) -> Result<Step, Error> {
-        super::check_action(action, NU)?;
+        crate::env::check_action(action, NU)?;
         self.elapsed_steps += 1;
-        super::advance(&mut self.data, action, FRAME_SKIP, self.elapsed_steps)?;
+        crate::env::advance(&mut self.data, action, FRAME_SKIP, self.elapsed_steps)?;
         let [x, _, z] = self.tip();
         let terminated = z <= TIP_HEIGHT_LIMIT;
         let (w1, w2) = (self.data.qvel()[1], self.data.qvel()[2]);
@@ -221,7 +153,7 @@ impl Env for InvertedDoublePendulum {
     fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), Error> {
         check_state("qpos", qpos, NQ)?;
         check_state("qvel", qvel, NV)?;
-        super::write_state(&mut self.data, qpos, qvel);
+        crate::env::write_state(&mut self.data, qpos, qvel);
         Ok(())
     }
 }

@@ -1,74 +1,13 @@
-//! Cart-pole balancing on MuJoCo: perch's reproduction of Gymnasium's `InvertedPendulum-v5`.
-//!
-//! The model (`trainer/assets/inverted_pendulum.xml`, embedded in the binary) compiles to
-//! numbers identical to Gymnasium's. The environment rules, from
-//! `gymnasium/envs/mujoco/inverted_pendulum_v5.py` (gymnasium 1.4.0) and its `TimeLimit`
-//! wrapper:
-//!
-//! - **action** `[u]`: written unchanged into `ctrl`; MuJoCo clamps it to `[-3, 3]` because the
-//!   motor is ctrl-limited (force on the cart `100 * clamp(u, -3, 3)` N). Non-finite actions
-//!   are rejected with [`Error::NonFiniteAction`] instead (Gymnasium would pass them on).
-//! - **step**: [`FRAME_SKIP`] = 2 MuJoCo steps of 0.02 s, so [`CONTROL_DT`] = 0.04 s.
-//!   (Gymnasium then calls `mj_rnePostConstraint`, which only fills force diagnostics; we
-//!   skip it, nothing here reads them.)
-//! - **observation** `[x, theta, x_dot, theta_dot]` = `qpos ++ qvel`, `f64`, unclipped.
-//! - **terminated** iff some observation entry is non-finite or `|theta| > 0.2` (strictly).
-//! - **reward** 1 if the step did not terminate, else 0 (the v5 rule).
-//! - **truncated** once [`MAX_EPISODE_STEPS`] = 1000 steps have been taken since the last
-//!   reset, whatever `terminated` says (as `TimeLimit` does).
-//! - **reset**: `mj_resetData`; `qpos = qpos0 + U[-0.01, 0.01)^2`, then
-//!   `qvel = U[-0.01, 0.01)^2` (position noise drawn first); `mj_forward`. The draws come from
-//!   a [`Pcg64`] seeded with [`SeedableRng::seed_from_u64`]: same bounds, order and
-//!   determinism as Gymnasium, not numpy's exact stream.
-//!
-//! The pole capsule leans 1 mm towards +x at its top, so `(0, 0)` is not an equilibrium; the
-//! pole balances at about `theta = -0.0016667` rad.
+//! The cart-pole's MuJoCo environment (host only): the rules in the parent module's doc,
+//! on the embedded model [`MJCF`].
 
+use super::*;
+use crate::Error;
+use crate::env::{ActionBounds, Env, Step, check_state};
 use core::fmt;
-
 use mujoco_rs::prelude::{MjData, MjModel};
 use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
-
-use super::{ActionBounds, Env, Step, check_state};
-use crate::Error;
-
-/// The task's MJCF model, embedded so that the binary runs from anywhere.
-pub const MJCF: &str = include_str!("../../assets/inverted_pendulum.xml");
-
-/// MuJoCo steps per environment step.
-pub const FRAME_SKIP: usize = 2;
-
-/// Simulated seconds per environment step (`FRAME_SKIP` times the 0.02 s model timestep).
-pub const CONTROL_DT: f64 = 0.04;
-
-/// Steps after which an episode is truncated.
-pub const MAX_EPISODE_STEPS: usize = 1000;
-
-/// The episode terminates once `|theta|` exceeds this angle, in radians.
-pub const ANGLE_LIMIT: f64 = 0.2;
-
-/// The task's definition in the registry.
-pub const SPEC: super::TaskSpec = super::TaskSpec {
-    name: "inverted-pendulum",
-    gymnasium_id: "InvertedPendulum-v5",
-    obs_dim: NQ + NV,
-    action_dim: NU,
-    // 1 for a step that leaves the pole up, 0 for the one that terminates.
-    reward_range: (0.0, 1.0),
-    time_limit: MAX_EPISODE_STEPS as u64,
-    solve_threshold: 950.0,
-    default_max_steps: 1_500_000,
-    default_max_episodes: 3_000,
-    make: |seed| Ok(Box::new(InvertedPendulum::new(seed)?)),
-};
-
-/// Half-width of the uniform noise added to each `qpos` and `qvel` entry on reset.
-pub const RESET_NOISE_SCALE: f64 = 0.01;
-
-const NQ: usize = 2;
-const NV: usize = 2;
-const NU: usize = 1;
 
 /// The cart-pole environment (Gymnasium `InvertedPendulum-v5`). See the module docs.
 pub struct InvertedPendulum {
@@ -86,7 +25,7 @@ impl InvertedPendulum {
     /// # Errors
     /// [`Error::ModelLoad`] if MuJoCo rejects the embedded model.
     pub fn new(seed: u64) -> Result<Self, Error> {
-        super::quiet_mujoco();
+        crate::env::quiet_mujoco();
         let model = MjModel::from_xml_string(MJCF).map_err(|e| Error::ModelLoad {
             task: "inverted-pendulum",
             message: e.to_string(),
@@ -157,7 +96,7 @@ impl Env for InvertedPendulum {
     }
 
     fn action_bounds(&self) -> ActionBounds {
-        super::ctrl_bounds(&self.data)
+        crate::env::ctrl_bounds(&self.data)
     }
 
     fn max_episode_steps(&self) -> usize {
@@ -175,20 +114,20 @@ impl Env for InvertedPendulum {
         self.data.reset();
         let s = RESET_NOISE_SCALE;
         // Position noise first, then velocity noise: Gymnasium's draw order.
-        let qpos: [f64; NQ] = super::noisy_rest_positions(&self.data, &mut self.rng, s);
+        let qpos: [f64; NQ] = crate::env::noisy_rest_positions(&self.data, &mut self.rng, s);
         let mut qvel = [0.0; NV];
         for v in &mut qvel {
             *v = self.rng.random_range(-s..s);
         }
-        super::write_state(&mut self.data, &qpos, &qvel);
+        crate::env::write_state(&mut self.data, &qpos, &qvel);
         self.elapsed_steps = 0;
         self.current_observation()
     }
 
     fn step(&mut self, action: &[f64]) -> Result<Step, Error> {
-        super::check_action(action, NU)?;
+        crate::env::check_action(action, NU)?;
         self.elapsed_steps += 1;
-        super::advance(&mut self.data, action, FRAME_SKIP, self.elapsed_steps)?;
+        crate::env::advance(&mut self.data, action, FRAME_SKIP, self.elapsed_steps)?;
         let obs = self.current_observation();
         let terminated = is_terminated(&obs);
         Ok(Step {
@@ -206,7 +145,7 @@ impl Env for InvertedPendulum {
     fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), Error> {
         check_state("qpos", qpos, NQ)?;
         check_state("qvel", qvel, NV)?;
-        super::write_state(&mut self.data, qpos, qvel);
+        crate::env::write_state(&mut self.data, qpos, qvel);
         Ok(())
     }
 }
