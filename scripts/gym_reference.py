@@ -7,7 +7,9 @@ step by step: observations to 1e-9, reward/terminated/truncated exactly.
 
 With `--task inverted-double-pendulum` it writes tests/data/gym_inverted_double_pendulum_v5.jsonl
 instead (InvertedDoublePendulum-v5; episodes also carry "obs0", the reset observation, since
-that task's observation is not its state), replayed by the same test.
+that task's observation is not its state), and with `--task hopper`
+tests/data/gym_hopper_v5.jsonl (Hopper-v5, likewise with "obs0"; its actions have three
+entries, so each is a list), replayed by the same test.
 
 Regenerate (from the repository root; the venv lives outside the repo):
 
@@ -15,6 +17,7 @@ Regenerate (from the repository root; the venv lives outside the repo):
     /tmp/gymvenv/bin/pip install gymnasium imageio packaging mujoco==3.17.0  # envs.mujoco needs the two
     /tmp/gymvenv/bin/python scripts/gym_reference.py            # or: ... --out PATH
     /tmp/gymvenv/bin/python scripts/gym_reference.py --task inverted-double-pendulum
+    /tmp/gymvenv/bin/python scripts/gym_reference.py --task hopper
 
 The output is deterministic for a given gymnasium/mujoco version (the header line records
 them; made with gymnasium 1.4.0 and mujoco 3.17.0).
@@ -89,9 +92,11 @@ def record_episode(env, seed, name, policy, by_state):
     t = 0
     while True:
         x = np.concatenate([data.qpos, data.qvel]) if by_state else obs
-        action = float(policy(t, x))
-        obs, reward, terminated, truncated, _ = env.step(np.array([action], dtype=np.float64))
-        record["actions"].append(action)
+        action = np.atleast_1d(np.asarray(policy(t, x), dtype=np.float64))
+        obs, reward, terminated, truncated, _ = env.step(action)
+        # One action entry is written as a number, several as a list.
+        record["actions"].append(float(action[0]) if action.size == 1 else
+                                 [float(u) for u in action])
         record["obs"].append([float(v) for v in obs])
         record["reward"].append(float(reward))
         record["terminated"].append(bool(terminated))
@@ -177,6 +182,43 @@ def double_pendulum_episodes():
     return episodes
 
 
+def hopper_episodes():
+    """Hopper-v5: random and out-of-range actions and zero action (falls within a few dozen
+    steps); a joint PD controller that keeps it standing for the whole 1,000 steps (with
+    noise and kicks); the same controller with a foot torque growing from step 300 that
+    topples it late in an episode; and periodic joint torques that make it hop and fall (contacts of the
+    foot and the body with the floor)."""
+    env = gym.make("Hopper-v5")
+
+    def stand(state):
+        q, v = state[:6], state[6:]
+        return -5.0 * q[3:] - 0.5 * v[3:]
+
+    episodes = []
+    for seed in SEEDS:
+        rng = np.random.default_rng(5000 + seed)
+        episodes.append(run_state_episode(env, seed, "uniform",
+                                          lambda t, s: rng.uniform(-1.5, 1.5, size=3)))
+        cycle = [1.0, -1.0, 2.0, -2.0, 0.0, 0.5, -0.5, 1.0000001, -1e6, 1e6]
+        episodes.append(run_state_episode(
+            env, seed, "extremes",
+            lambda t, s: [cycle[(t + seed + k) % len(cycle)] for k in range(3)]))
+        episodes.append(run_state_episode(env, seed, "zero", lambda t, s: [0.0, 0.0, 0.0]))
+    kicks = {150: [0.8, 0.0, 0.0], 450: [0.0, -0.8, 0.0], 750: [0.0, 0.0, 0.8]}
+    for seed in SEEDS[:2]:
+        rng = np.random.default_rng(6000 + seed)
+        episodes.append(run_state_episode(
+            env, seed, "stand",
+            lambda t, s: kicks.get(t, stand(s) + rng.normal(0.0, 0.05, size=3))))
+    episodes.append(run_state_episode(
+        env, SEEDS[0], "stand-then-push",
+        lambda t, s: stand(s) + [0.0, 0.0, max(0.0, 0.002 * (t - 300))]))
+    episodes.append(run_state_episode(
+        env, SEEDS[1], "hop",
+        lambda t, s: [0.8 * np.sin(2 * np.pi * t / 25 + k) for k in range(3)]))
+    return episodes
+
+
 def write(path, env_id, episodes):
     for ep in episodes:
         last = len(ep["actions"])
@@ -201,7 +243,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     root = pathlib.Path(__file__).resolve().parent.parent
     data = root / "tests" / "data"
-    parser.add_argument("--task", choices=["inverted-pendulum", "inverted-double-pendulum"],
+    parser.add_argument("--task",
+                        choices=["inverted-pendulum", "inverted-double-pendulum", "hopper"],
                         default="inverted-pendulum")
     parser.add_argument("--out", type=pathlib.Path, default=None)
     args = parser.parse_args()
@@ -211,6 +254,12 @@ def main():
         assert any(ep["terminated"][-1] and len(ep["actions"]) > 300 for ep in episodes)
         write(args.out or data / "gym_inverted_double_pendulum_v5.jsonl",
               "InvertedDoublePendulum-v5", episodes)
+        return
+    if args.task == "hopper":
+        episodes = hopper_episodes()
+        assert any(ep["truncated"][-1] and not ep["terminated"][-1] for ep in episodes)
+        assert any(ep["terminated"][-1] and len(ep["actions"]) > 300 for ep in episodes)
+        write(args.out or data / "gym_hopper_v5.jsonl", "Hopper-v5", episodes)
         return
     args.out = args.out or data / "gym_inverted_pendulum_v5.jsonl"
 

@@ -54,7 +54,7 @@ mod tests {
     use perch_core::mlp::Actor;
 
     #[test]
-    fn every_task_configures_a_valid_symmetric_loop() {
+    fn every_task_configures_a_valid_loop() {
         for task in Task::ALL {
             let spec = task.spec();
             perch_tasks::with_task_dims!(*task, |O, A| {
@@ -62,9 +62,6 @@ mod tests {
                 assert_eq!(c.jitter, spec.control_period_us * 25, "{task}");
                 assert_eq!(c.safe_action, SafeAction::Zero);
                 assert!(crate::ControlLoop::new(Actor::<O, 2, 2, A>::zeroed(), c).is_ok());
-                for (lo, hi) in c.obs_low.iter().zip(&c.obs_high) {
-                    assert_eq!(*lo, -*hi, "{task}");
-                }
             });
         }
     }

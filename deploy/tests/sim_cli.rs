@@ -156,15 +156,15 @@ fn an_endless_blob_file_is_refused_at_the_bound() {
 
 #[test]
 fn the_task_comes_from_the_blob_and_another_is_refused() {
-    let hopper = scratch("hopper.blob");
-    std::fs::write(&hopper, blob_of_task("hopper")).unwrap();
+    let hopper = scratch("walker2d.blob");
+    std::fs::write(&hopper, blob_of_task("walker2d")).unwrap();
     let out = bin()
         .arg("sim")
         .arg(&hopper)
         .args(["--seconds", "1"])
         .output()
         .unwrap();
-    assert!(failure(&out).contains("hopper"));
+    assert!(failure(&out).contains("walker2d"));
     let out = bin()
         .arg("sim")
         .arg(&hopper)
@@ -173,7 +173,7 @@ fn the_task_comes_from_the_blob_and_another_is_refused() {
         .unwrap();
     let err = failure(&out);
     assert!(
-        err.contains("`hopper`") && err.contains("`inverted-pendulum`"),
+        err.contains("`walker2d`") && err.contains("`inverted-pendulum`"),
         "{err}"
     );
     // A pendulum blob runs without --task, and its task is reported.

@@ -169,11 +169,12 @@ mod tests {
             blob_task(&own, Some("inverted-pendulum")),
             Ok(Task::InvertedPendulum)
         );
-        let other = header("hopper");
+        let other = header("walker2d");
         let e = blob_task(&other, Some("inverted-pendulum")).unwrap_err();
         assert!(matches!(e, Error::BlobTask { .. }), "{e:?}");
         assert!(
-            e.to_string().contains("`hopper`, not `inverted-pendulum`"),
+            e.to_string()
+                .contains("`walker2d`, not `inverted-pendulum`"),
             "{e}"
         );
         assert!(matches!(

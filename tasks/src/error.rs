@@ -149,10 +149,10 @@ mod tests {
     #[test]
     fn unknown_task_lists_the_known_ones() {
         let e = Error::UnknownTask {
-            name: "hopper".into(),
+            name: "walker2d".into(),
             known: &["a", "b"],
         };
-        assert_eq!(e.to_string(), "unknown task `hopper`; known tasks: a, b");
+        assert_eq!(e.to_string(), "unknown task `walker2d`; known tasks: a, b");
     }
 
     #[test]

@@ -12,7 +12,7 @@
 //! - `std`: [`Error`], [`Task::from_name`], and [`blob`]'s bounded blob-file reads and
 //!   task/shape checks (what any host tool running a blob needs);
 //! - `mujoco`: the environments ([`env`], [`InvertedPendulum`],
-//!   [`InvertedDoublePendulum`]), each identical to its Gymnasium environment.
+//!   [`InvertedDoublePendulum`], [`Hopper`]), each identical to its Gymnasium environment.
 //!
 //! Adding a task is described in `docs/tasks.md`: its model file, its module with its
 //! `SPEC`, and its line in the registry below (variant, [`Task::ALL`], [`Task::spec`],
@@ -26,6 +26,7 @@ pub mod blob;
 pub mod env;
 #[cfg(feature = "std")]
 mod error;
+pub mod hopper;
 pub mod inverted_double_pendulum;
 pub mod inverted_pendulum;
 mod spec;
@@ -34,6 +35,8 @@ mod spec;
 pub use env::{ActionBounds, Env, Step};
 #[cfg(feature = "std")]
 pub use error::Error;
+#[cfg(feature = "mujoco")]
+pub use hopper::Hopper;
 #[cfg(feature = "mujoco")]
 pub use inverted_double_pendulum::InvertedDoublePendulum;
 #[cfg(feature = "mujoco")]
@@ -52,6 +55,8 @@ pub enum Task {
     /// A double pendulum on a cart, Gymnasium's `InvertedDoublePendulum-v5` (see
     /// [`inverted_double_pendulum`]).
     InvertedDoublePendulum,
+    /// A one-legged planar hopper, Gymnasium's `Hopper-v5` (see [`hopper`]).
+    Hopper,
 }
 
 /// Runs `$body` with `$obs` and `$act` bound as `const`s to `$task`'s observation and
@@ -71,18 +76,28 @@ macro_rules! with_task_dims {
                 const $act: usize = $crate::inverted_double_pendulum::SPEC.action_dim;
                 $body
             }
+            $crate::Task::Hopper => {
+                const $obs: usize = $crate::hopper::SPEC.obs_dim;
+                const $act: usize = $crate::hopper::SPEC.action_dim;
+                $body
+            }
         }
     };
 }
 
 impl Task {
     /// Every task, in registry order.
-    pub const ALL: &'static [Task] = &[Task::InvertedPendulum, Task::InvertedDoublePendulum];
+    pub const ALL: &'static [Task] = &[
+        Task::InvertedPendulum,
+        Task::InvertedDoublePendulum,
+        Task::Hopper,
+    ];
 
     /// The command-line names of [`Task::ALL`], in the same order.
     pub const NAMES: &'static [&'static str] = &[
         inverted_pendulum::SPEC.name,
         inverted_double_pendulum::SPEC.name,
+        hopper::SPEC.name,
     ];
 
     /// The task's definition.
@@ -90,6 +105,7 @@ impl Task {
         match self {
             Task::InvertedPendulum => &inverted_pendulum::SPEC,
             Task::InvertedDoublePendulum => &inverted_double_pendulum::SPEC,
+            Task::Hopper => &hopper::SPEC,
         }
     }
 
@@ -156,6 +172,7 @@ impl Task {
         Ok(match self {
             Task::InvertedPendulum => Box::new(InvertedPendulum::new(seed)?),
             Task::InvertedDoublePendulum => Box::new(InvertedDoublePendulum::new(seed)?),
+            Task::Hopper => Box::new(Hopper::new(seed)?),
         })
     }
 }

@@ -71,6 +71,8 @@ pub enum Command {
     /// (an empty file, blank, non-numeric or non-finite lines are errors). Actions outside
     /// the task's bounds are clamped by MuJoCo, noted once on stderr.
     Rollout(RolloutArgs),
+    /// List the tasks perch can train and run, with their sizes, limits and defaults.
+    Tasks,
     /// Run a grid of `perch train` runs (one folder each) as child processes.
     ///
     /// Rerunning skips finished runs (summary.json) and resumes interrupted ones
@@ -81,6 +83,29 @@ pub enum Command {
     Report(ReportArgs),
     /// Draw any set of runs on one figure (SVG or PNG, by the file name).
     Plot(PlotArgs),
+}
+
+/// `perch tasks`: one line per registered task, in registry order.
+fn tasks_table() -> String {
+    let mut out = String::from(
+        "task                      gymnasium                  obs  act  period  time-limit  \
+         solved-at  max-steps\n",
+    );
+    for task in perch_tasks::Task::ALL {
+        let s = task.spec();
+        out += &format!(
+            "{:<25} {:<26} {:>3}  {:>3}  {:>3} ms  {:>10}  {:>9}  {:>9}\n",
+            s.name,
+            s.gymnasium_id,
+            s.obs_dim,
+            s.action_dim,
+            s.control_period_us / 1000,
+            s.time_limit,
+            s.solve_threshold,
+            s.default_max_steps
+        );
+    }
+    out
 }
 
 /// Arguments of `perch experiment`.
@@ -243,6 +268,10 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Eval(args) => eval(&args),
+        Command::Tasks => {
+            print!("{}", tasks_table());
+            Ok(())
+        }
         Command::Experiment(ExperimentArgs {
             grid: Grid::Paper(args),
         }) => experiment_paper(&args),

@@ -59,7 +59,7 @@ pub enum IsNorm {
 /// The `perch train` configuration.
 #[derive(Debug, Clone, PartialEq, Args, Serialize, Deserialize)]
 pub struct TrainConfig {
-    /// Task to learn: inverted-pendulum or inverted-double-pendulum (docs/tasks.md).
+    /// Task to learn (`perch tasks` lists them; docs/tasks.md).
     #[arg(long, default_value = "inverted-pendulum")]
     pub task: String,
     /// Replay buffer: rank-based prioritized or uniform.
@@ -72,12 +72,11 @@ pub struct TrainConfig {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Stop after this many episodes if not solved [default: the task's: 3000 for
-    /// inverted-pendulum, 1000000 for inverted-double-pendulum, whose first episodes last a
-    /// few steps].
+    /// inverted-pendulum, 1000000 (no limit) for the others].
     #[arg(long)]
     pub max_episodes: Option<u64>,
-    /// Stop after this many environment steps if not solved [default: the task's:
-    /// 1500000 for inverted-pendulum, 300000 for inverted-double-pendulum].
+    /// Stop after this many environment steps if not solved [default: the task's,
+    /// `perch tasks` lists them].
     #[arg(long)]
     pub max_steps: Option<u64>,
     /// Learning-rate preset; the flags below override single values.
@@ -172,8 +171,7 @@ pub struct TrainConfig {
     #[arg(long, value_enum, default_value_t = IsNorm::Batch)]
     pub is_norm: IsNorm,
     /// Average return over the last `--solve-window` episodes that counts as solved
-    /// [default: the task's, Gymnasium's reward_threshold: 950 for inverted-pendulum,
-    /// 9100 for inverted-double-pendulum].
+    /// [default: the task's, Gymnasium's reward_threshold; `perch tasks` lists them].
     #[arg(long)]
     pub solve_threshold: Option<f64>,
     /// Episodes averaged for the solve criterion.

@@ -121,14 +121,14 @@ fn a_folder_is_not_a_blob() {
 #[test]
 fn the_task_comes_from_the_blob() {
     // A blob trained on another task is not evaluated on the pendulum.
-    let other = temp_file("hopper.perch", &blob("hopper", 10));
+    let other = temp_file("walker2d.perch", &blob("walker2d", 10));
     let err = failure(&perch(&[
         "eval",
         other.to_str().unwrap(),
         "--episodes",
         "1",
     ]));
-    assert!(err.contains("hopper"), "{err}");
+    assert!(err.contains("walker2d"), "{err}");
     // Without --task, a pendulum blob is evaluated on the pendulum.
     let pendulum = temp_file("pendulum.perch", &blob("inverted-pendulum", 10));
     let text = stdout_of(&perch(&[
@@ -142,7 +142,7 @@ fn the_task_comes_from_the_blob() {
 
 #[test]
 fn a_task_other_than_the_blobs_is_refused_naming_both() {
-    let other = temp_file("hopper2.perch", &blob("hopper", 10));
+    let other = temp_file("walker2d2.perch", &blob("walker2d", 10));
     let out = perch(&[
         "eval",
         other.to_str().unwrap(),
@@ -153,7 +153,7 @@ fn a_task_other_than_the_blobs_is_refused_naming_both() {
     ]);
     let err = failure(&out);
     assert!(
-        err.contains("`hopper`") && err.contains("`inverted-pendulum`"),
+        err.contains("`walker2d`") && err.contains("`inverted-pendulum`"),
         "{err}"
     );
     // The same task given explicitly is fine.

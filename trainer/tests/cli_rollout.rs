@@ -218,11 +218,11 @@ fn bad_stdin_is_reported_as_stdin() {
 
 #[test]
 fn unknown_task_lists_the_known_ones() {
-    let out = perch(&["rollout", "--task", "hopper", "--seed", "0"], None);
+    let out = perch(&["rollout", "--task", "walker2d", "--seed", "0"], None);
     assert_fails(
         &out,
         1,
-        "unknown task `hopper`; known tasks: inverted-pendulum",
+        "unknown task `walker2d`; known tasks: inverted-pendulum",
     );
 }
 

@@ -1,6 +1,6 @@
 //! Parity with Gymnasium: replays the trajectories recorded from Gymnasium's
-//! `InvertedPendulum-v5` (gymnasium 1.4.0, mujoco 3.17.0) by `scripts/gym_reference.py`
-//! through perch's environment.
+//! `InvertedPendulum-v5`, `InvertedDoublePendulum-v5` and `Hopper-v5` (gymnasium 1.4.0,
+//! mujoco 3.17.0) by `scripts/gym_reference.py` through perch's environments.
 //!
 //! For every recorded episode: the same initial state (via `set_state`), the same actions
 //! (many outside the control range), then every observation must agree to [`OBS_TOLERANCE`]
@@ -24,13 +24,15 @@ use serde::Deserialize;
 /// Largest allowed absolute difference of any observation entry.
 const OBS_TOLERANCE: f64 = 1e-9;
 
+/// One recorded episode; `A` is one step's action: `f64` for the one-actuator tasks,
+/// `Vec<f64>` for the hopper.
 #[derive(Debug, Deserialize)]
-struct Episode {
+struct Episode<A = f64> {
     name: String,
     seed: u64,
     qpos0: Vec<f64>,
     qvel0: Vec<f64>,
-    actions: Vec<f64>,
+    actions: Vec<A>,
     obs: Vec<Vec<f64>>,
     reward: Vec<f64>,
     terminated: Vec<bool>,
@@ -165,74 +167,103 @@ fn reference_data_exercises_what_it_claims() {
     assert!(at_wall, "no trajectory reaches the slider limit");
 }
 
+/// A recorded step's action as the slice the environment takes.
+trait AsAction {
+    fn as_action(&self) -> &[f64];
+}
+
+impl AsAction for f64 {
+    fn as_action(&self) -> &[f64] {
+        core::slice::from_ref(self)
+    }
+}
+
+impl AsAction for Vec<f64> {
+    fn as_action(&self) -> &[f64] {
+        self
+    }
+}
+
+/// Reads the episodes of `file` (in `tests/data/`), checking that its header names `env`.
+fn load_task<A: serde::de::DeserializeOwned>(file: &str, env: &str) -> Vec<Episode<A>> {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../tests/data")
+        .join(file);
+    let text = std::fs::read_to_string(path).expect("reference data readable");
+    let mut lines = text.lines();
+    let header: serde_json::Value = serde_json::from_str(lines.next().unwrap()).unwrap();
+    assert_eq!(header["env"], env);
+    assert_eq!(header["mujoco"], "3.17.0");
+    lines.map(|l| serde_json::from_str(l).unwrap()).collect()
+}
+
+/// Replays every episode open loop from its recorded reset state: the reset observation
+/// and every step's observation to [`OBS_TOLERANCE`], rewards to 1e-9, the flags exactly.
+/// For tasks whose observation is not their state (so the one-step re-synchronisation
+/// does not apply).
+fn open_loop<A: AsAction>(env: &mut dyn Env, episodes: &[Episode<A>], label: &str) {
+    let (mut max_obs, mut max_reward, mut steps, mut identical) = (0.0f64, 0.0f64, 0, 0);
+    for ep in episodes {
+        env.reset(Some(ep.seed));
+        env.set_state(&ep.qpos0, &ep.qvel0).unwrap();
+        let obs0 = ep.obs0.as_ref().expect("reset observation recorded");
+        let diff0 = env
+            .observation()
+            .iter()
+            .zip(obs0)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(diff0 <= OBS_TOLERANCE, "{}: reset observation", ep.name);
+        for (t, action) in ep.actions.iter().enumerate() {
+            let step = env.step(action.as_action()).unwrap();
+            let context = format!("{label}: {} seed {} step {t}", ep.name, ep.seed);
+            assert_eq!(step.obs.len(), env.obs_dim(), "{context}");
+            for (ours, theirs) in step.obs.iter().zip(&ep.obs[t]) {
+                max_obs = max_obs.max((ours - theirs).abs());
+            }
+            assert!(
+                max_obs <= OBS_TOLERANCE,
+                "{context}: obs {:?} vs {:?}",
+                step.obs,
+                ep.obs[t]
+            );
+            max_reward = max_reward.max((step.reward - ep.reward[t]).abs());
+            assert!(
+                max_reward <= 1e-9,
+                "{context}: reward {} vs {}",
+                step.reward,
+                ep.reward[t]
+            );
+            assert_eq!(step.terminated, ep.terminated[t], "{context}: terminated");
+            assert_eq!(step.truncated, ep.truncated[t], "{context}: truncated");
+            identical += usize::from(step.obs == ep.obs[t] && step.reward == ep.reward[t]);
+            steps += 1;
+        }
+    }
+    eprintln!(
+        "gym parity ({label}, open loop): {} episodes, {steps} steps, max |obs difference| = \
+         {max_obs:e}, max |reward difference| = {max_reward:e}, {identical} steps bit-identical",
+        episodes.len()
+    );
+}
+
 /// InvertedDoublePendulum-v5 (`gym_inverted_double_pendulum_v5.jsonl`, made by
-/// `scripts/gym_reference.py --task inverted-double-pendulum`): open loop from each
-/// recorded reset state, observations to [`OBS_TOLERANCE`], rewards to 1e-9, the flags
-/// exactly. Its observation (sines, cosines, clipped velocities, the slider's constraint
-/// force) is not its state, so the one-step re-synchronisation does not apply.
+/// `scripts/gym_reference.py --task inverted-double-pendulum`), open loop.
 mod double_pendulum {
     use super::*;
     use perch_tasks::InvertedDoublePendulum;
 
     fn load() -> Vec<Episode> {
-        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("../tests/data/gym_inverted_double_pendulum_v5.jsonl");
-        let text = std::fs::read_to_string(path).expect("reference data readable");
-        let mut lines = text.lines();
-        let header: serde_json::Value = serde_json::from_str(lines.next().unwrap()).unwrap();
-        assert_eq!(header["env"], "InvertedDoublePendulum-v5");
-        assert_eq!(header["mujoco"], "3.17.0");
-        lines.map(|l| serde_json::from_str(l).unwrap()).collect()
+        load_task(
+            "gym_inverted_double_pendulum_v5.jsonl",
+            "InvertedDoublePendulum-v5",
+        )
     }
 
     #[test]
     fn open_loop_replay_matches_gymnasium() {
-        let episodes = load();
         let mut env = InvertedDoublePendulum::new(0).unwrap();
-        let (mut max_obs, mut max_reward, mut steps, mut identical) = (0.0f64, 0.0f64, 0, 0);
-        for ep in &episodes {
-            env.reset(Some(ep.seed));
-            env.set_state(&ep.qpos0, &ep.qvel0).unwrap();
-            let obs0 = ep.obs0.as_ref().expect("reset observation recorded");
-            let diff0 = env
-                .observation()
-                .iter()
-                .zip(obs0)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max);
-            assert!(diff0 <= OBS_TOLERANCE, "{}: reset observation", ep.name);
-            for (t, action) in ep.actions.iter().enumerate() {
-                let step = env.step(&[*action]).unwrap();
-                let context = format!("{} seed {} step {t}", ep.name, ep.seed);
-                assert_eq!(step.obs.len(), 9, "{context}");
-                for (ours, theirs) in step.obs.iter().zip(&ep.obs[t]) {
-                    max_obs = max_obs.max((ours - theirs).abs());
-                }
-                assert!(
-                    max_obs <= OBS_TOLERANCE,
-                    "{context}: obs {:?} vs {:?}",
-                    step.obs,
-                    ep.obs[t]
-                );
-                max_reward = max_reward.max((step.reward - ep.reward[t]).abs());
-                assert!(
-                    max_reward <= 1e-9,
-                    "{context}: reward {} vs {}",
-                    step.reward,
-                    ep.reward[t]
-                );
-                assert_eq!(step.terminated, ep.terminated[t], "{context}: terminated");
-                assert_eq!(step.truncated, ep.truncated[t], "{context}: truncated");
-                identical += usize::from(step.obs == ep.obs[t] && step.reward == ep.reward[t]);
-                steps += 1;
-            }
-        }
-        eprintln!(
-            "gym parity (double pendulum, open loop): {} episodes, {steps} steps, max |obs \
-             difference| = {max_obs:e}, max |reward difference| = {max_reward:e}, {identical} \
-             steps bit-identical",
-            episodes.len()
-        );
+        open_loop(&mut env, &load(), "double pendulum");
     }
 
     #[test]
@@ -262,5 +293,56 @@ mod double_pendulum {
             .flat_map(|ep| &ep.obs)
             .any(|o| o[0].abs() > 0.99);
         assert!(at_wall, "no trajectory reaches the slider's limit");
+    }
+}
+
+/// Hopper-v5 (`gym_hopper_v5.jsonl`, made by `scripts/gym_reference.py --task hopper`),
+/// open loop: contacts with the floor, three actuators, out-of-range actions.
+mod hopper {
+    use super::*;
+    use perch_tasks::Hopper;
+
+    fn load() -> Vec<Episode<Vec<f64>>> {
+        load_task("gym_hopper_v5.jsonl", "Hopper-v5")
+    }
+
+    #[test]
+    fn open_loop_replay_matches_gymnasium() {
+        let mut env = Hopper::new(0).unwrap();
+        open_loop(&mut env, &load(), "hopper");
+    }
+
+    #[test]
+    fn reference_data_exercises_what_it_claims() {
+        let episodes = load();
+        let last = |flags: &[bool]| *flags.last().unwrap();
+        let stood = episodes
+            .iter()
+            .filter(|ep| ep.actions.len() == 1000 && last(&ep.truncated) && !last(&ep.terminated))
+            .count();
+        assert!(stood >= 2, "{stood} episodes stood for 1,000 steps");
+        assert!(episodes.iter().filter(|ep| last(&ep.terminated)).count() >= 9);
+        assert!(
+            episodes
+                .iter()
+                .any(|ep| last(&ep.terminated) && ep.actions.len() > 300),
+            "no late termination"
+        );
+        let clamped = episodes
+            .iter()
+            .flat_map(|ep| &ep.actions)
+            .flatten()
+            .filter(|a| a.abs() > 1.0)
+            .count();
+        assert!(clamped >= 10, "only {clamped} out-of-range actions");
+        // Falls: the torso tilted out of its healthy range (observation 1 is its angle).
+        let fell = episodes
+            .iter()
+            .filter(|ep| ep.obs.last().is_some_and(|o| o[1].abs() >= 0.2))
+            .count();
+        assert!(
+            fell >= 5,
+            "only {fell} episodes end with the torso tilted over"
+        );
     }
 }

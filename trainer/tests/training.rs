@@ -72,7 +72,7 @@ fn invalid_settings_are_rejected_before_any_file_is_written() {
         }
     }
     let mut c = small(&dir, 0);
-    c.task = "hopper".into();
+    c.task = "walker2d".into();
     assert!(matches!(
         train::train(c, None),
         Err(Error::Task(perch_tasks::Error::UnknownTask { .. }))
@@ -416,38 +416,52 @@ fn returns_rise_well_above_a_random_policy_on_small_networks() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
-/// The double pendulum learns on small networks: after 20,000 steps the noise-free
-/// evaluation returns several times what zero or random actions earn (about 70 and 35:
-/// both let the poles fall within a few steps). The Lillicrap preset (actor 1e-4, critic
-/// 1e-3 with L2) is the one that learns this task.
-#[test]
-fn the_double_pendulum_learns_well_above_zero_and_random_actions() {
-    use perch_tasks::Task;
+/// The mean returns of zero actions and of actions uniform on the action bounds over five
+/// episodes of `task`: what a policy that learned nothing earns.
+fn zero_and_random_returns(task: perch_tasks::Task) -> (f64, f64) {
     use rand::{Rng, SeedableRng};
-    let task = Task::from_name("inverted-double-pendulum").unwrap();
     let mut env = task.make(0).unwrap();
+    let bounds = env.action_bounds();
     let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
-    let mut baseline = 0.0f64;
-    for random in [false, true] {
+    let mut means = [0.0; 2];
+    for (mean, random) in means.iter_mut().zip([false, true]) {
         let mut total = 0.0;
         for e in 0..5 {
             env.reset(Some(e));
             loop {
-                let a = if random {
-                    rng.random_range(-1.0..1.0)
-                } else {
-                    0.0
-                };
-                let step = env.step(&[a]).unwrap();
+                let a: Vec<f64> = bounds
+                    .low
+                    .iter()
+                    .zip(&bounds.high)
+                    .map(|(lo, hi)| {
+                        if random {
+                            rng.random_range(*lo..*hi)
+                        } else {
+                            0.0
+                        }
+                    })
+                    .collect();
+                let step = env.step(&a).unwrap();
                 total += step.reward;
                 if step.done() {
                     break;
                 }
             }
         }
-        baseline = baseline.max(total / 5.0);
+        *mean = total / 5.0;
     }
-    let dir = scratch("learn-double");
+    (means[0], means[1])
+}
+
+/// Trains `task` for 20,000 steps on 64-64 networks with the Lillicrap preset (actor 1e-4,
+/// critic 1e-3 with L2), evaluating every 5,000, and asserts that the final noise-free
+/// evaluation returns more than `factor` times what random actions earn, and more than
+/// zero actions earn.
+fn learns_well_above_random(task_name: &str, factor: f64) {
+    let task = perch_tasks::Task::from_name(task_name).unwrap();
+    let (zero, random) = zero_and_random_returns(task);
+    assert!(random > 0.0, "{task_name}: random actions return {random}");
+    let dir = scratch(&format!("learn-{task_name}"));
     let config = TrainConfig {
         out: Some(dir.clone()),
         task: task.name().into(),
@@ -462,9 +476,27 @@ fn the_double_pendulum_learns_well_above_zero_and_random_actions() {
     };
     let (_, summary) = train::train(config, None).unwrap();
     let last = summary.final_eval.unwrap();
+    eprintln!("{task_name}: evaluation {last}; random actions {random}, zero actions {zero}");
     assert!(
-        last > 3.0 * baseline,
-        "evaluation {last} after 20,000 steps vs {baseline} for zero or random actions"
+        last > factor * random && last > zero,
+        "{task_name}: evaluation {last} after 20,000 steps vs {random} for random actions, \
+         {zero} for zero actions"
     );
     let _ = std::fs::remove_dir_all(dir);
+}
+
+/// The double pendulum learns on small networks: random actions earn about 56 and zero
+/// actions about 89 (both let the poles fall within a few steps); 20,000 steps reach
+/// about 3,000.
+#[test]
+fn the_double_pendulum_learns_well_above_random_actions() {
+    learns_well_above_random("inverted-double-pendulum", 3.0);
+}
+
+/// The hopper learns on small networks: random actions topple it within about 30 steps
+/// (a return near 15); zero actions let it stand for about 140 (near 125). 20,000 steps
+/// learn more than either, though far from hopping (about 210).
+#[test]
+fn the_hopper_learns_well_above_random_actions() {
+    learns_well_above_random("hopper", 5.0);
 }
