@@ -10,6 +10,8 @@
 //! - [`blob`]: the exported weight-blob format (postcard, CRC-32).
 //! - `shipped` (feature `alloc`): decoding a blob into whichever of the shipped actor
 //!   sizes its header names, for host tools.
+//! - Feature `clap` (host only, needs std): `clap::ValueEnum` for [`replay::ReplayKind`]
+//!   and [`replay::WeightNorm`], so host command lines take these enums themselves.
 #![no_std]
 // Panic-free gate (issue #7): outside tests, library code may not unwrap, expect, panic,
 // index or slice unchecked, or do integer arithmetic that can overflow or divide by zero.

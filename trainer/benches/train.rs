@@ -16,7 +16,8 @@
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use perch_trainer::config::{ReplayKind, TrainConfig};
+use perch_core::replay::ReplayKind;
+use perch_trainer::config::TrainConfig;
 use perch_trainer::train::Stepper;
 
 /// Replay capacity (and fill) of every configuration.

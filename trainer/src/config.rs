@@ -9,32 +9,13 @@
 use crate::error::Error;
 use crate::nn::HiddenSizes;
 use clap::{Args, ValueEnum};
+use perch_core::replay::{ReplayKind, WeightNorm};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
 /// The largest replay `--buffer-size` allows: 100 times the paper's largest, and a
 /// bound on the memory a configuration (a flag or a checkpoint's) can ask for.
 pub const MAX_BUFFER_SIZE: usize = 100_000_000;
-
-/// Which replay buffer feeds the updates.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ReplayKind {
-    /// Rank-based prioritized replay (Schaul et al.), the paper's method.
-    Rank,
-    /// Uniform sampling, the paper's baseline.
-    Uniform,
-}
-
-impl ReplayKind {
-    /// The name used on the command line and in run-folder names.
-    pub fn name(self) -> &'static str {
-        match self {
-            ReplayKind::Rank => "rank",
-            ReplayKind::Uniform => "uniform",
-        }
-    }
-}
 
 /// Learning-rate presets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
@@ -44,16 +25,6 @@ pub enum Preset {
     Paper,
     /// Lillicrap et al. (2015): actor 1e-4, critic 1e-3, critic L2 1e-2.
     Lillicrap,
-}
-
-/// Which maximum normalises the importance-sampling weights.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum IsNorm {
-    /// The largest weight in the minibatch (Schaul et al.).
-    Batch,
-    /// The largest weight any item of the buffer could get.
-    Buffer,
 }
 
 /// The `perch train` configuration.
@@ -169,8 +140,8 @@ pub struct TrainConfig {
     #[arg(long)]
     pub rebalance_every: Option<u64>,
     /// Normaliser of the importance-sampling weights.
-    #[arg(long, value_enum, default_value_t = IsNorm::Batch)]
-    pub is_norm: IsNorm,
+    #[arg(long, value_enum, default_value_t = WeightNorm::Batch)]
+    pub is_norm: WeightNorm,
     /// Average return over the last `--solve-window` episodes that counts as solved
     /// [default: the task's, Gymnasium's reward_threshold: 950 for inverted-pendulum,
     /// 9100 for inverted-double-pendulum].

@@ -24,8 +24,9 @@
 //!   child holds the lock through its inherited stdout, so two experiments never train
 //!   one folder at once (a folder locked by another process is counted as busy and left).
 
-use crate::config::{ReplayKind, TrainConfig};
+use crate::config::TrainConfig;
 use crate::error::Error;
+use perch_core::replay::ReplayKind;
 use std::collections::VecDeque;
 use std::fs::{File, OpenOptions};
 use std::io::Write;

@@ -18,7 +18,7 @@
 
 use crate::atomic;
 use crate::checkpoint;
-use crate::config::{IsNorm, ReplayKind, TrainConfig};
+use crate::config::TrainConfig;
 use crate::ddpg::{Agent, DdpgParams, Networks, ObsNorm};
 use crate::env::{Env, Task};
 use crate::error::Error;
@@ -26,7 +26,7 @@ use crate::export;
 use crate::nn::{AdamConfig, HiddenSizes};
 use crate::runlog::{self, EpisodeRow, EvalRow, Progress, SamplingWindow, Summary};
 use perch_core::noise::{OrnsteinUhlenbeck, OuParams};
-use perch_core::replay::{self, HostReplay, ReplayParams, Sample, Transition, WeightNorm};
+use perch_core::replay::{HostReplay, ReplayKind, ReplayParams, Sample, Transition};
 use rand::{RngCore, SeedableRng};
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
@@ -360,15 +360,9 @@ const MAX_SAME_SECOND: u32 = 1_000;
 
 fn replay_params(config: &TrainConfig) -> ReplayParams {
     ReplayParams {
-        kind: match config.replay {
-            ReplayKind::Rank => replay::ReplayKind::Rank,
-            ReplayKind::Uniform => replay::ReplayKind::Uniform,
-        },
+        kind: config.replay,
         alpha: config.alpha as f32,
-        weight_norm: match config.is_norm {
-            IsNorm::Batch => WeightNorm::Batch,
-            IsNorm::Buffer => WeightNorm::Buffer,
-        },
+        weight_norm: config.is_norm,
     }
 }
 

@@ -46,6 +46,8 @@
 //! it back after validating it; the ring head, the fill and every age follow from
 //! `pushes`.
 
+#[cfg(feature = "clap")]
+mod cli;
 mod heap;
 mod rank;
 pub(crate) mod serde_array;
@@ -100,7 +102,12 @@ impl<const OBS: usize, const ACT: usize> Default for Transition<OBS, ACT> {
 }
 
 /// How [`ReplayBuffer::sample`] chooses transitions.
+///
+/// Named `rank` and `uniform` ([`ReplayKind::name`], [`core::str::FromStr`], serde; with
+/// the `clap` feature also as a command-line value). Postcard encodes the variant index,
+/// so the names do not reach the checkpoint or blob bytes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum ReplayKind {
     /// Rank-based prioritized replay (Schaul et al. 2016; Hou et al. 2017).
     #[default]
@@ -110,13 +117,76 @@ pub enum ReplayKind {
 }
 
 /// What the importance-sampling weights are divided by.
+///
+/// Named `batch` and `buffer`, as [`ReplayKind`] is named.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum WeightNorm {
     /// The largest weight in the batch (Schaul et al. 2016).
     #[default]
     Batch,
     /// The largest weight over the whole buffer (that of rank `n`).
     Buffer,
+}
+
+impl ReplayKind {
+    /// Every kind, in declaration order.
+    pub const ALL: [Self; 2] = [Self::Rank, Self::Uniform];
+
+    /// The kind's name: `rank` or `uniform`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Rank => "rank",
+            Self::Uniform => "uniform",
+        }
+    }
+}
+
+impl WeightNorm {
+    /// Every normaliser, in declaration order.
+    pub const ALL: [Self; 2] = [Self::Batch, Self::Buffer];
+
+    /// The normaliser's name: `batch` or `buffer`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Batch => "batch",
+            Self::Buffer => "buffer",
+        }
+    }
+}
+
+/// A name that is none of an enum's [`ReplayKind::name`] or [`WeightNorm::name`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct UnknownName;
+
+impl core::fmt::Display for UnknownName {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("unknown name")
+    }
+}
+
+impl core::str::FromStr for ReplayKind {
+    type Err = UnknownName;
+
+    /// The kind [`ReplayKind::name`] names.
+    fn from_str(s: &str) -> Result<Self, UnknownName> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or(UnknownName)
+    }
+}
+
+impl core::str::FromStr for WeightNorm {
+    type Err = UnknownName;
+
+    /// The normaliser [`WeightNorm::name`] names.
+    fn from_str(s: &str) -> Result<Self, UnknownName> {
+        Self::ALL
+            .into_iter()
+            .find(|k| k.name() == s)
+            .ok_or(UnknownName)
+    }
 }
 
 /// Replay hyperparameters fixed at construction.

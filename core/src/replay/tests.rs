@@ -771,3 +771,16 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn kinds_and_normalisers_read_back_their_names() {
+    use core::str::FromStr;
+    for kind in ReplayKind::ALL {
+        assert_eq!(ReplayKind::from_str(kind.name()), Ok(kind));
+    }
+    for norm in WeightNorm::ALL {
+        assert_eq!(WeightNorm::from_str(norm.name()), Ok(norm));
+    }
+    assert_eq!(ReplayKind::from_str("Rank"), Err(UnknownName));
+    assert_eq!(WeightNorm::from_str(""), Err(UnknownName));
+}
