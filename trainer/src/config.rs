@@ -75,9 +75,8 @@ pub struct TrainConfig {
     /// Clip every TD target to the range of returns the task's rewards allow,
     /// `[r_min / (1 − γ), r_max / (1 − γ)]` (0 to 100 for the pendulum at γ = 0.99). A
     /// value outside it is an estimation error by construction; clipping stops the
-    /// critic's overestimation from feeding on itself through the bootstrap. Without it
-    /// the critic's values at the actor's actions reached 110–160 once episodes lasted
-    /// 1,000 steps, and three of five PER seeds never held the 950 average.
+    /// critic's overestimation from feeding on itself through the bootstrap (what runs
+    /// without it did: docs/engineering-notes.md).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     // Absent from the config.json of runs made before the flag existed: those ran
     // unclipped, so it reads as false.
@@ -93,10 +92,9 @@ pub struct TrainConfig {
     #[arg(long, default_value_t = 1_000)]
     pub learning_starts: u64,
     /// Critic-only updates before the actor's first step: the actor and its target stay
-    /// at their initial weights until the critic has had this many updates. Without
-    /// this warm-up the actor (learning rate 1e-3) follows the gradient of a critic that
-    /// has not learnt anything yet, saturates at an action bound within some tens of
-    /// updates and spends hundreds of episodes of two-step falls recovering.
+    /// at their initial weights until the critic has had this many updates, so the
+    /// actor never follows the gradient of a critic that has learnt nothing yet (what
+    /// runs without the warm-up did: docs/engineering-notes.md).
     #[arg(long, default_value_t = 1_000)]
     pub actor_delay: u64,
     /// Act uniformly at random until learning starts (instead of the initial policy
@@ -115,9 +113,9 @@ pub struct TrainConfig {
     pub ou_dt: f64,
     /// Normalise observations: the mean and standard deviation of the observations
     /// stored before learning starts are frozen into a map that both networks see and
-    /// the exported blob carries. Off by default: frozen statistics of the short
-    /// pre-learning episodes blow up the states a good policy reaches later (the cart
-    /// far from the centre), and the critic's values diverged in our runs.
+    /// the exported blob carries. Off by default: statistics frozen from the short
+    /// pre-learning episodes misdescribe the states a good policy reaches later (what
+    /// runs with it did: docs/engineering-notes.md).
     #[arg(long = "obs-norm", action = clap::ArgAction::SetTrue)]
     pub obs_norm: bool,
     /// Priority exponent α of rank-based replay.
