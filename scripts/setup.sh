@@ -105,7 +105,7 @@ PY
 }
 provision_mujoco
 
-# --- a font for the figures (trainer/src/plot.rs looks under /usr/share/fonts) --------
+# --- a font for the figures (trainer/src/lab/plot.rs looks under /usr/share/fonts) --------
 if [ -z "${PERCH_FONT:-}" ] && ! find /usr/share/fonts -iname '*.ttf' -print -quit 2>/dev/null | grep -q .; then
   if command -v apt-get >/dev/null 2>&1; then
     sudo=""

@@ -147,11 +147,11 @@ pub struct PlotArgs {
     #[arg(long, value_name = "FILE", default_value = "plot.svg")]
     pub out: PathBuf,
     /// What the y axis shows.
-    #[arg(long, value_enum, default_value_t = perch_trainer::report::Metric::Avg100)]
-    pub metric: perch_trainer::report::Metric,
+    #[arg(long, value_enum, default_value_t = perch_trainer::lab::report::Metric::Avg100)]
+    pub metric: perch_trainer::lab::report::Metric,
     /// What the x axis shows.
-    #[arg(long, value_enum, default_value_t = perch_trainer::report::XAxis::Episode)]
-    pub x: perch_trainer::report::XAxis,
+    #[arg(long, value_enum, default_value_t = perch_trainer::lab::report::XAxis::Episode)]
+    pub x: perch_trainer::lab::report::XAxis,
     /// Figure title [default: "N runs"].
     #[arg(long)]
     pub title: Option<String>,
@@ -248,12 +248,12 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
         }) => experiment_paper(&args),
         Command::Report(args) => {
             let out = args.out.unwrap_or_else(|| args.dir.join("results.md"));
-            let written = perch_trainer::report::report(&args.dir, &out)?;
+            let written = perch_trainer::lab::report::report(&args.dir, &out)?;
             for warning in &written.warnings {
                 eprintln!("warning: {warning}");
             }
-            if matches!(perch_trainer::plot::font(), Ok(None)) {
-                eprintln!("warning: {}", perch_trainer::plot::NO_FONT);
+            if matches!(perch_trainer::lab::plot::font(), Ok(None)) {
+                eprintln!("warning: {}", perch_trainer::lab::plot::NO_FONT);
             }
             println!(
                 "{}: {} configurations from {} finished runs ({} unfinished, {} skipped), {} figures",
@@ -267,7 +267,7 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Plot(args) => {
-            let plotted = perch_trainer::report::plot_runs(
+            let plotted = perch_trainer::lab::report::plot_runs(
                 &args.runs,
                 &args.out,
                 args.metric,
@@ -283,8 +283,8 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
                 plotted.runs,
                 plotted.skipped
             );
-            if matches!(perch_trainer::plot::font(), Ok(None)) {
-                eprintln!("warning: {}", perch_trainer::plot::NO_FONT);
+            if matches!(perch_trainer::lab::plot::font(), Ok(None)) {
+                eprintln!("warning: {}", perch_trainer::lab::plot::NO_FONT);
             }
             Ok(())
         }
@@ -382,7 +382,7 @@ fn eval(args: &EvalArgs) -> anyhow::Result<()> {
 
 /// `perch experiment paper`: print the commands, or run the grid.
 fn experiment_paper(args: &PaperArgs) -> anyhow::Result<()> {
-    use perch_trainer::experiment;
+    use perch_trainer::lab::experiment;
     ensure!(
         !args.out.exists() || args.out.is_dir(),
         "--out {}: is a file, not a folder; the experiment writes its run folders under \

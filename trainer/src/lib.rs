@@ -1,8 +1,14 @@
-//! perch-trainer: the host side of perch. MuJoCo tasks ([`env`](mod@env)), the batched network
-//! engine ([`nn`]), the DDPG agent ([`ddpg`]), the training loop ([`train`]) with its
-//! configuration ([`config`]) and logs ([`runlog`]), blob export ([`export`]) and
-//! evaluation through perch-core's deployed actor ([`eval`]), checkpoints ([`checkpoint`]), multi-run experiments
-//! ([`experiment`]), their results pages ([`report`]) and figures ([`plot`]).
+//! perch-trainer: the host side of perch, in two parts.
+//!
+//! **The learner**: MuJoCo tasks ([`env`](mod@env)), the batched network engine ([`nn`]),
+//! the DDPG agent ([`ddpg`]), the training loop ([`train`]) with its configuration
+//! ([`config`]), its run-folder files ([`runlog`]) and checkpoints ([`checkpoint`]), blob
+//! export ([`export`]), evaluation through perch-core's deployed actor ([`eval`]) and the
+//! facts about the machine it runs on ([`host`], [`fpu`]).
+//!
+//! **The lab** ([`lab`]): multi-run experiments, their results pages and figures. The
+//! lab reads what the learner writes and may call it; no learner module refers to the
+//! lab (a test in [`lab`] checks every source file of the learner for it).
 
 mod atomic;
 pub mod checkpoint;
@@ -11,13 +17,11 @@ pub mod ddpg;
 pub mod env;
 pub mod error;
 pub mod eval;
-pub mod experiment;
 pub mod export;
 pub mod fpu;
-pub mod machine;
+pub mod host;
+pub mod lab;
 pub mod nn;
-pub mod plot;
-pub mod report;
 pub mod runlog;
 pub mod train;
 

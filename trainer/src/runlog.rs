@@ -1,13 +1,16 @@
 //! What a training run leaves in its folder, besides blobs and the checkpoint:
-//! `config.json`, `episodes.csv`, `sampling.csv` and `summary.json`, and the progress
-//! line on the terminal.
+//! `config.json`, `episodes.csv`, `evals.csv`, `sampling.csv` and `summary.json` (with
+//! its [`Machine`] record), the progress line on the terminal, and the CSV files read
+//! back ([`parse_episodes`], [`parse_sampling`]) for whoever studies the run.
 //!
 //! Invariants: `episodes.csv` is rewritten whole (atomically) from the episode history,
 //! so after a resume it holds exactly the episodes of the checkpoint plus those run
 //! since, never a torn or duplicated row. Every column but `wall_s` is a pure function of
 //! the seed and configuration. `summary.json`'s float fields are written as serde_json
 //! writes `f64`, so a NaN (no value yet, e.g. `best_avg100` of a run shorter than its
-//! solve window) is `null`; [`Summary`] reads `null` back as NaN.
+//! solve window) is `null`; [`Summary`] reads `null` back as NaN. Reading a CSV file
+//! finds its columns by their header names, not positions, and refuses a row with more
+//! or fewer cells than the header.
 
 use crate::atomic;
 use serde::{Deserialize, Serialize};
@@ -242,7 +245,33 @@ pub struct Summary {
     /// The machine that finished the run; absent in summaries written before perch
     /// recorded it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub machine: Option<crate::machine::Machine>,
+    pub machine: Option<Machine>,
+}
+
+/// Where a run was made, as `summary.json` records it ([`Machine::this`] reads it off
+/// the machine that trains). A grid made on several machines is still a fair sample of
+/// each configuration; this record lets a report say which runs came from where.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub struct Machine {
+    /// The CPU's model name (`/proc/cpuinfo`), or the target architecture when unknown.
+    pub cpu: String,
+    /// The vector instruction set the trainer's kernels run on: `x86-64-v4` (AVX-512),
+    /// `x86-64-v3` (AVX2 + FMA) or `baseline`.
+    pub isa: String,
+    /// Data and unified cache sizes of CPU 0, e.g. `L1d 48K, L2 2048K, L3 491520K`;
+    /// empty when sysfs does not list them.
+    pub caches: String,
+}
+
+impl Machine {
+    /// One line for tables: `Intel(R) Xeon(R) Processor, x86-64-v4, L1d 48K, L2 2048K`.
+    pub fn label(&self) -> String {
+        let mut parts = vec![self.cpu.as_str(), self.isa.as_str()];
+        if !self.caches.is_empty() {
+            parts.push(self.caches.as_str());
+        }
+        parts.join(", ")
+    }
 }
 
 fn is_zero(n: &u64) -> bool {
@@ -316,6 +345,134 @@ impl Progress {
         }
         let _ = writeln!(out, "{message}");
     }
+}
+
+// ---- reading the CSV files back ----
+
+/// One episode of `episodes.csv` as it reads back: the columns the results lab uses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Episode {
+    /// Episode number, from 1.
+    pub episode: u64,
+    /// Undiscounted return.
+    pub episode_return: f64,
+    /// Mean return of the last `solve_window` episodes.
+    pub avg100: f64,
+    /// Environment steps since the start of the run.
+    pub total_steps: u64,
+    /// Whether it ended by termination, from the `terminated` column; `None` in files
+    /// written before perch recorded it.
+    pub terminated: Option<bool>,
+}
+
+/// A CSV header's column positions by name.
+struct Columns<'a>(Vec<&'a str>);
+
+impl Columns<'_> {
+    /// The row's cells; an error unless there are as many as the header has.
+    fn cells<'l>(&self, row: &'l str, line: usize) -> Result<Vec<&'l str>, String> {
+        let cells: Vec<&str> = row.split(',').collect();
+        if cells.len() != self.0.len() {
+            return Err(format!(
+                "line {line}: {} cells where the header has {}",
+                cells.len(),
+                self.0.len()
+            ));
+        }
+        Ok(cells)
+    }
+
+    fn index(&self, name: &str) -> Result<usize, String> {
+        self.0
+            .iter()
+            .position(|c| *c == name)
+            .ok_or_else(|| format!("no `{name}` column"))
+    }
+}
+
+fn field<T: std::str::FromStr>(cells: &[&str], i: usize, line: usize) -> Result<T, String> {
+    cells
+        .get(i)
+        .and_then(|c| c.trim().parse().ok())
+        .ok_or_else(|| format!("line {line}: column {} is not a number", i + 1))
+}
+
+/// Parses `episodes.csv`.
+pub fn parse_episodes(text: &str) -> Result<Vec<Episode>, String> {
+    let mut lines = text.lines();
+    let header = Columns(lines.next().ok_or("empty file")?.split(',').collect());
+    let (e, r, a, t) = (
+        header.index("episode")?,
+        header.index("return")?,
+        header.index("avg100")?,
+        header.index("total_steps")?,
+    );
+    let terminated = header.index("terminated").ok();
+    lines
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            let cells = header.cells(l, i + 2)?;
+            Ok(Episode {
+                episode: field(&cells, e, i + 2)?,
+                episode_return: field(&cells, r, i + 2)?,
+                avg100: field(&cells, a, i + 2)?,
+                total_steps: field(&cells, t, i + 2)?,
+                terminated: match terminated {
+                    Some(k) => Some(field::<u8>(&cells, k, i + 2)? == 1),
+                    None => None,
+                },
+            })
+        })
+        .collect()
+}
+
+/// Parses `sampling.csv` (`total_steps,updates,fill,rank_2^0..,age_2^0..`, then
+/// `fall_rank_2^0..` in files of checkpoint format 4 and later). A window whose fall
+/// cells are empty, or a file without those columns, reads with no fall ranks.
+pub fn parse_sampling(text: &str) -> Result<Vec<SamplingWindow>, String> {
+    let mut lines = text.lines();
+    let header = Columns(lines.next().ok_or("empty file")?.split(',').collect());
+    let (t, u, f) = (
+        header.index("total_steps")?,
+        header.index("updates")?,
+        header.index("fill")?,
+    );
+    let bins = |prefix: &str| -> Result<Vec<usize>, String> {
+        (0..LOG2_BINS)
+            .map(|b| header.index(&format!("{prefix}_2^{b}")))
+            .collect()
+    };
+    let (rank_cols, age_cols) = (bins("rank")?, bins("age")?);
+    let fall_cols = bins("fall_rank").ok();
+    lines
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            let cells = header.cells(l, i + 2)?;
+            let read = |cols: &[usize]| -> Result<Vec<u64>, String> {
+                cols.iter().map(|&c| field(&cells, c, i + 2)).collect()
+            };
+            let fall_rank_bins = match &fall_cols {
+                Some(cols)
+                    if cols
+                        .iter()
+                        .any(|&c| cells.get(c).is_some_and(|v| !v.is_empty())) =>
+                {
+                    read(cols)?
+                }
+                _ => Vec::new(),
+            };
+            Ok(SamplingWindow {
+                total_steps: field(&cells, t, i + 2)?,
+                updates: field(&cells, u, i + 2)?,
+                fill: field(&cells, f, i + 2)?,
+                rank_bins: read(&rank_cols)?,
+                age_bins: read(&age_cols)?,
+                fall_rank_bins,
+            })
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -404,5 +561,105 @@ mod tests {
             "1,12,11,11,12,0.500,0.30000000000000004,NaN,1.5,1"
         );
         assert_eq!(lines.len(), 2);
+    }
+
+    #[test]
+    fn reads_back_what_the_trainer_writes() {
+        let rows: Vec<EpisodeRow> = (1..=3)
+            .map(|e| EpisodeRow {
+                episode: e,
+                steps: 10 * e,
+                episode_return: 10.0 * e as f64 + 0.25,
+                avg100: 5.0 * e as f64,
+                total_steps: 60 * e,
+                wall_s: 0.1,
+                critic_loss: f64::NAN,
+                actor_loss: 0.5,
+                mean_abs_td: 0.1,
+                terminated: e == 2,
+            })
+            .collect();
+        let episodes = parse_episodes(&episodes_csv(&rows)).unwrap();
+        assert_eq!(episodes.len(), 3);
+        assert_eq!(
+            episodes[2],
+            Episode {
+                episode: 3,
+                episode_return: 30.25,
+                avg100: 15.0,
+                total_steps: 180,
+                terminated: Some(false),
+            }
+        );
+        assert_eq!(episodes[1].terminated, Some(true));
+        // A file of before the column reads with no termination record.
+        let old: String = episodes_csv(&rows)
+            .lines()
+            .map(|l| format!("{}\n", &l[..l.rfind(',').unwrap()]))
+            .collect();
+        assert!(
+            parse_episodes(&old)
+                .unwrap()
+                .iter()
+                .all(|e| e.terminated.is_none())
+        );
+        let mut w = SamplingWindow::new();
+        w.total_steps = 6000;
+        w.updates = 5000;
+        w.fill = 6000;
+        w.record(1, 0, true);
+        w.record(100, 4096, false);
+        let unrecorded = SamplingWindow {
+            fall_rank_bins: Vec::new(),
+            ..w.clone()
+        };
+        let windows = vec![unrecorded, w];
+        let back = parse_sampling(&sampling_csv(&windows)).unwrap();
+        assert_eq!(back, windows);
+        // A file written before the fall columns existed reads with no fall ranks.
+        let csv = sampling_csv(&windows);
+        let old: String = csv
+            .lines()
+            .map(|l| {
+                l.split(',')
+                    .take(3 + 2 * LOG2_BINS)
+                    .collect::<Vec<_>>()
+                    .join(",")
+                    + "\n"
+            })
+            .collect();
+        let back = parse_sampling(&old).unwrap();
+        assert!(back.iter().all(|w| w.fall_rank_bins.is_empty()));
+        assert_eq!(back[1].rank_bins, windows[1].rank_bins);
+    }
+
+    #[test]
+    fn missing_columns_and_bad_numbers_are_named() {
+        assert_eq!(
+            parse_episodes("episode,return\n1,2\n").unwrap_err(),
+            "no `avg100` column"
+        );
+        let err = parse_episodes("episode,return,avg100,total_steps\n1,x,2,3\n").unwrap_err();
+        assert_eq!(err, "line 2: column 2 is not a number");
+    }
+
+    #[test]
+    fn rows_of_another_width_than_the_header_are_named() {
+        // A cell too many would shift nothing here, but says the file is not what the
+        // header claims: refused rather than read.
+        let header = "episode,return,avg100,total_steps\n";
+        let err = parse_episodes(&format!("{header}1,2,3,4\n2,2,3,4,5\n")).unwrap_err();
+        assert_eq!(err, "line 3: 5 cells where the header has 4");
+        let err = parse_episodes(&format!("{header}1,2,3\n")).unwrap_err();
+        assert_eq!(err, "line 2: 3 cells where the header has 4");
+        let back = parse_episodes(&format!("{header}1,2,3,4\n")).unwrap();
+        assert_eq!(back.len(), 1);
+        let csv = sampling_csv(&[SamplingWindow::new()]);
+        let wide = csv.trim_end().to_string() + ",7\n";
+        assert!(
+            parse_sampling(&wide)
+                .unwrap_err()
+                .contains("cells where the header")
+        );
     }
 }

@@ -757,7 +757,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             best_eval: (!self.h.evals.is_empty()).then_some(self.h.best_eval),
             final_eval: self.h.evals.last().map(|e| e.mean_return),
             unstable_episodes: self.h.unstable_episodes,
-            machine: Some(crate::machine::Machine::this()),
+            machine: Some(runlog::Machine::this()),
         };
         runlog::write_json(&self.dir, "summary.json", &summary).map_err(Error::io(&self.dir))?;
         progress.finish(&format!(
@@ -1090,7 +1090,7 @@ mod tests {
     fn episodes_record_their_termination() {
         let dir = finished_run("terminated");
         let text = std::fs::read_to_string(dir.join("episodes.csv")).unwrap();
-        let episodes = crate::report::runs::parse_episodes(&text).unwrap();
+        let episodes = crate::runlog::parse_episodes(&text).unwrap();
         let mut previous = 0;
         for e in &episodes {
             let steps = e.total_steps - previous;

@@ -1,12 +1,11 @@
 //! Reading run folders: `config.json`, `summary.json`, `episodes.csv` and `sampling.csv`
-//! as the trainer writes them (see [`crate::runlog`]). Nothing here writes.
+//! as the trainer writes them ([`crate::runlog`] writes them and parses its CSV files
+//! back). Nothing here writes.
 //!
 //! Invariants:
 //! - A configuration is kept as the JSON object `config.json` holds (minus
 //!   `perch_version` and `out`), so folders written by other perch versions still load
 //!   and group.
-//! - CSV columns are found by their header names, not positions; every row has as many
-//!   cells as the header.
 //! - The search ([`find_runs`]) follows symbolic links but enters each folder once, by
 //!   its canonical path: a link loop ends, and a second path to a run adds nothing.
 //!   Within a folder, its subfolders are entered before its links, so a run reached
@@ -21,7 +20,7 @@
 //!   ([`RunData::summary`] is `None`).
 
 use crate::error::Error;
-use crate::runlog::{LOG2_BINS, SamplingWindow, Summary};
+use crate::runlog::{Episode, SamplingWindow, Summary, parse_episodes, parse_sampling};
 use serde_json::{Map, Value};
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
@@ -34,22 +33,6 @@ pub const RUN_FILES: [&str; 5] = [
     "sampling.csv",
     crate::train::CHECKPOINT,
 ];
-
-/// One episode of `episodes.csv`, the columns the report uses.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Episode {
-    /// Episode number, from 1.
-    pub episode: u64,
-    /// Undiscounted return.
-    pub episode_return: f64,
-    /// Mean return of the last `solve_window` episodes.
-    pub avg100: f64,
-    /// Environment steps since the start of the run.
-    pub total_steps: u64,
-    /// Whether it ended by termination, from the `terminated` column; `None` in files
-    /// written before perch recorded it.
-    pub terminated: Option<bool>,
-}
 
 /// Everything the report reads from one run folder.
 #[derive(Debug, Clone, PartialEq)]
@@ -285,221 +268,5 @@ fn read_optional(dir: &Path, name: &str) -> Result<Option<String>, String> {
         Ok(text) => Ok(Some(text)),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(None),
         Err(e) => Err(format!("{name}: {e}")),
-    }
-}
-
-/// A CSV header's column positions by name.
-struct Columns<'a>(Vec<&'a str>);
-
-impl Columns<'_> {
-    /// The row's cells; an error unless there are as many as the header has.
-    fn cells<'l>(&self, row: &'l str, line: usize) -> Result<Vec<&'l str>, String> {
-        let cells: Vec<&str> = row.split(',').collect();
-        if cells.len() != self.0.len() {
-            return Err(format!(
-                "line {line}: {} cells where the header has {}",
-                cells.len(),
-                self.0.len()
-            ));
-        }
-        Ok(cells)
-    }
-
-    fn index(&self, name: &str) -> Result<usize, String> {
-        self.0
-            .iter()
-            .position(|c| *c == name)
-            .ok_or_else(|| format!("no `{name}` column"))
-    }
-}
-
-fn field<T: std::str::FromStr>(cells: &[&str], i: usize, line: usize) -> Result<T, String> {
-    cells
-        .get(i)
-        .and_then(|c| c.trim().parse().ok())
-        .ok_or_else(|| format!("line {line}: column {} is not a number", i + 1))
-}
-
-/// Parses `episodes.csv`.
-pub fn parse_episodes(text: &str) -> Result<Vec<Episode>, String> {
-    let mut lines = text.lines();
-    let header = Columns(lines.next().ok_or("empty file")?.split(',').collect());
-    let (e, r, a, t) = (
-        header.index("episode")?,
-        header.index("return")?,
-        header.index("avg100")?,
-        header.index("total_steps")?,
-    );
-    let terminated = header.index("terminated").ok();
-    lines
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
-        .map(|(i, l)| {
-            let cells = header.cells(l, i + 2)?;
-            Ok(Episode {
-                episode: field(&cells, e, i + 2)?,
-                episode_return: field(&cells, r, i + 2)?,
-                avg100: field(&cells, a, i + 2)?,
-                total_steps: field(&cells, t, i + 2)?,
-                terminated: match terminated {
-                    Some(k) => Some(field::<u8>(&cells, k, i + 2)? == 1),
-                    None => None,
-                },
-            })
-        })
-        .collect()
-}
-
-/// Parses `sampling.csv` (`total_steps,updates,fill,rank_2^0..,age_2^0..`, then
-/// `fall_rank_2^0..` in files of checkpoint format 4 and later). A window whose fall
-/// cells are empty, or a file without those columns, reads with no fall ranks.
-pub fn parse_sampling(text: &str) -> Result<Vec<SamplingWindow>, String> {
-    let mut lines = text.lines();
-    let header = Columns(lines.next().ok_or("empty file")?.split(',').collect());
-    let (t, u, f) = (
-        header.index("total_steps")?,
-        header.index("updates")?,
-        header.index("fill")?,
-    );
-    let bins = |prefix: &str| -> Result<Vec<usize>, String> {
-        (0..LOG2_BINS)
-            .map(|b| header.index(&format!("{prefix}_2^{b}")))
-            .collect()
-    };
-    let (rank_cols, age_cols) = (bins("rank")?, bins("age")?);
-    let fall_cols = bins("fall_rank").ok();
-    lines
-        .enumerate()
-        .filter(|(_, l)| !l.trim().is_empty())
-        .map(|(i, l)| {
-            let cells = header.cells(l, i + 2)?;
-            let read = |cols: &[usize]| -> Result<Vec<u64>, String> {
-                cols.iter().map(|&c| field(&cells, c, i + 2)).collect()
-            };
-            let fall_rank_bins = match &fall_cols {
-                Some(cols)
-                    if cols
-                        .iter()
-                        .any(|&c| cells.get(c).is_some_and(|v| !v.is_empty())) =>
-                {
-                    read(cols)?
-                }
-                _ => Vec::new(),
-            };
-            Ok(SamplingWindow {
-                total_steps: field(&cells, t, i + 2)?,
-                updates: field(&cells, u, i + 2)?,
-                fill: field(&cells, f, i + 2)?,
-                rank_bins: read(&rank_cols)?,
-                age_bins: read(&age_cols)?,
-                fall_rank_bins,
-            })
-        })
-        .collect()
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::runlog::{EpisodeRow, episodes_csv, sampling_csv};
-
-    #[test]
-    fn reads_back_what_the_trainer_writes() {
-        let rows: Vec<EpisodeRow> = (1..=3)
-            .map(|e| EpisodeRow {
-                episode: e,
-                steps: 10 * e,
-                episode_return: 10.0 * e as f64 + 0.25,
-                avg100: 5.0 * e as f64,
-                total_steps: 60 * e,
-                wall_s: 0.1,
-                critic_loss: f64::NAN,
-                actor_loss: 0.5,
-                mean_abs_td: 0.1,
-                terminated: e == 2,
-            })
-            .collect();
-        let episodes = parse_episodes(&episodes_csv(&rows)).unwrap();
-        assert_eq!(episodes.len(), 3);
-        assert_eq!(
-            episodes[2],
-            Episode {
-                episode: 3,
-                episode_return: 30.25,
-                avg100: 15.0,
-                total_steps: 180,
-                terminated: Some(false),
-            }
-        );
-        assert_eq!(episodes[1].terminated, Some(true));
-        // A file of before the column reads with no termination record.
-        let old: String = episodes_csv(&rows)
-            .lines()
-            .map(|l| format!("{}\n", &l[..l.rfind(',').unwrap()]))
-            .collect();
-        assert!(
-            parse_episodes(&old)
-                .unwrap()
-                .iter()
-                .all(|e| e.terminated.is_none())
-        );
-        let mut w = SamplingWindow::new();
-        w.total_steps = 6000;
-        w.updates = 5000;
-        w.fill = 6000;
-        w.record(1, 0, true);
-        w.record(100, 4096, false);
-        let unrecorded = SamplingWindow {
-            fall_rank_bins: Vec::new(),
-            ..w.clone()
-        };
-        let windows = vec![unrecorded, w];
-        let back = parse_sampling(&sampling_csv(&windows)).unwrap();
-        assert_eq!(back, windows);
-        // A file written before the fall columns existed reads with no fall ranks.
-        let csv = sampling_csv(&windows);
-        let old: String = csv
-            .lines()
-            .map(|l| {
-                l.split(',')
-                    .take(3 + 2 * LOG2_BINS)
-                    .collect::<Vec<_>>()
-                    .join(",")
-                    + "\n"
-            })
-            .collect();
-        let back = parse_sampling(&old).unwrap();
-        assert!(back.iter().all(|w| w.fall_rank_bins.is_empty()));
-        assert_eq!(back[1].rank_bins, windows[1].rank_bins);
-    }
-
-    #[test]
-    fn missing_columns_and_bad_numbers_are_named() {
-        assert_eq!(
-            parse_episodes("episode,return\n1,2\n").unwrap_err(),
-            "no `avg100` column"
-        );
-        let err = parse_episodes("episode,return,avg100,total_steps\n1,x,2,3\n").unwrap_err();
-        assert_eq!(err, "line 2: column 2 is not a number");
-    }
-
-    #[test]
-    fn rows_of_another_width_than_the_header_are_named() {
-        // A cell too many would shift nothing here, but says the file is not what the
-        // header claims: refused rather than read.
-        let header = "episode,return,avg100,total_steps\n";
-        let err = parse_episodes(&format!("{header}1,2,3,4\n2,2,3,4,5\n")).unwrap_err();
-        assert_eq!(err, "line 3: 5 cells where the header has 4");
-        let err = parse_episodes(&format!("{header}1,2,3\n")).unwrap_err();
-        assert_eq!(err, "line 2: 3 cells where the header has 4");
-        let back = parse_episodes(&format!("{header}1,2,3,4\n")).unwrap();
-        assert_eq!(back.len(), 1);
-        let csv = sampling_csv(&[SamplingWindow::new()]);
-        let wide = csv.trim_end().to_string() + ",7\n";
-        assert!(
-            parse_sampling(&wide)
-                .unwrap_err()
-                .contains("cells where the header")
-        );
     }
 }

@@ -20,7 +20,7 @@
 use super::runs::RunData;
 use super::thousands;
 use crate::error::Error;
-use crate::plot::{Figure, Series};
+use crate::lab::plot::{Figure, Series};
 use crate::runlog::{LOG2_BINS, SamplingWindow};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};

@@ -1,29 +1,16 @@
-//! The machine a run was made on, as `summary.json` records it: the CPU's model name, the
-//! instruction set the numeric kernels dispatch to and the cache sizes.
+//! The machine this process runs on, as a run's `summary.json` records it
+//! ([`Machine`], the record, belongs to the run folder: [`crate::runlog`]): the CPU's
+//! model name, the instruction set the numeric kernels dispatch to and the cache sizes.
 //!
 //! Why it is recorded: the same seed and configuration give the same run bit for bit on
 //! the same machine, but not across CPUs that differ in instruction set (gemm picks a
 //! 512-bit or a 256-bit kernel at run time) or, possibly, in cache sizes (gemm's blocking
-//! is derived from them). A grid made on several machines is still a fair sample of each
-//! configuration, and this record lets a report say which runs came from where.
+//! is derived from them).
 //!
 //! Invariant: [`Machine::this`] never fails. What cannot be read (no `/proc/cpuinfo`, no
 //! cache entries in sysfs) is recorded as `unknown` or left out, never guessed.
 
-use serde::{Deserialize, Serialize};
-
-/// Where a run was made.
-#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-pub struct Machine {
-    /// The CPU's model name (`/proc/cpuinfo`), or the target architecture when unknown.
-    pub cpu: String,
-    /// The vector instruction set the trainer's kernels run on: `x86-64-v4` (AVX-512),
-    /// `x86-64-v3` (AVX2 + FMA) or `baseline`.
-    pub isa: String,
-    /// Data and unified cache sizes of CPU 0, e.g. `L1d 48K, L2 2048K, L3 491520K`;
-    /// empty when sysfs does not list them.
-    pub caches: String,
-}
+use crate::runlog::Machine;
 
 impl Machine {
     /// The machine this process runs on.
@@ -33,15 +20,6 @@ impl Machine {
             isa: crate::nn::simd::level().to_string(),
             caches: caches(),
         }
-    }
-
-    /// One line for tables: `Intel(R) Xeon(R) Processor, x86-64-v4, L1d 48K, L2 2048K`.
-    pub fn label(&self) -> String {
-        let mut parts = vec![self.cpu.as_str(), self.isa.as_str()];
-        if !self.caches.is_empty() {
-            parts.push(self.caches.as_str());
-        }
-        parts.join(", ")
     }
 }
 

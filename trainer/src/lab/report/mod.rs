@@ -5,7 +5,7 @@
 //!   terminal transitions the buffers held, from `episodes.csv`.
 //! - Runs are grouped by configuration: `config.json` without seed and folder, never the
 //!   folder's name. A group's `config` column is the same hash the experiment puts in its
-//!   folder names ([`crate::experiment::key_hash`]).
+//!   folder names ([`crate::lab::experiment::key_hash`]).
 //! - The grid is read off the groups, not assumed: the *reference* configuration is the
 //!   most common setting of everything but the replay, replay size, minibatch and τ, with
 //!   each of those three at its most common value among that family's configurations
@@ -31,8 +31,8 @@ pub mod sampling;
 pub mod stats;
 
 use crate::error::Error;
-use crate::machine::Machine;
-use crate::plot::{Figure, Series};
+use crate::lab::plot::{Figure, Series};
+use crate::runlog::Machine;
 use runs::RunData;
 use serde_json::{Map, Value};
 use stats::{Obs, Quantile};
@@ -57,7 +57,7 @@ const MAX_POINTS: usize = 600;
 pub struct Group<'a> {
     /// The configuration without seed and folder.
     pub config: Map<String, Value>,
-    /// [`crate::experiment::key_hash`] of `config`.
+    /// [`crate::lab::experiment::key_hash`] of `config`.
     pub hash: String,
     /// Its finished runs, by seed.
     pub runs: Vec<&'a RunData>,
@@ -160,7 +160,7 @@ pub fn group_runs(runs: &[RunData]) -> Vec<Group<'_>> {
         match groups.iter_mut().find(|g| g.config == config) {
             Some(g) => g.runs.push(run),
             None => groups.push(Group {
-                hash: crate::experiment::key_hash(&config),
+                hash: crate::lab::experiment::key_hash(&config),
                 replay: config
                     .get("replay")
                     .and_then(Value::as_str)
@@ -590,8 +590,8 @@ pub fn report(dir: &Path, out: &Path) -> Result<Written, Error> {
          average, so the curves do not drop when the best runs stop. Dashed: the solve \
          threshold. Each figure is also there as PNG (same name).\n"
     );
-    if matches!(crate::plot::font(), Ok(None)) {
-        let _ = writeln!(md, "**Note:** {}.\n", crate::plot::NO_FONT);
+    if matches!(crate::lab::plot::font(), Ok(None)) {
+        let _ = writeln!(md, "**Note:** {}.\n", crate::lab::plot::NO_FONT);
     }
     for spec in &PAPER_FIGURES {
         let members = spec.members(&groups);
@@ -1305,7 +1305,7 @@ pub fn plot_runs(
 }
 
 /// Every episode of a short run, evenly thinned to about [`MAX_POINTS`] (keeping the last).
-fn thin(episodes: &[runs::Episode]) -> impl Iterator<Item = &runs::Episode> {
+fn thin(episodes: &[crate::runlog::Episode]) -> impl Iterator<Item = &crate::runlog::Episode> {
     let step = episodes.len().div_ceil(MAX_POINTS).max(1);
     let last = episodes.len().saturating_sub(1);
     episodes
@@ -1344,7 +1344,7 @@ mod tests {
                 machine: None,
             }),
             episodes: (1..=episodes)
-                .map(|e| runs::Episode {
+                .map(|e| crate::runlog::Episode {
                     episode: e,
                     episode_return: e as f64,
                     avg100: e as f64,

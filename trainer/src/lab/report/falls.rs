@@ -229,7 +229,7 @@ pub fn replay_chance(capacity: u64, batch: u64, alpha: f64, prioritized: bool) -
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::report::runs::Episode;
+    use crate::runlog::Episode;
 
     /// The pendulum's rule with a time limit of 10 steps instead of 1,000.
     const TASK: EpisodeRule = EpisodeRule {
