@@ -26,6 +26,7 @@
 
 use crate::config::TrainConfig;
 use crate::error::Error;
+use crate::lab::paper::{SWEEPS, Sweep};
 use perch_core::replay::ReplayKind;
 use std::collections::VecDeque;
 use std::fs::{File, OpenOptions};
@@ -48,13 +49,6 @@ pub const QUICK_FLAGS: &[&str] = &[
     "1000",
     "--log-every",
     "1000",
-];
-
-/// The paper's sensitivity grid (Hou et al. 2017, Figs. 3–8): `(flag, values)`.
-pub const PAPER_SWEEPS: &[(&str, &[&str])] = &[
-    ("--buffer-size", &["10000", "100000", "1000000"]),
-    ("--batch-size", &["16", "32", "64"]),
-    ("--tau", &["0.01", "0.05", "0.1"]),
 ];
 
 /// The flags the grid sets itself, so extra train flags may not: the replay, the swept
@@ -185,7 +179,7 @@ pub fn key_hash(key: &serde_json::Map<String, serde_json::Value>) -> String {
 }
 
 /// The paper's grid for both replays: the main comparison, then each sweep of
-/// [`PAPER_SWEEPS`] with every other setting at the train defaults. A sweep value that
+/// [`SWEEPS`] with every other setting at the train defaults. A sweep value that
 /// gives the main configuration again (e.g. the default τ) is that configuration, not a
 /// second one.
 pub fn paper(opts: &PaperOptions) -> Result<Plan, Error> {
@@ -217,7 +211,7 @@ pub fn paper(opts: &PaperOptions) -> Result<Plan, Error> {
         let main_key = config_key(&main.config, false);
         main_points.push(points.len());
         points.push(main);
-        for (flag, values) in PAPER_SWEEPS {
+        for Sweep { flag, values, .. } in &SWEEPS {
             for value in *values {
                 let mut flags = base.clone();
                 flags.extend([flag.to_string(), value.to_string()]);
@@ -685,7 +679,7 @@ mod tests {
         let d = TrainConfig::default();
         // Per replay: main + 3 sweeps of 3 values, minus those equal to the defaults.
         let mut per_replay = 1;
-        for (flag, values) in PAPER_SWEEPS {
+        for Sweep { flag, values, .. } in &SWEEPS {
             let default = match *flag {
                 "--buffer-size" => d.buffer_size.to_string(),
                 "--batch-size" => d.batch_size.to_string(),

@@ -1,5 +1,6 @@
 //! The results lab: grids of training runs ([`experiment`]), their results page and the
-//! `perch plot` figures ([`report`]), and the drawing both use ([`plot`]).
+//! `perch plot` figures ([`report`]), the drawing both use ([`plot`]), and the paper they
+//! reproduce as data ([`paper`]: its grid, figures and reported numbers).
 //!
 //! Contract: the lab works on run folders, through the learner's own types for them
 //! ([`crate::runlog`], [`crate::config`], the file names of [`crate::train`]), and may
@@ -9,6 +10,7 @@
 //! lab fails the suite rather than a review.
 
 pub mod experiment;
+pub mod paper;
 pub mod plot;
 pub mod report;
 

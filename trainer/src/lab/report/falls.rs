@@ -1,6 +1,6 @@
-//! Falls in the replay buffer: how many terminal transitions a run's buffer holds once
-//! the run has balanced a full-length episode, read from `episodes.csv` alone, beside how
-//! often each sampler replays a single transition.
+//! The *Falls in the replay buffer* section: how many terminal transitions a run's
+//! buffer holds once the run has balanced a full-length episode, read from
+//! `episodes.csv` alone, beside how often each sampler replays a single transition.
 //!
 //! Facts the count rests on:
 //! - every environment step stores one transition, so after `t` steps the buffer holds
@@ -18,9 +18,13 @@
 //!   on); a window's updates follow its last `updates` steps, one per step, each
 //!   sampling from the buffer as it stood after that step.
 
+use super::groups::Group;
 use super::runs::RunData;
 use super::sampling::RankLaw;
+use super::text::thousands;
 use crate::env::Task;
+use serde_json::Value;
+use std::fmt::Write as _;
 
 /// How a task's episodes end, as far as the count needs it.
 #[derive(Debug, Clone, Copy)]
@@ -125,7 +129,8 @@ pub struct SampledFalls {
 }
 
 impl SampledFalls {
-    /// Falls among the sampled transitions.
+    /// Falls among the sampled transitions (the page pools them over runs instead).
+    #[cfg(test)]
     pub fn sampled_share(&self) -> f64 {
         self.falls as f64 / self.samples.max(1) as f64
     }
@@ -224,6 +229,152 @@ pub fn replay_chance(capacity: u64, batch: u64, alpha: f64, prioritized: bool) -
     } else {
         1.0 - (1.0 - 1.0 / capacity as f64).powf(batch as f64)
     }
+}
+
+// ---- the page's section ----
+
+/// One configuration's row of the falls table.
+struct Row {
+    label: String,
+    late: Vec<Falls>,
+    sampled: Vec<SampledFalls>,
+}
+
+/// The falls section: per configuration, the terminal transitions its buffers held once
+/// the runs balanced a full-length episode, and the samplers' replay chances.
+pub(super) fn write_falls(md: &mut String, groups: &[Group<'_>]) {
+    let rows: Vec<Row> = groups.iter().filter_map(row).collect();
+    if rows.is_empty() {
+        return;
+    }
+    let _ = writeln!(md, "## Falls in the replay buffer\n");
+    md.push_str(INTRO);
+    let _ = writeln!(
+        md,
+        "| configuration | runs | late-phase steps (mean) | falls in the buffer (mean) | share of steps with none | sampled: runs, windows | falls per 1,000 sampled | per 1,000 in the buffer | ratio |"
+    );
+    let _ = writeln!(
+        md,
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+    );
+    for r in &rows {
+        write_row(md, r);
+    }
+    if let Some(main) = groups.iter().find(|g| g.diffs.is_empty()) {
+        write_replay_chances(md, main);
+    }
+}
+
+/// What the table shows and how it is counted.
+const INTRO: &str = "Once a run has balanced its first full-length episode (the *late phase*), how many \
+     terminal transitions (falls) its replay buffer holds, averaged over every step of \
+     the phase, and the share of those steps at which it holds none: the mean over the \
+     configuration's runs, the range across runs in brackets. From `episodes.csv`: \
+     every step stores one transition, and an episode ended in a fall when its return \
+     falls one step short of its length (the pendulum pays nothing for the terminating \
+     step; a fall on the last allowed step counts, a run cut off by its step limit \
+     does not). Runs stop when they solve, so a slower configuration has a longer \
+     late phase, and its averages cover later training.\n\n\
+     *Sampled* (runs from checkpoint format 4 on, which count the falls they sample per \
+     `sampling.csv` window): over the whole windows that began in the late phase (up to \
+     one window's steps after its start are left out, so these columns cover less than \
+     the ones to their left), falls per \
+     1,000 sampled transitions, beside falls per 1,000 transitions of the buffer they \
+     were drawn from over the same updates (what uniform replay draws in expectation), \
+     pooled over the configuration's runs; their ratio is how much more often than \
+     their share the sampler drew falls (1 for uniform replay, by construction).\n\n";
+
+/// A configuration's row, if its task is known and some run reached the late phase.
+fn row(g: &Group<'_>) -> Option<Row> {
+    let task = g.config.get("task").and_then(Value::as_str)?;
+    let rule = EpisodeRule::of(Task::from_name(task).ok()?);
+    let capacity = g.number("buffer_size")? as u64;
+    let (mut late, mut sampled) = (Vec::new(), Vec::new());
+    for r in &g.runs {
+        let Some(f) = falls(r, capacity, rule) else {
+            continue;
+        };
+        sampled.extend(sampled_falls(r, capacity, rule, f.start));
+        late.push(f);
+    }
+    (!late.is_empty()).then(|| Row {
+        label: g.label(),
+        late,
+        sampled,
+    })
+}
+
+/// One table line: the late-phase means with their ranges, then the sampled columns.
+fn write_row(md: &mut String, row: &Row) {
+    let late = &row.late;
+    let n = late.len() as f64;
+    let mean = |f: fn(&Falls) -> f64| late.iter().map(f).sum::<f64>() / n;
+    let range = |f: fn(&Falls) -> f64| {
+        late.iter()
+            .map(f)
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+                (a.min(x), b.max(x))
+            })
+    };
+    let (b_lo, b_hi) = range(|f| f.mean_in_buffer);
+    let (z_lo, z_hi) = range(|f| f.share_none);
+    let _ = writeln!(
+        md,
+        "| {} | {} | {} | {:.2} [{b_lo:.2} – {b_hi:.2}] | {:.0}% [{:.0}% – {:.0}%] | {} |",
+        row.label,
+        late.len(),
+        thousands(mean(|f| f.late_steps as f64)),
+        mean(|f| f.mean_in_buffer),
+        100.0 * mean(|f| f.share_none),
+        100.0 * z_lo,
+        100.0 * z_hi,
+        sampled_cells(&row.sampled)
+    );
+}
+
+/// The four sampled columns, pooled over the runs that counted their sampled falls.
+fn sampled_cells(sampled: &[SampledFalls]) -> String {
+    if sampled.is_empty() {
+        return "— | — | — | —".to_string();
+    }
+    let samples: u64 = sampled.iter().map(|s| s.samples).sum();
+    let drawn = sampled.iter().map(|s| s.falls).sum::<u64>() as f64 / samples.max(1) as f64;
+    // The buffer share weighted by each run's samples, so both sides pool alike.
+    let held = sampled
+        .iter()
+        .map(|s| s.buffer_share * s.samples as f64)
+        .sum::<f64>()
+        / samples.max(1) as f64;
+    let windows: usize = sampled.iter().map(|s| s.windows).sum();
+    let ratio = if held > 0.0 {
+        format!("{:.1}", drawn / held)
+    } else {
+        "—".into()
+    };
+    format!(
+        "{}, {windows} | {:.2} | {:.2} | {ratio}",
+        sampled.len(),
+        1000.0 * drawn,
+        1000.0 * held
+    )
+}
+
+/// How often one transition is replayed by construction in the main configuration.
+fn write_replay_chances(md: &mut String, main: &Group<'_>) {
+    let capacity = main.number("buffer_size").unwrap_or(0.0) as u64;
+    let batch = main.number("batch_size").unwrap_or(0.0) as u64;
+    let alpha = main.number("alpha").unwrap_or(0.7);
+    let _ = writeln!(
+        md,
+        "\nHow often a single transition is replayed, by construction, in the main \
+         configuration (buffer {}, minibatch {batch}, α = {alpha}): uniform replay \
+         puts a given transition into {:.2}% of its minibatches; PER puts the \
+         transition ranked 1 into {:.1}% of them (the first of its {batch} equal-mass \
+         strata holds rank 1 with probability {batch}·P(1)).\n",
+        thousands(capacity as f64),
+        100.0 * replay_chance(capacity, batch, alpha, false),
+        100.0 * replay_chance(capacity, batch, alpha, true),
+    );
 }
 
 #[cfg(test)]

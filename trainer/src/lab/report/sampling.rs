@@ -17,11 +17,14 @@
 //! - The expected bins of a window average the law over the fills of its updates: the
 //!   `k`-th of them ran after `total_steps - updates + k` pushes (capped at the capacity).
 
+use super::groups::Group;
 use super::runs::RunData;
-use super::thousands;
+use super::text::thousands;
 use crate::error::Error;
+use crate::lab::paper::SEGMENTS;
 use crate::lab::plot::{Figure, Series};
 use crate::runlog::{LOG2_BINS, SamplingWindow};
+use perch_core::replay::ReplayKind;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -346,6 +349,41 @@ fn top_bin(n: u64) -> usize {
     (n.max(1).ilog2() as usize).min(LOG2_BINS - 1)
 }
 
+/// Per replay, the runs the sampling analysis reads: the configuration with the paper's
+/// analysis buffer ([`SEGMENTS`]) among the replay-size sweep, else the main one.
+fn sampling_runs<'g, 'a>(groups: &'g [Group<'a>], replay: &str) -> Option<&'g Group<'a>> {
+    let sweep: Vec<&Group<'a>> = groups
+        .iter()
+        .filter(|g| g.replay == replay && g.diffs.iter().all(|(k, _)| k == "buffer_size"))
+        .collect();
+    sweep
+        .iter()
+        .find(|g| g.number("buffer_size") == Some(SEGMENTS.buffer as f64))
+        .or_else(|| sweep.iter().find(|g| g.diffs.is_empty()))
+        .copied()
+}
+
+/// The section of the results page, from the groups (see [`section`]).
+pub(super) fn write_sampling(
+    md: &mut String,
+    groups: &[Group<'_>],
+    fig_dir: &Path,
+    figures: &mut Vec<PathBuf>,
+) -> Result<(), Error> {
+    let set = |replay: ReplayKind| {
+        sampling_runs(groups, replay.name()).map(|g| ReplaySet {
+            label: g.label(),
+            runs: g.runs.clone(),
+            capacity: g.number("buffer_size").unwrap_or(0.0) as u64,
+            alpha: g.number("alpha").unwrap_or(0.7),
+            rebalance_every: g.number("rebalance_every").unwrap_or(0.0) as u64,
+        })
+    };
+    let (per, uniform) = (set(ReplayKind::Rank), set(ReplayKind::Uniform));
+    md.push_str(&section(per.as_ref(), uniform.as_ref(), fig_dir, figures)?);
+    Ok(())
+}
+
 /// The "ranks and ages" section of the results page, with its figures (`ranks`, `ages`,
 /// `sampling-over-training`, each as SVG and PNG, in `fig_dir`).
 pub fn section(
@@ -368,102 +406,64 @@ pub fn section(
     let uniform = uniform
         .filter(|_| has_windows(&uniform))
         .map(|s| Pooled::new(s, false));
+    let (per, uniform) = (per.as_ref(), uniform.as_ref());
     let _ = writeln!(
         md,
         "The trainer counts the rank (1 = highest priority) and the age (transitions stored \
          since; 0 = the newest) of every sampled transition, in power-of-two bins per 5,000 \
          updates (`sampling.csv`). Pooled here: {}.\n",
-        [per.as_ref(), uniform.as_ref()]
+        [per, uniform]
             .iter()
             .flatten()
             .map(|p| p.describe())
             .collect::<Vec<_>>()
             .join("; ")
     );
-
-    // ---- ranks ----
     let _ = writeln!(md, "### Ranks\n");
-    if let Some(p) = &per {
-        let law = p.law.as_ref().expect("rank-based sets carry their law");
-        let n = p.set.capacity as usize;
-        let alpha = p.set.alpha;
-        let _ = writeln!(
-            md,
-            "perch's rank sampler draws rank *r* with probability *r*^−α / Σ_{{k≤n}} *k*^−α \
-             (α = {alpha}, *n* = the fill), **whatever the priorities are**: learning decides \
-             which transitions hold the high ranks, not how often each rank is drawn. The share \
-             of samples in any rank range is therefore fixed by α and the fill.\n"
-        );
-        if p.full && n == 10_000 {
-            let s = &p.pool;
-            let (high_lo, high_hi) = (s.rank_share(0..6), s.rank_share(0..7));
-            let (low_lo, low_hi) = (s.rank_share(12..LOG2_BINS), s.rank_share(11..LOG2_BINS));
-            let paper_alpha = alpha_for(n, 98, 0.25);
-            let tv = total_variation(&s.rank_shares(), &s.expected_rank);
+    if let Some(p) = per {
+        write_rank_law(&mut md, p, uniform);
+    }
+    let (rank_fig, age_fig) = bin_figures(per, uniform);
+    figures.extend(rank_fig.write_svg_and_png(&fig_dir.join("ranks"))?);
+    let _ = writeln!(md, "![Sampled ranks](figures/ranks.svg)\n");
+    write_ages(&mut md, per, uniform);
+    figures.extend(age_fig.write_svg_and_png(&fig_dir.join("ages"))?);
+    let _ = writeln!(md, "![Sampled ages](figures/ages.svg)\n");
+    let fig = over_training_figure(per, uniform);
+    figures.extend(fig.write_svg_and_png(&fig_dir.join("sampling-over-training"))?);
+    let _ = writeln!(
+        md,
+        "Over training (mean over runs, window by window; the expected share changes only while \
+         the buffer fills):\n\n![Ranks and ages over training](figures/sampling-over-training.svg)\n"
+    );
+    Ok(md)
+}
+
+/// The rank law of PER's sampler, and the measured ranks against it: beside the paper's
+/// segments ([`SEGMENTS`]) when the runs had the paper's buffer full for whole windows.
+fn write_rank_law(md: &mut String, p: &Pooled<'_, '_>, uniform: Option<&Pooled<'_, '_>>) {
+    let n = p.set.capacity as usize;
+    let _ = writeln!(
+        md,
+        "perch's rank sampler draws rank *r* with probability *r*^−α / Σ_{{k≤n}} *k*^−α \
+         (α = {}, *n* = the fill), **whatever the priorities are**: learning decides \
+         which transitions hold the high ranks, not how often each rank is drawn. The share \
+         of samples in any rank range is therefore fixed by α and the fill.\n",
+        p.set.alpha
+    );
+    match &p.law {
+        Some(law) if p.full && n == SEGMENTS.buffer => {
+            write_segment_table(md, p, law);
+            write_segment_notes(md, p, law, uniform);
+            write_segment_verdict(md, n, law);
+        }
+        _ => {
             let _ = writeln!(
                 md,
-                "| ranks of a full 10^4 buffer | paper: 32 equal-probability segments | perch's sampler at α = {alpha} (exact) | measured, {} (bounds the bins allow) |\n\
-                 | --- | --- | --- | --- |\n\
-                 | 1–98 (\"high\", segments 1–8) | 8/32 = 25.0% | {} | {} |\n\
-                 | 99–3,543 (\"medium\", segments 9–24) | 16/32 = 50.0% | {} | {} |\n\
-                 | 3,544–10,000 (\"low\", segments 25–32) | 8/32 = 25.0% | {} | {} |\n",
-                p.set.label,
-                pct(law.share(n, 1, 98)),
-                pct_range(high_lo, high_hi),
-                pct(law.share(n, 99, 3_543)),
-                pct_range(1.0 - high_hi - low_hi, 1.0 - high_lo - low_lo),
-                pct(law.share(n, 3_544, n)),
-                pct_range(low_lo, low_hi),
-            );
-            let _ = writeln!(
-                md,
-                "- **By construction.** The paper samples one transition from each of 32 \
-                 equal-probability segments, so every minibatch holds exactly 8 high, 16 medium and \
-                 8 low samples: 25% / 50% / 25%, whatever the TD errors. Its boundaries (ranks 98 \
-                 and 3,544) are those of α ≈ {paper_alpha:.2}; at perch's α = {alpha} the same \
-                 segments end at ranks {} and {} instead, so the paper's rank ranges hold the \
-                 shares of the third column.\n\
-                 - **{}** The bins cannot split at rank 98 (bin \
-                 64–127) or 3,544 (bin 2,048–4,095), so the last column gives the bounds the bins \
-                 allow; over all bins the measured shares differ from the law's by a total \
-                 variation distance of {:.4}{}.\n\
-                 - *Rank* is the heap position plus one: the exact sorted order right after each \
-                 rebalance (every {} updates), heap order in between. \"Ranks 1–98\" are the top \
-                 98 heap positions: high priorities, not exactly the 98 highest.\n",
-                thousands(law.boundary(n, 8.0 / 32.0) as f64),
-                thousands((law.boundary(n, 24.0 / 32.0) + 1) as f64),
-                if tv < LAW_TOLERANCE {
-                    "The measurement confirms the law."
-                } else {
-                    "The measurement departs from the law, which the sampler guarantees: \
-                     something is wrong in the sampler or in the logging."
-                },
-                tv,
-                match &uniform {
-                    Some(u) => format!(
-                        " (uniform replay, whose ranks are uniform on 1–{}: {:.4})",
-                        thousands(u.set.capacity as f64),
-                        total_variation(&u.pool.rank_shares(), &u.pool.expected_rank)
-                    ),
-                    None => String::new(),
-                },
-                thousands(p.set.rebalance_every as f64),
-            );
-            let _ = writeln!(
-                md,
-                "So the paper's observation that PER \"draws mostly high and medium ranks and still \
-                 some low ones\" is a property of the sampler, true by construction (75% high or \
-                 medium, 25% low with its segments; {} and {} with perch's α), not a finding about \
-                 learning.\n",
-                pct(law.share(n, 1, 3_543)),
-                pct(law.share(n, 3_544, n))
-            );
-        } else {
-            let _ = writeln!(
-                md,
-                "The paper's segment table needs PER runs with a 10^4 buffer that was full for whole \
+                "The paper's segment table needs PER runs with a {} buffer that was full for whole \
                  windows; these runs have {} (capacity {}), so only the bins are shown. Measured vs \
                  the law: total variation distance {:.4}.\n",
+                size_text(SEGMENTS.buffer),
                 if p.full {
                     "full windows"
                 } else {
@@ -474,7 +474,203 @@ pub fn section(
             );
         }
     }
-    let cap = [per.as_ref(), uniform.as_ref()]
+}
+
+/// `10^4` for a power of ten from 1,000 on, else the number with thousands separators.
+fn size_text(n: usize) -> String {
+    match n.checked_ilog10() {
+        Some(k) if n >= 1_000 && 10usize.pow(k) == n => format!("10^{k}"),
+        _ => thousands(n as f64),
+    }
+}
+
+/// The ranks of the paper's three segment ranges ([`SEGMENTS`]): high, medium, low.
+struct SegmentRanges {
+    high: (usize, usize),
+    medium: (usize, usize),
+    low: (usize, usize),
+}
+
+impl SegmentRanges {
+    fn of_paper(n: usize) -> Self {
+        let s = SEGMENTS;
+        Self {
+            high: (1, s.high_last_rank),
+            medium: (s.high_last_rank + 1, s.low_first_rank - 1),
+            low: (s.low_first_rank, n),
+        }
+    }
+}
+
+/// `a/b = p%` of the paper's segments, e.g. `8/32 = 25.0%`.
+fn segment_share(count: usize) -> String {
+    let total = SEGMENTS.segments;
+    format!(
+        "{count}/{total} = {:.1}%",
+        100.0 * count as f64 / total as f64
+    )
+}
+
+/// The table: each of the paper's rank ranges, its share by the paper's construction,
+/// by perch's law and as measured (within the bounds the power-of-two bins allow).
+fn write_segment_table(md: &mut String, p: &Pooled<'_, '_>, law: &RankLaw) {
+    let (s, n, pool) = (SEGMENTS, p.set.capacity as usize, &p.pool);
+    let r = SegmentRanges::of_paper(n);
+    let medium = s.segments - s.high - s.low;
+    // The bins wholly inside a range give the lower bound, those touching it the upper.
+    let inside_high = (s.high_last_rank + 1).ilog2() as usize;
+    let touching_high = s.high_last_rank.ilog2() as usize + 1;
+    let inside_low = (s.low_first_rank - 1).ilog2() as usize + 1;
+    let touching_low = s.low_first_rank.ilog2() as usize;
+    let (high_lo, high_hi) = (
+        pool.rank_share(0..inside_high),
+        pool.rank_share(0..touching_high),
+    );
+    let (low_lo, low_hi) = (
+        pool.rank_share(inside_low..LOG2_BINS),
+        pool.rank_share(touching_low..LOG2_BINS),
+    );
+    let range = |(a, b): (usize, usize)| format!("{}–{}", thousands(a as f64), thousands(b as f64));
+    let _ = writeln!(
+        md,
+        "| ranks of a full {} buffer | paper: {} equal-probability segments | perch's sampler at α = {} (exact) | measured, {} (bounds the bins allow) |\n\
+         | --- | --- | --- | --- |\n\
+         | {} (\"high\", segments 1–{}) | {} | {} | {} |\n\
+         | {} (\"medium\", segments {}–{}) | {} | {} | {} |\n\
+         | {} (\"low\", segments {}–{}) | {} | {} | {} |\n",
+        size_text(s.buffer),
+        s.segments,
+        p.set.alpha,
+        p.set.label,
+        range(r.high),
+        s.high,
+        segment_share(s.high),
+        pct(law.share(n, r.high.0, r.high.1)),
+        pct_range(high_lo, high_hi),
+        range(r.medium),
+        s.high + 1,
+        s.segments - s.low,
+        segment_share(medium),
+        pct(law.share(n, r.medium.0, r.medium.1)),
+        pct_range(1.0 - high_hi - low_hi, 1.0 - high_lo - low_lo),
+        range(r.low),
+        s.segments - s.low + 1,
+        s.segments,
+        segment_share(s.low),
+        pct(law.share(n, r.low.0, r.low.1)),
+        pct_range(low_lo, low_hi),
+    );
+}
+
+/// A rank bin as text: `64–127`.
+fn bin_text(rank: usize) -> String {
+    let b = rank.ilog2();
+    format!(
+        "{}–{}",
+        thousands((1u64 << b) as f64),
+        thousands(((1u64 << (b + 1)) - 1) as f64)
+    )
+}
+
+/// What the table means: the paper's shares by construction, the measurement against
+/// the law, and what a rank is between two sorts of the heap.
+fn write_segment_notes(
+    md: &mut String,
+    p: &Pooled<'_, '_>,
+    law: &RankLaw,
+    uniform: Option<&Pooled<'_, '_>>,
+) {
+    let (s, n) = (SEGMENTS, p.set.capacity as usize);
+    let share = |count: usize| format!("{:.0}%", 100.0 * count as f64 / s.segments as f64);
+    let high_mass = s.high as f64 / s.segments as f64;
+    let low_start_mass = (s.segments - s.low) as f64 / s.segments as f64;
+    let medium = s.segments - s.high - s.low;
+    let tv = total_variation(&p.pool.rank_shares(), &p.pool.expected_rank);
+    let _ = writeln!(
+        md,
+        "- **By construction.** The paper samples one transition from each of {} \
+         equal-probability segments, so every minibatch holds exactly {} high, {} medium and \
+         {} low samples: {} / {} / {}, whatever the TD errors. Its boundaries (ranks {} \
+         and {}) are those of α ≈ {:.2}; at perch's α = {} the same \
+         segments end at ranks {} and {} instead, so the paper's rank ranges hold the \
+         shares of the third column.\n\
+         - **{}** The bins cannot split at rank {} (bin \
+         {}) or {} (bin {}), so the last column gives the bounds the bins \
+         allow; over all bins the measured shares differ from the law's by a total \
+         variation distance of {:.4}{}.\n\
+         - *Rank* is the heap position plus one: the exact sorted order right after each \
+         rebalance (every {} updates), heap order in between. \"Ranks 1–{}\" are the top \
+         {} heap positions: high priorities, not exactly the {} highest.\n",
+        s.segments,
+        s.high,
+        medium,
+        s.low,
+        share(s.high),
+        share(medium),
+        share(s.low),
+        s.high_last_rank,
+        thousands(s.low_first_rank as f64),
+        alpha_for(n, s.high_last_rank, high_mass),
+        p.set.alpha,
+        thousands(law.boundary(n, high_mass) as f64),
+        thousands((law.boundary(n, low_start_mass) + 1) as f64),
+        law_verdict(tv),
+        s.high_last_rank,
+        bin_text(s.high_last_rank),
+        thousands(s.low_first_rank as f64),
+        bin_text(s.low_first_rank),
+        tv,
+        uniform_distance(uniform),
+        thousands(p.set.rebalance_every as f64),
+        s.high_last_rank,
+        s.high_last_rank,
+        s.high_last_rank,
+    );
+}
+
+/// Whether the measured ranks agree with the law the sampler guarantees.
+fn law_verdict(tv: f64) -> &'static str {
+    if tv < LAW_TOLERANCE {
+        "The measurement confirms the law."
+    } else {
+        "The measurement departs from the law, which the sampler guarantees: \
+         something is wrong in the sampler or in the logging."
+    }
+}
+
+/// Uniform replay's distance from its own law, as a parenthesis (empty without it).
+fn uniform_distance(uniform: Option<&Pooled<'_, '_>>) -> String {
+    match uniform {
+        Some(u) => format!(
+            " (uniform replay, whose ranks are uniform on 1–{}: {:.4})",
+            thousands(u.set.capacity as f64),
+            total_variation(&u.pool.rank_shares(), &u.pool.expected_rank)
+        ),
+        None => String::new(),
+    }
+}
+
+/// What the paper's observation about PER's ranks amounts to.
+fn write_segment_verdict(md: &mut String, n: usize, law: &RankLaw) {
+    let s = SEGMENTS;
+    let share = |count: usize| format!("{:.0}%", 100.0 * count as f64 / s.segments as f64);
+    let _ = writeln!(
+        md,
+        "So the paper's observation that PER \"draws mostly high and medium ranks and still \
+         some low ones\" is a property of the sampler, true by construction ({} high or \
+         medium, {} low with its segments; {} and {} with perch's α), not a finding about \
+         learning.\n",
+        share(s.segments - s.low),
+        share(s.low),
+        pct(law.share(n, 1, s.low_first_rank - 1)),
+        pct(law.share(n, s.low_first_rank, n))
+    );
+}
+
+/// The rank and age figures: measured shares per bin beside the law (ranks) or, for
+/// uniform replay from a full buffer, the shares by construction (ages).
+fn bin_figures(per: Option<&Pooled<'_, '_>>, uniform: Option<&Pooled<'_, '_>>) -> (Figure, Figure) {
+    let cap = [per, uniform]
         .iter()
         .flatten()
         .map(|p| p.set.capacity)
@@ -489,64 +685,89 @@ pub fn section(
     };
     let mut rank_series = Vec::new();
     let mut age_series = Vec::new();
-    for (i, p) in [per.as_ref(), uniform.as_ref()].iter().enumerate() {
+    for (i, p) in [per, uniform].iter().enumerate() {
         let Some(p) = p else { continue };
         let name = if i == 0 { "PER" } else { "uniform" };
-        rank_series.push(Series {
-            label: format!("{name}, measured"),
-            points: bins_x(&p.pool.rank_shares()),
+        let line = |label: String, shares: &[f64], dashed: bool| Series {
+            label,
+            points: bins_x(shares),
             color: i,
+            dashed,
             ..Series::default()
-        });
-        rank_series.push(Series {
-            label: format!("{name}, the sampler's law"),
-            points: bins_x(&p.pool.expected_rank),
-            color: i,
-            dashed: true,
-            ..Series::default()
-        });
-        age_series.push(Series {
-            label: format!("{name}, measured"),
-            points: bins_x(&p.pool.age_shares()),
-            color: i,
-            ..Series::default()
-        });
+        };
+        rank_series.push(line(
+            format!("{name}, measured"),
+            &p.pool.rank_shares(),
+            false,
+        ));
+        rank_series.push(line(
+            format!("{name}, the sampler's law"),
+            &p.pool.expected_rank,
+            true,
+        ));
+        age_series.push(line(
+            format!("{name}, measured"),
+            &p.pool.age_shares(),
+            false,
+        ));
         if i == 1 && p.full {
-            age_series.push(Series {
-                label: "uniform, by construction (full buffer)".into(),
-                points: bins_x(&uniform_age_bins(p.set.capacity as usize)),
-                color: 1,
-                dashed: true,
-                ..Series::default()
-            });
+            age_series.push(line(
+                "uniform, by construction (full buffer)".into(),
+                &uniform_age_bins(p.set.capacity as usize),
+                true,
+            ));
         }
     }
-    let rank_fig = Figure {
-        title: "Sampled ranks (power-of-two bins)".into(),
-        x_label: "bin b: ranks 2^b to 2^(b+1) - 1".into(),
+    let figure = |title: &str, x_label: &str, series| Figure {
+        title: title.into(),
+        x_label: x_label.into(),
         y_label: "share of samples".into(),
-        series: rank_series,
+        series,
         reference: None,
         x_range: None,
         y_range: None,
     };
-    figures.extend(rank_fig.write_svg_and_png(&fig_dir.join("ranks"))?);
-    let _ = writeln!(md, "![Sampled ranks](figures/ranks.svg)\n");
+    (
+        figure(
+            "Sampled ranks (power-of-two bins)",
+            "bin b: ranks 2^b to 2^(b+1) - 1",
+            rank_series,
+        ),
+        figure(
+            "Sampled ages (power-of-two bins)",
+            "bin b: ages 2^b to 2^(b+1) - 1 (bin 0 also holds age 0)",
+            age_series,
+        ),
+    )
+}
 
-    // ---- ages ----
+/// The ages subsection's text: the table of sampled ages and, with both replays, which
+/// replays the more recent transitions.
+fn write_ages(md: &mut String, per: Option<&Pooled<'_, '_>>, uniform: Option<&Pooled<'_, '_>>) {
     let _ = writeln!(md, "### Ages\n");
     let _ = writeln!(
         md,
         "Unlike ranks, ages are not fixed by the sampler: they show which transitions the \
          priorities put at the top. A new transition enters with the maximum priority (rank 1).\n"
     );
+    write_age_table(md, per, uniform);
+    if let (Some(p), Some(u)) = (per, uniform) {
+        write_age_verdict(md, p, u);
+    }
+}
+
+/// Sampled ages per replay beside uniform replay's by construction (full buffer).
+fn write_age_table(
+    md: &mut String,
+    per: Option<&Pooled<'_, '_>>,
+    uniform: Option<&Pooled<'_, '_>>,
+) {
     let row = |name: &str, f: &dyn Fn(&Pool) -> String, theory: &dyn Fn(u64) -> String| {
-        let cell = |p: &Option<Pooled<'_, '_>>| p.as_ref().map_or("—".into(), |p| f(&p.pool));
+        let cell = |p: Option<&Pooled<'_, '_>>| p.map_or("—".into(), |p| f(&p.pool));
         let th = uniform
-            .as_ref()
             .filter(|u| u.full)
             .map_or("—".into(), |u| theory(u.set.capacity));
-        format!("| {name} | {} | {} | {th} |\n", cell(&per), cell(&uniform))
+        format!("| {name} | {} | {} | {th} |\n", cell(per), cell(uniform))
     };
     let age_under = |bins: usize| move |p: &Pool| pct(p.age_share(0..bins));
     let theory_under =
@@ -569,45 +790,38 @@ pub fn section(
         &|n| pct(uniform_age_bins(n as usize)[12..].iter().sum()),
     ));
     md.push('\n');
-    if let (Some(p), Some(u)) = (&per, &uniform) {
-        let (mp, mu) = (
-            binned_median(&p.pool.age_shares()),
-            binned_median(&u.pool.age_shares()),
-        );
-        if let (Some(mp), Some(mu)) = (mp, mu) {
-            let verdict = if mp < 0.8 * mu {
-                "PER replays markedly more recent transitions than uniform replay, as the paper says it does"
-            } else if mp > 1.25 * mu {
-                "PER replays *older* transitions than uniform replay, the opposite of the paper's \"prefers recent experiences\""
-            } else {
-                "PER and uniform replay draw transitions of about the same age: the paper's \"prefers recent experiences\" does not show here"
-            };
-            let _ = writeln!(
-                md,
-                "{verdict} (median age ≈ {} vs ≈ {}; younger than 1,024 steps: {} vs {}).\n",
-                thousands(mp),
-                thousands(mu),
-                pct(p.pool.age_share(0..10)),
-                pct(u.pool.age_share(0..10))
-            );
-        }
-    }
-    let age_fig = Figure {
-        title: "Sampled ages (power-of-two bins)".into(),
-        x_label: "bin b: ages 2^b to 2^(b+1) - 1 (bin 0 also holds age 0)".into(),
-        y_label: "share of samples".into(),
-        series: age_series,
-        reference: None,
-        x_range: None,
-        y_range: None,
-    };
-    figures.extend(age_fig.write_svg_and_png(&fig_dir.join("ages"))?);
-    let _ = writeln!(md, "![Sampled ages](figures/ages.svg)\n");
+}
 
-    // ---- over training ----
+/// Whether PER replays younger, older or the same transitions as uniform replay.
+fn write_age_verdict(md: &mut String, p: &Pooled<'_, '_>, u: &Pooled<'_, '_>) {
+    let (mp, mu) = (
+        binned_median(&p.pool.age_shares()),
+        binned_median(&u.pool.age_shares()),
+    );
+    let (Some(mp), Some(mu)) = (mp, mu) else {
+        return;
+    };
+    let verdict = if mp < 0.8 * mu {
+        "PER replays markedly more recent transitions than uniform replay, as the paper says it does"
+    } else if mp > 1.25 * mu {
+        "PER replays *older* transitions than uniform replay, the opposite of the paper's \"prefers recent experiences\""
+    } else {
+        "PER and uniform replay draw transitions of about the same age: the paper's \"prefers recent experiences\" does not show here"
+    };
+    let _ = writeln!(
+        md,
+        "{verdict} (median age ≈ {} vs ≈ {}; younger than 1,024 steps: {} vs {}).\n",
+        thousands(mp),
+        thousands(mu),
+        pct(p.pool.age_share(0..10)),
+        pct(u.pool.age_share(0..10))
+    );
+}
+
+/// Shares of high ranks and young ages, window by window, over training.
+fn over_training_figure(per: Option<&Pooled<'_, '_>>, uniform: Option<&Pooled<'_, '_>>) -> Figure {
     let mut series = Vec::new();
-    if let Some(p) = &per {
-        let law = p.law.as_ref().expect("rank-based sets carry their law");
+    if let Some(p) = per {
         let cap = p.set.capacity.max(1);
         series.push(Series {
             label: "PER: ranks 1–127, measured".into(),
@@ -615,15 +829,17 @@ pub fn section(
             color: 0,
             ..Series::default()
         });
-        series.push(Series {
-            label: "PER: ranks 1–127, the sampler's law".into(),
-            points: over_training(&p.set.runs, |w| {
-                window_expectation(w, cap, Some(law))[..7].iter().sum()
-            }),
-            color: 0,
-            dashed: true,
-            ..Series::default()
-        });
+        if let Some(law) = &p.law {
+            series.push(Series {
+                label: "PER: ranks 1–127, the sampler's law".into(),
+                points: over_training(&p.set.runs, |w| {
+                    window_expectation(w, cap, Some(law))[..7].iter().sum()
+                }),
+                color: 0,
+                dashed: true,
+                ..Series::default()
+            });
+        }
         series.push(Series {
             label: "PER: ages under 1,024".into(),
             points: over_training(&p.set.runs, |w| share_of(&w.age_bins, 0..10)),
@@ -631,7 +847,7 @@ pub fn section(
             ..Series::default()
         });
     }
-    if let Some(u) = &uniform {
+    if let Some(u) = uniform {
         series.push(Series {
             label: "uniform: ages under 1,024".into(),
             points: over_training(&u.set.runs, |w| share_of(&w.age_bins, 0..10)),
@@ -639,7 +855,7 @@ pub fn section(
             ..Series::default()
         });
     }
-    let fig = Figure {
+    Figure {
         title: "Ranks and ages over training".into(),
         x_label: "environment steps (end of each 5,000-update window)".into(),
         y_label: "share of the window's samples".into(),
@@ -647,14 +863,7 @@ pub fn section(
         reference: None,
         x_range: None,
         y_range: None,
-    };
-    figures.extend(fig.write_svg_and_png(&fig_dir.join("sampling-over-training"))?);
-    let _ = writeln!(
-        md,
-        "Over training (mean over runs, window by window; the expected share changes only while \
-         the buffer fills):\n\n![Ranks and ages over training](figures/sampling-over-training.svg)\n"
-    );
-    Ok(md)
+    }
 }
 
 /// Window by window, the mean over runs of `f`, at the mean step count of the window.

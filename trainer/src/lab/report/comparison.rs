@@ -1,0 +1,77 @@
+//! The *PER vs uniform* section: at each grid point with runs of both replays, Gehan's
+//! censored rank test on the times to solve ([`stats::gehan`]).
+
+use super::groups::Group;
+use super::stats;
+use std::fmt::Write as _;
+
+pub(super) fn write_comparison(md: &mut String, groups: &[Group<'_>]) {
+    let pairs: Vec<(&Group<'_>, &Group<'_>)> = groups
+        .iter()
+        .filter(|g| g.replay == "rank")
+        .filter_map(|per| {
+            groups
+                .iter()
+                .find(|u| u.replay == "uniform" && u.diffs == per.diffs)
+                .map(|u| (per, u))
+        })
+        .collect();
+    let _ = writeln!(md, "## PER vs uniform\n");
+    if pairs.is_empty() {
+        let _ = writeln!(md, "No grid point has finished runs of both replays.\n");
+        return;
+    }
+    let _ = writeln!(
+        md,
+        "At each grid point that has runs of both replays: Gehan's generalisation of the \
+         Mann–Whitney U test to censored times, two-sided. *P(PER sooner)* is the chance that a \
+         PER run solves sooner than a uniform run, ties and undecidable pairs (both unsolved) \
+         counted half: 0.5 means no difference, 1 means every PER run is sooner. *p* is exact \
+         (all splits of the pooled runs enumerated) for small samples, else from the normal \
+         approximation with tie correction.\n"
+    );
+    let mut sizes: Vec<(usize, usize)> = pairs
+        .iter()
+        .map(|(p, u)| (p.runs.len(), u.runs.len()))
+        .collect();
+    sizes.sort_unstable();
+    sizes.dedup();
+    let _ = writeln!(
+        md,
+        "With few runs the exact test cannot give small p-values: the smallest possible is \
+         2 / C(n₁ + n₂, n₁) (every run of one replay sooner than every run of the other): {}. \
+         A grid point whose bound is above 0.05 cannot show a significant difference at that \
+         level, however large the effect; read *P(PER sooner)* there.\n",
+        sizes
+            .iter()
+            .map(|&(a, b)| format!("{:.3} for {a} against {b} runs", stats::smallest_p(a, b)))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let _ = writeln!(
+        md,
+        "| grid point | PER solved | uniform solved | episodes: P(PER sooner) | episodes: p | env steps: P(PER sooner) | env steps: p |"
+    );
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- |");
+    for (per, uni) in pairs {
+        let test = |steps: bool| match stats::gehan(&per.times(steps), &uni.times(steps)) {
+            Some(t) => (
+                format!("{:.2}", t.sooner),
+                format!("{:.3} ({})", t.p, if t.exact { "exact" } else { "normal" }),
+            ),
+            None => ("—".into(), "—".into()),
+        };
+        let (se, pe) = test(false);
+        let (ss, ps) = test(true);
+        let _ = writeln!(
+            md,
+            "| {} | {} / {} | {} / {} | {se} | {pe} | {ss} | {ps} |",
+            per.point_label(),
+            per.solved(),
+            per.runs.len(),
+            uni.solved(),
+            uni.runs.len()
+        );
+    }
+    md.push('\n');
+}

@@ -1,0 +1,289 @@
+//! Runs grouped by configuration, and each group placed in the paper's grid.
+//!
+//! - A group is the finished runs of one configuration: `config.json` without seed and
+//!   folder, never the folder's name. Its hash is the one the experiment puts in its
+//!   folder names ([`crate::lab::experiment::key_hash`]).
+//! - The grid is read off the groups, not assumed: the *reference* configuration is the
+//!   most common setting of everything but the replay and the swept settings
+//!   ([`SWEEPS`]), with each swept setting at its most common value among that family's
+//!   configurations (the centre of the paper's one-at-a-time sweeps). Each group is
+//!   labelled by its replay and by what differs from the reference.
+//! - Settings *derived* from the swept ones (a default `perch train` computes from the
+//!   replay size) are part of their grid point, not a difference of their own.
+//! - Groups come sorted: the main configuration, then each sweep by value, then the rest;
+//!   PER before uniform at each point.
+
+use super::runs::RunData;
+use super::stats::Obs;
+use crate::lab::paper::SWEEPS;
+use crate::runlog::Summary;
+use serde_json::{Map, Value};
+
+/// The runs of one configuration.
+#[derive(Debug, Clone)]
+pub struct Group<'a> {
+    /// The configuration without seed and folder.
+    pub config: Map<String, Value>,
+    /// [`crate::lab::experiment::key_hash`] of `config`.
+    pub hash: String,
+    /// Its finished runs, by seed.
+    pub runs: Vec<&'a RunData>,
+    /// `rank` or `uniform`.
+    pub replay: String,
+    /// The settings that differ from the reference configuration (replay aside), swept
+    /// settings first.
+    pub diffs: Vec<(String, Value)>,
+}
+
+impl Group<'_> {
+    /// `PER` or `uniform`.
+    pub fn replay_name(&self) -> &'static str {
+        if self.replay == "rank" {
+            "PER"
+        } else {
+            "uniform"
+        }
+    }
+
+    /// E.g. `PER, main` or `uniform, replay 10^5`.
+    pub fn label(&self) -> String {
+        format!("{}, {}", self.replay_name(), self.point_label())
+    }
+
+    /// The grid point without the replay: `main` or the differing settings.
+    pub fn point_label(&self) -> String {
+        if self.diffs.is_empty() {
+            return "main".into();
+        }
+        self.diffs
+            .iter()
+            .map(|(k, v)| setting_label(k, v))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
+    /// Whether the runs use rank-based prioritized replay.
+    pub fn is_per(&self) -> bool {
+        self.replay == "rank"
+    }
+
+    /// A number of the configuration.
+    pub fn number(&self, key: &str) -> Option<f64> {
+        self.config.get(key).and_then(Value::as_f64)
+    }
+
+    /// Times to solve of the runs, in episodes (`steps == false`) or environment steps.
+    pub fn times(&self, steps: bool) -> Vec<Obs> {
+        self.runs
+            .iter()
+            .filter_map(|r| r.summary.as_ref())
+            .map(|s| solve_time(s, steps))
+            .collect()
+    }
+
+    /// Runs that solved.
+    pub fn solved(&self) -> usize {
+        self.runs
+            .iter()
+            .filter(|r| r.summary.as_ref().is_some_and(|s| s.solved))
+            .count()
+    }
+}
+
+/// A run's time to solve, in episodes (`steps == false`) or environment steps: censored
+/// at what it ran unless its summary says it solved and when.
+pub(super) fn solve_time(s: &Summary, steps: bool) -> Obs {
+    let (solved, ran) = if steps {
+        (s.solved_steps, s.total_steps)
+    } else {
+        (s.solved_episode, s.episodes)
+    };
+    match solved {
+        Some(v) if s.solved => Obs::solved(v as f64),
+        _ => Obs::censored(ran as f64),
+    }
+}
+
+/// The position of `key` in [`SWEEPS`], if it is a swept setting.
+fn sweep_index(key: &str) -> Option<usize> {
+    SWEEPS.iter().position(|s| s.key == key)
+}
+
+/// `replay 10^5`, `minibatch 16`, `τ 0.05`, or `key value`.
+fn setting_label(key: &str, value: &Value) -> String {
+    let name = sweep_index(key).map_or(key, |i| SWEEPS[i].name);
+    let v = match value.as_u64() {
+        Some(n) if n >= 1000 && is_power_of_ten(n) => format!("10^{}", n.ilog10()),
+        _ => match value {
+            Value::String(s) => s.clone(),
+            other => other.to_string(),
+        },
+    };
+    format!("{name} {v}")
+}
+
+fn is_power_of_ten(n: u64) -> bool {
+    n > 0 && 10u64.pow(n.ilog10()) == n
+}
+
+/// Groups finished runs by configuration and labels them against the reference.
+pub fn group_runs(runs: &[RunData]) -> Vec<Group<'_>> {
+    let mut groups: Vec<Group<'_>> = Vec::new();
+    for run in runs.iter().filter(|r| r.summary.is_some()) {
+        let mut config = run.config.clone();
+        config.remove("seed");
+        match groups.iter_mut().find(|g| g.config == config) {
+            Some(g) => g.runs.push(run),
+            None => groups.push(Group {
+                hash: crate::lab::experiment::key_hash(&config),
+                replay: config
+                    .get("replay")
+                    .and_then(Value::as_str)
+                    .unwrap_or("?")
+                    .to_string(),
+                config,
+                runs: vec![run],
+                diffs: Vec::new(),
+            }),
+        }
+    }
+    for g in &mut groups {
+        g.runs.sort_by_key(|r| r.seed());
+    }
+    let derived = derived_keys(&groups);
+    let reference = reference_config(&groups, &derived);
+    for g in &mut groups {
+        g.diffs = differences(&reference, &g.config, &derived);
+    }
+    groups.sort_by(|a, b| {
+        sort_key(a)
+            .partial_cmp(&sort_key(b))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    groups
+}
+
+/// Table order: main first, then each sweep by value, then anything else; PER first.
+fn sort_key(g: &Group<'_>) -> (usize, String, f64, bool, String) {
+    let replay_last = g.replay != "rank";
+    match g.diffs.as_slice() {
+        [] => (0, String::new(), 0.0, replay_last, String::new()),
+        [(k, v)] if sweep_index(k).is_some() => {
+            let sweep = sweep_index(k).unwrap_or(0);
+            (
+                1 + sweep,
+                String::new(),
+                v.as_f64().unwrap_or(0.0),
+                replay_last,
+                String::new(),
+            )
+        }
+        _ => (9, g.point_label(), 0.0, replay_last, g.hash.clone()),
+    }
+}
+
+/// The settings apart from replay, the swept ones and those `derived` from them, as a
+/// comparable string.
+fn family(config: &Map<String, Value>, derived: &[String]) -> String {
+    let mut rest = config.clone();
+    rest.remove("replay");
+    for sweep in &SWEEPS {
+        rest.remove(sweep.key);
+    }
+    for k in derived {
+        rest.remove(k);
+    }
+    Value::Object(rest).to_string()
+}
+
+/// The settings that follow the swept ones: not swept themselves, different between
+/// some groups, but equal in every two groups that agree on the swept settings (e.g. a
+/// default that `perch train` derives from the replay size). They are read as part of
+/// their grid point, not as a difference of their own.
+pub fn derived_keys(groups: &[Group<'_>]) -> Vec<String> {
+    fn swept<'g>(g: &'g Group<'_>) -> Vec<Option<&'g Value>> {
+        SWEEPS.iter().map(|s| g.config.get(s.key)).collect()
+    }
+    let mut keys: Vec<&String> = groups.iter().flat_map(|g| g.config.keys()).collect();
+    keys.sort();
+    keys.dedup();
+    keys.into_iter()
+        .filter(|k| *k != "replay" && *k != "seed" && sweep_index(k).is_none())
+        .filter(|k| {
+            let varies = groups
+                .iter()
+                .any(|g| g.config.get(*k) != groups[0].config.get(*k));
+            let follows = groups.iter().enumerate().all(|(i, g)| {
+                groups[i + 1..]
+                    .iter()
+                    .filter(|h| swept(h) == swept(g))
+                    .all(|h| h.config.get(*k) == g.config.get(*k))
+            });
+            varies && follows
+        })
+        .cloned()
+        .collect()
+}
+
+/// The reference configuration (without replay); see the module doc.
+fn reference_config(groups: &[Group<'_>], derived: &[String]) -> Map<String, Value> {
+    // The family with the most runs (ties: the smallest, for determinism).
+    let mut families: Vec<(String, usize)> = Vec::new();
+    for g in groups {
+        let f = family(&g.config, derived);
+        match families.iter_mut().find(|(k, _)| *k == f) {
+            Some((_, n)) => *n += g.runs.len(),
+            None => families.push((f, g.runs.len())),
+        }
+    }
+    families.sort_by(|a, b| b.1.cmp(&a.1).then_with(|| a.0.cmp(&b.0)));
+    let Some((main, _)) = families.first() else {
+        return Map::new();
+    };
+    let members: Vec<&Group<'_>> = groups
+        .iter()
+        .filter(|g| family(&g.config, derived) == *main)
+        .collect();
+    let mut reference = members[0].config.clone();
+    reference.remove("replay");
+    for key in SWEEPS.map(|s| s.key) {
+        // The most common value among the family's configurations (ties: the smallest).
+        let mut counts: Vec<(Value, usize)> = Vec::new();
+        for g in &members {
+            if let Some(v) = g.config.get(key) {
+                match counts.iter_mut().find(|(c, _)| c == v) {
+                    Some((_, n)) => *n += 1,
+                    None => counts.push((v.clone(), 1)),
+                }
+            }
+        }
+        counts.sort_by(|a, b| {
+            b.1.cmp(&a.1).then_with(|| {
+                let (x, y) = (a.0.as_f64().unwrap_or(0.0), b.0.as_f64().unwrap_or(0.0));
+                x.partial_cmp(&y).unwrap_or(std::cmp::Ordering::Equal)
+            })
+        });
+        if let Some((v, _)) = counts.into_iter().next() {
+            reference.insert(key.to_string(), v);
+        }
+    }
+    reference
+}
+
+/// What `config` sets differently from `reference` (the replay and the `derived`
+/// settings aside), swept settings first, then by name; a setting missing on one side
+/// counts as different.
+fn differences(
+    reference: &Map<String, Value>,
+    config: &Map<String, Value>,
+    derived: &[String],
+) -> Vec<(String, Value)> {
+    let mut keys: Vec<&String> = reference.keys().chain(config.keys()).collect();
+    keys.sort_by_key(|k| (sweep_index(k).unwrap_or(SWEEPS.len()), *k));
+    keys.dedup();
+    keys.into_iter()
+        .filter(|k| *k != "replay" && *k != "seed" && !derived.contains(k))
+        .filter(|k| reference.get(*k) != config.get(*k))
+        .map(|k| (k.clone(), config.get(k).cloned().unwrap_or(Value::Null)))
+        .collect()
+}

@@ -1,0 +1,126 @@
+//! `perch plot`: one line per run, from run folders, into one SVG or PNG figure.
+//!
+//! Runs it cannot read are warned about and counted, and if none is left it fails
+//! ([`Error::NoUsableRuns`]) instead of drawing an empty figure.
+
+use super::runs;
+use super::text::thousands;
+use crate::error::Error;
+use crate::lab::plot::{Figure, Series};
+use std::path::{Path, PathBuf};
+
+/// Most points per drawn line (longer runs are thinned evenly).
+const MAX_POINTS: usize = 600;
+
+/// What `perch plot` draws on the y axis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Metric {
+    /// The trainer's 100-episode average (`avg100`).
+    Avg100,
+    /// The return of each episode.
+    Return,
+}
+
+/// What `perch plot` draws on the x axis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum XAxis {
+    /// Episode number.
+    Episode,
+    /// Environment steps.
+    Steps,
+}
+
+/// What [`plot_runs`] drew.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Plotted {
+    /// Runs drawn, one line each.
+    pub runs: usize,
+    /// Run folders skipped (unreadable, or without episodes).
+    pub skipped: usize,
+    /// What the user should know (see [`runs::Loaded::warnings`]), one line each.
+    pub warnings: Vec<String>,
+}
+
+/// `perch plot`: one line per run (folders under a given folder that is not a run are
+/// taken too; each run once), into `out` (`.svg` or `.png`). Runs that cannot be read
+/// are skipped with a warning; if no run is left, nothing is drawn and the error names
+/// every skipped run and why.
+pub fn plot_runs(
+    dirs: &[PathBuf],
+    out: &Path,
+    metric: Metric,
+    x: XAxis,
+    title: Option<&str>,
+) -> Result<Plotted, Error> {
+    let loaded = runs::load_runs(dirs)?;
+    let all = &loaded.runs;
+    if all.is_empty() && !loaded.skipped.is_empty() {
+        return Err(Error::NoUsableRuns {
+            skipped: loaded
+                .skipped
+                .iter()
+                .map(|s| (s.dir.clone(), s.why.clone()))
+                .collect(),
+        });
+    }
+    if all.is_empty() {
+        return Err(Error::Plot {
+            path: out.to_path_buf(),
+            why: "no run folder (with a config.json) among the arguments".into(),
+        });
+    }
+    let series = all
+        .iter()
+        .enumerate()
+        .map(|(i, r)| Series {
+            label: r.name(),
+            points: thin(&r.episodes)
+                .map(|e| {
+                    let xv = match x {
+                        XAxis::Episode => e.episode as f64,
+                        XAxis::Steps => e.total_steps as f64,
+                    };
+                    let yv = match metric {
+                        Metric::Avg100 => e.avg100,
+                        Metric::Return => e.episode_return,
+                    };
+                    (xv, yv)
+                })
+                .collect(),
+            color: i,
+            ..Series::default()
+        })
+        .collect();
+    let threshold = all.first().and_then(|r| r.number("solve_threshold"));
+    let fig = Figure {
+        title: title.map_or_else(|| format!("{} runs", all.len()), str::to_string),
+        x_label: match x {
+            XAxis::Episode => "episode".into(),
+            XAxis::Steps => "environment steps".into(),
+        },
+        y_label: match metric {
+            Metric::Avg100 => "return (100-episode mean)".into(),
+            Metric::Return => "return".into(),
+        },
+        series,
+        reference: threshold.map(|t| (t, format!("solved: {}", thousands(t)))),
+        ..Figure::default()
+    };
+    fig.write(out)?;
+    Ok(Plotted {
+        runs: all.len(),
+        skipped: loaded.skipped.len(),
+        warnings: loaded.warnings.clone(),
+    })
+}
+
+/// Every episode of a short run, evenly thinned to about [`MAX_POINTS`] (keeping the last).
+fn thin(episodes: &[crate::runlog::Episode]) -> impl Iterator<Item = &crate::runlog::Episode> {
+    let step = episodes.len().div_ceil(MAX_POINTS).max(1);
+    let last = episodes.len().saturating_sub(1);
+    episodes
+        .iter()
+        .enumerate()
+        .filter(move |(i, _)| i % step == 0 || *i == last)
+        .map(|(_, e)| e)
+}

@@ -1,0 +1,253 @@
+//! Tests of the page's grouping, tables and curves on a synthetic grid of runs.
+
+use super::curves::{Curve, learning_curve, mean_and_se};
+use super::every_run::write_every_run;
+use super::groups::{Group, derived_keys, group_runs};
+use super::machines::{letter, write_machines};
+use super::runs::RunData;
+use super::solve::paper_value;
+use super::text::{median_iqr, thousands};
+use crate::lab::paper::FIGURES as PAPER_FIGURES;
+use crate::runlog::{Machine, Summary};
+use serde_json::{Value, json};
+use std::path::PathBuf;
+
+fn run(config: Value, seed: u64, solved: Option<u64>, episodes: u64) -> RunData {
+    let mut config = config.as_object().unwrap().clone();
+    config.insert("seed".into(), json!(seed));
+    RunData {
+        dir: PathBuf::from(format!("r{seed}")),
+        config,
+        summary: Some(Summary {
+            solved: solved.is_some(),
+            solved_episode: solved,
+            solved_steps: solved.map(|e| e * 500),
+            final_avg100: 0.0,
+            episodes,
+            total_steps: episodes * 500,
+            updates: 0,
+            wall_s: 1.0,
+            steps_per_s: 1.0,
+            best_avg100: 0.0,
+            best_eval: None,
+            final_eval: None,
+            unstable_episodes: 0,
+            machine: None,
+        }),
+        episodes: (1..=episodes)
+            .map(|e| crate::runlog::Episode {
+                episode: e,
+                episode_return: e as f64,
+                avg100: e as f64,
+                total_steps: e * 500,
+                terminated: None,
+            })
+            .collect(),
+        sampling: Vec::new(),
+    }
+}
+
+fn config(replay: &str, buffer: u64, batch: u64, tau: f64) -> Value {
+    json!({"replay": replay, "buffer_size": buffer, "batch_size": batch, "tau": tau,
+           "gamma": 0.99, "solve_threshold": 950.0, "solve_window": 100})
+}
+
+fn grid() -> Vec<RunData> {
+    let mut runs = Vec::new();
+    for replay in ["rank", "uniform"] {
+        let mut points = vec![config(replay, 10_000, 32, 0.01)];
+        points.push(config(replay, 100_000, 32, 0.01));
+        points.push(config(replay, 1_000_000, 32, 0.01));
+        points.push(config(replay, 10_000, 16, 0.01));
+        points.push(config(replay, 10_000, 32, 0.1));
+        for mut p in points {
+            // A default derived from the replay size, as perch train's rebalance_every.
+            let rebalance = (p["buffer_size"].as_u64().unwrap() / 32).max(1000);
+            p["rebalance_every"] = json!(rebalance);
+            for seed in 0..2 {
+                let solved = (replay == "rank").then_some(700 + 10 * seed);
+                runs.push(run(p.clone(), seed, solved, 900));
+            }
+        }
+    }
+    // A stray run of another family shows up labelled by what differs.
+    let mut stray = config("rank", 10_000, 32, 0.01);
+    stray["gamma"] = json!(0.9);
+    stray["rebalance_every"] = json!(1000);
+    runs.push(run(stray, 0, None, 50));
+    runs
+}
+
+#[test]
+fn groups_follow_config_json_and_are_labelled_against_the_grid_centre() {
+    let runs = grid();
+    let groups = group_runs(&runs);
+    let labels: Vec<String> = groups.iter().map(Group::label).collect();
+    assert_eq!(
+        labels,
+        [
+            "PER, main",
+            "uniform, main",
+            "PER, replay 10^5",
+            "uniform, replay 10^5",
+            "PER, replay 10^6",
+            "uniform, replay 10^6",
+            "PER, minibatch 16",
+            "uniform, minibatch 16",
+            "PER, τ 0.1",
+            "uniform, τ 0.1",
+            "PER, gamma 0.9",
+        ]
+    );
+    assert!(groups[..10].iter().all(|g| g.runs.len() == 2));
+    assert_eq!(derived_keys(&groups), ["rebalance_every"]);
+    // A setting that differs at one grid point only is not derived from the sweep.
+    let mut odd = grid();
+    odd[0].config.insert("ou_sigma".into(), json!(0.3));
+    assert_eq!(derived_keys(&group_runs(&odd)), ["rebalance_every"]);
+    assert_eq!(group_runs(&odd).len(), groups.len() + 1);
+    assert_eq!(
+        paper_value(&groups[0]),
+        "≈ 700 (Gym leaderboard best ≈ 850)"
+    );
+    assert_eq!(paper_value(&groups[5]), "≈ 1,400");
+    assert_eq!(paper_value(&groups[9]), "≈ 1,000");
+    let fig3 = PAPER_FIGURES[1].members(&groups);
+    assert_eq!(fig3.len(), 3);
+    assert_eq!(PAPER_FIGURES[0].members(&groups).len(), 2);
+}
+
+#[test]
+fn the_table_reports_censored_medians_as_bounds() {
+    let runs = grid();
+    let groups = group_runs(&runs);
+    assert_eq!(median_iqr(&groups[0].times(false)), "705 [703 – 708]");
+    assert_eq!(median_iqr(&groups[1].times(false)), "> 900 [> 900 – > 900]");
+    assert_eq!(thousands(1_234_567.0), "1,234,567");
+    assert_eq!(thousands(-950.0), "-950");
+}
+
+#[test]
+fn every_run_has_its_cell_by_seed() {
+    let mut runs = grid();
+    // Seed 1 of PER main is missing; seed 7 exists only for uniform main, twice.
+    runs.remove(1);
+    for solved in [Some(1_234), None] {
+        runs.push(run(config("uniform", 10_000, 32, 0.01), 7, solved, 1_300));
+        let last = runs.last_mut().unwrap();
+        last.config.insert("rebalance_every".into(), json!(1000));
+    }
+    // A summary that says solved without saying when.
+    let odd = runs
+        .iter_mut()
+        .find(|r| r.number("batch_size") == Some(16.0))
+        .unwrap();
+    odd.summary.as_mut().unwrap().solved_episode = None;
+    let groups = group_runs(&runs);
+    let mut md = String::new();
+    write_every_run(&mut md, &groups);
+    let lines: Vec<&str> = md.lines().collect();
+    let header = lines
+        .iter()
+        .position(|l| l.starts_with("| configuration"))
+        .unwrap();
+    // Only the seeds that occur get a column.
+    assert_eq!(
+        lines[header],
+        "| configuration | config | seed 0 | seed 1 | seed 7 |"
+    );
+    let row = |label: &str| {
+        let g = groups.iter().find(|g| g.label() == label).unwrap();
+        let prefix = format!("| {label} | `{}` |", g.hash);
+        let line = lines.iter().find(|l| l.starts_with(&prefix)).unwrap();
+        line[prefix.len()..].to_string()
+    };
+    assert_eq!(row("PER, main"), " 700 (350,000) | · | · |");
+    assert_eq!(
+        row("uniform, main"),
+        " > 900 (> 450,000) | > 900 (> 450,000) | 1,234 (617,000) / > 1,300 (> 650,000) |"
+    );
+    assert_eq!(row("PER, minibatch 16"), " ? | 710 (355,000) | · |");
+    assert_eq!(
+        lines.iter().filter(|l| l.starts_with("| ")).count(),
+        2 + groups.len()
+    );
+    let mut empty = String::new();
+    write_every_run(&mut empty, &[]);
+    assert!(empty.is_empty());
+}
+
+#[test]
+fn runs_from_several_machines_are_marked_by_machine() {
+    let mut runs = grid();
+    let groups = group_runs(&runs);
+    // One machine (here: none recorded): no marks, one sentence.
+    let (mut every, mut md) = (String::new(), String::new());
+    write_every_run(&mut every, &groups);
+    write_machines(&mut md, &groups);
+    assert!(!every.contains(" [A]"));
+    assert!(md.contains(&format!("All {} finished runs: not recorded", runs.len())));
+    let machine = |cpu: &str| Machine {
+        cpu: cpu.into(),
+        isa: "x86-64-v3".into(),
+        caches: String::new(),
+    };
+    // Seed 1 of every configuration from machine "Z", PER main seed 0 from "Y".
+    for r in &mut runs {
+        if r.seed() == 1 {
+            r.summary.as_mut().unwrap().machine = Some(machine("Z"));
+        }
+    }
+    let per_main = runs
+        .iter_mut()
+        .find(|r| r.seed() == 0 && r.config["replay"] == "rank" && r.config["tau"] == 0.01)
+        .filter(|r| r.config["buffer_size"] == 10_000 && r.config["batch_size"] == 32)
+        .unwrap();
+    per_main.summary.as_mut().unwrap().machine = Some(machine("Y"));
+    let groups = group_runs(&runs);
+    let (mut every, mut md) = (String::new(), String::new());
+    write_every_run(&mut every, &groups);
+    write_machines(&mut md, &groups);
+    let g = groups.iter().find(|g| g.label() == "PER, main").unwrap();
+    let prefix = format!("| PER, main | `{}` |", g.hash);
+    let row = every.lines().find(|l| l.starts_with(&prefix)).unwrap();
+    assert_eq!(
+        &row[prefix.len()..],
+        " 700 (350,000) [A] | 710 (355,000) [B] |"
+    );
+    assert!(md.contains("come from 3 machines"));
+    let n = runs.len();
+    let half = n / 2;
+    assert!(md.contains("| A | `Y, x86-64-v3` | 1 |"), "{md}");
+    assert!(
+        md.contains(&format!("| B | `Z, x86-64-v3` | {half} |")),
+        "{md}"
+    );
+    assert!(
+        md.contains(&format!(
+            "| C | not recorded (the run's summary predates perch's machine record) | {} |",
+            n - half - 1
+        )),
+        "{md}"
+    );
+    assert_eq!(letter(25), "Z");
+    assert_eq!(letter(26), "M27");
+}
+
+#[test]
+fn curves_hold_ended_runs_at_their_final_average() {
+    let a = run(config("rank", 1, 1, 0.1), 0, None, 20);
+    let b = run(config("rank", 1, 1, 0.1), 1, None, 10);
+    let Curve { mean, band } = learning_curve(&[&a, &b]);
+    assert_eq!(mean.len(), 20);
+    // Episode 20: a's trailing mean of 11..=20 is 15.5; b holds its avg100 of 10.
+    // With two runs, mean ± SE spans exactly the two values.
+    assert_eq!(mean[19], (20.0, 12.75));
+    assert_eq!(band[19], (20.0, 10.0, 15.5));
+    // Early on, the trailing mean covers the episodes so far: (1 + 2) / 2 for both.
+    assert_eq!((mean[1], band[1]), ((2.0, 1.5), (2.0, 1.5, 1.5)));
+    let (m, se) = mean_and_se(&[1.0, 2.0, 3.0, 4.0]);
+    assert_eq!(m, 2.5);
+    assert!((se - (5.0f64 / 3.0 / 4.0).sqrt()).abs() < 1e-12);
+    assert_eq!(mean_and_se(&[7.0]), (7.0, 0.0));
+}
