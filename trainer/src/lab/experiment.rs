@@ -380,121 +380,168 @@ pub fn execute(
     jobs: usize,
     progress: &mut dyn Write,
 ) -> Result<Outcome, Error> {
-    let jobs = jobs.max(1);
-    let mut outcome = Outcome::default();
-    let mut queue = VecDeque::new();
-    let mut to_resume = 0;
-    // Seconds per run so far: the finished runs' own training time seeds the estimate.
-    let mut durations: Vec<f64> = Vec::new();
-    for (i, run) in plan.runs.iter().enumerate() {
-        match plan.state(run) {
-            RunState::Finished => {
-                plan.check_folder(run)?;
-                outcome.already_finished += 1;
-                if let Some(s) = read_wall_s(&run.dir) {
-                    durations.push(s);
-                }
-            }
-            state => {
-                plan.check_folder(run)?;
-                to_resume += usize::from(state == RunState::Interrupted);
-                queue.push_back(i);
-            }
-        }
-    }
+    let mut grid = Execution::survey(plan, jobs.max(1))?;
     let logs = plan.logs();
     std::fs::create_dir_all(&logs).map_err(Error::io(&logs))?;
     let _ = writeln!(
         progress,
-        "{} runs of {} configurations in {}: {} finished, {} to resume, {} to start; {jobs} at a time, logs in {}",
+        "{} runs of {} configurations in {}: {} finished, {} to resume, {} to start; {} at a time, logs in {}",
         plan.runs.len(),
         plan.points.len(),
         plan.out.display(),
-        outcome.already_finished,
-        to_resume,
-        queue.len() - to_resume,
+        grid.outcome.already_finished,
+        grid.to_resume,
+        grid.queue.len() - grid.to_resume,
+        grid.jobs,
         logs.display()
     );
-    let total = plan.runs.len();
-    let started_all = Instant::now();
-    let mut active: Vec<Active> = Vec::new();
-    let mut failed: Vec<PathBuf> = Vec::new();
     let mut last_line = Instant::now();
     loop {
         // Reap finished children, start runs in the free slots, then say where things stand:
         // one progress line per change (and at least one a minute).
+        let reaped = grid.reap(progress)?;
+        let started = grid.fill(exe)?;
+        if reaped || started || last_line.elapsed() >= Duration::from_secs(60) {
+            let _ = writeln!(progress, "{}", grid.status_line());
+            last_line = Instant::now();
+        }
+        if grid.active.is_empty() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    if grid.failed.is_empty() {
+        Ok(grid.outcome)
+    } else {
+        Err(Error::RunsFailed {
+            dirs: grid.failed,
+            logs,
+        })
+    }
+}
+
+/// Where [`execute`] stands: what is done, queued, training and failed.
+struct Execution<'p> {
+    plan: &'p Plan,
+    jobs: usize,
+    outcome: Outcome,
+    /// Runs to train, by index into [`Plan::runs`], in plan order.
+    queue: VecDeque<usize>,
+    /// Of the queued runs at the start, those to resume.
+    to_resume: usize,
+    /// Seconds per run so far: the finished runs' own training time seeds the estimate.
+    durations: Vec<f64>,
+    active: Vec<Active>,
+    failed: Vec<PathBuf>,
+    started: Instant,
+}
+
+impl<'p> Execution<'p> {
+    /// Reads every run's state (checking its folder's configuration) and queues the
+    /// unfinished ones.
+    fn survey(plan: &'p Plan, jobs: usize) -> Result<Self, Error> {
+        let mut grid = Execution {
+            plan,
+            jobs,
+            outcome: Outcome::default(),
+            queue: VecDeque::new(),
+            to_resume: 0,
+            durations: Vec::new(),
+            active: Vec::new(),
+            failed: Vec::new(),
+            started: Instant::now(),
+        };
+        for (i, run) in plan.runs.iter().enumerate() {
+            plan.check_folder(run)?;
+            match plan.state(run) {
+                RunState::Finished => {
+                    grid.outcome.already_finished += 1;
+                    grid.durations.extend(read_wall_s(&run.dir));
+                }
+                state => {
+                    grid.to_resume += usize::from(state == RunState::Interrupted);
+                    grid.queue.push_back(i);
+                }
+            }
+        }
+        Ok(grid)
+    }
+
+    /// Collects the children that have exited; whether any had.
+    fn reap(&mut self, progress: &mut dyn Write) -> Result<bool, Error> {
         let mut changed = false;
         let mut k = 0;
-        while k < active.len() {
-            let status = active[k]
+        while k < self.active.len() {
+            let run = &self.plan.runs[self.active[k].run];
+            match self.active[k]
                 .child
                 .try_wait()
-                .map_err(Error::io(&plan.runs[active[k].run].dir))?;
-            match status {
+                .map_err(Error::io(&run.dir))?
+            {
                 None => k += 1,
                 Some(status) => {
-                    let a = active.swap_remove(k);
-                    let run = &plan.runs[a.run];
+                    let a = self.active.swap_remove(k);
                     if status.success() {
-                        outcome.trained += 1;
-                        durations.push(a.started.elapsed().as_secs_f64());
+                        self.outcome.trained += 1;
+                        self.durations.push(a.started.elapsed().as_secs_f64());
                     } else {
-                        failed.push(run.dir.clone());
+                        self.failed.push(run.dir.clone());
                         let _ = writeln!(
                             progress,
                             "run {} failed ({status}); see {}",
                             run.name,
-                            logs.join(format!("{}.log", run.name)).display()
+                            self.plan.logs().join(format!("{}.log", run.name)).display()
                         );
                     }
                     changed = true;
                 }
             }
         }
-        while active.len() < jobs {
-            let Some(i) = queue.pop_front() else { break };
-            match spawn(plan, i, exe)? {
-                Spawned::Started(a) => active.push(a),
-                Spawned::Busy => outcome.busy += 1,
-                Spawned::Finished => outcome.already_finished += 1,
+        Ok(changed)
+    }
+
+    /// Starts queued runs while slots are free; whether the queue moved.
+    fn fill(&mut self, exe: &Path) -> Result<bool, Error> {
+        let mut changed = false;
+        while self.active.len() < self.jobs {
+            let Some(i) = self.queue.pop_front() else {
+                break;
+            };
+            match spawn(self.plan, i, exe)? {
+                Spawned::Started(a) => self.active.push(a),
+                Spawned::Busy => self.outcome.busy += 1,
+                Spawned::Finished => self.outcome.already_finished += 1,
             }
             changed = true;
         }
-        if changed || last_line.elapsed() >= Duration::from_secs(60) {
-            let done = outcome.already_finished + outcome.trained;
-            let left = total - done - active.len() - failed.len() - outcome.busy;
-            let eta = estimate_left(&durations, &active, left, jobs);
-            let _ = writeln!(
-                progress,
-                "done {done}/{total}  running {}  left {left}{}{}  elapsed {}  {}",
-                active.len(),
-                if failed.is_empty() {
-                    String::new()
-                } else {
-                    format!("  failed {}", failed.len())
-                },
-                if outcome.busy == 0 {
-                    String::new()
-                } else {
-                    format!("  busy elsewhere {}", outcome.busy)
-                },
-                format_duration(started_all.elapsed().as_secs_f64()),
-                match eta {
-                    Some(s) => format!("about {} left", format_duration(s)),
-                    None => "time left: estimated after the first run".into(),
-                }
-            );
-            last_line = Instant::now();
-        }
-        if active.is_empty() {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(100));
+        Ok(changed)
     }
-    if failed.is_empty() {
-        Ok(outcome)
-    } else {
-        Err(Error::RunsFailed { dirs: failed, logs })
+
+    /// `done 3/10  running 2  left 5  elapsed 1m 30s  about 4m 10s left`.
+    fn status_line(&self) -> String {
+        let total = self.plan.runs.len();
+        let done = self.outcome.already_finished + self.outcome.trained;
+        let left = total - done - self.active.len() - self.failed.len() - self.outcome.busy;
+        let eta = estimate_left(&self.durations, &self.active, left, self.jobs);
+        format!(
+            "done {done}/{total}  running {}  left {left}{}{}  elapsed {}  {}",
+            self.active.len(),
+            if self.failed.is_empty() {
+                String::new()
+            } else {
+                format!("  failed {}", self.failed.len())
+            },
+            if self.outcome.busy == 0 {
+                String::new()
+            } else {
+                format!("  busy elsewhere {}", self.outcome.busy)
+            },
+            format_duration(self.started.elapsed().as_secs_f64()),
+            match eta {
+                Some(s) => format!("about {} left", format_duration(s)),
+                None => "time left: estimated after the first run".into(),
+            }
+        )
     }
 }
 

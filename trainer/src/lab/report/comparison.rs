@@ -5,17 +5,13 @@ use super::groups::Group;
 use super::stats;
 use std::fmt::Write as _;
 
+/// Pairs of a PER and a uniform group at the same grid point.
+type Pair<'g, 'a> = (&'g Group<'a>, &'g Group<'a>);
+
+/// The section: how the test reads, the smallest p-values the run counts allow, and one
+/// row per grid point with both replays.
 pub(super) fn write_comparison(md: &mut String, groups: &[Group<'_>]) {
-    let pairs: Vec<(&Group<'_>, &Group<'_>)> = groups
-        .iter()
-        .filter(|g| g.replay == "rank")
-        .filter_map(|per| {
-            groups
-                .iter()
-                .find(|u| u.replay == "uniform" && u.diffs == per.diffs)
-                .map(|u| (per, u))
-        })
-        .collect();
+    let pairs = pairs(groups);
     let _ = writeln!(md, "## PER vs uniform\n");
     if pairs.is_empty() {
         let _ = writeln!(md, "No grid point has finished runs of both replays.\n");
@@ -30,6 +26,34 @@ pub(super) fn write_comparison(md: &mut String, groups: &[Group<'_>]) {
          (all splits of the pooled runs enumerated) for small samples, else from the normal \
          approximation with tie correction.\n"
     );
+    write_smallest_p(md, &pairs);
+    let _ = writeln!(
+        md,
+        "| grid point | PER solved | uniform solved | episodes: P(PER sooner) | episodes: p | env steps: P(PER sooner) | env steps: p |"
+    );
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- |");
+    for (per, uni) in pairs {
+        write_row(md, per, uni);
+    }
+    md.push('\n');
+}
+
+/// Every PER group with the uniform group of the same grid point, in table order.
+fn pairs<'g, 'a>(groups: &'g [Group<'a>]) -> Vec<Pair<'g, 'a>> {
+    groups
+        .iter()
+        .filter(|g| g.replay == "rank")
+        .filter_map(|per| {
+            groups
+                .iter()
+                .find(|u| u.replay == "uniform" && u.diffs == per.diffs)
+                .map(|u| (per, u))
+        })
+        .collect()
+}
+
+/// The smallest p-value the exact test can give for each pair of run counts present.
+fn write_smallest_p(md: &mut String, pairs: &[Pair<'_, '_>]) {
     let mut sizes: Vec<(usize, usize)> = pairs
         .iter()
         .map(|(p, u)| (p.runs.len(), u.runs.len()))
@@ -48,30 +72,26 @@ pub(super) fn write_comparison(md: &mut String, groups: &[Group<'_>]) {
             .collect::<Vec<_>>()
             .join(", ")
     );
+}
+
+/// One grid point's row: runs solved per replay, then the test in episodes and in steps.
+fn write_row(md: &mut String, per: &Group<'_>, uni: &Group<'_>) {
+    let test = |steps: bool| match stats::gehan(&per.times(steps), &uni.times(steps)) {
+        Some(t) => (
+            format!("{:.2}", t.sooner),
+            format!("{:.3} ({})", t.p, if t.exact { "exact" } else { "normal" }),
+        ),
+        None => ("—".into(), "—".into()),
+    };
+    let (se, pe) = test(false);
+    let (ss, ps) = test(true);
     let _ = writeln!(
         md,
-        "| grid point | PER solved | uniform solved | episodes: P(PER sooner) | episodes: p | env steps: P(PER sooner) | env steps: p |"
+        "| {} | {} / {} | {} / {} | {se} | {pe} | {ss} | {ps} |",
+        per.point_label(),
+        per.solved(),
+        per.runs.len(),
+        uni.solved(),
+        uni.runs.len()
     );
-    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- |");
-    for (per, uni) in pairs {
-        let test = |steps: bool| match stats::gehan(&per.times(steps), &uni.times(steps)) {
-            Some(t) => (
-                format!("{:.2}", t.sooner),
-                format!("{:.3} ({})", t.p, if t.exact { "exact" } else { "normal" }),
-            ),
-            None => ("—".into(), "—".into()),
-        };
-        let (se, pe) = test(false);
-        let (ss, ps) = test(true);
-        let _ = writeln!(
-            md,
-            "| {} | {} / {} | {} / {} | {se} | {pe} | {ss} | {ps} |",
-            per.point_label(),
-            per.solved(),
-            per.runs.len(),
-            uni.solved(),
-            uni.runs.len()
-        );
-    }
-    md.push('\n');
 }

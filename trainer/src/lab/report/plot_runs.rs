@@ -7,6 +7,7 @@ use super::runs;
 use super::text::thousands;
 use crate::error::Error;
 use crate::lab::plot::{Figure, Series};
+use crate::runlog::Episode;
 use std::path::{Path, PathBuf};
 
 /// Most points per drawn line (longer runs are thinned evenly).
@@ -28,6 +29,42 @@ pub enum XAxis {
     Episode,
     /// Environment steps.
     Steps,
+}
+
+impl Metric {
+    /// The episode's value.
+    fn of(self, e: &Episode) -> f64 {
+        match self {
+            Metric::Avg100 => e.avg100,
+            Metric::Return => e.episode_return,
+        }
+    }
+
+    /// The axis label.
+    fn label(self) -> &'static str {
+        match self {
+            Metric::Avg100 => "return (100-episode mean)",
+            Metric::Return => "return",
+        }
+    }
+}
+
+impl XAxis {
+    /// Where the episode lies on the axis.
+    fn of(self, e: &Episode) -> f64 {
+        match self {
+            XAxis::Episode => e.episode as f64,
+            XAxis::Steps => e.total_steps as f64,
+        }
+    }
+
+    /// The axis label.
+    fn label(self) -> &'static str {
+        match self {
+            XAxis::Episode => "episode",
+            XAxis::Steps => "environment steps",
+        }
+    }
 }
 
 /// What [`plot_runs`] drew.
@@ -74,19 +111,7 @@ pub fn plot_runs(
         .enumerate()
         .map(|(i, r)| Series {
             label: r.name(),
-            points: thin(&r.episodes)
-                .map(|e| {
-                    let xv = match x {
-                        XAxis::Episode => e.episode as f64,
-                        XAxis::Steps => e.total_steps as f64,
-                    };
-                    let yv = match metric {
-                        Metric::Avg100 => e.avg100,
-                        Metric::Return => e.episode_return,
-                    };
-                    (xv, yv)
-                })
-                .collect(),
+            points: thin(&r.episodes).map(|e| (x.of(e), metric.of(e))).collect(),
             color: i,
             ..Series::default()
         })
@@ -94,14 +119,8 @@ pub fn plot_runs(
     let threshold = all.first().and_then(|r| r.number("solve_threshold"));
     let fig = Figure {
         title: title.map_or_else(|| format!("{} runs", all.len()), str::to_string),
-        x_label: match x {
-            XAxis::Episode => "episode".into(),
-            XAxis::Steps => "environment steps".into(),
-        },
-        y_label: match metric {
-            Metric::Avg100 => "return (100-episode mean)".into(),
-            Metric::Return => "return".into(),
-        },
+        x_label: x.label().into(),
+        y_label: metric.label().into(),
         series,
         reference: threshold.map(|t| (t, format!("solved: {}", thousands(t)))),
         ..Figure::default()
@@ -115,7 +134,7 @@ pub fn plot_runs(
 }
 
 /// Every episode of a short run, evenly thinned to about [`MAX_POINTS`] (keeping the last).
-fn thin(episodes: &[crate::runlog::Episode]) -> impl Iterator<Item = &crate::runlog::Episode> {
+fn thin(episodes: &[Episode]) -> impl Iterator<Item = &Episode> {
     let step = episodes.len().div_ceil(MAX_POINTS).max(1);
     let last = episodes.len().saturating_sub(1);
     episodes
