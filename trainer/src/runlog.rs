@@ -11,6 +11,12 @@
 //! solve window) is `null`; [`Summary`] reads `null` back as NaN. Reading a CSV file
 //! finds its columns by their header names, not positions, and refuses a row with more
 //! or fewer cells than the header.
+//!
+//! The CSV files are formatted and split here, not by the `csv` crate: their cells are
+//! numbers only (nothing to quote), their bytes are fixed by the committed run records
+//! (Rust's shortest `f64` form such as `11`, `wall_s` to three decimals, `terminated` as
+//! `0`/`1`), and csv's serde writer would write `11.0` and `true` and cannot write
+//! `sampling.csv`'s bin columns from a struct with a header.
 
 use crate::atomic;
 use serde::{Deserialize, Serialize};
