@@ -668,4 +668,33 @@ mod tests {
                 .contains("cells where the header")
         );
     }
+
+    #[test]
+    fn columns_are_read_by_name_in_any_order() {
+        let rows: Vec<EpisodeRow> = (1..=2)
+            .map(|e| EpisodeRow {
+                episode: e,
+                steps: 3,
+                episode_return: 2.5 * e as f64,
+                avg100: 2.0,
+                total_steps: 3 * e,
+                wall_s: 0.25,
+                critic_loss: 0.5,
+                actor_loss: -1.0,
+                mean_abs_td: 0.125,
+                terminated: e == 1,
+            })
+            .collect();
+        let text = episodes_csv(&rows);
+        let reversed: String = text
+            .lines()
+            .map(|l| l.split(',').rev().collect::<Vec<_>>().join(",") + "\n")
+            .collect();
+        assert_eq!(
+            parse_episodes(&reversed).unwrap(),
+            parse_episodes(&text).unwrap()
+        );
+        // A header only is no episode, not an error: the lab skips such a run by name.
+        assert_eq!(parse_episodes(EPISODES_HEADER).unwrap(), Vec::new());
+    }
 }
