@@ -183,45 +183,18 @@ pub fn key_hash(key: &serde_json::Map<String, serde_json::Value>) -> String {
 /// gives the main configuration again (e.g. the default τ) is that configuration, not a
 /// second one.
 pub fn paper(opts: &PaperOptions) -> Result<Plan, Error> {
-    if let Some(flag) = opts.train_flags.iter().find(|f| {
-        GRID_FLAGS
-            .iter()
-            .any(|g| f == g || f.strip_prefix(g).is_some_and(|rest| rest.starts_with('=')))
-    }) {
-        return Err(Error::InvalidConfig {
-            flag: "perch experiment",
-            why: format!("{flag} is set by the grid itself; it cannot be an extra train flag"),
-        });
-    }
-    let mut quick: Vec<String> = if opts.quick {
+    check_extra_flags(&opts.train_flags)?;
+    let mut extra: Vec<String> = if opts.quick {
         QUICK_FLAGS.iter().map(|s| s.to_string()).collect()
     } else {
         Vec::new()
     };
-    quick.extend(opts.train_flags.iter().cloned());
+    extra.extend(opts.train_flags.iter().cloned());
     let mut points: Vec<GridPoint> = Vec::new();
     let mut main_points = Vec::new();
-    for replay in [ReplayKind::Rank, ReplayKind::Uniform] {
-        let base: Vec<String> = ["--replay", replay.name()]
-            .iter()
-            .map(|s| s.to_string())
-            .chain(quick.iter().cloned())
-            .collect();
-        let main = grid_point("main".into(), base.clone())?;
-        let main_key = config_key(&main.config, false);
+    for replay in ReplayKind::ALL {
         main_points.push(points.len());
-        points.push(main);
-        for Sweep { flag, values, .. } in &SWEEPS {
-            for value in *values {
-                let mut flags = base.clone();
-                flags.extend([flag.to_string(), value.to_string()]);
-                let label = format!("{}-{value}", flag.trim_start_matches('-'));
-                let point = grid_point(label, flags)?;
-                if config_key(&point.config, false) != main_key {
-                    points.push(point);
-                }
-            }
-        }
+        points.extend(replay_points(replay, &extra)?);
     }
     let main_seeds = opts.seeds.max(opts.sensitivity_seeds);
     let mut runs = Vec::new();
@@ -240,6 +213,48 @@ pub fn paper(opts: &PaperOptions) -> Result<Plan, Error> {
         runs,
         out: opts.out.clone(),
     })
+}
+
+/// Refuses an extra train flag that is one of the grid's own ([`GRID_FLAGS`]), alone or
+/// as `--flag=value`.
+fn check_extra_flags(flags: &[String]) -> Result<(), Error> {
+    let own = |f: &String| {
+        GRID_FLAGS
+            .iter()
+            .any(|g| f == g || f.strip_prefix(g).is_some_and(|rest| rest.starts_with('=')))
+    };
+    match flags.iter().find(|f| own(f)) {
+        Some(flag) => Err(Error::InvalidConfig {
+            flag: "perch experiment",
+            why: format!("{flag} is set by the grid itself; it cannot be an extra train flag"),
+        }),
+        None => Ok(()),
+    }
+}
+
+/// One replay's grid points: its main configuration first, then every sweep value that
+/// gives another configuration.
+fn replay_points(replay: ReplayKind, extra: &[String]) -> Result<Vec<GridPoint>, Error> {
+    let base: Vec<String> = ["--replay", replay.name()]
+        .iter()
+        .map(|s| s.to_string())
+        .chain(extra.iter().cloned())
+        .collect();
+    let main = grid_point("main".into(), base.clone())?;
+    let main_key = config_key(&main.config, false);
+    let mut points = vec![main];
+    for Sweep { flag, values, .. } in &SWEEPS {
+        for value in *values {
+            let mut flags = base.clone();
+            flags.extend([flag.to_string(), value.to_string()]);
+            let label = format!("{}-{value}", flag.trim_start_matches('-'));
+            let point = grid_point(label, flags)?;
+            if config_key(&point.config, false) != main_key {
+                points.push(point);
+            }
+        }
+    }
+    Ok(points)
 }
 
 fn grid_point(label: String, flags: Vec<String>) -> Result<GridPoint, Error> {

@@ -516,39 +516,9 @@ where
         builder.x_label_area_size(4).y_label_area_size(4);
     }
     let mut chart = builder.build_cartesian_2d(x0..x1, y0..y1).map_err(e)?;
-    let mut mesh = chart.configure_mesh();
-    mesh.light_line_style(RGBColor(235, 235, 235));
-    if text {
-        mesh.x_desc(&fig.x_label)
-            .y_desc(&fig.y_label)
-            .x_label_formatter(&tick)
-            .y_label_formatter(&tick)
-            .label_style(("sans-serif", 14));
-    } else {
-        mesh.x_labels(0).y_labels(0);
-    }
-    mesh.draw().map_err(e)?;
+    draw_mesh(&mut chart, fig, text).map_err(e)?;
     for s in &fig.series {
-        let finite =
-            |(x, lo, hi): &&(f64, f64, f64)| x.is_finite() && lo.is_finite() && hi.is_finite();
-        let band: Vec<(f64, f64)> = s
-            .band
-            .iter()
-            .filter(finite)
-            .map(|&(x, lo, _)| (x, lo))
-            .chain(
-                s.band
-                    .iter()
-                    .rev()
-                    .filter(finite)
-                    .map(|&(x, _, hi)| (x, hi)),
-            )
-            .collect();
-        let band = if band.len() >= 3 {
-            clip_polygon(&band, rect)
-        } else {
-            Vec::new()
-        };
+        let band = band_polygon(s, rect);
         if band.len() >= 3 {
             let (color, _) = line_style(s.color, s.dashed);
             chart
@@ -581,6 +551,50 @@ type Chart<'a, DB> = ChartContext<
     DB,
     Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
 >;
+
+/// The grid, and with `text` the axis labels and tick numbers.
+fn draw_mesh<DB: DrawingBackend>(
+    chart: &mut Chart<'_, DB>,
+    fig: &Figure,
+    text: bool,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let mut mesh = chart.configure_mesh();
+    mesh.light_line_style(RGBColor(235, 235, 235));
+    if text {
+        mesh.x_desc(&fig.x_label)
+            .y_desc(&fig.y_label)
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
+            .label_style(("sans-serif", 14));
+    } else {
+        mesh.x_labels(0).y_labels(0);
+    }
+    mesh.draw()
+}
+
+/// A series' band as one polygon (lower edge forward, upper edge back) clipped to the
+/// plot rectangle; empty when fewer than three finite points remain.
+fn band_polygon(s: &Series, rect: (f64, f64, f64, f64)) -> Vec<(f64, f64)> {
+    let finite = |(x, lo, hi): &&(f64, f64, f64)| x.is_finite() && lo.is_finite() && hi.is_finite();
+    let band: Vec<(f64, f64)> = s
+        .band
+        .iter()
+        .filter(finite)
+        .map(|&(x, lo, _)| (x, lo))
+        .chain(
+            s.band
+                .iter()
+                .rev()
+                .filter(finite)
+                .map(|&(x, _, hi)| (x, hi)),
+        )
+        .collect();
+    if band.len() >= 3 {
+        clip_polygon(&band, rect)
+    } else {
+        Vec::new()
+    }
+}
 
 /// Draws one line in `dash`'s stroke.
 fn stroke<DB: DrawingBackend>(

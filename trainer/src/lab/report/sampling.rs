@@ -670,6 +670,39 @@ fn write_segment_verdict(md: &mut String, n: usize, law: &RankLaw) {
 /// The rank and age figures: measured shares per bin beside the law (ranks) or, for
 /// uniform replay from a full buffer, the shares by construction (ages).
 fn bin_figures(per: Option<&Pooled<'_, '_>>, uniform: Option<&Pooled<'_, '_>>) -> (Figure, Figure) {
+    let (rank_series, age_series) = bin_series(per, uniform);
+    (
+        bins_figure(
+            "Sampled ranks (power-of-two bins)",
+            "bin b: ranks 2^b to 2^(b+1) - 1",
+            rank_series,
+        ),
+        bins_figure(
+            "Sampled ages (power-of-two bins)",
+            "bin b: ages 2^b to 2^(b+1) - 1 (bin 0 also holds age 0)",
+            age_series,
+        ),
+    )
+}
+
+/// A figure of shares per power-of-two bin.
+fn bins_figure(title: &str, x_label: &str, series: Vec<Series>) -> Figure {
+    Figure {
+        title: title.into(),
+        x_label: x_label.into(),
+        y_label: "share of samples".into(),
+        series,
+        reference: None,
+        x_range: None,
+        y_range: None,
+    }
+}
+
+/// The rank and the age lines of both replays, up to the largest capacity's top bin.
+fn bin_series(
+    per: Option<&Pooled<'_, '_>>,
+    uniform: Option<&Pooled<'_, '_>>,
+) -> (Vec<Series>, Vec<Series>) {
     let cap = [per, uniform]
         .iter()
         .flatten()
@@ -683,8 +716,7 @@ fn bin_figures(per: Option<&Pooled<'_, '_>>, uniform: Option<&Pooled<'_, '_>>) -
             .map(|(b, &y)| (b as f64, y))
             .collect()
     };
-    let mut rank_series = Vec::new();
-    let mut age_series = Vec::new();
+    let (mut ranks, mut ages) = (Vec::new(), Vec::new());
     for (i, p) in [per, uniform].iter().enumerate() {
         let Some(p) = p else { continue };
         let name = if i == 0 { "PER" } else { "uniform" };
@@ -695,50 +727,30 @@ fn bin_figures(per: Option<&Pooled<'_, '_>>, uniform: Option<&Pooled<'_, '_>>) -
             dashed,
             ..Series::default()
         };
-        rank_series.push(line(
+        ranks.push(line(
             format!("{name}, measured"),
             &p.pool.rank_shares(),
             false,
         ));
-        rank_series.push(line(
+        ranks.push(line(
             format!("{name}, the sampler's law"),
             &p.pool.expected_rank,
             true,
         ));
-        age_series.push(line(
+        ages.push(line(
             format!("{name}, measured"),
             &p.pool.age_shares(),
             false,
         ));
         if i == 1 && p.full {
-            age_series.push(line(
+            ages.push(line(
                 "uniform, by construction (full buffer)".into(),
                 &uniform_age_bins(p.set.capacity as usize),
                 true,
             ));
         }
     }
-    let figure = |title: &str, x_label: &str, series| Figure {
-        title: title.into(),
-        x_label: x_label.into(),
-        y_label: "share of samples".into(),
-        series,
-        reference: None,
-        x_range: None,
-        y_range: None,
-    };
-    (
-        figure(
-            "Sampled ranks (power-of-two bins)",
-            "bin b: ranks 2^b to 2^(b+1) - 1",
-            rank_series,
-        ),
-        figure(
-            "Sampled ages (power-of-two bins)",
-            "bin b: ages 2^b to 2^(b+1) - 1 (bin 0 also holds age 0)",
-            age_series,
-        ),
-    )
+    (ranks, ages)
 }
 
 /// The ages subsection's text: the table of sampled ages and, with both replays, which
