@@ -9,32 +9,13 @@
 use crate::error::Error;
 use crate::nn::HiddenSizes;
 use clap::{Args, ValueEnum};
+use perch_core::replay::{ReplayKind, WeightNorm};
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
 /// The largest replay `--buffer-size` allows: 100 times the paper's largest, and a
 /// bound on the memory a configuration (a flag or a checkpoint's) can ask for.
 pub const MAX_BUFFER_SIZE: usize = 100_000_000;
-
-/// Which replay buffer feeds the updates.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ReplayKind {
-    /// Rank-based prioritized replay (Schaul et al.), the paper's method.
-    Rank,
-    /// Uniform sampling, the paper's baseline.
-    Uniform,
-}
-
-impl ReplayKind {
-    /// The name used on the command line and in run-folder names.
-    pub fn name(self) -> &'static str {
-        match self {
-            ReplayKind::Rank => "rank",
-            ReplayKind::Uniform => "uniform",
-        }
-    }
-}
 
 /// Learning-rate presets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
@@ -44,16 +25,6 @@ pub enum Preset {
     Paper,
     /// Lillicrap et al. (2015): actor 1e-4, critic 1e-3, critic L2 1e-2.
     Lillicrap,
-}
-
-/// Which maximum normalises the importance-sampling weights.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum IsNorm {
-    /// The largest weight in the minibatch (Schaul et al.).
-    Batch,
-    /// The largest weight any item of the buffer could get.
-    Buffer,
 }
 
 /// The `perch train` configuration.
@@ -103,9 +74,8 @@ pub struct TrainConfig {
     /// Clip every TD target to the range of returns the task's rewards allow,
     /// `[r_min / (1 − γ), r_max / (1 − γ)]` (0 to 100 for the pendulum at γ = 0.99). A
     /// value outside it is an estimation error by construction; clipping stops the
-    /// critic's overestimation from feeding on itself through the bootstrap. Without it
-    /// the critic's values at the actor's actions reached 110–160 once episodes lasted
-    /// 1,000 steps, and three of five PER seeds never held the 950 average.
+    /// critic's overestimation from feeding on itself through the bootstrap (what runs
+    /// without it did: docs/engineering-notes.md).
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     // Absent from the config.json of runs made before the flag existed: those ran
     // unclipped, so it reads as false.
@@ -121,10 +91,9 @@ pub struct TrainConfig {
     #[arg(long, default_value_t = 1_000)]
     pub learning_starts: u64,
     /// Critic-only updates before the actor's first step: the actor and its target stay
-    /// at their initial weights until the critic has had this many updates. Without
-    /// this warm-up the actor (learning rate 1e-3) follows the gradient of a critic that
-    /// has not learnt anything yet, saturates at an action bound within some tens of
-    /// updates and spends hundreds of episodes of two-step falls recovering.
+    /// at their initial weights until the critic has had this many updates, so the
+    /// actor never follows the gradient of a critic that has learnt nothing yet (what
+    /// runs without the warm-up did: docs/engineering-notes.md).
     #[arg(long, default_value_t = 1_000)]
     pub actor_delay: u64,
     /// Act uniformly at random until learning starts (instead of the initial policy
@@ -143,9 +112,9 @@ pub struct TrainConfig {
     pub ou_dt: f64,
     /// Normalise observations: the mean and standard deviation of the observations
     /// stored before learning starts are frozen into a map that both networks see and
-    /// the exported blob carries. Off by default: frozen statistics of the short
-    /// pre-learning episodes blow up the states a good policy reaches later (the cart
-    /// far from the centre), and the critic's values diverged in our runs.
+    /// the exported blob carries. Off by default: statistics frozen from the short
+    /// pre-learning episodes misdescribe the states a good policy reaches later (what
+    /// runs with it did: docs/engineering-notes.md).
     #[arg(long = "obs-norm", action = clap::ArgAction::SetTrue)]
     pub obs_norm: bool,
     /// Priority exponent α of rank-based replay.
@@ -168,8 +137,8 @@ pub struct TrainConfig {
     #[arg(long)]
     pub rebalance_every: Option<u64>,
     /// Normaliser of the importance-sampling weights.
-    #[arg(long, value_enum, default_value_t = IsNorm::Batch)]
-    pub is_norm: IsNorm,
+    #[arg(long, value_enum, default_value_t = WeightNorm::Batch)]
+    pub is_norm: WeightNorm,
     /// Average return over the last `--solve-window` episodes that counts as solved
     /// [default: the task's, Gymnasium's reward_threshold; `perch tasks` lists them].
     #[arg(long)]

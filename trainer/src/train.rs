@@ -18,14 +18,14 @@
 
 use crate::atomic;
 use crate::checkpoint;
-use crate::config::{IsNorm, ReplayKind, TrainConfig};
+use crate::config::TrainConfig;
 use crate::ddpg::{Agent, DdpgParams, Networks, ObsNorm};
 use crate::error::Error;
 use crate::export;
 use crate::nn::{AdamConfig, HiddenSizes};
 use crate::runlog::{self, EpisodeRow, EvalRow, Progress, SamplingWindow, Summary};
 use perch_core::noise::{OrnsteinUhlenbeck, OuParams};
-use perch_core::replay::{self, HostReplay, ReplayParams, Sample, Transition, WeightNorm};
+use perch_core::replay::{HostReplay, ReplayKind, ReplayParams, Sample, Transition};
 use perch_tasks::{Env, Task};
 use rand::{RngCore, SeedableRng};
 use rand_pcg::Pcg64;
@@ -360,15 +360,9 @@ const MAX_SAME_SECOND: u32 = 1_000;
 
 fn replay_params(config: &TrainConfig) -> ReplayParams {
     ReplayParams {
-        kind: match config.replay {
-            ReplayKind::Rank => replay::ReplayKind::Rank,
-            ReplayKind::Uniform => replay::ReplayKind::Uniform,
-        },
+        kind: config.replay,
         alpha: config.alpha as f32,
-        weight_norm: match config.is_norm {
-            IsNorm::Batch => WeightNorm::Batch,
-            IsNorm::Buffer => WeightNorm::Buffer,
-        },
+        weight_norm: config.is_norm,
     }
 }
 
@@ -763,7 +757,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             best_eval: (!self.h.evals.is_empty()).then_some(self.h.best_eval),
             final_eval: self.h.evals.last().map(|e| e.mean_return),
             unstable_episodes: self.h.unstable_episodes,
-            machine: Some(crate::machine::Machine::this()),
+            machine: Some(runlog::Machine::this()),
         };
         runlog::write_json(&self.dir, "summary.json", &summary).map_err(Error::io(&self.dir))?;
         progress.finish(&format!(
@@ -1096,7 +1090,7 @@ mod tests {
     fn episodes_record_their_termination() {
         let dir = finished_run("terminated");
         let text = std::fs::read_to_string(dir.join("episodes.csv")).unwrap();
-        let episodes = crate::report::runs::parse_episodes(&text).unwrap();
+        let episodes = crate::runlog::parse_episodes(&text).unwrap();
         let mut previous = 0;
         for e in &episodes {
             let steps = e.total_steps - previous;

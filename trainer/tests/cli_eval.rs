@@ -87,11 +87,11 @@ fn failure(out: &Output) -> String {
 #[test]
 fn an_endless_blob_file_is_refused_at_the_largest_blobs_size() {
     let bound = perch_tasks::blob::max_blob_len();
-    // The largest shipped shape of the largest task (9-400-300-1, the double pendulum)
-    // bounds every blob, with room for its header.
+    // The largest shipped shape of the largest task (11-400-300-3, the hopper) bounds
+    // every blob, with room for its header.
     assert_eq!(
         bound,
-        max_encoded_len(perch_core::mlp::Shape::new(9, 400, 300, 1)) as u64
+        max_encoded_len(perch_core::mlp::Shape::new(11, 400, 300, 3)) as u64
     );
     let out = wait_at_most(spawn(&["eval", "/dev/zero"]), Duration::from_secs(10));
     let err = failure(&out);

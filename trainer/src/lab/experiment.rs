@@ -24,8 +24,10 @@
 //!   child holds the lock through its inherited stdout, so two experiments never train
 //!   one folder at once (a folder locked by another process is counted as busy and left).
 
-use crate::config::{ReplayKind, TrainConfig};
+use crate::config::TrainConfig;
 use crate::error::Error;
+use crate::lab::paper::{SWEEPS, Sweep};
+use perch_core::replay::ReplayKind;
 use std::collections::VecDeque;
 use std::fs::{File, OpenOptions};
 use std::io::Write;
@@ -47,13 +49,6 @@ pub const QUICK_FLAGS: &[&str] = &[
     "1000",
     "--log-every",
     "1000",
-];
-
-/// The paper's sensitivity grid (Hou et al. 2017, Figs. 3–8): `(flag, values)`.
-pub const PAPER_SWEEPS: &[(&str, &[&str])] = &[
-    ("--buffer-size", &["10000", "100000", "1000000"]),
-    ("--batch-size", &["16", "32", "64"]),
-    ("--tau", &["0.01", "0.05", "0.1"]),
 ];
 
 /// The flags the grid sets itself, so extra train flags may not: the replay, the swept
@@ -184,49 +179,22 @@ pub fn key_hash(key: &serde_json::Map<String, serde_json::Value>) -> String {
 }
 
 /// The paper's grid for both replays: the main comparison, then each sweep of
-/// [`PAPER_SWEEPS`] with every other setting at the train defaults. A sweep value that
+/// [`SWEEPS`] with every other setting at the train defaults. A sweep value that
 /// gives the main configuration again (e.g. the default τ) is that configuration, not a
 /// second one.
 pub fn paper(opts: &PaperOptions) -> Result<Plan, Error> {
-    if let Some(flag) = opts.train_flags.iter().find(|f| {
-        GRID_FLAGS
-            .iter()
-            .any(|g| f == g || f.strip_prefix(g).is_some_and(|rest| rest.starts_with('=')))
-    }) {
-        return Err(Error::InvalidConfig {
-            flag: "perch experiment",
-            why: format!("{flag} is set by the grid itself; it cannot be an extra train flag"),
-        });
-    }
-    let mut quick: Vec<String> = if opts.quick {
+    check_extra_flags(&opts.train_flags)?;
+    let mut extra: Vec<String> = if opts.quick {
         QUICK_FLAGS.iter().map(|s| s.to_string()).collect()
     } else {
         Vec::new()
     };
-    quick.extend(opts.train_flags.iter().cloned());
+    extra.extend(opts.train_flags.iter().cloned());
     let mut points: Vec<GridPoint> = Vec::new();
     let mut main_points = Vec::new();
-    for replay in [ReplayKind::Rank, ReplayKind::Uniform] {
-        let base: Vec<String> = ["--replay", replay.name()]
-            .iter()
-            .map(|s| s.to_string())
-            .chain(quick.iter().cloned())
-            .collect();
-        let main = grid_point("main".into(), base.clone())?;
-        let main_key = config_key(&main.config, false);
+    for replay in ReplayKind::ALL {
         main_points.push(points.len());
-        points.push(main);
-        for (flag, values) in PAPER_SWEEPS {
-            for value in *values {
-                let mut flags = base.clone();
-                flags.extend([flag.to_string(), value.to_string()]);
-                let label = format!("{}-{value}", flag.trim_start_matches('-'));
-                let point = grid_point(label, flags)?;
-                if config_key(&point.config, false) != main_key {
-                    points.push(point);
-                }
-            }
-        }
+        points.extend(replay_points(replay, &extra)?);
     }
     let main_seeds = opts.seeds.max(opts.sensitivity_seeds);
     let mut runs = Vec::new();
@@ -245,6 +213,48 @@ pub fn paper(opts: &PaperOptions) -> Result<Plan, Error> {
         runs,
         out: opts.out.clone(),
     })
+}
+
+/// Refuses an extra train flag that is one of the grid's own ([`GRID_FLAGS`]), alone or
+/// as `--flag=value`.
+fn check_extra_flags(flags: &[String]) -> Result<(), Error> {
+    let own = |f: &String| {
+        GRID_FLAGS
+            .iter()
+            .any(|g| f == g || f.strip_prefix(g).is_some_and(|rest| rest.starts_with('=')))
+    };
+    match flags.iter().find(|f| own(f)) {
+        Some(flag) => Err(Error::InvalidConfig {
+            flag: "perch experiment",
+            why: format!("{flag} is set by the grid itself; it cannot be an extra train flag"),
+        }),
+        None => Ok(()),
+    }
+}
+
+/// One replay's grid points: its main configuration first, then every sweep value that
+/// gives another configuration.
+fn replay_points(replay: ReplayKind, extra: &[String]) -> Result<Vec<GridPoint>, Error> {
+    let base: Vec<String> = ["--replay", replay.name()]
+        .iter()
+        .map(|s| s.to_string())
+        .chain(extra.iter().cloned())
+        .collect();
+    let main = grid_point("main".into(), base.clone())?;
+    let main_key = config_key(&main.config, false);
+    let mut points = vec![main];
+    for Sweep { flag, values, .. } in &SWEEPS {
+        for value in *values {
+            let mut flags = base.clone();
+            flags.extend([flag.to_string(), value.to_string()]);
+            let label = format!("{}-{value}", flag.trim_start_matches('-'));
+            let point = grid_point(label, flags)?;
+            if config_key(&point.config, false) != main_key {
+                points.push(point);
+            }
+        }
+    }
+    Ok(points)
 }
 
 fn grid_point(label: String, flags: Vec<String>) -> Result<GridPoint, Error> {
@@ -385,121 +395,168 @@ pub fn execute(
     jobs: usize,
     progress: &mut dyn Write,
 ) -> Result<Outcome, Error> {
-    let jobs = jobs.max(1);
-    let mut outcome = Outcome::default();
-    let mut queue = VecDeque::new();
-    let mut to_resume = 0;
-    // Seconds per run so far: the finished runs' own training time seeds the estimate.
-    let mut durations: Vec<f64> = Vec::new();
-    for (i, run) in plan.runs.iter().enumerate() {
-        match plan.state(run) {
-            RunState::Finished => {
-                plan.check_folder(run)?;
-                outcome.already_finished += 1;
-                if let Some(s) = read_wall_s(&run.dir) {
-                    durations.push(s);
-                }
-            }
-            state => {
-                plan.check_folder(run)?;
-                to_resume += usize::from(state == RunState::Interrupted);
-                queue.push_back(i);
-            }
-        }
-    }
+    let mut grid = Execution::survey(plan, jobs.max(1))?;
     let logs = plan.logs();
     std::fs::create_dir_all(&logs).map_err(Error::io(&logs))?;
     let _ = writeln!(
         progress,
-        "{} runs of {} configurations in {}: {} finished, {} to resume, {} to start; {jobs} at a time, logs in {}",
+        "{} runs of {} configurations in {}: {} finished, {} to resume, {} to start; {} at a time, logs in {}",
         plan.runs.len(),
         plan.points.len(),
         plan.out.display(),
-        outcome.already_finished,
-        to_resume,
-        queue.len() - to_resume,
+        grid.outcome.already_finished,
+        grid.to_resume,
+        grid.queue.len() - grid.to_resume,
+        grid.jobs,
         logs.display()
     );
-    let total = plan.runs.len();
-    let started_all = Instant::now();
-    let mut active: Vec<Active> = Vec::new();
-    let mut failed: Vec<PathBuf> = Vec::new();
     let mut last_line = Instant::now();
     loop {
         // Reap finished children, start runs in the free slots, then say where things stand:
         // one progress line per change (and at least one a minute).
+        let reaped = grid.reap(progress)?;
+        let started = grid.fill(exe)?;
+        if reaped || started || last_line.elapsed() >= Duration::from_secs(60) {
+            let _ = writeln!(progress, "{}", grid.status_line());
+            last_line = Instant::now();
+        }
+        if grid.active.is_empty() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    if grid.failed.is_empty() {
+        Ok(grid.outcome)
+    } else {
+        Err(Error::RunsFailed {
+            dirs: grid.failed,
+            logs,
+        })
+    }
+}
+
+/// Where [`execute`] stands: what is done, queued, training and failed.
+struct Execution<'p> {
+    plan: &'p Plan,
+    jobs: usize,
+    outcome: Outcome,
+    /// Runs to train, by index into [`Plan::runs`], in plan order.
+    queue: VecDeque<usize>,
+    /// Of the queued runs at the start, those to resume.
+    to_resume: usize,
+    /// Seconds per run so far: the finished runs' own training time seeds the estimate.
+    durations: Vec<f64>,
+    active: Vec<Active>,
+    failed: Vec<PathBuf>,
+    started: Instant,
+}
+
+impl<'p> Execution<'p> {
+    /// Reads every run's state (checking its folder's configuration) and queues the
+    /// unfinished ones.
+    fn survey(plan: &'p Plan, jobs: usize) -> Result<Self, Error> {
+        let mut grid = Execution {
+            plan,
+            jobs,
+            outcome: Outcome::default(),
+            queue: VecDeque::new(),
+            to_resume: 0,
+            durations: Vec::new(),
+            active: Vec::new(),
+            failed: Vec::new(),
+            started: Instant::now(),
+        };
+        for (i, run) in plan.runs.iter().enumerate() {
+            plan.check_folder(run)?;
+            match plan.state(run) {
+                RunState::Finished => {
+                    grid.outcome.already_finished += 1;
+                    grid.durations.extend(read_wall_s(&run.dir));
+                }
+                state => {
+                    grid.to_resume += usize::from(state == RunState::Interrupted);
+                    grid.queue.push_back(i);
+                }
+            }
+        }
+        Ok(grid)
+    }
+
+    /// Collects the children that have exited; whether any had.
+    fn reap(&mut self, progress: &mut dyn Write) -> Result<bool, Error> {
         let mut changed = false;
         let mut k = 0;
-        while k < active.len() {
-            let status = active[k]
+        while k < self.active.len() {
+            let run = &self.plan.runs[self.active[k].run];
+            match self.active[k]
                 .child
                 .try_wait()
-                .map_err(Error::io(&plan.runs[active[k].run].dir))?;
-            match status {
+                .map_err(Error::io(&run.dir))?
+            {
                 None => k += 1,
                 Some(status) => {
-                    let a = active.swap_remove(k);
-                    let run = &plan.runs[a.run];
+                    let a = self.active.swap_remove(k);
                     if status.success() {
-                        outcome.trained += 1;
-                        durations.push(a.started.elapsed().as_secs_f64());
+                        self.outcome.trained += 1;
+                        self.durations.push(a.started.elapsed().as_secs_f64());
                     } else {
-                        failed.push(run.dir.clone());
+                        self.failed.push(run.dir.clone());
                         let _ = writeln!(
                             progress,
                             "run {} failed ({status}); see {}",
                             run.name,
-                            logs.join(format!("{}.log", run.name)).display()
+                            self.plan.logs().join(format!("{}.log", run.name)).display()
                         );
                     }
                     changed = true;
                 }
             }
         }
-        while active.len() < jobs {
-            let Some(i) = queue.pop_front() else { break };
-            match spawn(plan, i, exe)? {
-                Spawned::Started(a) => active.push(a),
-                Spawned::Busy => outcome.busy += 1,
-                Spawned::Finished => outcome.already_finished += 1,
+        Ok(changed)
+    }
+
+    /// Starts queued runs while slots are free; whether the queue moved.
+    fn fill(&mut self, exe: &Path) -> Result<bool, Error> {
+        let mut changed = false;
+        while self.active.len() < self.jobs {
+            let Some(i) = self.queue.pop_front() else {
+                break;
+            };
+            match spawn(self.plan, i, exe)? {
+                Spawned::Started(a) => self.active.push(a),
+                Spawned::Busy => self.outcome.busy += 1,
+                Spawned::Finished => self.outcome.already_finished += 1,
             }
             changed = true;
         }
-        if changed || last_line.elapsed() >= Duration::from_secs(60) {
-            let done = outcome.already_finished + outcome.trained;
-            let left = total - done - active.len() - failed.len() - outcome.busy;
-            let eta = estimate_left(&durations, &active, left, jobs);
-            let _ = writeln!(
-                progress,
-                "done {done}/{total}  running {}  left {left}{}{}  elapsed {}  {}",
-                active.len(),
-                if failed.is_empty() {
-                    String::new()
-                } else {
-                    format!("  failed {}", failed.len())
-                },
-                if outcome.busy == 0 {
-                    String::new()
-                } else {
-                    format!("  busy elsewhere {}", outcome.busy)
-                },
-                format_duration(started_all.elapsed().as_secs_f64()),
-                match eta {
-                    Some(s) => format!("about {} left", format_duration(s)),
-                    None => "time left: estimated after the first run".into(),
-                }
-            );
-            last_line = Instant::now();
-        }
-        if active.is_empty() {
-            break;
-        }
-        std::thread::sleep(Duration::from_millis(100));
+        Ok(changed)
     }
-    if failed.is_empty() {
-        Ok(outcome)
-    } else {
-        Err(Error::RunsFailed { dirs: failed, logs })
+
+    /// `done 3/10  running 2  left 5  elapsed 1m 30s  about 4m 10s left`.
+    fn status_line(&self) -> String {
+        let total = self.plan.runs.len();
+        let done = self.outcome.already_finished + self.outcome.trained;
+        let left = total - done - self.active.len() - self.failed.len() - self.outcome.busy;
+        let eta = estimate_left(&self.durations, &self.active, left, self.jobs);
+        format!(
+            "done {done}/{total}  running {}  left {left}{}{}  elapsed {}  {}",
+            self.active.len(),
+            if self.failed.is_empty() {
+                String::new()
+            } else {
+                format!("  failed {}", self.failed.len())
+            },
+            if self.outcome.busy == 0 {
+                String::new()
+            } else {
+                format!("  busy elsewhere {}", self.outcome.busy)
+            },
+            format_duration(self.started.elapsed().as_secs_f64()),
+            match eta {
+                Some(s) => format!("about {} left", format_duration(s)),
+                None => "time left: estimated after the first run".into(),
+            }
+        )
     }
 }
 
@@ -684,7 +741,7 @@ mod tests {
         let d = TrainConfig::default();
         // Per replay: main + 3 sweeps of 3 values, minus those equal to the defaults.
         let mut per_replay = 1;
-        for (flag, values) in PAPER_SWEEPS {
+        for Sweep { flag, values, .. } in &SWEEPS {
             let default = match *flag {
                 "--buffer-size" => d.buffer_size.to_string(),
                 "--batch-size" => d.batch_size.to_string(),

@@ -1,0 +1,200 @@
+//! `perch report` and `perch plot`: run folders in, `results.md` and figures out.
+//!
+//! One module per section of the page, in page order: [`solve`] (the criterion and the
+//! table of times to solve), [`comparison`] (PER vs uniform), [`every_run`],
+//! [`machines`], [`curves`] (learning curves), [`sampling`] (ranks and ages of sampled
+//! transitions), [`falls`] (terminal transitions in the buffers) and [`configurations`]
+//! (the main configuration); the unfinished and skipped runs close it. Below them:
+//! [`runs`] reads run folders, [`groups`] groups them by configuration and places each
+//! group in the paper's grid, [`stats`] holds the censored quantiles and the rank test,
+//! [`text`] the number formats. [`plot_runs`] is `perch plot`.
+//!
+//! Contracts:
+//! - Only finished runs (with `summary.json`) enter tables and figures; unfinished ones
+//!   are listed. A run that did not solve counts as censored at the episodes (steps) it
+//!   ran; see [`stats`] for what that means for medians and the test.
+//! - A run folder that cannot be read whole is skipped, never an error for the others:
+//!   it is warned about ([`Written::warnings`]), counted in the page's header and listed
+//!   with its reason ([`runs`] says what is read, and how each run is visited once).
+//! - Nothing a user has is replaced: the page and its `figures/` folder must lie outside
+//!   every run folder found (links resolved), else [`report`] fails before writing
+//!   anything ([`Error::OutputInRun`]).
+//! - The page is a pure function of the run folders (and of whether a font is found):
+//!   the same folders make the same bytes.
+
+mod comparison;
+mod configurations;
+mod curves;
+mod every_run;
+mod falls;
+mod groups;
+mod machines;
+mod plot_runs;
+mod runs;
+mod sampling;
+mod solve;
+mod stats;
+mod text;
+
+pub use plot_runs::{Metric, Plotted, XAxis, plot_runs};
+
+use crate::error::Error;
+use groups::{Group, group_runs};
+use runs::{Loaded, RunData};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// What [`report`] wrote.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Written {
+    /// The results page.
+    pub results: PathBuf,
+    /// Every figure file.
+    pub figures: Vec<PathBuf>,
+    /// Configurations in the table.
+    pub configurations: usize,
+    /// Finished runs read.
+    pub finished: usize,
+    /// Unfinished runs listed.
+    pub unfinished: usize,
+    /// Run folders skipped (unreadable or incomplete), listed with their reasons.
+    pub skipped: usize,
+    /// What the user should know (skipped runs, unsearchable folders, roots without
+    /// runs, two folders of one configuration and seed), one line each.
+    pub warnings: Vec<String>,
+}
+
+/// Reads every run folder under `dir` and writes the results page `out` with its figures
+/// in `figures/` beside it; refuses (writing nothing) if either would lie inside a run
+/// folder.
+pub fn report(dir: &Path, out: &Path) -> Result<Written, Error> {
+    let loaded = runs::load_runs(&[dir.to_path_buf()])?;
+    let base = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let fig_dir = base.join("figures");
+    outside_runs(&[out, &fig_dir], &loaded.folders)?;
+    let groups = group_runs(&loaded.runs);
+    let unfinished: Vec<&RunData> = loaded.runs.iter().filter(|r| r.summary.is_none()).collect();
+    std::fs::create_dir_all(&fig_dir).map_err(Error::io(&fig_dir))?;
+    let mut figures = Vec::new();
+    let mut md = String::new();
+    write_header(&mut md, dir, &loaded, &groups);
+    solve::write_criterion(&mut md, &groups);
+    solve::write_solve_table(&mut md, &groups);
+    comparison::write_comparison(&mut md, &groups);
+    every_run::write_every_run(&mut md, &groups);
+    machines::write_machines(&mut md, &groups);
+    curves::write_curves(&mut md, &groups, &fig_dir, &mut figures)?;
+    sampling::write_sampling(&mut md, &groups, &fig_dir, &mut figures)?;
+    falls::write_falls(&mut md, &groups);
+    configurations::write_configurations(&mut md, &groups);
+    write_unfinished(&mut md, &unfinished);
+    write_skipped(&mut md, dir, &loaded);
+    crate::atomic::write(out, md.as_bytes()).map_err(Error::io(out))?;
+    Ok(Written {
+        results: out.to_path_buf(),
+        figures,
+        configurations: groups.len(),
+        finished: loaded.runs.len() - unfinished.len(),
+        unfinished: unfinished.len(),
+        skipped: loaded.skipped.len(),
+        warnings: loaded.warnings.clone(),
+    })
+}
+
+/// The title and the line that says what the page was made from.
+fn write_header(md: &mut String, dir: &Path, loaded: &Loaded, groups: &[Group<'_>]) {
+    let all = &loaded.runs;
+    let unfinished = all.iter().filter(|r| r.summary.is_none()).count();
+    let _ = writeln!(
+        md,
+        "# perch: DDPG with prioritized vs uniform replay — results\n"
+    );
+    let _ = writeln!(
+        md,
+        "Made by `perch report` from {} run folders under `{}`: {} finished, {} unfinished, \
+         {} skipped, in {} configurations. Every number and figure below comes from those folders.\n",
+        all.len() + loaded.skipped.len(),
+        dir.display(),
+        all.len() - unfinished,
+        unfinished,
+        loaded.skipped.len(),
+        groups.len()
+    );
+}
+
+/// The runs without `summary.json`, each with the episodes it has so far.
+fn write_unfinished(md: &mut String, unfinished: &[&RunData]) {
+    if unfinished.is_empty() {
+        return;
+    }
+    let _ = writeln!(md, "## Unfinished runs (not counted)\n");
+    for r in unfinished {
+        let _ = writeln!(
+            md,
+            "- `{}` ({} episodes so far)",
+            r.name(),
+            r.episodes.len()
+        );
+    }
+    md.push('\n');
+}
+
+/// The run folders that could not be read, each with why, by path below `dir`.
+fn write_skipped(md: &mut String, dir: &Path, loaded: &Loaded) {
+    if loaded.skipped.is_empty() {
+        return;
+    }
+    let _ = writeln!(md, "## Skipped run folders (not counted)\n");
+    for s in &loaded.skipped {
+        let name = s.dir.strip_prefix(dir).unwrap_or(&s.dir);
+        let _ = writeln!(md, "- `{}`: {}", name.display(), s.why);
+    }
+    md.push('\n');
+}
+
+/// Fails with [`Error::OutputInRun`] if any of `outputs` lies at or below one of the
+/// run `folders` (by canonical path, so `..` and links do not hide it).
+fn outside_runs(outputs: &[&Path], folders: &[runs::Found]) -> Result<(), Error> {
+    for out in outputs {
+        let at = resolved(out);
+        if let Some(f) = folders.iter().find(|f| at.starts_with(&f.canonical)) {
+            return Err(Error::OutputInRun {
+                out: out.to_path_buf(),
+                run: f.dir.clone(),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Where `path` would be written: its longest existing ancestor canonicalised (links
+/// and `..` resolved), the rest of it appended (`..` there taken lexically, as no link
+/// can hide in folders that do not exist yet).
+fn resolved(path: &Path) -> PathBuf {
+    use std::path::Component;
+    let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+    let parts: Vec<Component<'_>> = absolute.components().collect();
+    for existing in (1..=parts.len()).rev() {
+        let prefix: PathBuf = parts[..existing].iter().collect();
+        let Ok(mut at) = std::fs::canonicalize(&prefix) else {
+            continue;
+        };
+        for part in &parts[existing..] {
+            match part {
+                Component::ParentDir => {
+                    at.pop();
+                }
+                Component::Normal(name) => at.push(name),
+                _ => {}
+            }
+        }
+        return at;
+    }
+    absolute
+}
+
+#[cfg(test)]
+mod tests;
