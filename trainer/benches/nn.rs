@@ -217,7 +217,7 @@ fn bench_update(c: &mut Criterion) {
             let mut agent = agent(hidden, &mut rng);
             let samples = minibatch(batch, &mut rng);
             group.bench_function("networks", |bench| {
-                bench.iter(|| black_box(agent.update(&samples, true)))
+                bench.iter(|| black_box(agent.update(&samples, true).outcome))
             });
             assert!(agent.is_finite());
 

@@ -99,6 +99,19 @@ impl Networks {
     }
 }
 
+/// What [`Agent::update`] returns: its losses and the minibatch's TD errors.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Update<'a> {
+    /// The losses and mean |δ|.
+    pub outcome: UpdateOutcome,
+    /// The TD errors `δ_j = Q(s_j, a_j) − y_j` before the step, in sample order (the
+    /// critic workspace's own, borrowed until the next update).
+    pub td_errors: &'a [f32],
+    /// Whether every parameter of every network is finite after the step (as
+    /// [`Agent::is_finite`]).
+    pub finite: bool,
+}
+
 /// What one update reports.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct UpdateOutcome {
@@ -179,7 +192,6 @@ struct Batch {
     not_terminated: Vec<f32>,
     is_weights: Vec<f32>,
     target_q: Vec<f32>,
-    td_errors: Vec<f32>,
 }
 
 /// A DDPG learner with its reusable buffers.
@@ -284,11 +296,6 @@ impl Agent {
         self.nets.actor.forward(&self.act_in, &mut self.act_ws)
     }
 
-    /// The batch's TD errors `δ_j` from the last update, in sample order.
-    pub fn td_errors(&self) -> &[f32] {
-        &self.batch.td_errors
-    }
-
     /// Whether every parameter of every network is finite.
     pub fn is_finite(&self) -> bool {
         self.finite.iter().all(|&f| f)
@@ -301,7 +308,7 @@ impl Agent {
         &mut self,
         samples: &[Sample<OBS, ACT>],
         train_actor: bool,
-    ) -> UpdateOutcome {
+    ) -> Update<'_> {
         let DdpgParams {
             gamma,
             tau,
@@ -367,10 +374,10 @@ impl Agent {
             target_q: &b.target_q,
             is_weights: Some(&b.is_weights),
         };
+        // δ stays in the critic's workspace: the actor's pass below runs the critic
+        // forward and backward but leaves `td_error` as this loss wrote it.
         let critic_loss =
             critic.td_loss_backward(&td_batch, &mut self.ws.critic, &mut self.critic_grad);
-        b.td_errors.clear();
-        b.td_errors.extend_from_slice(self.ws.critic.td_error());
         // 5a. The critic's target follows in the same pass.
         let f = critic_opt.step_with_target(critic, &self.critic_grad, critic_target, tau);
         [self.finite[1], self.finite[3]] = [f.params, f.target];
@@ -383,11 +390,16 @@ impl Agent {
             [self.finite[0], self.finite[2]] = [f.params, f.target];
         }
 
-        let k = b.td_errors.len().max(1) as f32;
-        UpdateOutcome {
-            critic_loss,
-            actor_loss,
-            mean_abs_td: b.td_errors.iter().map(|d| d.abs()).sum::<f32>() / k,
+        let td_errors = self.ws.critic.td_error();
+        let k = td_errors.len().max(1) as f32;
+        Update {
+            outcome: UpdateOutcome {
+                critic_loss,
+                actor_loss,
+                mean_abs_td: td_errors.iter().map(|d| d.abs()).sum::<f32>() / k,
+            },
+            td_errors,
+            finite: self.finite.iter().all(|&f| f),
         }
     }
 }
@@ -447,9 +459,9 @@ mod tests {
                 .critic
                 .forward(&obs, &action, &mut CriticWorkspace::new())
                 .to_vec();
-            a.update(&samples, true);
+            let step = a.update(&samples, true);
             // δ_j = Q(s_j, a_j) − y_j, with Q before the step.
-            let targets: Vec<f32> = q.iter().zip(a.td_errors()).map(|(q, d)| q - d).collect();
+            let targets: Vec<f32> = q.iter().zip(step.td_errors).map(|(q, d)| q - d).collect();
             for (j, (y, want)) in targets.iter().zip(expected_targets).enumerate() {
                 if want.is_nan() {
                     // Unclipped bootstrap: 500 + 0.99·Q'(s', μ'(s')), far above 100.

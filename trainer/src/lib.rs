@@ -20,6 +20,7 @@ pub mod export;
 pub mod fpu;
 pub mod host;
 pub mod lab;
+mod learn;
 pub mod nn;
 pub mod runlog;
 pub mod train;

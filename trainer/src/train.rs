@@ -1,6 +1,6 @@
-//! The training loop: episodes of exploration with Ornstein–Uhlenbeck noise, one DDPG
-//! update per environment step once `--learning-starts` transitions are stored, the
-//! solve criterion, logs, blobs and checkpoints.
+//! The training loop around the learner ([`crate::learn`]): episodes of one environment
+//! step and, once `--learning-starts` transitions are stored, one learning step each; the
+//! solve criterion, evaluations, logs, blobs and checkpoints.
 //!
 //! Invariants:
 //! - Determinism: every random number comes from the run's seed — network
@@ -22,12 +22,13 @@ use crate::config::TrainConfig;
 use crate::ddpg::{Agent, DdpgParams, Networks, ObsNorm};
 use crate::error::Error;
 use crate::export;
+use crate::learn::Learner;
 use crate::nn::{AdamConfig, HiddenSizes};
 use crate::runlog::{self, EpisodeRow, EvalRow, Progress, SamplingWindow, Summary};
 use perch_core::noise::{OrnsteinUhlenbeck, OuParams};
-use perch_core::replay::{HostReplay, ReplayKind, ReplayParams, Sample, Transition};
+use perch_core::replay::{HostReplay, ReplayParams, Sample, Transition};
 use perch_tasks::{Env, Task};
-use rand::{RngCore, SeedableRng};
+use rand::SeedableRng;
 use rand_pcg::Pcg64;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -38,8 +39,7 @@ use std::time::Instant;
 
 /// Checkpoint file name inside a run folder.
 pub const CHECKPOINT: &str = checkpoint::FILE;
-/// Smallest standard deviation an observation normalisation divides by.
-pub const OBS_STD_FLOOR: f32 = 1e-3;
+pub use crate::learn::OBS_STD_FLOOR;
 /// Updates per line of `sampling.csv`.
 pub const SAMPLING_WINDOW: u64 = 5_000;
 
@@ -101,6 +101,18 @@ struct History {
 /// A run's checkpoint.
 type Checkpoint<const OBS: usize, const ACT: usize> = checkpoint::Checkpoint<OBS, ACT, History>;
 
+/// What one episode did.
+struct EpisodeResult {
+    steps: u64,
+    episode_return: f64,
+    /// Means over the episode's updates (NaN if none).
+    critic_loss: f64,
+    actor_loss: f64,
+    mean_abs_td: f64,
+    /// It ended by termination (not the time limit, the step limit or an instability).
+    terminated: bool,
+}
+
 /// What one environment step did.
 struct EnvStep {
     reward: f64,
@@ -147,7 +159,7 @@ impl<const OBS: usize, const ACT: usize> Stepper<OBS, ACT> {
 
     /// Transitions stored in the replay.
     pub fn replay_len(&self) -> usize {
-        self.run.replay.len()
+        self.run.learner.replay.len()
     }
 }
 
@@ -158,16 +170,8 @@ struct Run<const OBS: usize, const ACT: usize> {
     env: Box<dyn Env>,
     /// The environment of the evaluations (`--eval-every`), apart from training's.
     eval_env: Option<Box<dyn Env>>,
-    agent: Agent,
-    replay: HostReplay<OBS, ACT>,
-    noise: OrnsteinUhlenbeck<ACT>,
-    explore_rng: Pcg64,
-    replay_rng: Pcg64,
-    samples: Vec<Sample<OBS, ACT>>,
-    slots: Vec<usize>,
-    priorities: Vec<f32>,
-    action_low: [f32; ACT],
-    action_high: [f32; ACT],
+    /// The agent, its replay and its exploration ([`crate::learn`]).
+    learner: Learner<OBS, ACT>,
     h: History,
     wall_before: f64,
     /// The run folder's lock, held while the run trains (none for a [`Stepper`]).
@@ -445,21 +449,20 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         let replay =
             HostReplay::<OBS, ACT>::with_capacity(replay_params(&config), config.buffer_size)?;
         let noise = OrnsteinUhlenbeck::new(ou_params(&config))?;
+        let learner = Learner::new(
+            agent,
+            replay,
+            noise,
+            (explore_rng, replay_rng),
+            (action_low, action_high),
+            config.batch_size,
+        );
         Ok(Self {
-            samples: vec![Sample::EMPTY; config.batch_size],
-            slots: Vec::with_capacity(config.batch_size),
-            priorities: Vec::with_capacity(config.batch_size),
             config,
             dir,
             env,
             eval_env,
-            agent,
-            replay,
-            noise,
-            explore_rng,
-            replay_rng,
-            action_low,
-            action_high,
+            learner,
             h: History {
                 total_steps: 0,
                 updates: 0,
@@ -518,15 +521,16 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             why,
         })?;
         let mut run = Self::build(ck.config, dir.to_path_buf(), Some(ck.nets))?;
-        run.replay
+        run.learner
+            .replay
             .restore(ck.replay_pushes, &ck.replay_transitions, &ck.replay_heap)
             .map_err(|e| Error::Checkpoint {
                 path: dir.join(CHECKPOINT),
                 why: format!("its replay contents: {e}"),
             })?;
-        run.agent.set_obs_norm(ck.obs_norm);
-        run.explore_rng = ck.explore_rng;
-        run.replay_rng = ck.replay_rng;
+        run.learner.agent.set_obs_norm(ck.obs_norm);
+        run.learner.explore_rng = ck.explore_rng;
+        run.learner.replay_rng = ck.replay_rng;
         run.h = ck.history;
         run.wall_before = ck.wall_s;
         run.lock = Some(lock);
@@ -537,13 +541,13 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         let ck = Checkpoint::<OBS, ACT> {
             version: checkpoint::VERSION,
             config: self.config.clone(),
-            nets: self.agent.networks().clone(),
-            obs_norm: self.agent.obs_norm().cloned(),
-            explore_rng: self.explore_rng.clone(),
-            replay_rng: self.replay_rng.clone(),
-            replay_pushes: self.replay.pushes(),
-            replay_transitions: self.replay.transitions().to_vec(),
-            replay_heap: self.replay.heap_entries().to_vec(),
+            nets: self.learner.agent.networks().clone(),
+            obs_norm: self.learner.agent.obs_norm().cloned(),
+            explore_rng: self.learner.explore_rng.clone(),
+            replay_rng: self.learner.replay_rng.clone(),
+            replay_pushes: self.learner.replay.pushes(),
+            replay_transitions: self.learner.replay.transitions().to_vec(),
+            replay_heap: self.learner.replay.heap_entries().to_vec(),
             history: self.h.clone(),
             wall_s,
         };
@@ -572,7 +576,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         let Some(env) = self.eval_env.as_mut() else {
             return Ok(());
         };
-        let agent = &mut self.agent;
+        let agent = &mut self.learner.agent;
         let policy = |obs: &[f64]| {
             let mut action = [0.0f32; ACT];
             for (a, m) in action.iter_mut().zip(agent.act(&to_array::<OBS>(obs))) {
@@ -608,8 +612,8 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
 
     fn write_blob(&self, name: &str) -> Result<(), Error> {
         let bytes = export::actor_blob(
-            &self.agent.networks().actor,
-            self.agent.obs_norm(),
+            &self.learner.agent.networks().actor,
+            self.learner.agent.obs_norm(),
             &self.config.task,
             self.config.seed,
             self.h.total_steps,
@@ -618,32 +622,12 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         atomic::write(&path, &bytes).map_err(Error::io(&path))
     }
 
-    /// β at the current step: linear from β0 to 1 over `beta_steps`.
-    fn beta(&self) -> f32 {
-        let steps = self
-            .config
-            .beta_steps
-            .unwrap_or(self.config.step_limit())
-            .max(1) as f64;
-        let frac = (self.h.total_steps as f64 / steps).min(1.0);
-        (self.config.beta0 + (1.0 - self.config.beta0) * frac) as f32
-    }
-
     /// The average that counts as solved (the task's unless the flag set one).
     fn solve_threshold(&self) -> f64 {
         let task = Task::from_name(&self.config.task).map(|t| t.spec().solve_threshold);
         self.config
             .solve_threshold
             .unwrap_or_else(|| task.unwrap_or(f64::INFINITY))
-    }
-
-    /// Whether enough transitions are stored for updates to run.
-    fn learning(&self) -> bool {
-        self.replay.len() as u64
-            >= self
-                .config
-                .learning_starts
-                .max(self.config.batch_size as u64)
     }
 
     fn finished(&self) -> bool {
@@ -683,24 +667,24 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 });
             }
             let episode = self.h.rows.len() as u64 + 1;
-            let (steps, ret, losses, terminated) = self.episode(episode)?;
+            let result = self.episode(episode)?;
             if recent.len() == window {
                 recent.pop_front();
             }
-            recent.push_back(ret);
+            recent.push_back(result.episode_return);
             let avg = recent.iter().sum::<f64>() / recent.len() as f64;
             let wall_s = wall(self.wall_before);
             let row = EpisodeRow {
                 episode,
-                steps,
-                episode_return: ret,
+                steps: result.steps,
+                episode_return: result.episode_return,
                 avg100: avg,
                 total_steps: self.h.total_steps,
                 wall_s,
-                critic_loss: losses[0],
-                actor_loss: losses[1],
-                mean_abs_td: losses[2],
-                terminated,
+                critic_loss: result.critic_loss,
+                actor_loss: result.actor_loss,
+                mean_abs_td: result.mean_abs_td,
+                terminated: result.terminated,
             };
             let sps = (self.h.total_steps - steps_at_start) as f64
                 / started.elapsed().as_secs_f64().max(1e-9);
@@ -825,9 +809,8 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         line
     }
 
-    /// Runs one episode; returns its steps, return, mean (critic loss, actor loss, |δ|)
-    /// and whether it ended by termination.
-    fn episode(&mut self, episode: u64) -> Result<(u64, f64, [f64; 3], bool), Error> {
+    /// Runs one episode.
+    fn episode(&mut self, episode: u64) -> Result<EpisodeResult, Error> {
         let mut obs = self.reset(episode);
         let (mut steps, mut ret) = (0u64, 0.0f64);
         let mut sums = [0.0f64; 3];
@@ -846,18 +829,25 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 break step.terminated;
             }
         };
-        let means = if n_updates == 0 {
+        let [critic_loss, actor_loss, mean_abs_td] = if n_updates == 0 {
             [f64::NAN; 3]
         } else {
             sums.map(|s| s / n_updates as f64)
         };
-        Ok((steps, ret, means, terminated))
+        Ok(EpisodeResult {
+            steps,
+            episode_return: ret,
+            critic_loss,
+            actor_loss,
+            mean_abs_td,
+            terminated,
+        })
     }
 
     /// Starts episode `episode`: resets the task with its seed and the noise; returns the
     /// first observation.
     fn reset(&mut self, episode: u64) -> [f32; OBS] {
-        self.noise.reset();
+        self.learner.noise.reset();
         to_array(
             &self
                 .env
@@ -866,25 +856,10 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
     }
 
     /// One environment step from `obs` (which becomes the next observation): act, step
-    /// the task, store the transition and, once learning, make one update.
+    /// the task, store the transition and, once learning, take one learning step.
     fn env_step(&mut self, obs: &mut [f32; OBS]) -> Result<EnvStep, Error> {
-        // Act: uniform random actions until learning starts (if --random-start),
-        // then μ(s) plus OU noise (in action units), clamped to the bounds.
-        let mut action = [0.0f32; ACT];
-        if self.config.random_start && !self.learning() {
-            for (i, a) in action.iter_mut().enumerate() {
-                let u = (self.explore_rng.next_u32() >> 8) as f32 / (1u32 << 24) as f32;
-                *a = self.action_low[i] + u * (self.action_high[i] - self.action_low[i]);
-            }
-        } else {
-            let noise = self.noise.sample(&mut self.explore_rng);
-            let mu = self.agent.act(obs);
-            for i in 0..ACT {
-                action[i] = (mu[i] + noise[i]).clamp(self.action_low[i], self.action_high[i]);
-            }
-        }
-        let action_f64 = action.map(f64::from);
-        let step = match self.env.step(&action_f64) {
+        let action = self.learner.explore(&self.config, obs);
+        let step = match self.env.step(&action.map(f64::from)) {
             Ok(step) => step,
             // MuJoCo reset the simulation: no transition to store (its next state would be
             // the restart), the episode ends here, and the run counts it.
@@ -906,7 +881,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             Err(e) => return Err(e.into()),
         };
         let next_obs: [f32; OBS] = to_array(&step.obs);
-        self.replay.push(Transition {
+        self.learner.remember(Transition {
             obs: *obs,
             action,
             reward: step.reward as f32,
@@ -917,14 +892,18 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         *obs = next_obs;
 
         let mut update = None;
-        if self.learning() {
-            if self.config.obs_norm && self.agent.obs_norm().is_none() {
-                // Freeze the statistics of everything stored so far (see --obs-norm).
-                let rows = self.replay.transitions().iter().map(|t| &t.obs[..]);
-                let norm = ObsNorm::from_rows(rows, OBS, OBS_STD_FLOOR);
-                self.agent.set_obs_norm(Some(norm));
-            }
-            update = Some(self.update()?);
+        if self.learner.learning(&self.config) {
+            self.learner.freeze_obs_norm(&self.config);
+            let out =
+                self.learner
+                    .learning_step(&self.config, self.h.total_steps, self.h.updates)?;
+            self.h.updates += 1;
+            self.h.record_minibatch(
+                self.learner.minibatch(),
+                self.h.total_steps,
+                self.learner.replay.len(),
+            );
+            update = Some(out);
         }
         if self.config.eval_every > 0 && self.h.total_steps.is_multiple_of(self.config.eval_every) {
             self.evaluate()?;
@@ -936,45 +915,27 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             update,
         })
     }
+}
 
-    fn update(&mut self) -> Result<crate::ddpg::UpdateOutcome, Error> {
-        let beta = self.beta();
-        self.replay
-            .sample(&mut self.replay_rng, beta, &mut self.samples)?;
-        let train_actor = self.h.updates >= self.config.actor_delay;
-        let out = self.agent.update(&self.samples, train_actor);
-        self.h.updates += 1;
-        if !(out.critic_loss.is_finite() && out.actor_loss.is_finite() && self.agent.is_finite()) {
-            return Err(Error::NonFinite {
-                update: self.h.updates,
-            });
-        }
-        // New priorities |δ| + ε for the sampled slots.
-        self.slots.clear();
-        self.priorities.clear();
-        let eps = self.config.priority_eps as f32;
-        for (s, d) in self.samples.iter().zip(self.agent.td_errors()) {
-            self.slots.push(s.slot);
-            self.priorities.push(d.abs() + eps);
-            self.h
-                .window
+impl History {
+    /// Counts one minibatch in the current sampling window (its ranks, ages and falls),
+    /// closing the window into `sampling.csv`'s rows after [`SAMPLING_WINDOW`] updates.
+    fn record_minibatch<const OBS: usize, const ACT: usize>(
+        &mut self,
+        samples: &[Sample<OBS, ACT>],
+        total_steps: u64,
+        fill: usize,
+    ) {
+        for s in samples {
+            self.window
                 .record(s.rank as u64, s.age as u64, s.transition.terminated);
         }
-        if self.config.replay == ReplayKind::Rank {
-            self.replay
-                .update_priorities(&self.slots, &self.priorities)?;
-            let every = self.config.rebalance_every.unwrap_or(0);
-            if every > 0 && self.h.updates.is_multiple_of(every) {
-                self.replay.rebalance();
-            }
+        self.window.updates += 1;
+        if self.window.updates >= SAMPLING_WINDOW {
+            self.window.total_steps = total_steps;
+            self.window.fill = fill as u64;
+            self.windows.push(std::mem::take(&mut self.window));
         }
-        self.h.window.updates += 1;
-        if self.h.window.updates >= SAMPLING_WINDOW {
-            self.h.window.total_steps = self.h.total_steps;
-            self.h.window.fill = self.replay.len() as u64;
-            self.h.windows.push(std::mem::take(&mut self.h.window));
-        }
-        Ok(out)
     }
 }
 
