@@ -736,6 +736,18 @@ mod tests {
     }
 
     #[test]
+    fn every_swept_flag_is_one_the_grid_sets_itself() {
+        for sweep in &SWEEPS {
+            assert!(GRID_FLAGS.contains(&sweep.flag), "{}", sweep.flag);
+            // The flag names the config.json key it sets.
+            assert_eq!(
+                sweep.flag.trim_start_matches('-').replace('-', "_"),
+                sweep.key
+            );
+        }
+    }
+
+    #[test]
     fn the_grid_dedupes_points_that_are_the_main_configuration() {
         let p = plan(false);
         let d = TrainConfig::default();

@@ -5,6 +5,7 @@ use super::groups::{Group, derived_keys};
 use serde_json::Value;
 use std::fmt::Write as _;
 
+/// The section, when the runs have a main configuration (a group without differences).
 pub(super) fn write_configurations(md: &mut String, groups: &[Group<'_>]) {
     let Some(main) = groups.iter().find(|g| g.diffs.is_empty()) else {
         return;

@@ -8,6 +8,8 @@ use perch_core::replay::ReplayKind;
 use serde_json::Value;
 use std::fmt::Write as _;
 
+/// What *solved*, *episodes to solve* and *censored* mean, with the runs' own window
+/// and threshold (the first group's; 100 and 950 where its config.json lacks them).
 pub(super) fn write_criterion(md: &mut String, groups: &[Group<'_>]) {
     let Some(g) = groups.first() else {
         let _ = writeln!(md, "No finished runs.\n");
@@ -32,6 +34,8 @@ pub(super) fn write_criterion(md: &mut String, groups: &[Group<'_>]) {
     );
 }
 
+/// One row per configuration: runs solved, the censored median [IQR] of episodes and of
+/// steps to solve, and the paper's value.
 pub(super) fn write_solve_table(md: &mut String, groups: &[Group<'_>]) {
     let _ = writeln!(md, "## Episodes and steps to solve\n");
     let _ = writeln!(
