@@ -3,6 +3,7 @@
 
 use super::groups::Group;
 use super::stats;
+use perch_core::replay::ReplayKind;
 use std::fmt::Write as _;
 
 /// Pairs of a PER and a uniform group at the same grid point.
@@ -42,11 +43,11 @@ pub(super) fn write_comparison(md: &mut String, groups: &[Group<'_>]) {
 fn pairs<'g, 'a>(groups: &'g [Group<'a>]) -> Vec<Pair<'g, 'a>> {
     groups
         .iter()
-        .filter(|g| g.replay == "rank")
+        .filter(|g| g.is_per())
         .filter_map(|per| {
             groups
                 .iter()
-                .find(|u| u.replay == "uniform" && u.diffs == per.diffs)
+                .find(|u| u.replay == Some(ReplayKind::Uniform) && u.diffs == per.diffs)
                 .map(|u| (per, u))
         })
         .collect()

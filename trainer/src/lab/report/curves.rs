@@ -97,7 +97,7 @@ impl PaperFigure {
     pub(super) fn members<'g, 'a>(&self, groups: &'g [Group<'a>]) -> Vec<&'g Group<'a>> {
         groups
             .iter()
-            .filter(|g| self.replay.is_none_or(|r| g.replay == r.name()))
+            .filter(|g| self.replay.is_none_or(|r| g.replay == Some(r)))
             .filter(|g| match self.sweep {
                 None => g.diffs.is_empty(),
                 Some(key) => g.diffs.iter().all(|(k, _)| k == key),
@@ -126,7 +126,7 @@ fn curves_figure(title: &str, members: &[&Group<'_>], by_replay: bool) -> Figure
                 band,
                 dashed: false,
                 color: if by_replay {
-                    usize::from(g.replay != "rank")
+                    usize::from(!g.is_per())
                 } else {
                     i
                 },

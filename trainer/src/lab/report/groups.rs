@@ -17,6 +17,7 @@ use super::runs::RunData;
 use super::stats::Obs;
 use crate::lab::paper::SWEEPS;
 use crate::runlog::Summary;
+use perch_core::replay::ReplayKind;
 use serde_json::{Map, Value};
 
 /// The runs of one configuration.
@@ -28,8 +29,8 @@ pub struct Group<'a> {
     pub hash: String,
     /// Its finished runs, by seed.
     pub runs: Vec<&'a RunData>,
-    /// `rank` or `uniform`.
-    pub replay: String,
+    /// The replay `config.json` names; `None` when it names none that perch knows.
+    pub replay: Option<ReplayKind>,
     /// The settings that differ from the reference configuration (replay aside), swept
     /// settings first.
     pub diffs: Vec<(String, Value)>,
@@ -38,11 +39,7 @@ pub struct Group<'a> {
 impl Group<'_> {
     /// `PER` or `uniform`.
     pub fn replay_name(&self) -> &'static str {
-        if self.replay == "rank" {
-            "PER"
-        } else {
-            "uniform"
-        }
+        if self.is_per() { "PER" } else { "uniform" }
     }
 
     /// E.g. `PER, main` or `uniform, replay 10^5`.
@@ -64,7 +61,7 @@ impl Group<'_> {
 
     /// Whether the runs use rank-based prioritized replay.
     pub fn is_per(&self) -> bool {
-        self.replay == "rank"
+        self.replay == Some(ReplayKind::Rank)
     }
 
     /// A number of the configuration.
@@ -139,8 +136,7 @@ pub fn group_runs(runs: &[RunData]) -> Vec<Group<'_>> {
                 replay: config
                     .get("replay")
                     .and_then(Value::as_str)
-                    .unwrap_or("?")
-                    .to_string(),
+                    .and_then(|name| name.parse().ok()),
                 config,
                 runs: vec![run],
                 diffs: Vec::new(),
@@ -165,7 +161,7 @@ pub fn group_runs(runs: &[RunData]) -> Vec<Group<'_>> {
 
 /// Table order: main first, then each sweep by value, then anything else; PER first.
 fn sort_key(g: &Group<'_>) -> (usize, String, f64, bool, String) {
-    let replay_last = g.replay != "rank";
+    let replay_last = !g.is_per();
     match g.diffs.as_slice() {
         [] => (0, String::new(), 0.0, replay_last, String::new()),
         [(k, v)] if sweep_index(k).is_some() => {

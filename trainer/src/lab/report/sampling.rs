@@ -351,10 +351,10 @@ fn top_bin(n: u64) -> usize {
 
 /// Per replay, the runs the sampling analysis reads: the configuration with the paper's
 /// analysis buffer ([`SEGMENTS`]) among the replay-size sweep, else the main one.
-fn sampling_runs<'g, 'a>(groups: &'g [Group<'a>], replay: &str) -> Option<&'g Group<'a>> {
+fn sampling_runs<'g, 'a>(groups: &'g [Group<'a>], replay: ReplayKind) -> Option<&'g Group<'a>> {
     let sweep: Vec<&Group<'a>> = groups
         .iter()
-        .filter(|g| g.replay == replay && g.diffs.iter().all(|(k, _)| k == "buffer_size"))
+        .filter(|g| g.replay == Some(replay) && g.diffs.iter().all(|(k, _)| k == "buffer_size"))
         .collect();
     sweep
         .iter()
@@ -371,7 +371,7 @@ pub(super) fn write_sampling(
     figures: &mut Vec<PathBuf>,
 ) -> Result<(), Error> {
     let set = |replay: ReplayKind| {
-        sampling_runs(groups, replay.name()).map(|g| ReplaySet {
+        sampling_runs(groups, replay).map(|g| ReplaySet {
             label: g.label(),
             runs: g.runs.clone(),
             capacity: g.number("buffer_size").unwrap_or(0.0) as u64,
