@@ -1,21 +1,21 @@
 //! `perch report` and `perch plot`: run folders in, `results.md` and figures out.
 //!
-//! One module per section of the page, in page order: [`solve`] (the criterion and the
-//! table of times to solve), [`comparison`] (PER vs uniform), [`every_run`],
-//! [`machines`], [`curves`] (learning curves), [`sampling`] (ranks and ages of sampled
-//! transitions), [`falls`] (terminal transitions in the buffers) and [`configurations`]
+//! One module per section of the page, in page order: `solve` (the criterion and the
+//! table of times to solve), `comparison` (PER vs uniform), `every_run`,
+//! `machines`, `curves` (learning curves), `sampling` (ranks and ages of sampled
+//! transitions), `falls` (terminal transitions in the buffers) and `configurations`
 //! (the main configuration); the unfinished and skipped runs close it. Below them:
-//! [`runs`] reads run folders, [`groups`] groups them by configuration and places each
-//! group in the paper's grid, [`stats`] holds the censored quantiles and the rank test,
-//! [`text`] the number formats. [`plot_runs`] is `perch plot`.
+//! `runs` reads run folders, `groups` groups them by configuration and places each
+//! group in the paper's grid, `stats` holds the censored quantiles and the rank test,
+//! `text` the number formats. `plot_runs` is `perch plot`.
 //!
 //! Contracts:
 //! - Only finished runs (with `summary.json`) enter tables and figures; unfinished ones
 //!   are listed. A run that did not solve counts as censored at the episodes (steps) it
-//!   ran; see [`stats`] for what that means for medians and the test.
+//!   ran; see `stats` for what that means for medians and the test.
 //! - A run folder that cannot be read whole is skipped, never an error for the others:
 //!   it is warned about ([`Written::warnings`]), counted in the page's header and listed
-//!   with its reason ([`runs`] says what is read, and how each run is visited once).
+//!   with its reason (`runs` says what is read, and how each run is visited once).
 //! - Nothing a user has is replaced: the page and its `figures/` folder must lie outside
 //!   every run folder found (links resolved), else [`report`] fails before writing
 //!   anything ([`Error::OutputInRun`]).

@@ -74,7 +74,8 @@ pub struct Plotted {
     pub runs: usize,
     /// Run folders skipped (unreadable, or without episodes).
     pub skipped: usize,
-    /// What the user should know (see [`runs::Loaded::warnings`]), one line each.
+    /// What the user should know (skipped runs, unsearchable folders, roots without
+    /// runs, two folders of one configuration and seed), one line each.
     pub warnings: Vec<String>,
 }
 
