@@ -1,29 +1,255 @@
 //! The Cortex-M4F firmware (`deploy/firmware`) under QEMU computes the same actions as
-//! the host, bit for bit.
+//! the host, bit for bit, for every committed fixture.
 //!
-//! The test builds the firmware (release, `--locked`, into `target/firmware`) with its
-//! committed fixture (`deploy/firmware/data/`: the 4-64-64-1 demo blob and a recorded
-//! observation sequence ending in injected faults), runs it on QEMU's `mps2-an386` under
-//! `timeout`, and compares every printed action (hex f32 bits) and fault code with the
-//! host's [`ControlLoop`] over the same blob and observations. A missing
-//! `qemu-system-arm` is a failure, not a skip (`scripts/setup.sh --qemu` installs it).
+//! A fixture is a weight blob and an observation sequence (raw little-endian f32 rows)
+//! under `deploy/firmware/data/`:
+//! - `data/{policy.blob,obs.bin}` (the firmware's default inputs): the inverted
+//!   pendulum's 4-64-64-1 demo blob, 200 recorded ticks and 5 fault rows;
+//! - `data/inverted-double-pendulum/{policy.blob,obs.bin}`: a trained 9-64-64-1 double
+//!   pendulum blob, 300 recorded ticks and 7 fault rows.
 //!
-//! Fixture provenance: the blob must equal `demo::pendulum_blob(64, 64, 1e-3, 1)`
-//! (checked here). The observations were recorded from the simulator with that blob;
+//! Each fixture goes through the same code path ([`check`], generic over the actor's
+//! sizes): the test builds the firmware (release, `--locked`) with `PERCH_FIRMWARE_BLOB`
+//! and `PERCH_FIRMWARE_OBS` pointing at the fixture (the default fixture is built with
+//! neither set, which is the firmware's default build), each fixture into its own
+//! `CARGO_TARGET_DIR` (`target/firmware`, `target/firmware-idp`) so that the tests, which
+//! run in parallel threads, never share or rebuild each other's output. It runs the ELF on
+//! QEMU's `mps2-an386` under `timeout`, and asserts: one line per observation row, every
+//! printed action (hex f32 bits) and fault code equal to the host's [`ControlLoop`] over
+//! the same blob, observations and task loop configuration; the recorded ticks fault-free
+//! and each fault row's documented fault code (so that every guard acted on the device);
+//! the firmware's statistics line. A missing `qemu-system-arm` is a failure, not a skip
+//! (`scripts/setup.sh --qemu` installs it).
+//!
+//! Fixture provenance:
+//! - the pendulum blob must equal `demo::pendulum_blob(64, 64, 1e-3, 1)` (checked here);
+//! - the double pendulum blob is `best.perch` of `perch train --task
+//!   inverted-double-pendulum --preset lillicrap --hidden 64,64 --max-steps 20000
+//!   --eval-every 5000 --eval-episodes 5 --seed 0` at commit 2500ea3 (dev build, AMD EPYC
+//!   with AVX2; a second run there gave the same bytes; its evaluation at 20,000 steps
+//!   averaged 3,025 over 5 episodes, and `perch eval` over 100 episodes gives 1,454). A
+//!   test cannot re-derive a trained blob, so it checks that the blob decodes to a
+//!   9-64-64-1 actor and names the task;
+//! - the observations were recorded from the host simulator (`sim::MujocoPlant`, seed 0,
+//!   restarting after each fall) with the fixture's blob in the task's loop, then the
+//!   fault rows of [`Fixture::faults`] appended (checked here).
+//!
 //! `PERCH_REGENERATE_FIRMWARE_DATA=1 cargo test -p perch-tests --test firmware_qemu`
-//! rewrites both files (the recording comes from MuJoCo, so it is not re-checked).
+//! rewrites the pendulum's blob and both observation files from the committed (or, for
+//! the pendulum, re-made) blobs; to replace the trained blob, copy a new `best.perch` over
+//! it first. The recordings come from MuJoCo, so they are not re-checked.
 
 use perch_core::mlp::Actor;
 use perch_deploy::plant::PlantFailure;
-use perch_deploy::{Clock, ControlLoop, Plant, sim};
+use perch_deploy::{Clock, ControlLoop, LoopConfig, Plant, Stats, sim};
+use perch_tasks::Task;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// Seed and noise of the fixture's demo blob.
-const BLOB_SEED: u64 = 1;
-const BLOB_NOISE: f32 = 1e-3;
-/// Recorded ticks before the injected fault rows.
-const RECORDED_TICKS: u64 = 200;
+/// The firmware's core clock (mps2-an386, SysTick's rate), as in `deploy/firmware`.
+const CORE_HZ: u64 = 25_000_000;
+
+/// The fixture folder the firmware's build script reads when no path is given.
+const DEFAULT_DIR: &str = "data";
+
+/// Where a fixture's blob comes from.
+enum Source {
+    /// `demo::pendulum_blob(h1, h2, noise, seed)`: re-made and compared byte for byte.
+    PendulumDemo {
+        h1: usize,
+        h2: usize,
+        noise: f32,
+        seed: u64,
+    },
+    /// A trained blob, committed as it is (module doc); only its header is checked.
+    Trained,
+}
+
+/// One committed fixture.
+struct Fixture<const OBS: usize> {
+    task: Task,
+    /// The fixture's folder, relative to `deploy/firmware`.
+    dir: &'static str,
+    /// The firmware's `CARGO_TARGET_DIR`, relative to the workspace root.
+    target: &'static str,
+    blob: Source,
+    /// Ticks recorded from the simulator before the fault rows.
+    recorded_ticks: u64,
+    /// Rows appended after the recording so that every guard acts, with the fault code
+    /// each must produce; the last row is a clean one.
+    faults: &'static [([f32; OBS], &'static str)],
+}
+
+const PENDULUM: Fixture<4> = Fixture {
+    task: Task::InvertedPendulum,
+    dir: DEFAULT_DIR,
+    target: "target/firmware",
+    blob: Source::PendulumDemo {
+        h1: 64,
+        h2: 64,
+        noise: 1e-3,
+        seed: 1,
+    },
+    recorded_ticks: 200,
+    // Non-finite angle, infinite velocity, cart beyond the rail, a velocity beyond its
+    // bound, then a clean row.
+    faults: &[
+        ([0.0, f32::NAN, 0.0, 0.0], "nonfinite1"),
+        ([0.0, 0.0, f32::INFINITY, 0.0], "nonfinite2"),
+        ([5.0, 0.0, 0.0, 0.0], "range0"),
+        ([0.0, 0.0, 0.0, -100.0], "range3"),
+        ([0.01, -0.02, 0.05, 0.1], "ok"),
+    ],
+};
+
+/// The double pendulum upright and at rest: `x`, `sin θ1`, `sin θ2`, `cos θ1`, `cos θ2`,
+/// the three velocities and the constraint force.
+const UPRIGHT: [f32; 9] = [0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0];
+
+/// [`UPRIGHT`] with entry `i` set to `x`.
+const fn upright_with(i: usize, x: f32) -> [f32; 9] {
+    let mut row = UPRIGHT;
+    row[i] = x;
+    row
+}
+
+const DOUBLE_PENDULUM: Fixture<9> = Fixture {
+    task: Task::InvertedDoublePendulum,
+    dir: "data/inverted-double-pendulum",
+    target: "target/firmware-idp",
+    blob: Source::Trained,
+    recorded_ticks: 300,
+    // The guard's bounds (perch-tasks): x ±1.1, sines and cosines ±1, velocities and the
+    // force ±10. A NaN sine, an infinite velocity, the cart beyond the rail, a cosine above
+    // 1 (no angle has one), a velocity and the force beyond ±10, then a clean row (the
+    // bounds are inclusive: cos = 1 passes).
+    faults: &[
+        (upright_with(1, f32::NAN), "nonfinite1"),
+        (upright_with(7, f32::NEG_INFINITY), "nonfinite7"),
+        (upright_with(0, 1.5), "range0"),
+        (upright_with(4, 1.25), "range4"),
+        (upright_with(6, 25.0), "range6"),
+        (upright_with(8, -12.0), "range8"),
+        ([0.02, 0.01, -0.03, 1.0, 0.9995, 0.1, -0.2, 0.3, 0.0], "ok"),
+    ],
+};
+
+#[test]
+fn pendulum_firmware_under_qemu_matches_the_host_bit_for_bit() {
+    check::<4, 64, 64, 1>(&PENDULUM);
+}
+
+#[test]
+fn double_pendulum_firmware_under_qemu_matches_the_host_bit_for_bit() {
+    check::<9, 64, 64, 1>(&DOUBLE_PENDULUM);
+}
+
+/// Everything the module doc says, for one fixture whose actor is `OBS-H1-H2-ACT`.
+fn check<const OBS: usize, const H1: usize, const H2: usize, const ACT: usize>(f: &Fixture<OBS>) {
+    let name = f.task.name();
+    if std::env::var_os("PERCH_REGENERATE_FIRMWARE_DATA").is_some() {
+        regenerate::<OBS, H1, H2, ACT>(f);
+    }
+    let dir = firmware_dir().join(f.dir);
+    let (blob_path, obs_path) = (dir.join("policy.blob"), dir.join("obs.bin"));
+    let blob = std::fs::read(&blob_path).unwrap();
+    let obs = std::fs::read(&obs_path).unwrap();
+
+    // The blob: the documented one, for this task and actor shape.
+    if let Some(demo) = demo_blob(&f.blob) {
+        assert_eq!(
+            blob, demo,
+            "{name}: the committed blob is not the documented demo blob (module doc)"
+        );
+    }
+    let mut actor = perch_core::shipped::boxed_zeroed::<OBS, H1, H2, ACT>();
+    let header = perch_core::blob::decode_into(&blob, &mut actor)
+        .unwrap_or_else(|e| panic!("{name}: the blob is not a {OBS}-{H1}-{H2}-{ACT} actor: {e}"));
+    assert_eq!(header.meta.task.as_str(), name, "the blob names its task");
+
+    // The observations: the recording, then exactly the fault rows.
+    let row = 4 * OBS;
+    assert_eq!(obs.len() % row, 0, "{name}: whole rows of {OBS} f32");
+    let rows = obs.len() / row;
+    assert_eq!(
+        rows as u64,
+        f.recorded_ticks + f.faults.len() as u64,
+        "{name}: recorded ticks plus fault rows"
+    );
+    let expected_tail: Vec<u8> = f
+        .faults
+        .iter()
+        .flat_map(|(r, _)| r.iter().flat_map(|x| x.to_le_bytes()))
+        .collect();
+    assert_eq!(
+        &obs[obs.len() - expected_tail.len()..],
+        expected_tail,
+        "{name}: the fixture must end with the fault rows"
+    );
+
+    let (want, host_stats) = host_lines(&actor, f.task, &obs);
+    assert_eq!(want.len(), rows);
+    // The recording is clean and every fault row trips its guard (on the host, here; on
+    // the device, through the comparison below).
+    let codes: Vec<&str> = want.iter().map(|l| fault_code_of(l)).collect();
+    let (recorded, injected) = codes.split_at(f.recorded_ticks as usize);
+    assert!(
+        recorded.iter().all(|c| *c == "ok"),
+        "{name}: a recorded tick faulted: {recorded:?}"
+    );
+    let documented: Vec<&str> = f.faults.iter().map(|(_, c)| *c).collect();
+    assert_eq!(injected, documented, "{name}: the fault rows' codes");
+
+    let elf = build_firmware(f);
+    let (status, stdout) = run_qemu(&elf);
+    assert!(
+        status.success(),
+        "{name}: firmware exited with {status}:\n{stdout}"
+    );
+    assert!(
+        stdout.contains(&format!("# actor {OBS}-{H1}-{H2}-{ACT} task {name:?}")),
+        "{name}: the firmware runs the fixture's actor:\n{stdout}"
+    );
+    let got: Vec<&str> = stdout
+        .lines()
+        .map(str::trim_end)
+        .filter(|l| !l.starts_with('#') && !l.is_empty())
+        .collect();
+    assert_eq!(
+        got.len(),
+        want.len(),
+        "{name}: one line per tick:\n{stdout}"
+    );
+    for (k, (g, w)) in got.iter().zip(&want).enumerate() {
+        assert_eq!(g, w, "{name}: tick {k} differs (firmware vs host)");
+    }
+
+    // The statistics: the firmware's counters are the host loop's, which are the fault
+    // rows' (timing counters depend on QEMU's clock and are not compared).
+    let nonfinite = documented
+        .iter()
+        .filter(|c| c.starts_with("nonfinite"))
+        .count() as u64;
+    let range = documented.iter().filter(|c| c.starts_with("range")).count() as u64;
+    assert_eq!(
+        (
+            host_stats.ticks,
+            host_stats.faults,
+            host_stats.nonfinite,
+            host_stats.out_of_range
+        ),
+        (rows as u64, nonfinite + range, nonfinite, range),
+        "{name}: host statistics"
+    );
+    let stats = format!(
+        "# stats ticks {rows} faults {} nonfinite {nonfinite} range {range} ",
+        nonfinite + range
+    );
+    assert!(
+        stdout.lines().any(|l| l.starts_with(&stats)),
+        "{name}: expected a line starting {stats:?}:\n{stdout}"
+    );
+}
 
 fn root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -32,31 +258,51 @@ fn root() -> PathBuf {
         .to_path_buf()
 }
 
-fn data_dir() -> PathBuf {
-    root().join("deploy/firmware/data")
+fn firmware_dir() -> PathBuf {
+    root().join("deploy/firmware")
 }
 
-/// Observation rows appended after the recording so that every guard acts on the device:
-/// non-finite angle, infinite velocity, cart beyond the rail, then a clean row.
-fn fault_rows() -> Vec<[f32; 4]> {
-    vec![
-        [0.0, f32::NAN, 0.0, 0.0],
-        [0.0, 0.0, f32::INFINITY, 0.0],
-        [5.0, 0.0, 0.0, 0.0],
-        [0.0, 0.0, 0.0, -100.0],
-        [0.01, -0.02, 0.05, 0.1],
-    ]
+/// The blob `source` re-makes, if it is one that can be re-made.
+fn demo_blob(source: &Source) -> Option<Vec<u8>> {
+    match *source {
+        Source::PendulumDemo {
+            h1,
+            h2,
+            noise,
+            seed,
+        } => Some(perch_deploy::demo::pendulum_blob(h1, h2, noise, seed).unwrap()),
+        Source::Trained => None,
+    }
 }
 
-fn regenerate() {
-    let blob = perch_deploy::demo::pendulum_blob(64, 64, BLOB_NOISE, BLOB_SEED).unwrap();
-    let actor = perch_core::shipped::decode_boxed::<4, 1>(&blob).unwrap();
-    let mut plant = sim::MujocoPlant::<4, 1>::new("inverted-pendulum", 0).unwrap();
+/// The task's loop configuration at the firmware's SysTick rate (only the schedule
+/// depends on the period; actions and faults do not).
+fn firmware_loop<const OBS: usize, const ACT: usize>(task: Task) -> LoopConfig<OBS, ACT> {
+    let period = CORE_HZ * task.spec().control_period_us / 1_000_000;
+    perch_deploy::loop_config(task, period).unwrap()
+}
+
+/// Re-makes the fixture's blob (if it can be re-made) and re-records its observations.
+fn regenerate<const OBS: usize, const H1: usize, const H2: usize, const ACT: usize>(
+    f: &Fixture<OBS>,
+) {
+    let dir = firmware_dir().join(f.dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let blob = match demo_blob(&f.blob) {
+        Some(blob) => {
+            std::fs::write(dir.join("policy.blob"), &blob).unwrap();
+            blob
+        }
+        None => std::fs::read(dir.join("policy.blob")).unwrap(),
+    };
+    let mut plant = sim::MujocoPlant::<OBS, ACT>::new(f.task.name(), 0).unwrap();
     let period = plant.period_ns();
-    let mut lp = ControlLoop::new(actor, pendulum_loop(period)).unwrap();
+    let mut actor = perch_core::shipped::boxed_zeroed::<OBS, H1, H2, ACT>();
+    let config = perch_deploy::loop_config(f.task, period).unwrap();
+    let (mut lp, _) = perch_deploy::decode_loop(&blob, &mut actor, config).unwrap();
     let mut obs = Vec::new();
     let config = sim::RunConfig {
-        ticks: RECORDED_TICKS,
+        ticks: f.recorded_ticks,
         dt: period as f64 * 1e-9,
         pacing: sim::Pacing::Fast,
     };
@@ -72,30 +318,29 @@ fn regenerate() {
         outputs,
     )
     .unwrap();
-    for row in fault_rows() {
+    for (row, _) in f.faults {
         for x in row {
             obs.extend_from_slice(&x.to_le_bytes());
         }
     }
-    std::fs::write(data_dir().join("policy.blob"), &blob).unwrap();
-    std::fs::write(data_dir().join("obs.bin"), &obs).unwrap();
+    std::fs::write(dir.join("obs.bin"), &obs).unwrap();
 }
 
-/// Replays raw f32 rows.
-struct Replay<'a> {
+/// Replays raw f32 rows of `OBS` values.
+struct Replay<'a, const OBS: usize> {
     rows: std::slice::ChunksExact<'a, u8>,
 }
 
-impl Plant<4, 1> for Replay<'_> {
-    fn read(&mut self) -> Result<[f32; 4], PlantFailure> {
+impl<const OBS: usize, const ACT: usize> Plant<OBS, ACT> for Replay<'_, OBS> {
+    fn read(&mut self) -> Result<[f32; OBS], PlantFailure> {
         let row = self.rows.next().ok_or(PlantFailure)?;
-        let mut obs = [0.0f32; 4];
+        let mut obs = [0.0f32; OBS];
         for (o, b) in obs.iter_mut().zip(row.chunks_exact(4)) {
             *o = f32::from_le_bytes(b.try_into().unwrap());
         }
         Ok(obs)
     }
-    fn write(&mut self, _action: &[f32; 1]) -> Result<(), PlantFailure> {
+    fn write(&mut self, _action: &[f32; ACT]) -> Result<(), PlantFailure> {
         Ok(())
     }
 }
@@ -110,40 +355,66 @@ impl Clock for Count {
     }
 }
 
-/// The lines the firmware must print for `blob` and `obs`, computed on the host.
-fn host_lines(blob: &[u8], obs: &[u8]) -> Vec<String> {
-    let mut actor = Box::new(Actor::<4, 64, 64, 1>::zeroed());
-    // The firmware's period: 25 MHz SysTick × 40 ms (only the schedule depends on it).
-    let (mut lp, _) =
-        perch_deploy::decode_loop(blob, &mut actor, pendulum_loop(1_000_000)).unwrap();
-    let mut plant = Replay {
-        rows: obs.chunks_exact(16),
+/// The lines the firmware must print for `actor` in `task`'s loop over `obs`, computed on
+/// the host, and the loop's statistics after them.
+fn host_lines<const OBS: usize, const H1: usize, const H2: usize, const ACT: usize>(
+    actor: &Actor<OBS, H1, H2, ACT>,
+    task: Task,
+    obs: &[u8],
+) -> (Vec<String>, Stats) {
+    let mut lp = ControlLoop::new(actor, firmware_loop::<OBS, ACT>(task)).unwrap();
+    let mut plant = Replay::<OBS> {
+        rows: obs.chunks_exact(4 * OBS),
     };
     let mut clock = Count(0);
-    (0..obs.len() / 16)
+    let lines = (0..obs.len() / (4 * OBS))
         .map(|_| {
             lp.start(clock.now());
             let r = lp.tick(&mut plant, &mut clock);
-            format!("{:08x} {}", r.action[0].to_bits(), sim::fault_code(r.fault))
+            let actions: Vec<String> = r
+                .action
+                .iter()
+                .map(|a| format!("{:08x}", a.to_bits()))
+                .collect();
+            format!("{} {}", actions.join(" "), sim::fault_code(r.fault))
         })
-        .collect()
+        .collect();
+    (lines, *lp.stats())
 }
 
-fn build_firmware() -> PathBuf {
-    let dir = root().join("deploy/firmware");
-    let target = root().join("target/firmware");
-    let status = Command::new(env!("CARGO"))
+/// The fault code at the end of an output line.
+fn fault_code_of(line: &str) -> &str {
+    line.rsplit(' ').next().unwrap_or("")
+}
+
+/// Builds the firmware for fixture `f` into its own target folder; returns the ELF.
+fn build_firmware<const OBS: usize>(f: &Fixture<OBS>) -> PathBuf {
+    let target = root().join(f.target);
+    let dir = firmware_dir().join(f.dir);
+    let mut cargo = Command::new(env!("CARGO"));
+    cargo
         .args(["build", "--release", "--locked"])
-        .current_dir(&dir)
+        .current_dir(firmware_dir())
         .env("CARGO_TARGET_DIR", &target)
-        .env_remove("PERCH_FIRMWARE_BLOB")
-        .env_remove("PERCH_FIRMWARE_OBS")
         .env_remove("PERCH_FIRMWARE_BENCH")
         .env_remove("RUSTFLAGS")
-        .env_remove("CARGO_ENCODED_RUSTFLAGS")
-        .status()
-        .expect("cargo runs");
-    assert!(status.success(), "building the firmware failed: {status}");
+        .env_remove("CARGO_ENCODED_RUSTFLAGS");
+    if f.dir == DEFAULT_DIR {
+        // The firmware's default build (also `scripts/test.sh`'s): no rebuild between them.
+        cargo
+            .env_remove("PERCH_FIRMWARE_BLOB")
+            .env_remove("PERCH_FIRMWARE_OBS");
+    } else {
+        cargo
+            .env("PERCH_FIRMWARE_BLOB", dir.join("policy.blob"))
+            .env("PERCH_FIRMWARE_OBS", dir.join("obs.bin"));
+    }
+    let status = cargo.status().expect("cargo runs");
+    assert!(
+        status.success(),
+        "building the firmware for {} failed: {status}",
+        f.task
+    );
     target.join("thumbv7em-none-eabihf/release/perch-firmware")
 }
 
@@ -176,61 +447,4 @@ fn run_qemu(elf: &Path) -> (std::process::ExitStatus, String) {
         out.status,
         String::from_utf8(out.stdout).expect("ASCII output"),
     )
-}
-
-#[test]
-fn firmware_under_qemu_matches_the_host_bit_for_bit() {
-    if std::env::var_os("PERCH_REGENERATE_FIRMWARE_DATA").is_some() {
-        regenerate();
-    }
-    let blob = std::fs::read(data_dir().join("policy.blob")).unwrap();
-    let obs = std::fs::read(data_dir().join("obs.bin")).unwrap();
-    assert_eq!(
-        blob,
-        perch_deploy::demo::pendulum_blob(64, 64, BLOB_NOISE, BLOB_SEED).unwrap(),
-        "the committed blob is not the documented demo blob (regenerate, see module doc)"
-    );
-    assert_eq!(obs.len() % 16, 0);
-    let tail = &obs[obs.len() - 16 * fault_rows().len()..];
-    let expected_tail: Vec<u8> = fault_rows()
-        .iter()
-        .flatten()
-        .flat_map(|x| x.to_le_bytes())
-        .collect();
-    assert_eq!(
-        tail, expected_tail,
-        "the fixture must end with the fault rows"
-    );
-
-    let want = host_lines(&blob, &obs);
-    let elf = build_firmware();
-    let (status, stdout) = run_qemu(&elf);
-    assert!(status.success(), "firmware exited with {status}:\n{stdout}");
-    let got: Vec<&str> = stdout
-        .lines()
-        .map(str::trim_end)
-        .filter(|l| !l.starts_with('#') && !l.is_empty())
-        .collect();
-    assert_eq!(got.len(), want.len(), "one line per tick:\n{stdout}");
-    for (k, (g, w)) in got.iter().zip(&want).enumerate() {
-        assert_eq!(g, w, "tick {k} differs (firmware vs host)");
-    }
-    // The guards acted on the device too.
-    let faults: Vec<&str> = got.iter().rev().take(5).rev().map(|l| &l[9..]).collect();
-    assert_eq!(
-        faults,
-        ["nonfinite1", "nonfinite2", "range0", "range3", "ok"]
-    );
-    assert!(
-        stdout.contains(&format!(
-            "# stats ticks {} faults 4 nonfinite 2 range 2",
-            want.len()
-        )),
-        "{stdout}"
-    );
-}
-
-/// The inverted pendulum's loop configuration at `period_ticks` ticks per period.
-fn pendulum_loop(period_ticks: u64) -> perch_deploy::LoopConfig<4, 1> {
-    perch_deploy::loop_config(perch_tasks::Task::InvertedPendulum, period_ticks).unwrap()
 }
