@@ -12,6 +12,7 @@
 #
 # Usage: bash scripts/firmware-measure.sh [N]   (default N=4; needs scripts/setup.sh --qemu)
 # Takes a few minutes (the 4-400-300-1 runs trace ~9 million instructions each).
+# Blob and observation paths are relative to deploy/firmware (as build.rs reads them).
 set -euo pipefail
 root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 cd "$root"
@@ -23,7 +24,7 @@ elf="$CARGO_TARGET_DIR/thumbv7em-none-eabihf/release/perch-firmware"
 
 say() { printf '%s\n' "$*" >&2; }
 
-# Demo blobs of the two sizes (host binary with the MuJoCo-free demo-blob subcommand).
+# Demo blobs of the two pendulum sizes (host binary with the MuJoCo-free demo-blob subcommand).
 # PERCH_DEPLOY_BIN may name an already built `perch-deploy` binary instead.
 host_bin=${PERCH_DEPLOY_BIN:-}
 if [ -z "$host_bin" ]; then
@@ -33,9 +34,9 @@ fi
 "$host_bin" demo-blob --force "$out/demo64.blob" --hidden 64,64 >&2
 "$host_bin" demo-blob --force "$out/demo400.blob" --hidden 400,300 >&2
 
-build() { # blob bench
-  ( cd deploy/firmware && PERCH_FIRMWARE_BLOB="$1" PERCH_FIRMWARE_BENCH="$2" \
-      cargo build -q --release --locked )
+build() { # blob obs bench
+  ( cd deploy/firmware && PERCH_FIRMWARE_BLOB="$1" PERCH_FIRMWARE_OBS="$2" \
+      PERCH_FIRMWARE_BENCH="$3" cargo build -q --release --locked )
 }
 
 count() { # -> executed instructions of the current $elf
@@ -45,23 +46,27 @@ count() { # -> executed instructions of the current $elf
 }
 
 say "== default firmware (committed 4-64-64-1 fixture), release"
-( cd deploy/firmware && env -u PERCH_FIRMWARE_BLOB -u PERCH_FIRMWARE_BENCH cargo build -q --release --locked )
+( cd deploy/firmware && env -u PERCH_FIRMWARE_BLOB -u PERCH_FIRMWARE_OBS -u PERCH_FIRMWARE_BENCH cargo build -q --release --locked )
 arm-none-eabi-size -A "$elf" | grep -E '^(section|\.vector_table|\.text|\.rodata|\.data|\.bss|\.uninit|Total)'
 arm-none-eabi-size "$elf"
 
-for shape in 64 400; do
-  blob="$out/demo$shape.blob"
-  case $shape in
-    64) macs=$((4 * 64 + 64 * 64 + 64 * 1)); name=4-64-64-1 ;;
-    400) macs=$((4 * 400 + 400 * 300 + 300 * 1)); name=4-400-300-1 ;;
-  esac
-  build "$blob" "$n"; one=$(count)
-  [ "$shape" = 400 ] && { say "== $name firmware size"; arm-none-eabi-size "$elf"; }
-  build "$blob" $((2 * n)); two=$(count)
+measure() { # name blob obs macs
+  build "$2" "$3" "$n"; one=$(count)
+  build "$2" "$3" $((2 * n)); two=$(count)
   per=$(( (two - one) / n ))
   printf '%s: %d instructions per inference (%d MACs): %s per MAC  [N=%d: %d, 2N: %d]\n' \
-    "$name" "$per" "$macs" "$(awk -v a="$per" -v b="$macs" 'BEGIN { printf "%.3f", a / b }')" \
+    "$1" "$per" "$4" "$(awk -v a="$per" -v b="$4" 'BEGIN { printf "%.3f", a / b }')" \
     "$n" "$one" "$two"
-done
+}
+
+pobs=data/obs.bin
+measure 4-64-64-1 "$out/demo64.blob" "$pobs" $((4 * 64 + 64 * 64 + 64 * 1))
+measure 4-400-300-1 "$out/demo400.blob" "$pobs" $((4 * 400 + 400 * 300 + 300 * 1))
+say "== 4-400-300-1 firmware size"; arm-none-eabi-size "$elf"
+# The committed double pendulum fixture (trained 9-64-64-1 blob, its observations).
+idp=data/inverted-double-pendulum
+measure 9-64-64-1 "$idp/policy.blob" "$idp/obs.bin" $((9 * 64 + 64 * 64 + 64 * 1))
+say "== 9-64-64-1 firmware size (its fixture, as tests/tests/firmware_qemu.rs builds it)"
+build "$idp/policy.blob" "$idp/obs.bin" 0; arm-none-eabi-size "$elf"
 # Leave the default firmware built.
-( cd deploy/firmware && env -u PERCH_FIRMWARE_BLOB -u PERCH_FIRMWARE_BENCH cargo build -q --release --locked )
+( cd deploy/firmware && env -u PERCH_FIRMWARE_BLOB -u PERCH_FIRMWARE_OBS -u PERCH_FIRMWARE_BENCH cargo build -q --release --locked )
