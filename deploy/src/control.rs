@@ -204,7 +204,9 @@ impl<A: Policy<OBS, ACT>, const OBS: usize, const ACT: usize> ControlLoop<A, OBS
         };
         let write_failed = plant.write(&action).is_err();
         self.last_action = action;
-        let compute = clock.now().wrapping_sub(start);
+        // A clock that reads earlier than the tick's start (a missed wrap of a hardware
+        // counter) makes the compute time zero, not a wrapped ~2^64.
+        let compute = clock.now().saturating_sub(start);
 
         let overrun = compute > self.config.period;
         self.count(fault, write_failed, overrun, compute);

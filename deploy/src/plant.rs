@@ -18,6 +18,9 @@ pub trait Plant<const OBS: usize, const ACT: usize> {
 }
 
 /// A monotonic time source in ticks of a fixed rate (cycles, microseconds, ...).
+///
+/// If a reading is ever earlier than the one before (a hardware counter's missed wrap),
+/// the loop counts that tick's compute time as zero rather than as a wrapped difference.
 pub trait Clock {
     /// The current time in clock ticks.
     fn now(&mut self) -> u64;

@@ -77,6 +77,22 @@ fn plant(reads: &[Option<[f32; 2]>]) -> Script {
     }
 }
 
+/// A clock that steps backwards during a tick (a SysTick wrap missed by one read, as seen
+/// under QEMU) gives that tick a compute time of zero, not one of ~2^64 ticks: no
+/// overrun is counted and the statistics keep their meaning.
+#[test]
+fn a_clock_that_steps_back_within_a_tick_counts_no_overrun() {
+    let mut lp = ControlLoop::new(Linear { gain: 2.0 }, config()).unwrap();
+    let mut p = plant(&[Some([0.5, 0.25]), Some([0.5, 0.25])]);
+    let mut clock = ScriptClock::new(&[1_000, 400, 1_100, 1_110]);
+    let r0 = lp.tick(&mut p, &mut clock);
+    assert_eq!((r0.overrun, r0.compute), (false, 0));
+    let r1 = lp.tick(&mut p, &mut clock);
+    assert_eq!((r1.overrun, r1.compute), (false, 10));
+    let s = lp.stats();
+    assert_eq!((s.overruns, s.compute_max), (0, 10));
+}
+
 #[test]
 fn a_clean_tick_writes_the_clamped_policy_action() {
     let mut lp = ControlLoop::new(Linear { gain: 2.0 }, config()).unwrap();

@@ -77,8 +77,12 @@ impl Plant<OBS, ACT> for Replay {
     }
 }
 
-/// SysTick extended to 64 bits, in core clock cycles.
-struct SysTickClock;
+/// SysTick extended to 64 bits, in core clock cycles; never reads earlier than its
+/// previous reading (under QEMU the counter can show a reload before the wrap is pending,
+/// which would read one period early).
+struct SysTickClock {
+    last: u64,
+}
 
 impl SysTickClock {
     fn start(mut syst: cortex_m::peripheral::SYST) -> Self {
@@ -87,7 +91,7 @@ impl SysTickClock {
         syst.clear_current();
         syst.enable_interrupt();
         syst.enable_counter();
-        Self
+        Self { last: 0 }
     }
 }
 
@@ -107,7 +111,9 @@ impl Clock for SysTickClock {
             if SCB::is_pendst_pending() && elapsed < u64::from(SYST_RELOAD / 2) {
                 wraps += 1;
             }
-            return wraps * (u64::from(SYST_RELOAD) + 1) + elapsed;
+            let t = wraps * (u64::from(SYST_RELOAD) + 1) + elapsed;
+            self.last = self.last.max(t);
+            return self.last;
         }
     }
 }
