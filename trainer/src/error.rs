@@ -100,6 +100,14 @@ pub enum Error {
         /// The run folder.
         dir: std::path::PathBuf,
     },
+    /// `PERCH_ISA` names an instruction set perch does not know, or one this CPU lacks;
+    /// raised before any work starts.
+    Isa {
+        /// The value of `PERCH_ISA`.
+        requested: String,
+        /// What is wrong with it.
+        why: String,
+    },
     /// Training was interrupted (SIGINT, SIGTERM or SIGHUP) and stopped at an episode's
     /// end, with its logs, blobs and checkpoint written.
     Interrupted {
@@ -226,6 +234,7 @@ impl fmt::Display for Error {
                 "interrupted; the run is saved; continue it with `perch train --resume {}`",
                 dir.display()
             ),
+            Self::Isa { requested, why } => write!(f, "PERCH_ISA={requested}: {why}"),
             Self::Io { path, message } => write!(f, "{}: {message}", path.display()),
             Self::Checkpoint { path, why } => {
                 write!(f, "checkpoint {}: {why}", path.display())

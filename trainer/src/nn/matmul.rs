@@ -1,19 +1,31 @@
-//! Safe, bounds-checked strided views over `f32` slices and one matrix product,
-//! `dst (+)= a · b`, delegated to the [`gemm`] crate on one thread.
+//! Safe, bounds-checked strided views over `f32` slices and the one matrix product of
+//! the networks, `dst (+)= a · b`, on perch's own fixed-order kernels (`nn::kernels`).
 //!
 //! Shape contract: `a` is `m × k`, `b` is `k × n`, `dst` is `m × n`; any of `a` and `b`
 //! may be a transposed or column-sliced view of a buffer, `dst` is row-major with a row
 //! stride (`ld ≥ n`, so a layer can write into part of a wider buffer) or column-major.
-//! The networks keep hidden activations column-major (`batch × width` with the batch
-//! contiguous per unit): with the batch as gemm's `m` dimension no operand of a layer's
-//! forward product needs repacking (see `nn`'s module doc for the measurement). Every
-//! view checks at construction that its last element lies inside its slice, which is what
-//! makes the single `unsafe` call below sound.
+//! Every view checks at construction that its last element lies inside its slice; the
+//! driver asserts each tile's extent against those slices before a kernel runs, which is
+//! what makes the `unsafe` calls sound.
 //!
-//! Determinism: `gemm::Parallelism::None` and the crate built without its `rayon` feature,
-//! so a product runs on the calling thread and the same inputs give the same bits on the
-//! same machine. The kernel is picked at run time from the CPU's features (AVX-512,
-//! AVX2+FMA, …), so bits may differ between machines with different instruction sets.
+//! Operation order (the bits): element `(i, j)` is one chain of fused multiply-adds over
+//! `p = 0, 1, …, k − 1` in increasing order, `c ← fma(a(i, p), b(p, j), c)`, starting
+//! from `dst(i, j)` when accumulating and from `+0.0` otherwise. Nothing else enters it:
+//! not the kernel path ([`Isa`]), not which dimension is vectorised ([`Along`]), not how
+//! the product is cut into tiles, not the number of threads, not the cache sizes. So
+//! every path and every thread count gives the same bits, and `f32::mul_add` in a plain
+//! loop is the reference.
+//!
+//! Threads: inside a rayon pool (`perch train --threads N`) a product of at least
+//! [`PARALLEL_MIN_FMAS`] is split by its (oriented) columns across the pool's threads,
+//! never by `k`; outside one it runs on the calling thread.
+//!
+//! Packing: the vectorised operand is read in place when it is contiguous along the
+//! vectorised dimension and that dimension is a multiple of 8, else copied into a
+//! zero-padded panel (a copy: no arithmetic, no change to any bit).
+
+use super::isa::{self, Isa};
+use super::kernels::{self, MR, NR};
 
 /// Panics unless the farthest element of a `rows × cols` view with strides `rs`, `cs`,
 /// `(rows − 1)·rs + (cols − 1)·cs`, lies inside a slice of `len` elements. The
@@ -205,11 +217,44 @@ pub(crate) fn transpose_into(src: MatRef<'_>, dst: &mut [f32]) {
     }
 }
 
-/// `dst = a · b`, or `dst += a · b` when `accumulate`.
+/// Which dimension of the destination the kernels vectorise (speed only: the bits are
+/// the same either way, see the module doc).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Along {
+    /// Along `m` (the rows; a column-major destination is contiguous there).
+    M,
+    /// Along `n` (the columns; a row-major destination is contiguous there).
+    N,
+}
+
+/// Lanes of one vector of the x86-64 kernels; panels are padded to a multiple of it.
+const LANES: usize = 8;
+
+/// Fused multiply-adds below which a product is not split across threads (a split
+/// costs a few microseconds; 2¹⁸ FMAs take about 8 µs on one AVX2 core).
+const PARALLEL_MIN_FMAS: usize = 1 << 18;
+
+/// `dst = a · b`, or `dst += a · b` when `accumulate`, on the current kernel path
+/// ([`isa::current`]) and, inside a rayon pool, on all of its threads.
 ///
 /// # Panics
 /// If the shapes disagree (`a` is `m × k`, `b` is `k × n`, `dst` is `m × n`).
 pub(crate) fn matmul(dst: MatMut<'_>, a: MatRef<'_>, b: MatRef<'_>, accumulate: bool) {
+    matmul_with(isa::current(), None, dst, a, b, accumulate);
+}
+
+/// [`matmul`] on the path `isa`, vectorised along `along` (`None`: the cheaper one).
+///
+/// # Panics
+/// As [`matmul`]; if `isa` is not available on this CPU.
+pub(crate) fn matmul_with(
+    isa: Isa,
+    along: Option<Along>,
+    dst: MatMut<'_>,
+    a: MatRef<'_>,
+    b: MatRef<'_>,
+    accumulate: bool,
+) {
     let (m, k, n) = (a.rows, a.cols, b.cols);
     assert_eq!(
         b.rows, k,
@@ -217,43 +262,274 @@ pub(crate) fn matmul(dst: MatMut<'_>, a: MatRef<'_>, b: MatRef<'_>, accumulate: 
         b.rows
     );
     assert_eq!((dst.rows, dst.cols), (m, n), "destination shape");
+    assert!(isa.is_available(), "{isa} is not available on this CPU");
     if m == 0 || n == 0 {
         return;
     }
     if k == 0 {
+        // An empty chain: the destination as it was, or +0.0.
         if !accumulate {
             let mut dst = dst;
             dst.fill_cols(|_| 0.0);
         }
         return;
     }
-    // SAFETY: each view checked at construction that its farthest element,
-    // (rows − 1)·rs + (cols − 1)·cs, lies inside its slice, and all strides are
-    // non-negative, so every element gemm reads or writes is in bounds. `dst` is borrowed
-    // mutably, so it cannot alias `a` or `b`. `gemm::gemm` computes
-    // `dst := alpha·dst + beta·lhs·rhs`, reading `dst` only when `read_dst` is true.
-    unsafe {
-        gemm::gemm(
+    let along = along.unwrap_or_else(|| cheaper_along(&dst, &a, &b));
+    // Oriented so that the vectorised dimension is `m`: along N, compute Cᵀ = Bᵀ·Aᵀ.
+    let (m, n, pa, pb, c_rs, c_cs) = match along {
+        Along::M => (m, n, a, b, dst.rs, dst.cs),
+        Along::N => (n, m, b.t(), a.t(), dst.cs, dst.rs),
+    };
+    let c_len = dst.data.len();
+    let c = CPtr(dst.data.as_mut_ptr());
+    PACK.with_borrow_mut(|scratch| {
+        let (panel, lda) = if pa.rs == 1 && m.is_multiple_of(LANES) {
+            (pa.data, pa.cs)
+        } else {
+            pack(pa, scratch);
+            (&scratch[..], m.next_multiple_of(LANES))
+        };
+        let job = Job {
+            isa,
             m,
             n,
             k,
-            dst.data.as_mut_ptr(),
-            dst.cs as isize,
-            dst.rs as isize,
+            a: panel,
+            lda,
+            b: pb.data,
+            b_rs: pb.rs,
+            b_cs: pb.cs,
+            c,
+            c_len,
+            c_rs,
+            c_cs,
             accumulate,
-            a.data.as_ptr(),
-            a.cs as isize,
-            a.rs as isize,
-            b.data.as_ptr(),
-            b.cs as isize,
-            b.rs as isize,
-            1.0,
-            1.0,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
+        };
+        let col_tiles = n.div_ceil(NR);
+        let threads = if rayon::current_thread_index().is_some()
+            && m.saturating_mul(n).saturating_mul(k) >= PARALLEL_MIN_FMAS
+        {
+            rayon::current_num_threads().min(col_tiles)
+        } else {
+            1
+        };
+        job.run_split(0, col_tiles, threads);
+    });
+}
+
+/// The dimension whose vectorisation costs fewer operations: padding to whole vectors,
+/// packing an operand that is not contiguous along it, and writing a destination that
+/// is not contiguous along it element by element.
+fn cheaper_along(dst: &MatMut<'_>, a: &MatRef<'_>, b: &MatRef<'_>) -> Along {
+    let (m, k, n) = (a.rows, a.cols, b.cols);
+    let cost = |len: usize, other: usize, operand_rs: usize, c_unit: bool| {
+        let fmas = len.div_ceil(LANES) * other * k;
+        let packing = if operand_rs == 1 && len.is_multiple_of(LANES) {
+            0
+        } else {
+            len * k
+        };
+        let scatter = if c_unit { 0 } else { len * other };
+        fmas + packing + scatter
+    };
+    let along_m = cost(m, n, a.rs, dst.rs == 1);
+    let along_n = cost(n, m, b.cs, dst.cs == 1);
+    if along_m <= along_n {
+        Along::M
+    } else {
+        Along::N
+    }
+}
+
+thread_local! {
+    /// Each thread's packing buffer; it grows to the largest panel and then stays.
+    static PACK: core::cell::RefCell<Vec<f32>> = const { core::cell::RefCell::new(Vec::new()) };
+}
+
+/// Copies `a` (`m × k`, any strides) into `out` as a panel: element `(i, p)` at
+/// `out[p·m_pad + i]`, `m_pad` the next multiple of [`LANES`], padding rows zero.
+fn pack(a: MatRef<'_>, out: &mut Vec<f32>) {
+    let (m, k) = (a.rows, a.cols);
+    let m_pad = m.next_multiple_of(LANES);
+    out.clear();
+    out.resize(m_pad * k, 0.0);
+    if a.cs == 1 {
+        // Rows contiguous: read them in order.
+        for i in 0..m {
+            let row = &a.data[i * a.rs..][..k];
+            for (p, x) in row.iter().enumerate() {
+                out[p * m_pad + i] = *x;
+            }
+        }
+    } else {
+        for p in 0..k {
+            let line = &mut out[p * m_pad..][..m];
+            for (i, x) in line.iter_mut().enumerate() {
+                *x = a.data[i * a.rs + p * a.cs];
+            }
+        }
+    }
+}
+
+/// The destination's pointer, shared by the threads of one product; each writes only
+/// the columns (of the oriented product) it was given.
+#[derive(Clone, Copy)]
+struct CPtr(*mut f32);
+
+// SAFETY: the threads of a product write disjoint sets of elements (their own column
+// tiles) and nothing reads the destination meanwhile; the pointer outlives the product
+// (the `&mut` it came from is borrowed for the whole call).
+unsafe impl Send for CPtr {}
+// SAFETY: as above.
+unsafe impl Sync for CPtr {}
+
+/// One oriented product: `C (+)= A·B` with `C(i, j)` at `c[i·c_rs + j·c_cs]`, `A` as a
+/// panel (`A(i, p)` at `a[p·lda + i]`, rows `m..lda` zero or absent), `B(p, j)` at
+/// `b[p·b_rs + j·b_cs]`.
+struct Job<'a> {
+    isa: Isa,
+    m: usize,
+    n: usize,
+    k: usize,
+    a: &'a [f32],
+    lda: usize,
+    b: &'a [f32],
+    b_rs: usize,
+    b_cs: usize,
+    c: CPtr,
+    c_len: usize,
+    c_rs: usize,
+    c_cs: usize,
+    accumulate: bool,
+}
+
+impl Job<'_> {
+    /// Column tiles `first..end` on `threads` threads (halves on each side of a
+    /// `rayon::join`, the calling thread taking the first).
+    fn run_split(&self, first: usize, end: usize, threads: usize) {
+        if threads <= 1 || end - first <= 1 {
+            self.run_tiles(first, end);
+            return;
+        }
+        let left = threads / 2;
+        let mid = first + (end - first) * left / threads;
+        rayon::join(
+            || self.run_split(first, mid, left),
+            || self.run_split(mid, end, threads - left),
         );
+    }
+
+    /// Every tile of the column tiles `first..end`, row tiles inner: the tile's `B`
+    /// columns stay in L1 while the row tiles pass.
+    fn run_tiles(&self, first: usize, end: usize) {
+        let m_pad = self.m.next_multiple_of(LANES);
+        for tile in first..end {
+            let j0 = tile * NR;
+            let nr = NR.min(self.n - j0);
+            let mut i0 = 0;
+            while i0 < m_pad {
+                let mr = if m_pad - i0 >= MR { MR } else { LANES };
+                self.tile(i0, mr, j0, nr);
+                i0 += mr;
+            }
+        }
+    }
+
+    /// The tile of rows `i0..i0 + mr` (`mr` 8 or 16; rows from `m` on are padding) and
+    /// columns `j0..j0 + nr`.
+    fn tile(&self, i0: usize, mr: usize, j0: usize, nr: usize) {
+        let rows = mr.min(self.m - i0);
+        let (k, lda) = (self.k, self.lda);
+        // The panel holds rows i0..i0 + mr of every p; B(p, j0 + j) for p < k, j < nr.
+        assert!(i0 + mr <= self.m.next_multiple_of(LANES), "panel rows");
+        assert!((k - 1) * lda + i0 + mr <= self.a.len(), "panel extent");
+        assert!(
+            (k - 1) * self.b_rs + (j0 + nr - 1) * self.b_cs < self.b.len(),
+            "B extent"
+        );
+        let direct = self.c_rs == 1 && rows == mr && self.isa.has_fma_kernels();
+        if direct {
+            let origin = i0 + j0 * self.c_cs;
+            assert!(origin + (nr - 1) * self.c_cs + mr <= self.c_len, "C extent");
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the CPU has AVX2 and FMA (`isa` is available and has the FMA
+            // kernels). Panel rows i0..i0 + mr exist for every p < k, B(p, j0 + j) and
+            // C(i0 + i, j0 + j) lie inside their slices (asserted above), and only this
+            // thread writes columns j0..j0 + nr of C.
+            unsafe {
+                kernels::tile_v3_any(
+                    mr / LANES,
+                    nr,
+                    k,
+                    self.a.as_ptr().add(i0),
+                    lda,
+                    self.b.as_ptr().add(j0 * self.b_cs),
+                    self.b_rs,
+                    self.b_cs,
+                    self.c.0.add(origin),
+                    self.c_cs,
+                    self.accumulate,
+                );
+            }
+            return;
+        }
+        // Through a tile buffer: padding rows, a strided destination, or the portable path.
+        let mut tmp = [0.0f32; MR * NR];
+        let at = |i: usize, j: usize| (i0 + i) * self.c_rs + (j0 + j) * self.c_cs;
+        if self.accumulate {
+            for j in 0..nr {
+                for i in 0..rows {
+                    let idx = at(i, j);
+                    assert!(idx < self.c_len, "C extent");
+                    // SAFETY: inside the destination slice (asserted), and only this
+                    // thread touches column j0 + j of C.
+                    tmp[i + j * MR] = unsafe { *self.c.0.add(idx) };
+                }
+            }
+        }
+        match self.isa {
+            Isa::Portable => kernels::tile_portable(
+                mr,
+                nr,
+                k,
+                &self.a[i0..],
+                lda,
+                &self.b[j0 * self.b_cs..],
+                self.b_rs,
+                self.b_cs,
+                &mut tmp,
+                MR,
+                self.accumulate,
+            ),
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the CPU has AVX2 and FMA; the panel and B extents are asserted
+            // above and the tile buffer holds MR × NR elements.
+            Isa::X86_64V3 | Isa::X86_64V4 => unsafe {
+                kernels::tile_v3_any(
+                    mr / LANES,
+                    nr,
+                    k,
+                    self.a.as_ptr().add(i0),
+                    lda,
+                    self.b.as_ptr().add(j0 * self.b_cs),
+                    self.b_rs,
+                    self.b_cs,
+                    tmp.as_mut_ptr(),
+                    MR,
+                    self.accumulate,
+                )
+            },
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => unreachable!("only the portable path exists off x86-64"),
+        }
+        for j in 0..nr {
+            for i in 0..rows {
+                let idx = at(i, j);
+                assert!(idx < self.c_len, "C extent");
+                // SAFETY: as for the reads above.
+                unsafe { *self.c.0.add(idx) = tmp[i + j * MR] };
+            }
+        }
     }
 }
 
@@ -372,56 +648,201 @@ mod tests {
         }
     }
 
-    /// The activations' layout does not change a product's bits at the 400-300 shapes:
-    /// forward `x·Wᵀ`, weight gradient `dyᵀ·x` and input gradient `dy·W`, with `x` and
-    /// `dy` row-major (the layout before) or column-major (now), and the first layer's
-    /// row-major input into a column-major output. (Below `m·n = 256` gemm may pick a
-    /// different kernel per layout; see `nn`'s module doc.)
-    #[test]
-    fn activation_layout_keeps_bits_at_the_paper_shapes() {
-        let mut rng = Pcg64Mcg::seed_from_u64(10);
-        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        let col = |v: &[f32], rows: usize, cols: usize| {
-            let mut c = vec![0.0; rows * cols];
-            transpose_into(MatRef::row_major(v, rows, cols), &mut c);
-            c
-        };
-        for batch in [16, 32, 64] {
-            for (inp, out) in [(4, 400), (400, 300), (401, 300), (300, 400)] {
-                let x = random(&mut rng, batch * inp);
-                let w = random(&mut rng, out * inp);
-                let dy = random(&mut rng, batch * out);
-                let (xc, dyc) = (col(&x, batch, inp), col(&dy, batch, out));
-                let wt = MatRef::row_major(&w, out, inp).t();
-                let (x_r, x_c) = (
-                    MatRef::row_major(&x, batch, inp),
-                    MatRef::col_major(&xc, batch, inp),
-                );
-                let (dy_r, dy_c) = (
-                    MatRef::row_major(&dy, batch, out),
-                    MatRef::col_major(&dyc, batch, out),
-                );
-                let mut y_r = vec![0.0; batch * out];
-                matmul(MatMut::row_major(&mut y_r, batch, out), x_r, wt, false);
-                for x_view in [x_c, x_r] {
-                    let mut y_c = vec![0.0; batch * out];
-                    matmul(MatMut::col_major(&mut y_c, batch, out), x_view, wt, false);
-                    assert_eq!(
-                        bits(&y_c),
-                        bits(&col(&y_r, batch, out)),
-                        "forward {inp}→{out}"
-                    );
+    /// The operation order's reference, written as the contract says: element `(i, j)`
+    /// is `init(i, j)` (or `+0.0`) followed by one `mul_add` per `p`, `p` increasing.
+    /// Row-major `m × n`.
+    fn chain(a: MatRef<'_>, b: MatRef<'_>, init: Option<&[f32]>) -> Vec<f32> {
+        let (m, k, n) = (a.rows, a.cols, b.cols);
+        let mut out = vec![0.0f32; m * n];
+        for i in 0..m {
+            for j in 0..n {
+                let mut c = init.map_or(0.0, |c| c[i * n + j]);
+                for p in 0..k {
+                    c = a.get(i, p).mul_add(b.get(p, j), c);
                 }
-                let (mut dw_r, mut dw_c) = (vec![0.0; out * inp], vec![0.0; out * inp]);
-                matmul(MatMut::row_major(&mut dw_r, out, inp), dy_r.t(), x_r, false);
-                matmul(MatMut::row_major(&mut dw_c, out, inp), dy_c.t(), x_c, false);
-                assert_eq!(bits(&dw_c), bits(&dw_r), "dW {inp}→{out} at batch {batch}");
-                let w_r = MatRef::row_major(&w, out, inp);
-                let (mut dx_r, mut dx_c) = (vec![0.0; batch * inp], vec![0.0; batch * inp]);
-                matmul(MatMut::row_major(&mut dx_r, batch, inp), dy_r, w_r, false);
-                matmul(MatMut::col_major(&mut dx_c, batch, inp), dy_c, w_r, false);
-                assert_eq!(bits(&dx_c), bits(&col(&dx_r, batch, inp)), "dX {inp}→{out}");
+                out[i * n + j] = c;
             }
+        }
+        out
+    }
+
+    /// Copies a row-major `m × n` into `dst`'s layout (`col`: column-major).
+    fn lay_out(row_major: &[f32], m: usize, n: usize, col: bool) -> Vec<f32> {
+        if col {
+            let mut c = vec![0.0; m * n];
+            transpose_into(MatRef::row_major(row_major, m, n), &mut c);
+            c
+        } else {
+            row_major.to_vec()
+        }
+    }
+
+    /// Every product of a dense layer (forward onto the bias, weight gradient, input
+    /// gradient, and the output layers' row-major forms), at the shapes training uses
+    /// (4→400, 400→300, 401→300, 300→1, the 64-64 and 16-16 networks, whose products
+    /// are where gemm took its small-matrix kernel) and odd ones for the tails, at
+    /// batches 1, 3, 32, 64: every kernel path available here, both vectorised
+    /// dimensions, one thread and two, give the reference chain's bits exactly.
+    #[test]
+    fn every_path_gives_the_reference_chains_bits() {
+        let mut rng = Pcg64Mcg::seed_from_u64(16);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let layers = [
+            (4, 400),
+            (400, 300),
+            (401, 300),
+            (300, 1),
+            (300, 2),
+            (4, 64),
+            (65, 64),
+            (64, 1),
+            (11, 16),
+            (17, 16),
+            (16, 1),
+            (3, 5),
+            (13, 9),
+        ];
+        for batch in [1, 3, 32, 64] {
+            for &(inp, out) in &layers {
+                if batch == 64 && inp * out < 1000 && inp != 4 {
+                    continue;
+                }
+                // Scales spread over several binades, so that a different order of
+                // the same terms rounds differently.
+                let mut random = |len: usize| -> Vec<f32> {
+                    (0..len)
+                        .map(|_| rng.random_range(-1.0..1.0f32) * rng.random_range(0.01..4.0f32))
+                        .collect()
+                };
+                let x = random(batch * inp);
+                let w = random(out * inp);
+                let dy = random(batch * out);
+                let bias_init = random(batch * out);
+                let (xc, dyc) = (
+                    lay_out(&x, batch, inp, true),
+                    lay_out(&dy, batch, out, true),
+                );
+                let wt = MatRef::row_major(&w, out, inp).t();
+                let w_r = MatRef::row_major(&w, out, inp);
+                // (name, a, b, destination column-major?, accumulate onto)
+                type Case<'a> = (&'a str, MatRef<'a>, MatRef<'a>, bool, Option<&'a [f32]>);
+                let cases: Vec<Case<'_>> = vec![
+                    (
+                        "forward",
+                        MatRef::col_major(&xc, batch, inp),
+                        wt,
+                        true,
+                        Some(&bias_init),
+                    ),
+                    (
+                        "forward, row-major input",
+                        MatRef::row_major(&x, batch, inp),
+                        wt,
+                        true,
+                        Some(&bias_init),
+                    ),
+                    (
+                        "forward, row-major",
+                        MatRef::row_major(&x, batch, inp),
+                        wt,
+                        false,
+                        Some(&bias_init),
+                    ),
+                    (
+                        "dW",
+                        MatRef::col_major(&dyc, batch, out).t(),
+                        MatRef::col_major(&xc, batch, inp),
+                        false,
+                        None,
+                    ),
+                    (
+                        "dW, row-major",
+                        MatRef::row_major(&dy, batch, out).t(),
+                        MatRef::row_major(&x, batch, inp),
+                        false,
+                        None,
+                    ),
+                    ("dX", MatRef::col_major(&dyc, batch, out), w_r, true, None),
+                    (
+                        "dX, row-major",
+                        MatRef::row_major(&dy, batch, out),
+                        w_r,
+                        false,
+                        None,
+                    ),
+                ];
+                for (name, a, b, col, init) in cases {
+                    let (m, n) = (a.nrows(), b.cols);
+                    let want = bits(&chain(a, b, init));
+                    for isa in Isa::available() {
+                        for along in [Along::M, Along::N] {
+                            for threads in [1, 2] {
+                                let mut got = match init {
+                                    Some(init) => lay_out(init, m, n, col),
+                                    None => vec![f32::NAN; m * n],
+                                };
+                                let dst = if col {
+                                    MatMut::col_major(&mut got, m, n)
+                                } else {
+                                    MatMut::row_major(&mut got, m, n)
+                                };
+                                let run =
+                                    || matmul_with(isa, Some(along), dst, a, b, init.is_some());
+                                if threads == 1 {
+                                    run();
+                                } else {
+                                    pool.install(run);
+                                }
+                                let got = if col {
+                                    let mut r = vec![0.0; m * n];
+                                    transpose_into(MatRef::col_major(&got, m, n), &mut r);
+                                    r
+                                } else {
+                                    got
+                                };
+                                assert!(
+                                    bits(&got) == want,
+                                    "{name} {inp}→{out} at batch {batch}: {isa}, along {along:?}, \
+                                     {threads} thread(s)"
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// What training calls, [`matmul`] on the current path, keeps the reference order
+    /// too (before perch's own kernels, gemm's small-matrix kernel split `k` across
+    /// lanes, and this failed at the 16-16 and 64-64 shapes).
+    #[test]
+    fn matmul_is_the_reference_chain_at_small_shapes() {
+        let mut rng = Pcg64Mcg::seed_from_u64(17);
+        for &(m, k, n) in &[
+            (16, 32, 16),
+            (64, 32, 64),
+            (16, 64, 16),
+            (1, 300, 1),
+            (32, 17, 16),
+        ] {
+            let a = random(&mut rng, k * m);
+            let b = random(&mut rng, k * n);
+            // dW's orientation: both operands contiguous along k.
+            let av = MatRef::row_major(&a, m, k);
+            let bv = MatRef::row_major(&b, n, k).t();
+            let mut got = vec![0.0f32; m * n];
+            matmul(MatMut::row_major(&mut got, m, n), av, bv, false);
+            let want = chain(av, bv, None);
+            let same = got
+                .iter()
+                .zip(&want)
+                .all(|(g, w)| g.to_bits() == w.to_bits());
+            assert!(same, "{m}×{k}×{n}");
         }
     }
 

@@ -74,6 +74,8 @@ mod actor;
 mod adam;
 mod critic;
 mod dense;
+pub mod isa;
+mod kernels;
 mod matmul;
 mod params;
 pub(crate) mod simd;
