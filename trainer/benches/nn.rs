@@ -9,6 +9,11 @@
 //! Adam, soft updates) is not counted, so the update's figure is the GEMM FLOPs it
 //! achieves including that overhead.
 //!
+//! `bare_perch` runs the same products through perch's own kernels
+//! (`perch_trainer::nn::product`), `bare_sgemm` through gemm's single-thread sgemm, the
+//! reference of the project's earlier measurements; `fma_peak` is the core's FMA
+//! throughput on registers only, the ceiling for both.
+//!
 //! `cargo bench -p perch-trainer --bench nn -- --warm-up-time 1 --measurement-time 3`
 
 use std::hint::black_box;
@@ -123,6 +128,25 @@ impl Bare {
         }
     }
 
+    /// The same product through perch's own kernels (`perch_trainer::nn::product`).
+    fn run_perch(&mut self) {
+        let Product { m, n, k, kind } = self.p;
+        let (a_rs, a_cs, b_rs, b_cs) = match kind {
+            Kind::Forward => (k, 1, 1, k),
+            Kind::WeightGrad => (1, m, n, 1),
+            Kind::InputGrad { ld } => (k, 1, ld, 1),
+        };
+        perch_trainer::nn::product(
+            (m, n, k),
+            &mut self.c,
+            (n, 1),
+            &self.a,
+            (a_rs, a_cs),
+            &self.b,
+            (b_rs, b_cs),
+        );
+    }
+
     fn run(&mut self) {
         let Product { m, n, k, kind } = self.p;
         // (lhs col stride, lhs row stride, rhs col stride, rhs row stride)
@@ -222,6 +246,14 @@ fn bench_update(c: &mut Criterion) {
             assert!(agent.is_finite());
 
             let mut bare: Vec<Bare> = products.iter().map(|p| Bare::new(*p, &mut rng)).collect();
+            group.bench_function("bare_perch", |bench| {
+                bench.iter(|| {
+                    for p in &mut bare {
+                        p.run_perch();
+                    }
+                    black_box(&bare[0].c);
+                })
+            });
             group.bench_function("bare_sgemm", |bench| {
                 bench.iter(|| {
                     for p in &mut bare {
@@ -260,5 +292,54 @@ fn bench_update(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench_update);
+/// Independent FMA chains of [`fma_peak`]: enough to cover the FMA latency times the
+/// FMA ports of current x86-64 cores (4-5 cycles × 2).
+const PEAK_CHAINS: usize = 12;
+
+/// `iters` rounds of [`PEAK_CHAINS`] independent 8-lane FMAs on registers only (no
+/// memory operand): the core's FMA throughput, `iters · 12 · 8 · 2` FLOPs.
+///
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn fma_peak(iters: u64, x: f32) -> f32 {
+    use std::arch::x86_64::*;
+    let (a, b) = (_mm256_set1_ps(x), _mm256_set1_ps(1.0 - x));
+    let mut acc = [_mm256_setzero_ps(); PEAK_CHAINS];
+    for (i, v) in acc.iter_mut().enumerate() {
+        *v = _mm256_set1_ps(i as f32);
+    }
+    for _ in 0..iters {
+        for v in acc.iter_mut() {
+            *v = _mm256_fmadd_ps(*v, a, b);
+        }
+    }
+    let mut out = [0.0f32; 8];
+    let mut sum = _mm256_setzero_ps();
+    for v in acc {
+        sum = _mm256_add_ps(sum, v);
+    }
+    // SAFETY: `out` holds 8 floats.
+    unsafe { _mm256_storeu_ps(out.as_mut_ptr(), sum) };
+    out.iter().sum()
+}
+
+/// The core's measured FMA peak, in FLOPs per second ("elements"), for the update's
+/// figures to be read against.
+fn bench_peak(c: &mut Criterion) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        const ITERS: u64 = 100_000;
+        let mut group = c.benchmark_group("fma_peak");
+        group.throughput(Throughput::Elements(ITERS * PEAK_CHAINS as u64 * 8 * 2));
+        group.bench_function("avx2_registers", |bench| {
+            // SAFETY: AVX2 and FMA were detected above.
+            bench.iter(|| unsafe { fma_peak(black_box(ITERS), black_box(0.5)) })
+        });
+        group.finish();
+    }
+}
+
+criterion_group!(benches, bench_peak, bench_update);
 criterion_main!(benches);

@@ -299,11 +299,13 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
     }
 }
 
-/// The flags given on the command line (not defaults), as `--name`, but `--resume`.
+/// The flags given on the command line (not defaults), as `--name`, but `--resume` and
+/// `--threads`.
 fn given_flags(matches: &clap::ArgMatches) -> Vec<String> {
     matches
         .ids()
-        .filter(|id| id.as_str() != "resume")
+        // --threads is not part of the configuration: a resume uses the one given.
+        .filter(|id| !matches!(id.as_str(), "resume" | "threads"))
         .filter(|id| {
             matches.value_source(id.as_str()) == Some(clap::parser::ValueSource::CommandLine)
         })

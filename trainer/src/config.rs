@@ -193,6 +193,19 @@ pub struct TrainConfig {
     /// Print a progress line every this many episodes when stdout is not a terminal.
     #[arg(long, default_value_t = 10)]
     pub log_every: u64,
+    /// Threads that share each update's products and Adam passes (1 to four per core).
+    /// The results are the same bits for every count, so this is not part of the
+    /// configuration: config.json and the checkpoint leave it out, summary.json records
+    /// the count used, and a resumed run uses the --threads given with --resume. For
+    /// several runs on a few cores, `perch experiment --jobs` (one run per core) uses
+    /// them better than threads within each run.
+    #[arg(long, default_value_t = 1)]
+    #[serde(skip, default = "one_thread")]
+    pub threads: usize,
+}
+
+fn one_thread() -> usize {
+    1
 }
 
 /// Fewest updates between two exact sorts of the priority heap by default.
@@ -249,6 +262,7 @@ impl TrainConfig {
     /// Checks every value before any work starts; the error names the flag.
     pub fn validate(&self) -> Result<(), Error> {
         let bad = |flag: &'static str, why: String| Err(Error::InvalidConfig { flag, why });
+        crate::nn::pool::check(self.threads)?;
         for (flag, lr) in [
             ("--actor-lr", self.actor_lr),
             ("--critic-lr", self.critic_lr),

@@ -546,11 +546,16 @@ fn spawn(plan: &Plan, i: usize, exe: &Path) -> Result<Spawned, Error> {
     // Decide after taking the lock: another process may have finished it meanwhile.
     let args: Vec<String> = match plan.state(run) {
         RunState::Finished => return Ok(Spawned::Finished),
-        RunState::Interrupted => vec![
-            "train".into(),
-            "--resume".into(),
-            run.dir.display().to_string(),
-        ],
+        // The thread count is not part of the configuration: pass it on to the resume.
+        RunState::Interrupted => {
+            let threads = parse_train_flags(&run.args[1..]).map_or(1, |c| c.threads);
+            vec![
+                "train".into(),
+                "--resume".into(),
+                run.dir.display().to_string(),
+                format!("--threads={threads}"),
+            ]
+        }
         RunState::New => {
             clear_unstarted(plan, run)?;
             run.args.clone()

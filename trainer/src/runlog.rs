@@ -243,6 +243,14 @@ pub struct Summary {
     /// recorded it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub machine: Option<crate::machine::Machine>,
+    /// The kernel path the run's last segment used (`PERCH_ISA`, e.g. `x86-64-v3`);
+    /// absent in summaries written before perch recorded it. No result depends on it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub isa: Option<String>,
+    /// The threads (`--threads`) the run's last segment used; absent in summaries
+    /// written before perch recorded it. No result depends on it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub threads: Option<usize>,
 }
 
 fn is_zero(n: &u64) -> bool {
@@ -363,6 +371,8 @@ mod tests {
             final_eval: None,
             unstable_episodes: 0,
             machine: None,
+            isa: None,
+            threads: None,
         };
         let text = serde_json::to_string(&summary).unwrap();
         assert!(text.contains("\"best_avg100\":null"), "{text}");

@@ -120,17 +120,25 @@ pub struct Stepper<const OBS: usize, const ACT: usize> {
     run: Run<OBS, ACT>,
     obs: [f32; OBS],
     episode: u64,
+    /// The calling thread's pool of `--threads` (it must step the run).
+    _threads: crate::nn::pool::Threads,
 }
 
 impl<const OBS: usize, const ACT: usize> Stepper<OBS, ACT> {
-    /// A fresh run of `config` (validated first) at the start of its first episode.
+    /// A fresh run of `config` (validated first) at the start of its first episode, on
+    /// the kernel path `PERCH_ISA` names (checked) and `config.threads` threads of which
+    /// the calling thread is the first.
     pub fn new(config: TrainConfig) -> Result<Self, Error> {
-        let mut run = Run::build(prepare(config)?, PathBuf::new(), None)?;
+        crate::nn::isa::select_from_env()?;
+        let config = prepare(config)?;
+        let threads = crate::nn::pool::Threads::start(config.threads)?;
+        let mut run = Run::build(config, PathBuf::new(), None)?;
         let obs = run.reset(1);
         Ok(Self {
             run,
             obs,
             episode: 1,
+            _threads: threads,
         })
     }
 
@@ -177,11 +185,17 @@ struct Run<const OBS: usize, const ACT: usize> {
 /// Trains according to `config` (validated first), or resumes the run in
 /// `resume` if given; returns the run folder and its summary.
 pub fn train(config: TrainConfig, resume: Option<&Path>) -> Result<(PathBuf, Summary), Error> {
+    crate::nn::isa::select_from_env()?;
     let config = match resume {
-        // A resumed run keeps the configuration it was started with.
+        // A resumed run keeps the configuration it was started with, but for the thread
+        // count, which is not part of it (no result depends on it).
         Some(dir) => {
+            crate::nn::pool::check(config.threads)?;
             crate::fpu::flush_subnormals();
-            checkpoint::read_config(dir)?
+            TrainConfig {
+                threads: config.threads,
+                ..checkpoint::read_config(dir)?
+            }
         }
         None => prepare(config)?,
     };
@@ -253,11 +267,13 @@ fn train_task<const OBS: usize, const ACT: usize>(
     config: TrainConfig,
     resume: Option<&Path>,
 ) -> Result<(PathBuf, Summary), Error> {
+    let threads = crate::nn::pool::Threads::start(config.threads)?;
     let mut run = match resume {
-        Some(dir) => Run::<OBS, ACT>::resume(dir)?,
+        Some(dir) => Run::<OBS, ACT>::resume(dir, threads.count())?,
         None => Run::<OBS, ACT>::start(config)?,
     };
     let summary = run.run()?;
+    drop(threads);
     Ok((run.dir, summary))
 }
 
@@ -516,14 +532,18 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         Ok(run)
     }
 
-    fn resume(dir: &Path) -> Result<Self, Error> {
+    fn resume(dir: &Path, threads: usize) -> Result<Self, Error> {
         let lock = lock_folder(dir)?;
         let ck: Checkpoint<OBS, ACT> = checkpoint::read(dir)?;
         check_restorable(&ck).map_err(|why| Error::Checkpoint {
             path: dir.join(CHECKPOINT),
             why,
         })?;
-        let mut run = Self::build(ck.config, dir.to_path_buf(), Some(ck.nets))?;
+        let config = TrainConfig {
+            threads,
+            ..ck.config
+        };
+        let mut run = Self::build(config, dir.to_path_buf(), Some(ck.nets))?;
         run.replay
             .restore(ck.replay_pushes, &ck.replay_transitions, &ck.replay_heap)
             .map_err(|e| Error::Checkpoint {
@@ -764,6 +784,8 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             final_eval: self.h.evals.last().map(|e| e.mean_return),
             unstable_episodes: self.h.unstable_episodes,
             machine: Some(crate::machine::Machine::this()),
+            isa: Some(crate::nn::isa::current().name().to_string()),
+            threads: Some(self.config.threads),
         };
         runlog::write_json(&self.dir, "summary.json", &summary).map_err(Error::io(&self.dir))?;
         progress.finish(&format!(

@@ -9,11 +9,11 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::simd::widest;
+use super::simd::dispatch;
 
 /// `y = max(z, 0)`, in place.
 pub fn relu(z: &mut [f32]) {
-    widest(|| {
+    dispatch(|| {
         for v in z {
             *v = v.max(0.0);
         }
@@ -27,17 +27,18 @@ pub fn relu(z: &mut [f32]) {
 pub fn relu_backward(y: &[f32], grad: &mut [f32]) {
     assert_eq!(y.len(), grad.len(), "relu_backward lengths");
     // A select rather than a conditional store, so the loop vectorises.
-    widest(|| {
+    dispatch(|| {
         for (g, y) in grad.iter_mut().zip(y) {
             *g = if *y <= 0.0 { 0.0 } else { *g };
         }
     });
 }
 
-/// `y = tanh(z)`, in place.
+/// `y = tanh(z)`, in place, with `libm`'s `tanhf` (compiled into perch, so the same
+/// bits on every CPU and C library; `f32::tanh` calls the system's).
 pub fn tanh(z: &mut [f32]) {
     for v in z {
-        *v = v.tanh();
+        *v = libm::tanhf(*v);
     }
 }
 

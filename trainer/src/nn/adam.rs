@@ -3,15 +3,18 @@
 //!
 //! Per scalar, at step `t` (counted from 1):
 //! `g ← g + λ·θ` (weights only, see below), `m ← β1·m + (1−β1)·g`,
-//! `v ← β2·v + (1−β2)·g²`, `θ ← θ − lr · (m / (1−β1ᵗ)) / (√(v / (1−β2ᵗ)) + ε)`.
-//! The bias corrections `1−βᵗ` are computed in f64 and rounded once. Moments that fall
-//! (and parameters) below the smallest normal f32 are flushed to 0 (see `flush_subnormal`: subnormal
-//! arithmetic made a step 25× slower once some gradients were exactly 0).
+//! `v ← β2·v + (1−β2)·g²`, `θ ← θ − s · m / (√(v · r) + ε)` with the step's two
+//! constants `s = lr / (1−β1ᵗ)` and `r = 1 / (1−β2ᵗ)` computed in f64 and rounded once
+//! (Kingma & Ba's `lr · m̂ / (√v̂ + ε)`, with the bias corrections folded into constants
+//! as PyTorch folds them, so a step costs one division and one square root per scalar).
+//! Once `1−β2ᵗ` has rounded to 1, `r = 1` and `v · r = v` exactly. Moments that fall
+//! (and parameters) below the smallest normal f32 are flushed to 0 (see
+//! `flush_subnormal`: subnormal arithmetic made a step 25× slower once some gradients
+//! were exactly 0).
 //!
-//! Once `1−βᵗ` has rounded to exactly 1 (β1 = 0.9: from step 165 on; β2 = 0.999: from
-//! step 17,321 on) its division is skipped: IEEE 754 division by 1 returns the operand
-//! itself, so the bits are the same and a step costs one division and one square root
-//! per scalar instead of three divisions and one square root.
+//! Operation order: every scalar's update is the same sequence of IEEE 754 operations
+//! (no fused multiply-add, no reduction), so the vector width the pass runs at changes
+//! no bit; a test holds the dispatched pass to a one-scalar reference.
 //!
 //! Weight decay is classic L2 added to the gradient (so it passes through Adam's scaling;
 //! this is not AdamW), applied to [`ParamKind::Weight`] slices only: Lillicrap et al.
@@ -118,32 +121,39 @@ pub(crate) fn flush_subnormal(x: f32) -> f32 {
     if x.abs() < f32::MIN_POSITIVE { 0.0 } else { x }
 }
 
+/// `(lr / (1 − β1ᵗ), 1 / (1 − β2ᵗ))` of step `t`, computed in f64 (`libm`'s `pow`, the
+/// same bits on every CPU) and rounded once each.
+fn step_constants(lr: f32, beta1: f32, beta2: f32, t: u64) -> (f32, f32) {
+    let t = t as f64;
+    let bc1 = 1.0 - libm::pow(f64::from(beta1), t);
+    let bc2 = 1.0 - libm::pow(f64::from(beta2), t);
+    ((f64::from(lr) / bc1) as f32, (1.0 / bc2) as f32)
+}
+
 /// The per-step constants of one Adam slice update.
 #[derive(Clone, Copy)]
 struct Coefficients {
-    lr: f32,
     beta1: f32,
     beta2: f32,
     eps: f32,
     /// The slice's L2 coefficient (0 for biases).
     decay: f32,
-    /// `1 − β1ᵗ`, rounded to f32.
-    bc1: f32,
-    /// `1 − β2ᵗ`, rounded to f32.
-    bc2: f32,
+    /// `lr / (1 − β1ᵗ)`, computed in f64 and rounded to f32.
+    step: f32,
+    /// `1 / (1 − β2ᵗ)`, computed in f64 and rounded to f32.
+    rbc2: f32,
     /// The soft target update's `τ` (unused by a plain step).
     tau: f32,
 }
 
 /// One Adam step over a slice (the formulas of the module doc, one scalar at a time in
-/// the same operation order). `DIV_M` / `DIV_V`: divide the moment by its bias correction;
-/// the caller passes `false` only when that correction is exactly 1. With `SOFT` the
-/// target slice `t` follows in the same pass, `t ← t + τ·(p − t)` from the updated `p`
-/// ([`super::soft_update`]'s arithmetic; `p` itself when `τ = 1`). Written as an indexed
-/// loop over equal-length slices, branch-free, so it compiles to one vectorised pass.
-/// Returns whether every `p` (and `t`) written is finite.
+/// the same operation order). With `SOFT` the target slice `t` follows in the same pass,
+/// `t ← t + τ·(p − t)` from the updated `p` ([`super::soft_update`]'s arithmetic; `p`
+/// itself when `τ = 1`). Written as an indexed loop over equal-length slices,
+/// branch-free, so it compiles to one vectorised pass. Returns whether every `p` (and
+/// `t`) written is finite.
 #[inline(always)]
-fn adam_slice<const DIV_M: bool, const DIV_V: bool, const SOFT: bool>(
+fn adam_slice<const SOFT: bool>(
     p: &mut [f32],
     g: &[f32],
     m: &mut [f32],
@@ -155,13 +165,12 @@ fn adam_slice<const DIV_M: bool, const DIV_V: bool, const SOFT: bool>(
     let (g, m, v) = (&g[..n], &mut m[..n], &mut v[..n]);
     let t = if SOFT { &mut t[..n] } else { t };
     let Coefficients {
-        lr,
         beta1,
         beta2,
         eps,
         decay,
-        bc1,
-        bc2,
+        step,
+        rbc2,
         tau,
     } = *c;
     let (mut p_bad, mut t_bad) = (0u32, 0u32);
@@ -172,9 +181,7 @@ fn adam_slice<const DIV_M: bool, const DIV_V: bool, const SOFT: bool>(
         let v_i = flush_subnormal(beta2 * v[i] + (1.0 - beta2) * g_i * g_i);
         m[i] = m_i;
         v[i] = v_i;
-        let m_hat = if DIV_M { m_i / bc1 } else { m_i };
-        let v_hat = if DIV_V { v_i / bc2 } else { v_i };
-        let p_new = flush_subnormal(p_i - lr * m_hat / (v_hat.sqrt() + eps));
+        let p_new = flush_subnormal(p_i - step * m_i / ((v_i * rbc2).sqrt() + eps));
         p[i] = p_new;
         p_bad |= u32::from(!p_new.is_finite());
         if SOFT {
@@ -186,10 +193,10 @@ fn adam_slice<const DIV_M: bool, const DIV_V: bool, const SOFT: bool>(
     (p_bad == 0, t_bad == 0)
 }
 
-/// One slice's Adam step as a [`pulp::WithSimd`] operation, so that the whole pass
-/// (the bias-correction branch included) is compiled inside the dispatched function for
-/// the CPU's widest instruction set (see `nn::simd`; a closure here was left out of line
-/// and ran four lanes wide). `t` is the target slice, `None` for a plain step.
+/// One slice's Adam step as a [`pulp::WithSimd`] operation, so that the whole pass is
+/// compiled inside the dispatched function for the CPU's widest instruction set (see
+/// `nn::simd`; a closure here was left out of line and ran four lanes wide). `t` is the
+/// target slice, `None` for a plain step.
 struct AdamPass<'a> {
     p: &'a mut [f32],
     g: &'a [f32],
@@ -205,27 +212,63 @@ impl pulp::WithSimd for AdamPass<'_> {
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) -> (bool, bool) {
         let Self { p, g, m, v, t, c } = self;
-        // Dividing by a bias correction that has rounded to exactly 1 returns its
-        // operand unchanged, so those divisions are skipped (see the module doc).
-        let (d1, d2) = (c.bc1 != 1.0, c.bc2 != 1.0);
         match t {
-            Some(t) => match (d1, d2) {
-                (true, true) => adam_slice::<true, true, true>(p, g, m, v, t, &c),
-                (false, true) => adam_slice::<false, true, true>(p, g, m, v, t, &c),
-                (true, false) => adam_slice::<true, false, true>(p, g, m, v, t, &c),
-                (false, false) => adam_slice::<false, false, true>(p, g, m, v, t, &c),
-            },
-            None => {
-                let t = &mut [][..];
-                match (d1, d2) {
-                    (true, true) => adam_slice::<true, true, false>(p, g, m, v, t, &c),
-                    (false, true) => adam_slice::<false, true, false>(p, g, m, v, t, &c),
-                    (true, false) => adam_slice::<true, false, false>(p, g, m, v, t, &c),
-                    (false, false) => adam_slice::<false, false, false>(p, g, m, v, t, &c),
-                }
-            }
+            Some(t) => adam_slice::<true>(p, g, m, v, t, &c),
+            None => adam_slice::<false>(p, g, m, v, &mut [], &c),
         }
     }
+}
+
+/// Scalars below which an Adam slice is not split across threads.
+const PARALLEL_MIN_LEN: usize = 1 << 14;
+
+/// Runs `op` over its slices cut into `parts` ranges on the pool's threads (the calling
+/// thread takes the first); each scalar's update is computed alone, so the cut changes
+/// no bit.
+fn pass(op: AdamPass<'_>, parts: usize) -> (bool, bool) {
+    let n = op.p.len();
+    if parts <= 1 || n < 2 * 64 {
+        return super::simd::dispatch(op);
+    }
+    let left = parts / 2;
+    let mid = (n * left / parts).next_multiple_of(64).min(n);
+    let AdamPass { p, g, m, v, t, c } = op;
+    let (p0, p1) = p.split_at_mut(mid);
+    let (g0, g1) = g.split_at(mid);
+    let (m0, m1) = m.split_at_mut(mid);
+    let (v0, v1) = v.split_at_mut(mid);
+    let (t0, t1) = match t {
+        Some(t) => {
+            let (t0, t1) = t.split_at_mut(mid);
+            (Some(t0), Some(t1))
+        }
+        None => (None, None),
+    };
+    let (a, b) = rayon::join(
+        || {
+            let op = AdamPass {
+                p: p0,
+                g: g0,
+                m: m0,
+                v: v0,
+                t: t0,
+                c,
+            };
+            pass(op, left)
+        },
+        || {
+            let op = AdamPass {
+                p: p1,
+                g: g1,
+                m: m1,
+                v: v1,
+                t: t1,
+                c,
+            };
+            pass(op, parts - left)
+        },
+    );
+    (a.0 && b.0, a.1 && b.1)
 }
 
 /// Whether every value a [`Adam::step_with_target`] wrote is finite.
@@ -274,17 +317,14 @@ impl Adam {
             eps,
             weight_decay,
         } = self.config;
-        let t = self.step as f64;
-        let bc1 = (1.0 - f64::from(beta1).powf(t)) as f32;
-        let bc2 = (1.0 - f64::from(beta2).powf(t)) as f32;
+        let (step, rbc2) = step_constants(lr, beta1, beta2, self.step);
         let step_constants = Coefficients {
-            lr,
             beta1,
             beta2,
             eps,
             decay: 0.0,
-            bc1,
-            bc2,
+            step,
+            rbc2,
             tau,
         };
         let mut grads = grads.params();
@@ -319,7 +359,12 @@ impl Adam {
                 decay,
                 ..step_constants
             };
-            let (p_ok, t_ok) = pulp::Arch::new().dispatch(AdamPass { p, g, m, v, t, c });
+            let parts = if p.len() >= PARALLEL_MIN_LEN {
+                super::pool::parts()
+            } else {
+                1
+            };
+            let (p_ok, t_ok) = pass(AdamPass { p, g, m, v, t, c }, parts);
             finite.params &= p_ok;
             finite.target &= t_ok;
             offset = end;
@@ -376,14 +421,14 @@ mod tests {
     use rand::{Rng, SeedableRng};
     use rand_pcg::Pcg64Mcg;
 
-    /// The step as first written, one scalar at a time with every division made: the
-    /// reference the vectorised, division-skipping [`Adam::step`] must match bit for bit.
+    /// The step as the module doc writes it, one scalar at a time: the reference the
+    /// vectorised [`Adam::step`] must match bit for bit.
     fn reference_step(opt: &mut Adam, params: &mut Dense, grads: &Dense) {
         opt.step += 1;
         let c = opt.config;
         let t = opt.step as f64;
-        let bc1 = (1.0 - f64::from(c.beta1).powf(t)) as f32;
-        let bc2 = (1.0 - f64::from(c.beta2).powf(t)) as f32;
+        let step = (f64::from(c.lr) / (1.0 - libm::pow(f64::from(c.beta1), t))) as f32;
+        let rbc2 = (1.0 / (1.0 - libm::pow(f64::from(c.beta2), t))) as f32;
         let mut offset = 0;
         for ((kind, p), (_, g)) in params.params_mut().zip(grads.params()) {
             let decay = if kind == ParamKind::Weight {
@@ -397,7 +442,7 @@ mod tests {
                 let g = *g + decay * *p;
                 *m = flush_subnormal(c.beta1 * *m + (1.0 - c.beta1) * g);
                 *v = flush_subnormal(c.beta2 * *v + (1.0 - c.beta2) * g * g);
-                *p = flush_subnormal(*p - c.lr * (*m / bc1) / ((*v / bc2).sqrt() + c.eps));
+                *p = flush_subnormal(*p - step * *m / ((*v * rbc2).sqrt() + c.eps));
             }
             offset = end;
         }

@@ -69,6 +69,19 @@ impl<'a> MatRef<'a> {
         view
     }
 
+    /// A view with any strides.
+    fn strided(data: &'a [f32], rows: usize, cols: usize, rs: usize, cs: usize) -> Self {
+        let view = Self {
+            data,
+            rows,
+            cols,
+            rs,
+            cs,
+        };
+        view.check();
+        view
+    }
+
     /// A contiguous row-major view.
     pub(crate) fn row_major(data: &'a [f32], rows: usize, cols: usize) -> Self {
         Self::with_ld(data, rows, cols, cols)
@@ -217,6 +230,33 @@ pub(crate) fn transpose_into(src: MatRef<'_>, dst: &mut [f32]) {
     }
 }
 
+/// `c = a · b` on the current path (and, inside a rayon pool, its threads) for operands
+/// given as slices with element strides: `a(i, p) = a[i·a_rs + p·a_cs]`,
+/// `b(p, j) = b[p·b_rs + j·b_cs]`, `c(i, j) = c[i·c_rs + j·c_cs]`, with `c_rs == 1` or
+/// `c_cs == 1`. The benchmarks' handle on the products, at the layouts they choose.
+///
+/// # Panics
+/// If a view exceeds its slice or `c` is contiguous along neither dimension.
+#[allow(clippy::too_many_arguments)]
+pub fn product(
+    (m, n, k): (usize, usize, usize),
+    c: &mut [f32],
+    (c_rs, c_cs): (usize, usize),
+    a: &[f32],
+    (a_rs, a_cs): (usize, usize),
+    b: &[f32],
+    (b_rs, b_cs): (usize, usize),
+) {
+    assert!(
+        c_rs == 1 || c_cs == 1,
+        "the destination must be contiguous one way"
+    );
+    let a = MatRef::strided(a, m, k, a_rs, a_cs);
+    let b = MatRef::strided(b, k, n, b_rs, b_cs);
+    let c = MatMut::checked(c, m, n, c_rs, c_cs);
+    matmul(c, a, b, false);
+}
+
 /// Which dimension of the destination the kernels vectorise (speed only: the bits are
 /// the same either way, see the module doc).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -306,10 +346,8 @@ pub(crate) fn matmul_with(
             accumulate,
         };
         let col_tiles = n.div_ceil(NR);
-        let threads = if rayon::current_thread_index().is_some()
-            && m.saturating_mul(n).saturating_mul(k) >= PARALLEL_MIN_FMAS
-        {
-            rayon::current_num_threads().min(col_tiles)
+        let threads = if m.saturating_mul(n).saturating_mul(k) >= PARALLEL_MIN_FMAS {
+            super::pool::parts().min(col_tiles)
         } else {
             1
         };

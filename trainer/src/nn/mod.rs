@@ -78,6 +78,7 @@ pub mod isa;
 mod kernels;
 mod matmul;
 mod params;
+pub mod pool;
 pub(crate) mod simd;
 
 pub use activation::ScaledTanh;
@@ -85,6 +86,7 @@ pub use actor::{Actor, ActorGrad, ActorSpec, ActorWorkspace, FINAL_LAYER_INIT, H
 pub use adam::{Adam, AdamConfig, Optimizer, StepFinite};
 pub use critic::{Critic, CriticGrad, CriticSpec, CriticWorkspace, TdBatch};
 pub use dense::{Dense, DenseGrad};
+pub use matmul::product;
 pub use params::{ParamKind, ParamView, ParamViewMut, copy_params, max_abs, soft_update};
 
 #[cfg(test)]

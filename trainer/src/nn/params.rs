@@ -5,7 +5,7 @@
 //! Invariant: a network and its gradient type yield slices of the same lengths, kinds and
 //! order (layer by layer, weight then bias); the functions here assert the lengths.
 
-use super::simd::widest;
+use super::simd::dispatch;
 
 /// What a parameter slice is; L2 weight decay applies to [`ParamKind::Weight`] only.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -37,7 +37,7 @@ pub trait ParamView {
 /// `all` runs one scalar at a time: 145 µs for the four 400-300 networks, vs ~45 µs
 /// this way); a block with a non-finite element still stops the scan.
 pub(crate) fn all_finite(x: &[f32]) -> bool {
-    widest(|| {
+    dispatch(|| {
         x.chunks(FINITE_BLOCK)
             .all(|block| block.iter().map(|v| u32::from(!v.is_finite())).sum::<u32>() == 0)
     })
@@ -66,7 +66,7 @@ pub fn soft_update(target: &mut impl ParamViewMut, source: &impl ParamView, tau:
     for (_, t) in target.params_mut() {
         let (_, s) = src.next().expect("source has fewer parameter slices");
         assert_eq!(t.len(), s.len(), "parameter slice lengths differ");
-        widest(|| {
+        dispatch(|| {
             for (t, s) in t.iter_mut().zip(s) {
                 *t = soft_step(*t, *s, tau);
             }

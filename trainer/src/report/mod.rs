@@ -1342,6 +1342,8 @@ mod tests {
                 final_eval: None,
                 unstable_episodes: 0,
                 machine: None,
+                isa: None,
+                threads: None,
             }),
             episodes: (1..=episodes)
                 .map(|e| runs::Episode {
