@@ -304,8 +304,9 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
 fn given_flags(matches: &clap::ArgMatches) -> Vec<String> {
     matches
         .ids()
-        // --threads is not part of the configuration: a resume uses the one given.
-        .filter(|id| !matches!(id.as_str(), "resume" | "threads"))
+        // --threads is not part of the configuration: a resume uses the one given (and
+        // giving it marks the flattened group `TrainConfig` as given too).
+        .filter(|id| !matches!(id.as_str(), "resume" | "threads" | "TrainConfig"))
         .filter(|id| {
             matches.value_source(id.as_str()) == Some(clap::parser::ValueSource::CommandLine)
         })

@@ -58,6 +58,11 @@ fn invalid_settings_are_rejected_before_any_file_is_written() {
         ("--max-steps", Box::new(|c| c.max_steps = Some(0))),
         ("--max-episodes", Box::new(|c| c.max_episodes = Some(0))),
         ("--buffer-size", Box::new(|c| c.buffer_size = 1 << 40)),
+        ("--threads", Box::new(|c| c.threads = 0)),
+        (
+            "--threads",
+            Box::new(|c| c.threads = perch_trainer::nn::pool::max_threads() + 1),
+        ),
         (
             "--hidden",
             Box::new(|c| c.hidden = HiddenSizes { h1: 100, h2: 7 }),
