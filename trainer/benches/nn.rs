@@ -30,12 +30,13 @@ use rand_pcg::Pcg64Mcg;
 const OBS: usize = 4;
 const ACT: usize = 1;
 
-/// How a product reads its operands, mirroring the layers' calls.
+/// How a product reads its operands, mirroring the layers' calls (see
+/// [`Bare::strides`]).
 #[derive(Clone, Copy)]
 enum Kind {
     /// `Y (m×n) = X (m×k) · Wᵀ`, `W` row-major `n×k`.
     Forward,
-    /// `dW (m×n) = dYᵀ · X`, `dY` row-major `k×m`, `X` row-major `k×n`.
+    /// `dW (m×n) = dYᵀ · X`, `dY` `k×m`, `X` `k×n`.
     WeightGrad,
     /// `dX (m×n) = dY (m×k) · W[:, cols]`, `W` row-major `k×ld`.
     InputGrad { ld: usize },
@@ -128,33 +129,31 @@ impl Bare {
         }
     }
 
-    /// The same product through perch's own kernels (`perch_trainer::nn::product`).
-    fn run_perch(&mut self) {
+    /// `(c_rs, c_cs), (a_rs, a_cs), (b_rs, b_cs)`: the layouts the layers use
+    /// (activations and their gradients column-major, weights row-major `[out][in]`).
+    fn strides(&self) -> [(usize, usize); 3] {
         let Product { m, n, k, kind } = self.p;
-        let (a_rs, a_cs, b_rs, b_cs) = match kind {
-            Kind::Forward => (k, 1, 1, k),
-            Kind::WeightGrad => (1, m, n, 1),
-            Kind::InputGrad { ld } => (k, 1, ld, 1),
-        };
-        perch_trainer::nn::product(
-            (m, n, k),
-            &mut self.c,
-            (n, 1),
-            &self.a,
-            (a_rs, a_cs),
-            &self.b,
-            (b_rs, b_cs),
-        );
+        match kind {
+            // Y (col-major) = X (col-major) · Wᵀ.
+            Kind::Forward => [(1, m), (1, m), (1, k)],
+            // dW (row-major) = dYᵀ · X, dY and X column-major.
+            Kind::WeightGrad => [(n, 1), (k, 1), (1, k)],
+            // dX (col-major) = dY (col-major) · W[:, cols].
+            Kind::InputGrad { ld } => [(1, m), (1, m), (ld, 1)],
+        }
     }
 
+    /// The product through perch's own kernels (`perch_trainer::nn::product`).
+    fn run_perch(&mut self) {
+        let Product { m, n, k, .. } = self.p;
+        let [c, a, b] = self.strides();
+        perch_trainer::nn::product((m, n, k), &mut self.c, c, &self.a, a, &self.b, b);
+    }
+
+    /// The product through gemm's single-thread sgemm, same layouts.
     fn run(&mut self) {
-        let Product { m, n, k, kind } = self.p;
-        // (lhs col stride, lhs row stride, rhs col stride, rhs row stride)
-        let (a_cs, a_rs, b_cs, b_rs) = match kind {
-            Kind::Forward => (1, k, k, 1),
-            Kind::WeightGrad => (m, 1, 1, n),
-            Kind::InputGrad { ld } => (1, k, 1, ld),
-        };
+        let Product { m, n, k, .. } = self.p;
+        let [(c_rs, c_cs), (a_rs, a_cs), (b_rs, b_cs)] = self.strides();
         // SAFETY: the buffers were sized in `Bare::new` for exactly these strides.
         unsafe {
             gemm::gemm(
@@ -162,8 +161,8 @@ impl Bare {
                 n,
                 k,
                 self.c.as_mut_ptr(),
-                1,
-                n as isize,
+                c_cs as isize,
+                c_rs as isize,
                 false,
                 self.a.as_ptr(),
                 a_cs as isize,
@@ -341,5 +340,50 @@ fn bench_peak(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench_peak, bench_update);
+/// The update with `--threads 2` (the bench thread joins a pool of two, as
+/// `perch train --threads 2` does), and what one fork-join of that pool costs: back to
+/// back (`join_hot`), and after 50 µs of the calling thread's own work, about an
+/// environment step, when the other thread may have gone to sleep (`join_after_50us`).
+fn bench_threads(c: &mut Criterion) {
+    // The bench thread joins the pool for the rest of the process: this group runs last.
+    let _threads = perch_trainer::nn::pool::Threads::start(2).expect("two threads");
+    perch_trainer::fpu::flush_subnormals();
+    let mut group = c.benchmark_group("pool_2");
+    group.bench_function("join_hot", |bench| {
+        bench.iter(|| rayon::join(|| black_box(1), || black_box(2)))
+    });
+    group.bench_function("join_after_50us", |bench| {
+        bench.iter_custom(|iters| {
+            let mut total = std::time::Duration::ZERO;
+            for _ in 0..iters {
+                let idle = std::time::Instant::now();
+                while idle.elapsed() < std::time::Duration::from_micros(50) {
+                    std::hint::spin_loop();
+                }
+                let t = std::time::Instant::now();
+                rayon::join(|| black_box(1), || black_box(2));
+                total += t.elapsed();
+            }
+            total
+        })
+    });
+    group.finish();
+    for batch in [32usize, 64] {
+        let mut rng = Pcg64Mcg::seed_from_u64(1);
+        let flops: u64 = update_products(batch, HiddenSizes::PAPER)
+            .iter()
+            .map(Product::flops)
+            .sum();
+        let mut group = c.benchmark_group(format!("ddpg_update/400-300/batch{batch}"));
+        group.throughput(Throughput::Elements(flops));
+        let mut agent = agent(HiddenSizes::PAPER, &mut rng);
+        let samples = minibatch(batch, &mut rng);
+        group.bench_function("networks_threads_2", |bench| {
+            bench.iter(|| black_box(agent.update(&samples, true)))
+        });
+        group.finish();
+    }
+}
+
+criterion_group!(benches, bench_peak, bench_update, bench_threads);
 criterion_main!(benches);

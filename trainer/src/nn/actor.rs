@@ -181,10 +181,12 @@ impl Actor {
             MatMut::col_major(&mut ws.h2, batch, h2),
         );
         relu(&mut ws.h2);
-        // As in the critic, the output layer reads H2 row-major (its products' layout
-        // before the hidden activations became column-major).
-        transpose_into(MatRef::col_major(&ws.h2, batch, h2), &mut ws.h2_rows);
-        l3.forward(&ws.h2_rows, &mut ws.tanh);
+        // The output layer reads H2 as it is (column-major); its weight gradient reads a
+        // row-major copy, made by the backward pass that needs it.
+        l3.forward_view(
+            MatRef::col_major(&ws.h2, batch, h2),
+            MatMut::row_major(&mut ws.tanh, batch, l3.out_dim()),
+        );
         self.output.forward(&mut ws.tanh, &mut ws.action);
         &ws.action
     }
@@ -214,6 +216,7 @@ impl Actor {
         ws.d_z3.copy_from_slice(d_action);
         self.output.backward(&ws.tanh, &mut ws.d_z3);
         let d_z3 = MatRef::row_major(&ws.d_z3, batch, act_dim);
+        transpose_into(MatRef::col_major(&ws.h2, batch, h2), &mut ws.h2_rows);
         l3.backward_params_view(MatRef::row_major(&ws.h2_rows, batch, h2), d_z3, g3);
         l3.backward_input_view(d_z3, 0, h2, MatMut::col_major(&mut ws.d_h2, batch, h2));
         relu_backward(&ws.h2, &mut ws.d_h2);
@@ -236,7 +239,8 @@ pub struct ActorWorkspace {
     /// Hidden activations `batch × width`, column-major, as are `d_h1` and `d_h2`.
     h1: Vec<f32>,
     h2: Vec<f32>,
-    /// `h2` row-major, the output layer's input.
+    /// `h2` row-major, the output layer's weight gradient's input (written by the
+    /// backward pass).
     h2_rows: Vec<f32>,
     tanh: Vec<f32>,
     action: Vec<f32>,

@@ -177,10 +177,12 @@ impl Critic {
             MatMut::col_major(&mut ws.h2, batch, h2),
         );
         relu(&mut ws.h2);
-        // The output layer reads H2 row-major, the layout its products had before the
-        // hidden activations became column-major (see `nn`'s module doc on bits).
-        transpose_into(MatRef::col_major(&ws.h2, batch, h2), &mut ws.h2_rows);
-        l3.forward(&ws.h2_rows, &mut ws.q);
+        // The output layer reads H2 as it is (column-major); its weight gradient reads a
+        // row-major copy, made by the backward pass that needs it.
+        l3.forward_view(
+            MatRef::col_major(&ws.h2, batch, h2),
+            MatMut::row_major(&mut ws.q, batch, l3.out_dim()),
+        );
         &ws.q
     }
 
@@ -224,6 +226,7 @@ impl Critic {
         let [l1, l2, l3] = &self.layers;
         let [g1, g2, g3] = &mut grad.layers;
         let d_q = MatRef::row_major(&ws.d_q, batch, 1);
+        transpose_into(MatRef::col_major(&ws.h2, batch, h2), &mut ws.h2_rows);
         l3.backward_params_view(MatRef::row_major(&ws.h2_rows, batch, h2), d_q, g3);
         l3.backward_input_view(d_q, 0, h2, MatMut::col_major(&mut ws.d_h2, batch, h2));
         relu_backward(&ws.h2, &mut ws.d_h2);
@@ -276,7 +279,8 @@ pub struct CriticWorkspace {
     x2: Vec<f32>,
     /// `relu(h2)`, `batch × h2`, column-major; `d_h2` and `d_h1` share the layout.
     h2: Vec<f32>,
-    /// The same values row-major, the output layer's input.
+    /// The same values row-major, the output layer's weight gradient's input (written
+    /// by the backward pass).
     h2_rows: Vec<f32>,
     q: Vec<f32>,
     d_q: Vec<f32>,
