@@ -645,7 +645,7 @@ mod tests {
                     );
                 }
                 // A column-major destination holds the same values, bit for bit: each
-                // element is the same dot product whichever dimension gemm blocks.
+                // element is the same dot product whichever dimension is vectorised.
                 let mut col = vec![f32::NAN; m * n];
                 matmul(MatMut::col_major(&mut col, m, n), av, bv, false);
                 for i in 0..m {

@@ -4,8 +4,8 @@
 //!   ([`activation`]), the actor's [`ScaledTanh`] output map;
 //! - [`Actor`] `μ(s)` and [`Critic`] `Q(s, a)` (Lillicrap et al. 2015, §7), with
 //!   runtime hidden sizes ([`HiddenSizes`]) and reusable [`ActorWorkspace`] /
-//!   [`CriticWorkspace`] buffers that grow to the largest batch and then stay (gemm
-//!   allocates its own packing scratch inside a call);
+//!   [`CriticWorkspace`] buffers that grow to the largest batch and then stay (the
+//!   products' packing buffer is per thread and stays too);
 //! - the critic's weighted TD loss and gradient ([`Critic::td_loss_backward`]), the
 //!   actor's gradient through the critic ([`actor_loss_backward`]);
 //! - [`Adam`] behind the [`Optimizer`] trait, and the flat parameter view
@@ -26,48 +26,27 @@
 //! ```
 //! (`step_with_target` is `step` then `soft_update(target, params, τ)` in one pass.)
 //!
-//! # GEMM
-//! Products go through the [`gemm`] crate (0.19, `default-features = false`,
-//! features `std` + `x86-v4`: no rayon, so single-threaded by construction, and its
-//! AVX-512 kernels). Measured against `matrixmultiply` 0.3.11 (AVX2+FMA, its best kernel
-//! here) at our shapes, single thread, 10th-percentile of 3000 calls per shape on the
-//! 2-core Xeon (AVX-512F) shared with other builds, so noisy:
-//!
-//! | M = 32, forward + dW + dX | matrixmultiply | gemm |
-//! | --- | --- | --- |
-//! | 400→300 | 126 + 95 + 75 µs | 122 + 75 + 61 µs |
-//! | 300→1 | 7.4 + 4.0 + 2.3 µs | 0.4 + 0.9 + 1.6 µs |
-//! | sum over 4→400, 400→300, 401→300, 300→1 | 557 µs | 525 µs |
-//! | same sum at M = 64 | 1045 µs | 835 µs |
-//!
-//! `gemm` is a little ahead on the big products and an order of magnitude ahead on the
-//! `N = 1` output layers, where matrixmultiply pads to its 8×8 kernel; without `x86-v4`
-//! (AVX2 only) `gemm` was slower than matrixmultiply on the big shapes, which is why
-//! that feature is on. Both agree with each other to ~2e-6 relative.
+//! # Products, paths and threads
+//! Every matrix product goes through `matmul` on perch's own kernels (`kernels`): the
+//! portable path (`f32::mul_add`), the AVX2 + FMA one, chosen at run time or by
+//! `PERCH_ISA` ([`isa`]), and split across `--threads` ([`pool`]).
 //!
 //! Layout: hidden activations (and their gradients) are column-major, `batch × width`
-//! with each unit's batch contiguous. gemm's microkernel runs along the destination's
-//! contiguous dimension and repacks an operand that is not contiguous along it, so with
-//! row-major activations every forward product repacked the whole `out × in` weight
-//! matrix (18 % of a training step in `perf`). Column-major, the batch is that dimension
-//! and nothing large is repacked: the 400→300 forward at batch 32 went from 81 µs to
-//! 51 µs (single thread, quiet machine), dX and dW unchanged (57 µs each). Observations,
-//! actions and the output layers stay row-major (the output layers read a row-major copy
-//! of H2, their products' layout from before).
+//! with each unit's batch contiguous, so a layer's forward and input-gradient products
+//! read both operands in place, vectorised along the batch; observations, actions and
+//! the output layers' values stay row-major.
 //!
-//! Bits: gemm sums each element's `k` products in one sequential FMA chain whichever
-//! operand layout it is given, except for products with `m·n ≤ 256` and both operands
-//! contiguous along `k`, which it sends to a small-matrix kernel that splits `k` across
-//! lanes. At the 400-300 networks and minibatches of 16 or more no hidden-layer product
-//! is that small, so the layout change kept every bit there (a test in `matmul` holds the
-//! two layouts to the same bits at those shapes; a whole `perch train` run reproduced
-//! byte for byte). Small networks cross that line (e.g. a 16-16 layer's weight
-//! gradient, `16·16 = 256`), so their runs changed in the last bits with the layout:
-//! the same algorithm, rounded differently.
+//! # Bits
+//! Invariant: the same inputs give the same bits on every path, every thread count and
+//! every x86-64 CPU with FMA, whatever its vector width or cache sizes:
+//! - a product's element is one FMA chain over `k` in increasing order (`matmul`);
+//! - element-wise passes (activations, Adam, soft updates) use exactly rounded
+//!   operations per scalar, with no reduction across lanes (`simd`);
+//! - reductions (bias gradients, losses, means) are sequential loops in a fixed order;
+//! - `tanh` and Adam's `pow` come from `libm`, compiled into perch.
 //!
-//! Determinism: same inputs, same machine → same bits (no threads, no reduction order
-//! that depends on timing). `gemm` picks its kernel from the CPU at run time, so results
-//! may differ in the last bits between an AVX-512 and an AVX2 machine.
+//! The design, the measurements behind it and their history (gemm, matrixmultiply, the
+//! layout change) are in `docs/kernels.md`.
 
 pub mod activation;
 mod actor;
