@@ -385,5 +385,35 @@ fn bench_threads(c: &mut Criterion) {
     }
 }
 
-criterion_group!(benches, bench_peak, bench_update, bench_threads);
+/// Each distinct product of the 400-300 update at minibatch 32 alone, through perch's
+/// kernels and gemm's sgemm at the same layouts (`product/{kind}_{m}x{n}x{k}`).
+fn bench_products(c: &mut Criterion) {
+    let mut rng = Pcg64Mcg::seed_from_u64(3);
+    let mut seen: Vec<(usize, usize, usize)> = Vec::new();
+    for p in update_products(32, HiddenSizes::PAPER) {
+        if seen.contains(&(p.m, p.n, p.k)) {
+            continue;
+        }
+        seen.push((p.m, p.n, p.k));
+        let kind = match p.kind {
+            Kind::Forward => "forward",
+            Kind::WeightGrad => "dW",
+            Kind::InputGrad { .. } => "dX",
+        };
+        let mut group = c.benchmark_group(format!("product/{kind}_{}x{}x{}", p.m, p.n, p.k));
+        group.throughput(Throughput::Elements(p.flops()));
+        let mut bare = Bare::new(p, &mut rng);
+        group.bench_function("perch", |bench| bench.iter(|| bare.run_perch()));
+        group.bench_function("sgemm", |bench| bench.iter(|| bare.run()));
+        group.finish();
+    }
+}
+
+criterion_group!(
+    benches,
+    bench_peak,
+    bench_update,
+    bench_products,
+    bench_threads
+);
 criterion_main!(benches);
