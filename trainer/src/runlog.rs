@@ -252,6 +252,14 @@ pub struct Summary {
     /// recorded it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub machine: Option<Machine>,
+    /// The kernel path the run's last segment used (`PERCH_ISA`, e.g. `x86-64-v3`);
+    /// absent in summaries written before perch recorded it. No result depends on it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub isa: Option<String>,
+    /// The threads (`--threads`) the run's last segment used; absent in summaries
+    /// written before perch recorded it. No result depends on it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub threads: Option<usize>,
 }
 
 /// Where a run was made, as `summary.json` records it ([`Machine::this`] reads it off
@@ -262,7 +270,7 @@ pub struct Machine {
     /// The CPU's model name (`/proc/cpuinfo`), or the target architecture when unknown.
     pub cpu: String,
     /// The vector instruction set the trainer's kernels run on: `x86-64-v4` (AVX-512),
-    /// `x86-64-v3` (AVX2 + FMA) or `baseline`.
+    /// `x86-64-v3` (AVX2 + FMA) or `portable`.
     pub isa: String,
     /// Data and unified cache sizes of CPU 0, e.g. `L1d 48K, L2 2048K, L3 491520K`;
     /// empty when sysfs does not list them.
@@ -526,6 +534,8 @@ mod tests {
             final_eval: None,
             unstable_episodes: 0,
             machine: None,
+            isa: None,
+            threads: None,
         };
         let text = serde_json::to_string(&summary).unwrap();
         assert!(text.contains("\"best_avg100\":null"), "{text}");

@@ -33,6 +33,8 @@ fn run(config: Value, seed: u64, solved: Option<u64>, episodes: u64) -> RunData 
             final_eval: None,
             unstable_episodes: 0,
             machine: None,
+            isa: None,
+            threads: None,
         }),
         episodes: (1..=episodes)
             .map(|e| crate::runlog::Episode {
