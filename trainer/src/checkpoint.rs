@@ -28,9 +28,10 @@ use std::path::Path;
 pub const FILE: &str = "checkpoint.bin";
 
 /// Format version; bumped whenever the layout changes. Version 5 added the checksum
-/// and the count of episodes ended by a simulator instability. Earlier versions are not
-/// read: their runs were finished before it.
-pub const VERSION: u32 = 5;
+/// and the count of episodes ended by a simulator instability; version 6 the
+/// configuration's `stop_at_solve`. Earlier versions are not read: their runs were
+/// finished before it.
+pub const VERSION: u32 = 6;
 
 /// The largest checkpoint read: far above what a replay of 10^7 transitions of the
 /// largest task needs, and a bound on what a corrupt or hostile path can make perch read.

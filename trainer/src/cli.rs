@@ -11,7 +11,7 @@
 //! - the output names the blob's task, shape and training steps, and the returns' mean,
 //!   population standard deviation (`std`), min and max; `--json` prints the same fields.
 //!
-//! `perch experiment paper`: `--out` is a folder (new or existing); an existing file there
+//! `perch experiment paper|tasks`: `--out` is a folder (new or existing); an existing file there
 //! is refused before anything is written.
 //!
 //! `perch rollout` contract:
@@ -123,6 +123,37 @@ pub enum Grid {
     /// 10^4/10^5/10^6 (Figs. 3-4), minibatch 16/32/64 (Figs. 5-6) and tau 0.01/0.05/0.1
     /// (Figs. 7-8), everything else at the `perch train` defaults.
     Paper(PaperArgs),
+    /// PER and uniform on the tasks beyond the pendulum, each with its own settings
+    /// (docs/experiments.md): inverted-double-pendulum (5 seeds, 300,000 steps) and hopper
+    /// (3 seeds, 1,000,000 steps), evaluated periodically, not stopping at the solve.
+    Tasks(TasksArgs),
+}
+
+/// Arguments of `perch experiment tasks`.
+#[derive(Debug, Args)]
+pub struct TasksArgs {
+    /// Only this task (repeatable) [default: every task of the grid].
+    #[arg(long = "task", value_name = "TASK")]
+    pub tasks: Vec<String>,
+    /// Seeds 0..N per replay and task [default: the task's (5, 3); 2 with --quick].
+    #[arg(long, value_name = "N")]
+    pub seeds: Option<u64>,
+    /// Runs at a time [default: the number of cores].
+    #[arg(long, value_name = "J")]
+    pub jobs: Option<usize>,
+    /// Folder of the run folders (and of logs/).
+    #[arg(long, value_name = "DIR", default_value = "runs/tasks")]
+    pub out: PathBuf,
+    /// Tiny networks (--hidden 16,16), 3,000 steps and short evaluations, for tests.
+    #[arg(long)]
+    pub quick: bool,
+    /// Print one `perch train` command per run (all runs, in order) and exit.
+    #[arg(long)]
+    pub print_commands: bool,
+    /// More `perch train` flags for every run, after `--`; not the grid's own (--replay,
+    /// --seed, --out, and the task's flags docs/experiments.md lists).
+    #[arg(last = true, value_name = "TRAIN_FLAGS")]
+    pub train_flags: Vec<String>,
 }
 
 /// Arguments of `perch experiment paper`.
@@ -275,6 +306,9 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
         Command::Experiment(ExperimentArgs {
             grid: Grid::Paper(args),
         }) => experiment_paper(&args),
+        Command::Experiment(ExperimentArgs {
+            grid: Grid::Tasks(args),
+        }) => experiment_tasks(&args),
         Command::Report(args) => {
             let out = args.out.unwrap_or_else(|| args.dir.join("results.md"));
             let written = perch_trainer::lab::report::report(&args.dir, &out)?;
@@ -409,15 +443,21 @@ fn eval(args: &EvalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `--out` of `perch experiment`: a folder, new or existing, never a file.
+fn check_grid_out(out: &std::path::Path) -> anyhow::Result<()> {
+    ensure!(
+        !out.exists() || out.is_dir(),
+        "--out {}: is a file, not a folder; the experiment writes its run folders under \
+         --out, give a folder (new or existing)",
+        out.display()
+    );
+    Ok(())
+}
+
 /// `perch experiment paper`: print the commands, or run the grid.
 fn experiment_paper(args: &PaperArgs) -> anyhow::Result<()> {
     use perch_trainer::lab::experiment;
-    ensure!(
-        !args.out.exists() || args.out.is_dir(),
-        "--out {}: is a file, not a folder; the experiment writes its run folders under \
-         --out, give a folder (new or existing)",
-        args.out.display()
-    );
+    check_grid_out(&args.out)?;
     let seeds = args.seeds.unwrap_or(if args.quick { 2 } else { 5 });
     let plan = experiment::paper(&experiment::PaperOptions {
         seeds,
@@ -426,8 +466,33 @@ fn experiment_paper(args: &PaperArgs) -> anyhow::Result<()> {
         train_flags: args.train_flags.clone(),
         out: args.out.clone(),
     })?;
+    run_grid(&plan, args.print_commands, args.jobs)
+}
+
+/// `perch experiment tasks`: print the commands, or run the grid.
+fn experiment_tasks(args: &TasksArgs) -> anyhow::Result<()> {
+    use perch_trainer::lab::experiment;
+    check_grid_out(&args.out)?;
+    let plan = experiment::tasks_grid(&experiment::TasksOptions {
+        tasks: args.tasks.clone(),
+        seeds: args.seeds.or(args.quick.then_some(2)),
+        quick: args.quick,
+        train_flags: args.train_flags.clone(),
+        out: args.out.clone(),
+    })?;
+    run_grid(&plan, args.print_commands, args.jobs)
+}
+
+/// Prints a grid's commands (`print_commands`), or trains its unfinished runs `jobs` at
+/// a time (default: the number of cores).
+fn run_grid(
+    plan: &perch_trainer::lab::experiment::Plan,
+    print_commands: bool,
+    jobs: Option<usize>,
+) -> anyhow::Result<()> {
+    use perch_trainer::lab::experiment;
     let exe = std::env::current_exe().context("cannot find the perch binary itself")?;
-    if args.print_commands {
+    if print_commands {
         let mut out = io::stdout().lock();
         for command in plan.commands(&exe) {
             if let Err(e) = writeln!(out, "{command}") {
@@ -439,11 +504,10 @@ fn experiment_paper(args: &PaperArgs) -> anyhow::Result<()> {
         }
         return Ok(());
     }
-    let jobs = args
-        .jobs
+    let jobs = jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, std::num::NonZero::get));
     ensure!(jobs > 0, "--jobs must be at least 1");
-    let outcome = experiment::execute(&plan, &exe, jobs, &mut io::stdout())?;
+    let outcome = experiment::execute(plan, &exe, jobs, &mut io::stdout())?;
     // Like the progress lines, the last line never fails the experiment (stdout may be
     // a closed pipe by now).
     let _ = writeln!(

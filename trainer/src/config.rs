@@ -146,6 +146,12 @@ pub struct TrainConfig {
     /// Episodes averaged for the solve criterion.
     #[arg(long, default_value_t = 100)]
     pub solve_window: usize,
+    /// Stop when solved. With `false` the run notes its first solve (summary.json's
+    /// solved_episode and solved_steps) and trains on to --max-steps or --max-episodes.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    // Absent from the config.json of runs made before the flag existed: those stopped.
+    #[serde(default = "stops_at_solve")]
+    pub stop_at_solve: bool,
     /// Evaluate the actor without noise every this many environment steps (0: never),
     /// on --eval-episodes episodes of their own environment, written to evals.csv; with
     /// it, best.perch is the actor of the best evaluation.
@@ -160,6 +166,11 @@ pub struct TrainConfig {
     /// Print a progress line every this many episodes when stdout is not a terminal.
     #[arg(long, default_value_t = 10)]
     pub log_every: u64,
+}
+
+/// What a `config.json` without `stop_at_solve` did: stop at the solve.
+fn stops_at_solve() -> bool {
+    true
 }
 
 /// Fewest updates between two exact sorts of the priority heap by default.

@@ -10,8 +10,33 @@ use std::process::ExitCode;
 
 use clap::{CommandFactory, FromArgMatches};
 
+/// clap's error, and for an unknown subcommand (`perch experiment nope`) the known ones
+/// of the command it was given to, which clap names only when one is similar.
+fn usage_error(error: clap::Error) -> ! {
+    if error.kind() == clap::error::ErrorKind::InvalidSubcommand {
+        let mut command = cli::Cli::command();
+        for word in std::env::args().skip(1) {
+            match command.find_subcommand(&word) {
+                Some(sub) => command = sub.clone(),
+                None => break,
+            }
+        }
+        let known: Vec<&str> = command.get_subcommands().map(|c| c.get_name()).collect();
+        let _ = error.print();
+        eprintln!(
+            "known subcommands of `{}`: {}",
+            command.get_name(),
+            known.join(", ")
+        );
+        std::process::exit(error.exit_code());
+    }
+    error.exit()
+}
+
 fn main() -> ExitCode {
-    let matches = cli::Cli::command().get_matches();
+    let matches = cli::Cli::command()
+        .try_get_matches()
+        .unwrap_or_else(|e| usage_error(e));
     let args = cli::Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
     match cli::run(args, &matches) {
         Ok(()) => ExitCode::SUCCESS,

@@ -631,7 +631,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
     }
 
     fn finished(&self) -> bool {
-        self.h.solved_episode.is_some()
+        (self.config.stop_at_solve && self.h.solved_episode.is_some())
             || self.h.rows.len() as u64 >= self.config.episode_limit()
             || self.h.total_steps >= self.config.step_limit()
     }
@@ -765,12 +765,17 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             )
         };
         format!(
-            "{verb} in {}: task {}, {} replay, seed {}; stops when solved (average of {} episodes >= {}), \
+            "{verb} in {}: task {}, {} replay, seed {}; {} (average of {} episodes >= {}), \
              at {} steps or at {} episodes",
             self.dir.display(),
             c.task,
             c.replay.name(),
             c.seed,
+            if c.stop_at_solve {
+                "stops when solved"
+            } else {
+                "notes the first solve and trains on"
+            },
             c.solve_window,
             self.solve_threshold(),
             c.step_limit(),
@@ -782,7 +787,14 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
     fn closing_line(&self) -> String {
         let h = &self.h;
         let mut line = match (h.solved_episode, h.solved_steps) {
-            (Some(e), Some(s)) => format!("solved at episode {e} ({s} steps)"),
+            (Some(e), Some(s)) if self.config.stop_at_solve => {
+                format!("solved at episode {e} ({s} steps)")
+            }
+            (Some(e), Some(s)) => format!(
+                "first solved at episode {e} ({s} steps); trained on to {} steps, {} episodes",
+                h.total_steps,
+                h.rows.len()
+            ),
             _ if h.total_steps >= self.config.step_limit() => format!(
                 "not solved: step limit (--max-steps {}) reached after {} episodes",
                 self.config.step_limit(),
@@ -1061,6 +1073,30 @@ mod tests {
         }
         assert!(episodes.iter().any(|e| e.terminated == Some(true)));
         let _ = std::fs::remove_dir_all(dir);
+    }
+
+    /// With `--stop-at-solve false` a run notes its first solve and trains on to its
+    /// budget; with the default it stops there. Both record the same first solve.
+    #[test]
+    fn a_run_that_does_not_stop_at_the_solve_notes_it_and_trains_on() {
+        let config = |dir: &Path, stop| TrainConfig {
+            max_steps: Some(2_000),
+            solve_window: 2,
+            solve_threshold: Some(5.0),
+            stop_at_solve: stop,
+            ..small(dir, 1_000)
+        };
+        let (on, off) = (scratch("stop-on"), scratch("stop-off"));
+        let (_, stopped) = train(config(&on, true), None).unwrap();
+        let (_, went_on) = train(config(&off, false), None).unwrap();
+        assert!(stopped.solved && went_on.solved);
+        assert_eq!(stopped.solved_steps, went_on.solved_steps);
+        assert_eq!(stopped.total_steps, stopped.solved_steps.unwrap());
+        assert_eq!(went_on.total_steps, 2_000);
+        assert!(went_on.episodes > stopped.episodes);
+        for dir in [on, off] {
+            let _ = std::fs::remove_dir_all(dir);
+        }
     }
 
     /// Evaluations leave training as it was (the same episodes and sampling, bit for

@@ -1,6 +1,7 @@
 //! `perch experiment`: grids of ordinary `perch train` runs, each in its own run folder,
 //! trained by child processes a few at a time; rerunning skips finished runs and resumes
-//! interrupted ones.
+//! interrupted ones. Two grids: the paper's ([`paper`], over [`SWEEPS`]) and the task
+//! grid ([`tasks_grid`], over [`TASK_GRIDS`]); both are [`Plan`]s that one runner executes.
 //!
 //! Invariants:
 //! - A run *is* its `perch train` flags. Its configuration is what `perch train`'s own
@@ -9,11 +10,14 @@
 //!   against are one thing. Everything a grid point does not set stays at the `perch
 //!   train` default of the binary that runs it (read at run time, never copied here),
 //!   or what the extra train flags after `--` set for every run; those may not touch the
-//!   grid's own flags ([`GRID_FLAGS`]).
+//!   grid's own flags ([`GRID_FLAGS`] for the paper's; for the task grid the task's
+//!   flags and `--replay`, `--seed`, `--out`, `--resume`).
 //! - A run folder's name is a function of the configuration and the seed only:
 //!   `{task}__{replay}__{label}__{hash}__{seed}`, where `label` names the grid point
 //!   (`main`, `buffer-size-100000`, `tau-0.05`, ...) and `hash` is 8 hex digits of FNV-1a
-//!   over the resolved configuration's JSON without seed and folder ([`config_hash`]).
+//!   over the resolved configuration's JSON without seed and folder ([`config_hash`]),
+//!   settings at the value their absence meant left out (`stop_at_solve: true`), so a
+//!   new setting at its neutral value changes no folder name.
 //!   New defaults therefore give new folders beside the old ones, never a mix in one.
 //! - A folder with `summary.json` is finished and left alone; one with `checkpoint.bin`
 //!   is resumed with `perch train --resume`; any other is started afresh, after the
@@ -27,6 +31,7 @@
 use crate::config::TrainConfig;
 use crate::error::Error;
 use crate::lab::paper::{SWEEPS, Sweep};
+use crate::lab::tasks::{TASK_GRIDS, TaskGrid, known_tasks, task_grid};
 use perch_core::replay::ReplayKind;
 use std::collections::VecDeque;
 use std::fs::{File, OpenOptions};
@@ -62,6 +67,25 @@ pub const GRID_FLAGS: &[&str] = &[
     "--out",
     "--resume",
 ];
+
+/// The flags every grid sets itself, whatever its points: the replay, the seed, the
+/// folder, and `--resume`.
+const RUNNER_FLAGS: &[&str] = &["--replay", "--seed", "--out", "--resume"];
+
+/// Options of `perch experiment tasks`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TasksOptions {
+    /// The tasks to run, by name (each must be in [`TASK_GRIDS`]); empty: all of them.
+    pub tasks: Vec<String>,
+    /// Seeds `0..seeds` per replay and task; `None`: each task's own [`TaskGrid::seeds`].
+    pub seeds: Option<u64>,
+    /// Apply each task's [`TaskGrid::quick`] changes.
+    pub quick: bool,
+    /// More `perch train` flags for every run; none a grid sets itself.
+    pub train_flags: Vec<String>,
+    /// The folder that holds the run folders.
+    pub out: PathBuf,
+}
 
 /// Options of `perch experiment paper`.
 #[derive(Debug, Clone, PartialEq)]
@@ -161,6 +185,11 @@ pub fn config_key(
     map
 }
 
+/// Settings at the value that their absence meant before they existed, left out of
+/// [`key_hash`] so that adding them changed no configuration's hash (and no folder name):
+/// `stop_at_solve: true` is what every run did before the flag.
+const NEUTRAL: &[(&str, bool)] = &[("stop_at_solve", true)];
+
 /// 8 hex digits of FNV-1a (64-bit) over the configuration's key JSON (keys sorted).
 pub fn config_hash(config: &TrainConfig) -> String {
     key_hash(&config_key(config, false))
@@ -168,8 +197,15 @@ pub fn config_hash(config: &TrainConfig) -> String {
 
 /// [`config_hash`] of a configuration already in JSON form (`config.json` without
 /// `seed`, `out` and `perch_version`), as `perch report` reads it.
+/// Settings at their [`NEUTRAL`] value are left out.
 pub fn key_hash(key: &serde_json::Map<String, serde_json::Value>) -> String {
-    let text = serde_json::Value::Object(key.clone()).to_string();
+    let mut key = key.clone();
+    for (name, value) in NEUTRAL {
+        if key.get(*name) == Some(&serde_json::Value::Bool(*value)) {
+            key.remove(*name);
+        }
+    }
+    let text = serde_json::Value::Object(key).to_string();
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for b in text.bytes() {
         h ^= u64::from(b);
@@ -183,7 +219,7 @@ pub fn key_hash(key: &serde_json::Map<String, serde_json::Value>) -> String {
 /// gives the main configuration again (e.g. the default τ) is that configuration, not a
 /// second one.
 pub fn paper(opts: &PaperOptions) -> Result<Plan, Error> {
-    check_extra_flags(&opts.train_flags)?;
+    check_extra_flags(&opts.train_flags, GRID_FLAGS)?;
     let mut extra: Vec<String> = if opts.quick {
         QUICK_FLAGS.iter().map(|s| s.to_string()).collect()
     } else {
@@ -215,12 +251,75 @@ pub fn paper(opts: &PaperOptions) -> Result<Plan, Error> {
     })
 }
 
-/// Refuses an extra train flag that is one of the grid's own ([`GRID_FLAGS`]), alone or
-/// as `--flag=value`.
-fn check_extra_flags(flags: &[String]) -> Result<(), Error> {
+/// The task grid ([`TASK_GRIDS`], or the tasks `opts` names): per task, PER and
+/// uniform with the task's flags, seed by seed. Every task name is checked before any
+/// configuration is made; an unknown one is an error that lists the known ones.
+pub fn tasks_grid(opts: &TasksOptions) -> Result<Plan, Error> {
+    let grids = chosen_grids(&opts.tasks)?;
+    let mut points: Vec<GridPoint> = Vec::new();
+    let mut runs = Vec::new();
+    for grid in grids {
+        let flags = task_flags(grid, opts.quick);
+        let mut own: Vec<&str> = RUNNER_FLAGS.to_vec();
+        own.extend(flags.iter().step_by(2).map(String::as_str));
+        check_extra_flags(&opts.train_flags, &own)?;
+        let first = points.len();
+        for replay in ReplayKind::ALL {
+            let mut point = vec!["--replay".to_string(), replay.name().to_string()];
+            point.extend(flags.iter().cloned());
+            point.extend(opts.train_flags.iter().cloned());
+            points.push(grid_point("main".into(), point)?);
+        }
+        for seed in 0..opts.seeds.unwrap_or(grid.seeds) {
+            for p in first..points.len() {
+                runs.push(make_run(&points, p, seed, &opts.out));
+            }
+        }
+    }
+    Ok(Plan {
+        points,
+        runs,
+        out: opts.out.clone(),
+    })
+}
+
+/// The grids of the named tasks (all for none), in [`TASK_GRIDS`] order.
+fn chosen_grids(names: &[String]) -> Result<Vec<&'static TaskGrid>, Error> {
+    if let Some(bad) = names.iter().find(|n| task_grid(n).is_none()) {
+        return Err(Error::InvalidConfig {
+            flag: "--task",
+            why: format!(
+                "the task grid has no task '{bad}'; it has: {}",
+                known_tasks()
+            ),
+        });
+    }
+    Ok(TASK_GRIDS
+        .iter()
+        .filter(|g| names.is_empty() || names.iter().any(|n| n == g.task))
+        .collect())
+}
+
+/// A task's flags as arguments, `--quick`'s values in place of the full grid's.
+fn task_flags(grid: &TaskGrid, quick: bool) -> Vec<String> {
+    let mut pairs: Vec<(&str, &str)> = grid.flags.to_vec();
+    for &(flag, value) in grid.quick.iter().filter(|_| quick) {
+        match pairs.iter_mut().find(|(f, _)| *f == flag) {
+            Some(pair) => pair.1 = value,
+            None => pairs.push((flag, value)),
+        }
+    }
+    pairs
+        .into_iter()
+        .flat_map(|(f, v)| [f.to_string(), v.to_string()])
+        .collect()
+}
+
+/// Refuses an extra train flag that is one of the grid's `own`, alone or as
+/// `--flag=value`.
+fn check_extra_flags(flags: &[String], own: &[&str]) -> Result<(), Error> {
     let own = |f: &String| {
-        GRID_FLAGS
-            .iter()
+        own.iter()
             .any(|g| f == g || f.strip_prefix(g).is_some_and(|rest| rest.starts_with('=')))
     };
     match flags.iter().find(|f| own(f)) {
@@ -900,6 +999,107 @@ mod tests {
         assert!(paper(&opts(&["--no-such-flag"])).is_err());
         // --tau-like prefixes of other flags are not mistaken for --tau.
         assert!(paper(&opts(&["--batch-sizes"])).is_err());
+    }
+
+    fn task_plan(
+        tasks: &[&str],
+        seeds: Option<u64>,
+        quick: bool,
+        extra: &[&str],
+    ) -> Result<Plan, Error> {
+        tasks_grid(&TasksOptions {
+            tasks: tasks.iter().map(|t| t.to_string()).collect(),
+            seeds,
+            quick,
+            train_flags: extra.iter().map(|f| f.to_string()).collect(),
+            out: PathBuf::from("grid"),
+        })
+    }
+
+    /// The task grid: both replays per task with the table's settings, each task's own
+    /// seeds, --quick's values in place of the full ones, and its runs are their flags.
+    #[test]
+    fn the_task_grid_is_its_table() {
+        let p = task_plan(&[], None, false, &[]).unwrap();
+        let seeds: u64 = TASK_GRIDS.iter().map(|g| g.seeds).sum();
+        assert_eq!(p.runs.len() as u64, 2 * seeds);
+        assert_eq!(p.points.len(), 2 * TASK_GRIDS.len());
+        let dp = &p.points[0].config;
+        assert_eq!(
+            (dp.task.as_str(), dp.replay),
+            ("inverted-double-pendulum", ReplayKind::Rank)
+        );
+        assert_eq!(
+            (dp.hidden.h1, dp.max_steps, dp.eval_every),
+            (64, Some(300_000), 5_000)
+        );
+        assert!(!dp.stop_at_solve);
+        let hopper = &p.points[3].config;
+        assert_eq!(
+            (hopper.task.as_str(), hopper.replay),
+            ("hopper", ReplayKind::Uniform)
+        );
+        assert_eq!(
+            (hopper.hidden.h1, hopper.batch_size, hopper.max_steps),
+            (400, 64, Some(1_000_000))
+        );
+        assert!(
+            p.runs[0]
+                .name
+                .starts_with("inverted-double-pendulum__rank__main__")
+        );
+        assert!(
+            p.runs
+                .last()
+                .unwrap()
+                .name
+                .starts_with("hopper__uniform__main__")
+        );
+        let q = task_plan(&["hopper"], Some(2), true, &[]).unwrap();
+        assert_eq!(q.runs.len(), 4);
+        let c = &q.points[0].config;
+        assert_eq!(
+            (c.hidden.h1, c.max_steps, c.buffer_size, c.batch_size),
+            (16, Some(3_000), 10_000, 64)
+        );
+        for run in &q.runs {
+            let mut config = parse_train_flags(&run.args[1..]).unwrap().resolved();
+            (config.seed, config.out) = (0, None);
+            assert_eq!(config, q.points[run.point].config);
+        }
+    }
+
+    /// An unknown task is refused naming the known ones; extra flags may not set what the
+    /// task grid sets itself.
+    #[test]
+    fn the_task_grid_refuses_unknown_tasks_and_its_own_flags() {
+        let e = task_plan(&["hopper", "cartpole"], None, false, &[]).unwrap_err();
+        let text = e.to_string();
+        assert!(
+            text.contains("'cartpole'") && text.contains("inverted-double-pendulum, hopper"),
+            "{text}"
+        );
+        for own in ["--hidden", "--max-steps=5", "--replay", "--seed"] {
+            assert!(task_plan(&[], None, false, &[own, "1"]).is_err(), "{own}");
+        }
+        assert!(task_plan(&[], None, false, &["--tau", "0.05"]).is_ok());
+    }
+
+    /// `stop_at_solve: true` (what runs did before the setting existed) is no part of a
+    /// hash; `false` is.
+    #[test]
+    fn the_neutral_stop_at_solve_leaves_hashes_as_they_were() {
+        let config = TrainConfig::default().resolved();
+        let mut key = config_key(&config, false);
+        assert_eq!(
+            key.get("stop_at_solve"),
+            Some(&serde_json::Value::Bool(true))
+        );
+        let with = key_hash(&key);
+        key.remove("stop_at_solve");
+        assert_eq!(key_hash(&key), with);
+        key.insert("stop_at_solve".into(), serde_json::Value::Bool(false));
+        assert_ne!(key_hash(&key), with);
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! The results lab: grids of training runs ([`experiment`]), their results page and the
 //! `perch plot` figures ([`report`]), the drawing both use ([`plot`]), and the paper they
-//! reproduce as data ([`paper`]: its grid, figures and reported numbers).
+//! reproduce as data ([`paper`]: its grid, figures and reported numbers), and the task
+//! grid beyond the paper's pendulum as data ([`tasks`]).
 //!
 //! Contract: the lab works on run folders, through the learner's own types for them
 //! ([`crate::runlog`], [`crate::config`], the file names of [`crate::train`]), and may
@@ -13,6 +14,7 @@ pub mod experiment;
 pub mod paper;
 pub mod plot;
 pub mod report;
+pub mod tasks;
 
 #[cfg(test)]
 mod tests {

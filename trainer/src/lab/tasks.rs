@@ -1,0 +1,96 @@
+//! The task grid (`perch experiment tasks`), as data: PER and uniform replay on each
+//! task beyond the paper's pendulum, with that task's settings.
+//!
+//! Nothing here computes. [`crate::lab::experiment::tasks_grid`] runs [`TASK_GRIDS`] (both
+//! replays, seeds `0..seeds`), and `perch report` writes a section per task of the runs it
+//! finds. Invariants, checked by tests of the experiment:
+//! - every [`TaskGrid::flags`] entry is a `perch train` flag with its value, and a
+//!   [`TaskGrid::quick`] entry replaces the value of the same flag, or adds one;
+//! - no grid sets `--replay`, `--seed`, `--out` or `--resume` (the runner does), and each
+//!   runs to its step budget (`--stop-at-solve false`) with periodic evaluation, since a
+//!   task's result is its evaluation returns over the whole budget.
+//!
+//! Why these settings (docs/experiments.md has the measured compute):
+//! - Both use the Lillicrap preset (actor 1e-4, critic 1e-3, critic L2 1e-2): the paper's
+//!   preset stays below 250 on the double pendulum.
+//! - Double pendulum: 64-64 networks, measured to reach evaluation ≥ 9,100 by 20-25k
+//!   steps (seeds 0-2), and the size the Cortex-M4F firmware runs; 400-300 is unmeasured
+//!   there and has about 26× the weights. The replay stays at the default
+//!   10^4, as in the measured runs.
+//! - Hopper: the 400-300 networks, minibatch 64 and replay 10^6 of Lillicrap et al.'s
+//!   low-dimensional tasks (the settings the DDPG figures the issue compares with use,
+//!   give or take the minibatch), where 64-64 stays near 200-250 for 50k steps.
+
+/// One task's grid: PER and uniform with the same flags.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TaskGrid {
+    /// The task (`perch tasks` lists them).
+    pub task: &'static str,
+    /// Seeds `0..seeds` per replay, unless `--seeds` says otherwise.
+    pub seeds: u64,
+    /// `perch train` flags and values of every run, `--task` first.
+    pub flags: &'static [(&'static str, &'static str)],
+    /// What `--quick` changes: tiny networks and budgets, so the grid takes seconds.
+    pub quick: &'static [(&'static str, &'static str)],
+}
+
+/// `--quick`'s changes, the same for every task: 16-16 networks, 3,000 steps, an
+/// evaluation of 2 episodes every 1,000 steps, a small replay and few checkpoints.
+const QUICK: &[(&str, &str)] = &[
+    ("--hidden", "16,16"),
+    ("--max-steps", "3000"),
+    ("--buffer-size", "10000"),
+    ("--learning-starts", "300"),
+    ("--eval-every", "1000"),
+    ("--eval-episodes", "2"),
+    ("--checkpoint-every", "1000"),
+    ("--log-every", "1000"),
+];
+
+/// The task grid, in the order it runs and the report lists it.
+pub const TASK_GRIDS: [TaskGrid; 2] = [
+    TaskGrid {
+        task: "inverted-double-pendulum",
+        seeds: 5,
+        flags: &[
+            ("--task", "inverted-double-pendulum"),
+            ("--preset", "lillicrap"),
+            ("--hidden", "64,64"),
+            ("--max-steps", "300000"),
+            ("--eval-every", "5000"),
+            ("--eval-episodes", "10"),
+            ("--stop-at-solve", "false"),
+        ],
+        quick: QUICK,
+    },
+    TaskGrid {
+        task: "hopper",
+        seeds: 3,
+        flags: &[
+            ("--task", "hopper"),
+            ("--preset", "lillicrap"),
+            ("--hidden", "400,300"),
+            ("--batch-size", "64"),
+            ("--buffer-size", "1000000"),
+            ("--max-steps", "1000000"),
+            ("--eval-every", "20000"),
+            ("--eval-episodes", "10"),
+            ("--stop-at-solve", "false"),
+        ],
+        quick: QUICK,
+    },
+];
+
+/// The grid of `task`, if the task grid has one.
+pub fn task_grid(task: &str) -> Option<&'static TaskGrid> {
+    TASK_GRIDS.iter().find(|g| g.task == task)
+}
+
+/// The names of the tasks the grid has, comma-separated (for error messages).
+pub fn known_tasks() -> String {
+    TASK_GRIDS
+        .iter()
+        .map(|g| g.task)
+        .collect::<Vec<_>>()
+        .join(", ")
+}
