@@ -327,6 +327,13 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
                 written.skipped,
                 written.figures.len()
             );
+            if let Some(page) = written
+                .task_page
+                .as_ref()
+                .filter(|p| **p != written.results)
+            {
+                println!("{}: the task page", page.display());
+            }
             Ok(())
         }
         Command::Plot(args) => {

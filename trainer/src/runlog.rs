@@ -433,6 +433,34 @@ pub fn parse_episodes(text: &str) -> Result<Vec<Episode>, String> {
         .collect()
 }
 
+/// Parses `evals.csv` (its columns found by name, as [`EVALS_HEADER`] names them).
+pub fn parse_evals(text: &str) -> Result<Vec<EvalRow>, String> {
+    let mut lines = text.lines();
+    let header = Columns(lines.next().ok_or("empty file")?.split(',').collect());
+    let names: Vec<&str> = EVALS_HEADER.split(',').collect();
+    let at: Vec<usize> = names
+        .iter()
+        .map(|n| header.index(n))
+        .collect::<Result<_, _>>()?;
+    lines
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+        .map(|(i, l)| {
+            let cells = header.cells(l, i + 2)?;
+            let number = |k: usize| field::<f64>(&cells, at[k], i + 2);
+            Ok(EvalRow {
+                total_steps: field(&cells, at[0], i + 2)?,
+                episode: field(&cells, at[1], i + 2)?,
+                mean_return: number(2)?,
+                std_return: number(3)?,
+                min_return: number(4)?,
+                max_return: number(5)?,
+                mean_length: number(6)?,
+            })
+        })
+        .collect()
+}
+
 /// Parses `sampling.csv` (`total_steps,updates,fill,rank_2^0..,age_2^0..`, then
 /// `fall_rank_2^0..` in files of checkpoint format 4 and later). A window whose fall
 /// cells are empty, or a file without those columns, reads with no fall ranks.

@@ -7,7 +7,7 @@ use perch_core::replay::ReplayKind;
 use std::fmt::Write as _;
 
 /// Pairs of a PER and a uniform group at the same grid point.
-type Pair<'g, 'a> = (&'g Group<'a>, &'g Group<'a>);
+pub(super) type Pair<'g, 'a> = (&'g Group<'a>, &'g Group<'a>);
 
 /// The section: how the test reads, the smallest p-values the run counts allow, and one
 /// row per grid point with both replays.
@@ -40,7 +40,7 @@ pub(super) fn write_comparison(md: &mut String, groups: &[Group<'_>]) {
 }
 
 /// Every PER group with the uniform group of the same grid point, in table order.
-fn pairs<'g, 'a>(groups: &'g [Group<'a>]) -> Vec<Pair<'g, 'a>> {
+pub(super) fn pairs<'g, 'a>(groups: &'g [Group<'a>]) -> Vec<Pair<'g, 'a>> {
     groups
         .iter()
         .filter(|g| g.is_per())
@@ -54,7 +54,7 @@ fn pairs<'g, 'a>(groups: &'g [Group<'a>]) -> Vec<Pair<'g, 'a>> {
 }
 
 /// The smallest p-value the exact test can give for each pair of run counts present.
-fn write_smallest_p(md: &mut String, pairs: &[Pair<'_, '_>]) {
+pub(super) fn write_smallest_p(md: &mut String, pairs: &[Pair<'_, '_>]) {
     let mut sizes: Vec<(usize, usize)> = pairs
         .iter()
         .map(|(p, u)| (p.runs.len(), u.runs.len()))
@@ -77,15 +77,8 @@ fn write_smallest_p(md: &mut String, pairs: &[Pair<'_, '_>]) {
 
 /// One grid point's row: runs solved per replay, then the test in episodes and in steps.
 fn write_row(md: &mut String, per: &Group<'_>, uni: &Group<'_>) {
-    let test = |steps: bool| match stats::gehan(&per.times(steps), &uni.times(steps)) {
-        Some(t) => (
-            format!("{:.2}", t.sooner),
-            format!("{:.3} ({})", t.p, if t.exact { "exact" } else { "normal" }),
-        ),
-        None => ("—".into(), "—".into()),
-    };
-    let (se, pe) = test(false);
-    let (ss, ps) = test(true);
+    let (se, pe) = test_cells(&per.times(false), &uni.times(false));
+    let (ss, ps) = test_cells(&per.times(true), &uni.times(true));
     let _ = writeln!(
         md,
         "| {} | {} / {} | {} / {} | {se} | {pe} | {ss} | {ps} |",
@@ -95,4 +88,16 @@ fn write_row(md: &mut String, per: &Group<'_>, uni: &Group<'_>) {
         uni.solved(),
         uni.runs.len()
     );
+}
+
+/// Gehan's test of PER's times against uniform's as the cells `P(PER sooner)` and `p
+/// (exact|normal)`; `—` twice when either side has no runs.
+pub(super) fn test_cells(per: &[stats::Obs], uni: &[stats::Obs]) -> (String, String) {
+    match stats::gehan(per, uni) {
+        Some(t) => (
+            format!("{:.2}", t.sooner),
+            format!("{:.3} ({})", t.p, if t.exact { "exact" } else { "normal" }),
+        ),
+        None => ("—".into(), "—".into()),
+    }
 }

@@ -34,23 +34,7 @@ pub struct Curve {
 pub fn learning_curve(runs: &[&RunData]) -> Curve {
     let longest = runs.iter().map(|r| r.episodes.len()).max().unwrap_or(0);
     let step = longest.div_ceil(MAX_POINTS).max(1);
-    let smoothed: Vec<Vec<f64>> = runs
-        .iter()
-        .map(|r| {
-            let mut sum = 0.0;
-            r.episodes
-                .iter()
-                .enumerate()
-                .map(|(i, e)| {
-                    sum += e.episode_return;
-                    if i >= CURVE_SMOOTHING {
-                        sum -= r.episodes[i - CURVE_SMOOTHING].episode_return;
-                    }
-                    sum / (i + 1).min(CURVE_SMOOTHING) as f64
-                })
-                .collect()
-        })
-        .collect();
+    let smoothed: Vec<Vec<f64>> = runs.iter().map(|r| trailing_means(r)).collect();
     let (mut mean, mut band) = (Vec::new(), Vec::new());
     let mut i = 0;
     while i < longest {
@@ -77,6 +61,23 @@ pub fn learning_curve(runs: &[&RunData]) -> Curve {
         };
     }
     Curve { mean, band }
+}
+
+/// Each episode's trailing mean return over the last (up to) [`CURVE_SMOOTHING`]
+/// episodes of `run`.
+pub(super) fn trailing_means(run: &RunData) -> Vec<f64> {
+    let mut sum = 0.0;
+    run.episodes
+        .iter()
+        .enumerate()
+        .map(|(i, e)| {
+            sum += e.episode_return;
+            if i >= CURVE_SMOOTHING {
+                sum -= run.episodes[i - CURVE_SMOOTHING].episode_return;
+            }
+            sum / (i + 1).min(CURVE_SMOOTHING) as f64
+        })
+        .collect()
 }
 
 /// The mean of non-empty data and its standard error (sample standard deviation over

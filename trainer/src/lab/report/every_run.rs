@@ -11,7 +11,7 @@ use std::fmt::Write as _;
 /// One run's time to solve as a table cell: `559 (118,358)` when it solved, the
 /// censored bound `> 2,474 (> 1,500,000)` when it did not, `?` for a summary that says
 /// solved without saying when.
-fn run_cell(summary: &Summary) -> String {
+pub(super) fn run_cell(summary: &Summary) -> String {
     let incomplete = summary.solved_episode.is_none() || summary.solved_steps.is_none();
     if summary.solved && incomplete {
         return "?".into();

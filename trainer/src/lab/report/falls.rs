@@ -412,6 +412,7 @@ mod tests {
             summary: None,
             episodes,
             sampling: Vec::new(),
+            evals: Vec::new(),
         }
     }
 

@@ -7,7 +7,10 @@
 //! (the main configuration); the unfinished and skipped runs close it. Below them:
 //! `runs` reads run folders, `groups` groups them by configuration and places each
 //! group in the paper's grid, `stats` holds the censored quantiles and the rank test,
-//! `text` the number formats. `plot_runs` is `perch plot`.
+//! `text` the number formats. `plot_runs` is `perch plot`. Runs of the tasks beyond the
+//! paper's pendulum make a page of their own, `task_page` (one section per task), from
+//! the same pieces; the paper's page is made from the pendulum runs alone, so task runs
+//! beside them change none of its bytes.
 //!
 //! Contracts:
 //! - Only finished runs (with `summary.json`) enter tables and figures; unfinished ones
@@ -34,12 +37,13 @@ mod runs;
 mod sampling;
 mod solve;
 mod stats;
+mod task_page;
 mod text;
 
 pub use plot_runs::{Metric, Plotted, XAxis, plot_runs};
 
 use crate::error::Error;
-use groups::{Group, group_runs};
+use groups::group_runs;
 use runs::{Loaded, RunData};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -51,7 +55,10 @@ pub struct Written {
     pub results: PathBuf,
     /// Every figure file.
     pub figures: Vec<PathBuf>,
-    /// Configurations in the table.
+    /// The task page, when there were runs of tasks other than the pendulum: `results`
+    /// itself if there were no pendulum runs, else `{stem}-tasks.md` beside it.
+    pub task_page: Option<PathBuf>,
+    /// Configurations in the tables (of both pages).
     pub configurations: usize,
     /// Finished runs read.
     pub finished: usize,
@@ -66,7 +73,9 @@ pub struct Written {
 
 /// Reads every run folder under `dir` and writes the results page `out` with its figures
 /// in `figures/` beside it; refuses (writing nothing) if either would lie inside a run
-/// folder.
+/// folder. Runs of the paper's pendulum make the paper's page; runs of other tasks make
+/// the task page ([`Written::task_page`]): at `out` when there are no pendulum runs,
+/// else beside it as `{stem}-tasks.md`. Skipped folders are listed on the page at `out`.
 pub fn report(dir: &Path, out: &Path) -> Result<Written, Error> {
     let loaded = runs::load_runs(&[dir.to_path_buf()])?;
     let base = out
@@ -74,44 +83,135 @@ pub fn report(dir: &Path, out: &Path) -> Result<Written, Error> {
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
     let fig_dir = base.join("figures");
-    outside_runs(&[out, &fig_dir], &loaded.folders)?;
+    let (warnings, folders) = (loaded.warnings.clone(), loaded.folders.clone());
+    let (paper, tasks) = split_by_task(loaded);
+    let task_out = tasks.as_ref().map(|_| match paper {
+        Some(_) => tasks_path(out),
+        None => out.to_path_buf(),
+    });
+    let outputs: Vec<&Path> = [out, &fig_dir]
+        .into_iter()
+        .chain(task_out.as_deref())
+        .collect();
+    outside_runs(&outputs, &folders)?;
+    std::fs::create_dir_all(&fig_dir).map_err(Error::io(&fig_dir))?;
+    let mut written = Written {
+        results: out.to_path_buf(),
+        figures: Vec::new(),
+        task_page: task_out.clone(),
+        configurations: 0,
+        finished: 0,
+        unfinished: 0,
+        skipped: 0,
+        warnings,
+    };
+    if let Some(paper) = &paper {
+        let md = paper_page(dir, paper, &fig_dir, &mut written)?;
+        crate::atomic::write(out, md.as_bytes()).map_err(Error::io(out))?;
+    }
+    if let (Some(tasks), Some(page)) = (&tasks, &task_out) {
+        let md = tasks_page(dir, tasks, &fig_dir, &mut written)?;
+        crate::atomic::write(page, md.as_bytes()).map_err(Error::io(page))?;
+    }
+    Ok(written)
+}
+
+/// The runs of the paper's pendulum and those of other tasks, each with what its page
+/// lists: the paper's when there are pendulum runs or no task runs at all (an empty
+/// folder still makes the paper's page), the tasks' when there are task runs. The
+/// skipped folders go with the page written at `out`: the paper's if there is one.
+fn split_by_task(loaded: Loaded) -> (Option<Loaded>, Option<Loaded>) {
+    let (pendulum, others): (Vec<RunData>, Vec<RunData>) = loaded
+        .runs
+        .into_iter()
+        .partition(|r| r.task() == perch_tasks::Task::InvertedPendulum.name());
+    let has_paper = !pendulum.is_empty() || others.is_empty();
+    let skipped = loaded.skipped;
+    let page = |runs: Vec<RunData>, at_out: bool| Loaded {
+        runs,
+        skipped: if at_out { skipped.clone() } else { Vec::new() },
+        folders: Vec::new(),
+        warnings: Vec::new(),
+    };
+    let tasks = (!others.is_empty()).then(|| page(others, !has_paper));
+    (has_paper.then(|| page(pendulum, true)), tasks)
+}
+
+/// `{stem}-tasks.md` beside `out`.
+fn tasks_path(out: &Path) -> PathBuf {
+    let stem = out
+        .file_stem()
+        .map_or("results".into(), |s| s.to_string_lossy());
+    out.with_file_name(format!("{stem}-tasks.md"))
+}
+
+/// Adds a page's run counts to `written`.
+fn count(written: &mut Written, loaded: &Loaded, configurations: usize) {
+    let unfinished = loaded.runs.iter().filter(|r| r.summary.is_none()).count();
+    written.configurations += configurations;
+    written.finished += loaded.runs.len() - unfinished;
+    written.unfinished += unfinished;
+    written.skipped += loaded.skipped.len();
+}
+
+/// The paper's page of the pendulum runs in `loaded`.
+fn paper_page(
+    dir: &Path,
+    loaded: &Loaded,
+    fig_dir: &Path,
+    written: &mut Written,
+) -> Result<String, Error> {
     let groups = group_runs(&loaded.runs);
     let unfinished: Vec<&RunData> = loaded.runs.iter().filter(|r| r.summary.is_none()).collect();
-    std::fs::create_dir_all(&fig_dir).map_err(Error::io(&fig_dir))?;
-    let mut figures = Vec::new();
+    let figures = &mut written.figures;
     let mut md = String::new();
-    write_header(&mut md, dir, &loaded, &groups);
+    write_header(&mut md, PAPER_TITLE, dir, loaded, groups.len());
     solve::write_criterion(&mut md, &groups);
     solve::write_solve_table(&mut md, &groups);
     comparison::write_comparison(&mut md, &groups);
     every_run::write_every_run(&mut md, &groups);
     machines::write_machines(&mut md, &groups);
-    curves::write_curves(&mut md, &groups, &fig_dir, &mut figures)?;
-    sampling::write_sampling(&mut md, &groups, &fig_dir, &mut figures)?;
+    curves::write_curves(&mut md, &groups, fig_dir, figures)?;
+    sampling::write_sampling(&mut md, &groups, fig_dir, figures)?;
     falls::write_falls(&mut md, &groups);
     configurations::write_configurations(&mut md, &groups);
     write_unfinished(&mut md, &unfinished);
-    write_skipped(&mut md, dir, &loaded);
-    crate::atomic::write(out, md.as_bytes()).map_err(Error::io(out))?;
-    Ok(Written {
-        results: out.to_path_buf(),
-        figures,
-        configurations: groups.len(),
-        finished: loaded.runs.len() - unfinished.len(),
-        unfinished: unfinished.len(),
-        skipped: loaded.skipped.len(),
-        warnings: loaded.warnings.clone(),
-    })
+    write_skipped(&mut md, dir, loaded);
+    count(written, loaded, groups.len());
+    Ok(md)
 }
 
+/// The task page of the runs of other tasks in `loaded` (see `task_page`).
+fn tasks_page(
+    dir: &Path,
+    loaded: &Loaded,
+    fig_dir: &Path,
+    written: &mut Written,
+) -> Result<String, Error> {
+    let mut body = String::new();
+    let configurations =
+        task_page::write_tasks(&mut body, &loaded.runs, fig_dir, &mut written.figures)?;
+    let unfinished: Vec<&RunData> = loaded.runs.iter().filter(|r| r.summary.is_none()).collect();
+    let mut md = String::new();
+    write_header(&mut md, TASKS_TITLE, dir, loaded, configurations);
+    md.push_str(&body);
+    write_unfinished(&mut md, &unfinished);
+    write_skipped(&mut md, dir, loaded);
+    count(written, loaded, configurations);
+    Ok(md)
+}
+
+/// The paper's page's title.
+const PAPER_TITLE: &str = "perch: DDPG with prioritized vs uniform replay — results";
+
+/// The task page's title.
+const TASKS_TITLE: &str = "perch: prioritized vs uniform replay on the MuJoCo tasks — results";
+
 /// The title and the line that says what the page was made from.
-fn write_header(md: &mut String, dir: &Path, loaded: &Loaded, groups: &[Group<'_>]) {
+fn write_header(md: &mut String, title: &str, dir: &Path, loaded: &Loaded, configurations: usize) {
     let all = &loaded.runs;
     let unfinished = all.iter().filter(|r| r.summary.is_none()).count();
-    let _ = writeln!(
-        md,
-        "# perch: DDPG with prioritized vs uniform replay — results\n"
-    );
+    let _ = writeln!(md, "# {title}\n");
     let _ = writeln!(
         md,
         "Made by `perch report` from {} run folders under `{}`: {} finished, {} unfinished, \
@@ -121,7 +221,7 @@ fn write_header(md: &mut String, dir: &Path, loaded: &Loaded, groups: &[Group<'_
         all.len() - unfinished,
         unfinished,
         loaded.skipped.len(),
-        groups.len()
+        configurations
     );
 }
 

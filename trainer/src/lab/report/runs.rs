@@ -1,5 +1,5 @@
-//! Reading run folders: `config.json`, `summary.json`, `episodes.csv` and `sampling.csv`
-//! as the trainer writes them ([`crate::runlog`] writes them and parses its CSV files
+//! Reading run folders: `config.json`, `summary.json`, `episodes.csv`, `sampling.csv` and
+//! `evals.csv` as the trainer writes them ([`crate::runlog`] writes them and parses its CSV files
 //! back). Nothing here writes.
 //!
 //! Invariants:
@@ -13,14 +13,16 @@
 //!   searched; runs are listed by path.
 //! - A *run folder* holds `config.json` or, without it, another file a run leaves
 //!   ([`RUN_FILES`]). A run folder that cannot be read whole (no or a broken
-//!   `config.json`, a broken `summary.json` or `sampling.csv`, no `episodes.csv`, a broken
+//!   `config.json`, a broken `summary.json`, `sampling.csv` or `evals.csv`, no `episodes.csv`, a broken
 //!   one or one without episodes) is *skipped* with its reason ([`Loaded::skipped`]); it
 //!   never stops the others from loading. A run that loads has a configuration object
 //!   and at least one episode; without `summary.json` it is unfinished
 //!   ([`RunData::summary`] is `None`).
 
 use crate::error::Error;
-use crate::runlog::{Episode, SamplingWindow, Summary, parse_episodes, parse_sampling};
+use crate::runlog::{
+    Episode, EvalRow, SamplingWindow, Summary, parse_episodes, parse_evals, parse_sampling,
+};
 use serde_json::{Map, Value};
 use std::collections::HashSet;
 use std::path::{Path, PathBuf};
@@ -47,6 +49,8 @@ pub struct RunData {
     pub episodes: Vec<Episode>,
     /// `sampling.csv`.
     pub sampling: Vec<SamplingWindow>,
+    /// `evals.csv` (empty for a run without evaluations).
+    pub evals: Vec<EvalRow>,
 }
 
 impl RunData {
@@ -58,6 +62,15 @@ impl RunData {
     /// A number of the configuration.
     pub fn number(&self, key: &str) -> Option<f64> {
         self.config.get(key).and_then(Value::as_f64)
+    }
+
+    /// The run's task; `inverted-pendulum` for a `config.json` written before perch knew
+    /// other tasks (it names none).
+    pub fn task(&self) -> &str {
+        self.config
+            .get("task")
+            .and_then(Value::as_str)
+            .unwrap_or("inverted-pendulum")
     }
 
     /// The folder's last path component.
@@ -253,12 +266,17 @@ pub fn load_run(dir: &Path) -> Result<RunData, String> {
         Some(text) => parse_sampling(&text).map_err(|why| format!("sampling.csv: {why}"))?,
         None => Vec::new(),
     };
+    let evals = match read_optional(dir, "evals.csv")? {
+        Some(text) => parse_evals(&text).map_err(|why| format!("evals.csv: {why}"))?,
+        None => Vec::new(),
+    };
     Ok(RunData {
         dir: dir.to_path_buf(),
         config,
         summary,
         episodes,
         sampling,
+        evals,
     })
 }
 

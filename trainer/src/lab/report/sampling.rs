@@ -1015,6 +1015,7 @@ mod tests {
             summary: None,
             episodes: Vec::new(),
             sampling: vec![window],
+            evals: Vec::new(),
         }
     }
 

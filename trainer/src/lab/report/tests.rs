@@ -44,6 +44,7 @@ fn run(config: Value, seed: u64, solved: Option<u64>, episodes: u64) -> RunData 
             })
             .collect(),
         sampling: Vec::new(),
+        evals: Vec::new(),
     }
 }
 

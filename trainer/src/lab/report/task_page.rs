@@ -1,0 +1,348 @@
+//! The task page: what `perch report` writes for runs of the tasks beyond the paper's
+//! pendulum (the task grid, [`crate::lab::tasks`]), one section per task in `perch tasks`
+//! order (tasks perch does not know last, by name), each with PER vs uniform, every run
+//! and the learning curves.
+//!
+//! Contracts:
+//! - A task is judged by its deterministic evaluations (`evals.csv`). A run *reaches* the
+//!   threshold (the run's `solve_threshold`, Gymnasium's `reward_threshold`) at the first
+//!   evaluation whose mean return is at least it; its time is the training steps at that
+//!   evaluation. A run that never does is censored at its last evaluation (at the steps
+//!   it ran, without evaluations). Those times go through the pendulum page's censored
+//!   quantiles and Gehan test (`stats`, `comparison`), beside the training average's
+//!   first solve (`groups`' solve times).
+//! - Curves are drawn on environment steps: per step, the median over a group's runs and
+//!   a band from the 25th to the 75th percentile over them (R's type 7), since with 3-5
+//!   seeds a standard error would claim a spread the runs do not show. A run counts at a
+//!   step from its first point to its last, holding its latest value between points
+//!   (no run is extended past its end).
+//! - Every cell of the run list is its run's own record: best and final evaluation are
+//!   `summary.json`'s, to 0.1.
+
+use super::comparison::{pairs, test_cells, write_smallest_p};
+use super::curves::trailing_means;
+use super::every_run::run_cell;
+use super::groups::{Group, group_runs};
+use super::runs::RunData;
+use super::stats::{Obs, Quantile, quantile};
+use super::text::{median_iqr, quantile_text, thousands};
+use crate::error::Error;
+use crate::lab::plot::{Figure, Series};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Points per drawn training curve.
+const CURVE_POINTS: usize = 300;
+
+/// Writes every task's section of the task page; `runs` are of tasks other than the
+/// pendulum. Returns the configurations found.
+pub(super) fn write_tasks(
+    md: &mut String,
+    runs: &[RunData],
+    fig_dir: &Path,
+    figures: &mut Vec<PathBuf>,
+) -> Result<usize, Error> {
+    let mut names: Vec<&str> = runs.iter().map(RunData::task).collect();
+    let order = |n: &str| perch_tasks::Task::NAMES.iter().position(|k| *k == n);
+    names.sort_by_key(|n| (order(n).unwrap_or(usize::MAX), *n));
+    names.dedup();
+    let mut configurations = 0;
+    for name in names {
+        let of_task: Vec<RunData> = runs.iter().filter(|r| r.task() == name).cloned().collect();
+        let groups = group_runs(&of_task);
+        configurations += groups.len();
+        write_task(md, name, &groups, fig_dir, figures)?;
+    }
+    Ok(configurations)
+}
+
+/// One task's section.
+fn write_task(
+    md: &mut String,
+    task: &str,
+    groups: &[Group<'_>],
+    fig_dir: &Path,
+    figures: &mut Vec<PathBuf>,
+) -> Result<(), Error> {
+    let gym = perch_tasks::Task::find(task).map_or(String::new(), |t| {
+        format!(" (Gymnasium's {})", t.gymnasium_id())
+    });
+    let _ = writeln!(md, "## {task}{gym}\n");
+    let Some(first) = groups.first() else {
+        let _ = writeln!(md, "No finished runs.\n");
+        return Ok(());
+    };
+    let threshold = threshold(first, task);
+    let _ = writeln!(
+        md,
+        "**Reached** means a deterministic evaluation (every {} env steps, mean return over {} \
+         episodes) first reaches {}; *env steps to reach* is the training steps at that \
+         evaluation. A run that never reached it is **censored** at its last evaluation (`> n`). \
+         The *training average* is the mean of the last {} training episodes; its column gives \
+         the episode (env steps) at which it first reached the threshold, as the pendulum \
+         page's solve does.\n",
+        thousands(first.number("eval_every").unwrap_or(0.0)),
+        thousands(first.number("eval_episodes").unwrap_or(0.0)),
+        thousands(threshold),
+        thousands(first.number("solve_window").unwrap_or(100.0)),
+    );
+    write_table(md, groups, threshold);
+    write_test(md, groups, threshold);
+    write_runs(md, groups, threshold);
+    write_curves(md, task, groups, threshold, fig_dir, figures)
+}
+
+/// The group's solve threshold, or the task's when its `config.json` has none.
+fn threshold(g: &Group<'_>, task: &str) -> f64 {
+    g.number("solve_threshold").unwrap_or_else(|| {
+        perch_tasks::Task::find(task).map_or(f64::INFINITY, |t| t.spec().solve_threshold)
+    })
+}
+
+/// When `run` first reached `threshold` in an evaluation (see the module doc).
+fn reach_time(run: &RunData, threshold: f64) -> Obs {
+    match run.evals.iter().find(|e| e.mean_return >= threshold) {
+        Some(e) => Obs::solved(e.total_steps as f64),
+        None => Obs::censored(run.evals.last().map_or_else(
+            || run.summary.as_ref().map_or(0, |s| s.total_steps),
+            |e| e.total_steps,
+        ) as f64),
+    }
+}
+
+fn reach_times(g: &Group<'_>, threshold: f64) -> Vec<Obs> {
+    g.runs.iter().map(|r| reach_time(r, threshold)).collect()
+}
+
+/// `median [IQR]` of the summaries' values `pick` gives (runs without one left out).
+fn summary_median(g: &Group<'_>, pick: fn(&crate::runlog::Summary) -> Option<f64>) -> String {
+    let values: Vec<Obs> = g
+        .runs
+        .iter()
+        .filter_map(|r| r.summary.as_ref().and_then(pick))
+        .map(Obs::solved)
+        .collect();
+    median_iqr(&values)
+}
+
+/// One row per configuration.
+fn write_table(md: &mut String, groups: &[Group<'_>], threshold: f64) {
+    let t = thousands(threshold);
+    let _ = writeln!(
+        md,
+        "| configuration | config | reached / runs | env steps to evaluation ≥ {t}: median [IQR] | best evaluation: median [IQR] | final evaluation: median [IQR] | training average ≥ {t}, env steps: median [IQR] |"
+    );
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- |");
+    for g in groups {
+        let times = reach_times(g, threshold);
+        let _ = writeln!(
+            md,
+            "| {} | `{}` | {} / {} | {} | {} | {} | {} |",
+            g.label(),
+            g.hash,
+            times.iter().filter(|o| !o.censored).count(),
+            g.runs.len(),
+            median_iqr(&times),
+            summary_median(g, |s| s.best_eval),
+            summary_median(g, |s| s.final_eval),
+            median_iqr(&g.times(true)),
+        );
+    }
+    md.push('\n');
+}
+
+/// PER against uniform at each configuration with both: Gehan's test on the env steps to
+/// reach the threshold in evaluation, and on the training average's.
+fn write_test(md: &mut String, groups: &[Group<'_>], threshold: f64) {
+    let pairs = pairs(groups);
+    if pairs.is_empty() {
+        let _ = writeln!(md, "No configuration has finished runs of both replays.\n");
+        return;
+    }
+    let _ = writeln!(
+        md,
+        "PER vs uniform: Gehan's censored rank test on the env steps to reach, two-sided, as on \
+         the pendulum page; *P(PER sooner)* is the chance that a PER run reaches the threshold \
+         sooner than a uniform run (ties and pairs of two censored runs counted half).\n"
+    );
+    write_smallest_p(md, &pairs);
+    let _ = writeln!(
+        md,
+        "| configuration | evaluation: P(PER sooner) | evaluation: p | training average: P(PER sooner) | training average: p |"
+    );
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- |");
+    for (per, uni) in pairs {
+        let (es, ep) = test_cells(&reach_times(per, threshold), &reach_times(uni, threshold));
+        let (ts, tp) = test_cells(&per.times(true), &uni.times(true));
+        let _ = writeln!(md, "| {} | {es} | {ep} | {ts} | {tp} |", per.point_label());
+    }
+    md.push('\n');
+}
+
+/// Every finished run, one row each.
+fn write_runs(md: &mut String, groups: &[Group<'_>], threshold: f64) {
+    let _ = writeln!(
+        md,
+        "Every run: env steps to reach in evaluation; best and final evaluation (summary.json); \
+         the training average's first solve, episodes (env steps); what it ran.\n"
+    );
+    let _ = writeln!(
+        md,
+        "| run | configuration | seed | env steps to reach | best evaluation | final evaluation | training average solved | env steps run | wall |"
+    );
+    let _ = writeln!(
+        md,
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+    );
+    let one = |v: Option<f64>| v.map_or("—".into(), |v| format!("{v:.1}"));
+    for g in groups {
+        for r in &g.runs {
+            let Some(s) = r.summary.as_ref() else {
+                continue; // groups hold finished runs only
+            };
+            let reach = reach_time(r, threshold);
+            let reach = quantile_text(Some(if reach.censored {
+                Quantile::Above(reach.value)
+            } else {
+                Quantile::Value(reach.value)
+            }));
+            let _ = writeln!(
+                md,
+                "| `{}` | {} | {} | {reach} | {} | {} | {} | {} | {} |",
+                r.name(),
+                g.label(),
+                r.seed(),
+                one(s.best_eval),
+                one(s.final_eval),
+                run_cell(s),
+                thousands(s.total_steps as f64),
+                crate::lab::experiment::format_duration(s.wall_s),
+            );
+        }
+    }
+    md.push('\n');
+}
+
+/// A run's points `(env steps, value)` for one figure.
+type Points = fn(&RunData) -> Vec<(f64, f64)>;
+
+/// Each episode's trailing mean return at its end.
+fn training_points(r: &RunData) -> Vec<(f64, f64)> {
+    let xs = r.episodes.iter().map(|e| e.total_steps as f64);
+    xs.zip(trailing_means(r)).collect()
+}
+
+/// Each evaluation's mean return.
+fn evaluation_points(r: &RunData) -> Vec<(f64, f64)> {
+    let rows = r.evals.iter();
+    rows.map(|e| (e.total_steps as f64, e.mean_return))
+        .collect()
+}
+
+/// The training-return and the evaluation-return figures of a task.
+fn write_curves(
+    md: &mut String,
+    task: &str,
+    groups: &[Group<'_>],
+    threshold: f64,
+    fig_dir: &Path,
+    figures: &mut Vec<PathBuf>,
+) -> Result<(), Error> {
+    let smoothing = super::curves::CURVE_SMOOTHING;
+    let _ = writeln!(
+        md,
+        "Learning curves on env steps: the median over each configuration's runs (line) and \
+         their 25th to 75th percentile (band). Training: each run's return averaged over its \
+         last {smoothing} episodes. Evaluation: each run's evaluation mean return. Dashed: the \
+         threshold. Each figure is also there as PNG (same name).\n"
+    );
+    let smoothed = format!("training return (mean of {smoothing} episodes)");
+    let kinds: [(&str, &str, Points); 2] = [
+        ("training", &smoothed, training_points),
+        (
+            "evaluation",
+            "evaluation return (deterministic)",
+            evaluation_points,
+        ),
+    ];
+    for (kind, y_label, points) in kinds {
+        let series: Vec<Series> = groups
+            .iter()
+            .map(|g| group_series(g, points))
+            .filter(|s| !s.points.is_empty())
+            .collect();
+        let title = format!("{task}: {kind} return, PER vs uniform");
+        if series.is_empty() {
+            let _ = writeln!(md, "- {title}: no points among the runs.\n");
+            continue;
+        }
+        let stem = format!("{task}-{kind}");
+        let fig = Figure {
+            title: title.clone(),
+            x_label: "environment steps".into(),
+            y_label: y_label.into(),
+            series,
+            reference: Some((threshold, format!("threshold {}", thousands(threshold)))),
+            ..Figure::default()
+        };
+        figures.extend(fig.write_svg_and_png(&fig_dir.join(&stem))?);
+        let _ = writeln!(md, "### {title}\n\n![{title}](figures/{stem}.svg)\n");
+    }
+    Ok(())
+}
+
+/// A group's median curve with its interquartile band, from each run's points.
+fn group_series(g: &Group<'_>, points_of: Points) -> Series {
+    let runs: Vec<Vec<(f64, f64)>> = g.runs.iter().map(|r| points_of(r)).collect();
+    let xs = grid(&runs);
+    let mut series = Series {
+        label: format!("{} ({} runs)", g.label(), g.runs.len()),
+        color: usize::from(!g.is_per()),
+        ..Series::default()
+    };
+    for x in xs {
+        let values: Vec<Obs> = runs
+            .iter()
+            .filter_map(|points| value_at(points, x))
+            .map(Obs::solved)
+            .collect();
+        let at = |p: f64| match quantile(&values, p) {
+            Some(Quantile::Value(v) | Quantile::Above(v)) => Some(v),
+            None => None,
+        };
+        if let (Some(lo), Some(mid), Some(hi)) = (at(0.25), at(0.5), at(0.75)) {
+            series.points.push((x, mid));
+            series.band.push((x, lo, hi));
+        }
+    }
+    series
+}
+
+/// Where the curve is drawn: every x of the runs when they are few (evaluations), else
+/// [`CURVE_POINTS`] evenly over their span.
+fn grid(runs: &[Vec<(f64, f64)>]) -> Vec<f64> {
+    let mut xs: Vec<f64> = runs.iter().flatten().map(|p| p.0).collect();
+    xs.sort_by(f64::total_cmp);
+    xs.dedup();
+    let (Some(&lo), Some(&hi)) = (xs.first(), xs.last()) else {
+        return xs;
+    };
+    if xs.len() <= CURVE_POINTS {
+        return xs;
+    }
+    let step = (hi - lo) / (CURVE_POINTS - 1) as f64;
+    (0..CURVE_POINTS).map(|i| lo + step * i as f64).collect()
+}
+
+/// A run's value at `x`: its latest point at or before `x`, within its span.
+fn value_at(points: &[(f64, f64)], x: f64) -> Option<f64> {
+    let last = points.last()?;
+    if x > last.0 {
+        return None;
+    }
+    let after = points.partition_point(|p| p.0 <= x);
+    after
+        .checked_sub(1)
+        .map(|i| points[i].1)
+        .filter(|v| v.is_finite())
+}
