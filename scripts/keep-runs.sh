@@ -2,7 +2,8 @@
 # Keep the records of an experiment's finished runs in the repository.
 #   bash scripts/keep-runs.sh [GRID_DIR] [DEST]     (defaults: runs/paper docs/runs/paper)
 # For every run folder of GRID_DIR that has summary.json, copies config.json, summary.json,
-# episodes.csv and sampling.csv to DEST/<run>/ — what `perch report` reads — and nothing
+# episodes.csv and sampling.csv (and evals.csv when the run has one) to DEST/<run>/ — what
+# `perch report` reads — and nothing
 # else (no blobs, checkpoints or logs). So `perch report DEST` makes the results page from
 # the repository, and copying DEST's folders into a new grid folder lets `perch experiment`
 # skip those runs there (it skips every folder with summary.json).
@@ -20,6 +21,7 @@ root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
 grid=${1:-$root/runs/paper}
 dest=${2:-$root/docs/runs/paper}
 files=(config.json summary.json episodes.csv sampling.csv)
+optional=(evals.csv) # kept when the run has it (runs with --eval-every)
 
 [ -d "$grid" ] || { echo "keep-runs: no folder $grid" >&2; exit 1; }
 mkdir -p "$dest"
@@ -30,6 +32,9 @@ same_as_kept() { # run folder, kept folder
   local f
   for f in "${files[@]}"; do
     cmp -s "$1/$f" "$2/$f" || return 1
+  done
+  for f in "${optional[@]}"; do
+    if [ -f "$1/$f" ] || [ -f "$2/$f" ]; then cmp -s "$1/$f" "$2/$f" || return 1; fi
   done
 }
 
@@ -59,6 +64,9 @@ for run in "$grid"/*/; do
   tmp=$(mktemp -d "$dest/.keep.XXXXXX")
   for f in "${files[@]}"; do
     cp "$run/$f" "$tmp/$f"
+  done
+  for f in "${optional[@]}"; do
+    [ ! -f "$run/$f" ] || cp "$run/$f" "$tmp/$f"
   done
   mv "$tmp" "$dest/$name"
   tmp=""

@@ -437,3 +437,129 @@ fn quick_grid_then_report_then_plot() {
 
     let _ = std::fs::remove_dir_all(root);
 }
+
+/// A task grid's summary.json, by run folder.
+fn summary(dir: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+/// `perch experiment tasks --quick` → `perch report`: a folder per task, replay and seed
+/// with its evaluations; a page with a section per task whose tables hold the runs' own
+/// numbers and whose figures exist; the kept records remake the page; the pendulum's
+/// page is not made from task runs.
+#[test]
+fn quick_task_grid_then_report() {
+    let root = std::env::temp_dir().join(format!("perch-task-grid-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let grid = root.join("tasks");
+    let grid_s = grid.display().to_string();
+    let said = stdout(&perch(&[
+        "experiment",
+        "tasks",
+        "--quick",
+        "--jobs",
+        "2",
+        "--out",
+        &grid_s,
+    ]));
+    assert!(said.contains("8 runs of 4 configurations"), "{said}");
+    let runs = run_folders(&grid);
+    assert_eq!(runs.len(), 8);
+    for (name, dir) in &runs {
+        let evals = std::fs::read_to_string(dir.join("evals.csv")).unwrap();
+        assert_eq!(
+            evals.lines().count(),
+            1 + 3,
+            "{name}: evaluations at 1k, 2k, 3k"
+        );
+        // Not stopped at the solve: every run ran its whole budget.
+        assert_eq!(summary(dir)["total_steps"], 3000, "{name}");
+    }
+
+    let said = stdout(&perch(&["report", &grid_s]));
+    assert!(
+        said.contains("4 configurations from 8 finished runs"),
+        "{said}"
+    );
+    let md = std::fs::read_to_string(grid.join("results.md")).unwrap();
+    assert!(md.starts_with("# perch: prioritized vs uniform replay on the MuJoCo tasks"));
+    assert!(
+        !md.contains("## Episodes and steps to solve"),
+        "not the pendulum's page"
+    );
+    let sections = ["## inverted-double-pendulum", "## hopper"];
+    let at: Vec<usize> = sections.iter().map(|s| md.find(s).unwrap()).collect();
+    assert!(at[0] < at[1], "in `perch tasks` order");
+    for (task, section) in [
+        ("inverted-double-pendulum", &md[at[0]..at[1]]),
+        ("hopper", &md[at[1]..]),
+    ] {
+        for kind in ["training", "evaluation"] {
+            let stem = format!("{task}-{kind}");
+            let svg = std::fs::read_to_string(grid.join("figures").join(format!("{stem}.svg")));
+            assert!(svg.unwrap().starts_with("<svg"), "{stem}");
+            assert!(section.contains(&format!("(figures/{stem}.svg)")), "{stem}");
+        }
+        let table = table_rows(section, "| configuration | config | reached");
+        let labels: Vec<&str> = table.iter().map(|r| r[0].as_str()).collect();
+        assert_eq!(labels, ["PER, main", "uniform, main"], "{task}");
+        let test = table_rows(section, "| configuration | evaluation: P(PER sooner)");
+        assert_eq!(test.len(), 1, "{task}");
+        // Every run listed with its own numbers.
+        let listed = table_rows(section, "| run | configuration | seed");
+        assert_eq!(listed.len(), 4, "{task}");
+        for row in &listed {
+            let name = row[0].trim_matches('`');
+            let s = summary(&runs[name]);
+            let one = |v: &serde_json::Value| format!("{:.1}", v.as_f64().unwrap());
+            assert_eq!(row[4], one(&s["best_eval"]), "{name}");
+            assert_eq!(row[5], one(&s["final_eval"]), "{name}");
+            // Quick runs do not reach the threshold: censored at the last evaluation.
+            assert_eq!(row[3], "> 3,000", "{name}");
+            assert_eq!(row[7], "3,000", "{name}");
+        }
+    }
+
+    // The kept records (with evals.csv) remake the same page.
+    let kept = root.join("kept");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scripts/keep-runs.sh");
+    let status = Command::new("bash")
+        .arg(&script)
+        .args([&grid, &kept])
+        .status();
+    assert!(status.unwrap().success());
+    let kept_md = kept.join("page.md");
+    perch(&[
+        "report",
+        kept.to_str().unwrap(),
+        "--out",
+        kept_md.to_str().unwrap(),
+    ]);
+    let body = |text: &str| text.lines().skip(3).collect::<Vec<_>>().join("\n");
+    assert_eq!(body(&std::fs::read_to_string(&kept_md).unwrap()), body(&md));
+
+    // Bad input: an unknown task names the known ones, and nothing is written.
+    let nowhere = root.join("nowhere");
+    let out = Command::new(EXE)
+        .args(["experiment", "tasks", "--task", "cartpole", "--out"])
+        .arg(&nowhere)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("cartpole") && err.contains("inverted-double-pendulum, hopper"),
+        "{err}"
+    );
+    assert!(!nowhere.exists());
+    let out = Command::new(EXE)
+        .args(["experiment", "atari"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("paper, tasks"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(root);
+}
