@@ -399,8 +399,10 @@ fn long_soak() {
 
 #[test]
 fn statistics_saturate_instead_of_overflowing() {
-    // Compute times near u64::MAX (a clock read back to front, say): the sum saturates,
-    // nothing wraps or panics, and the counters go on.
+    // Compute times near u64::MAX (a clock that jumps forward by almost all of its
+    // range): the sum saturates, nothing wraps or panics, and the counters go on. (A
+    // clock read back to front gives a compute time of 0: control_loop.rs's
+    // a_clock_that_steps_back_within_a_tick_counts_no_overrun.)
     let mut rng = TestRng::deterministic_rng(RngAlgorithm::ChaCha);
     let policy = Faulty {
         actor: actor(&mut rng),
@@ -410,12 +412,12 @@ fn statistics_saturate_instead_of_overflowing() {
     for k in 0..4u64 {
         plant.read = Some([0.0; 4]);
         let mut clock = SoakClock {
-            reads: [k, k.wrapping_sub(1)],
+            reads: [k, u64::MAX],
             next: 0,
         };
         let r = lp.tick(&mut plant, &mut clock);
         plant.written = None;
-        assert!(r.overrun && r.compute == u64::MAX);
+        assert!(r.overrun && r.compute == u64::MAX - k);
     }
     let s = lp.stats();
     assert_eq!((s.ticks, s.overruns), (4, 4));
