@@ -241,7 +241,7 @@ fn simulate<const OBS: usize, const ACT: usize>(run: SimRun<'_>) -> Result<()> {
         .with_context(|| format!("decoding {}", blob.display()))?;
     let mut plant = MujocoPlant::<OBS, ACT>::new(task.name(), seed).map_err(anyhow::Error::msg)?;
     let period = plant.period_ns();
-    let mut lp = ControlLoop::new(actor, perch_deploy::loop_config(task, period)?)?;
+    let mut control = ControlLoop::new(actor, perch_deploy::loop_config(task, period)?)?;
     let ticks = (seconds * 1e9 / period as f64).round() as u64;
     let outputs: Vec<(&str, &Path)> =
         [("--log", log.as_deref()), ("--obs-out", obs_out.as_deref())]
@@ -270,7 +270,13 @@ fn simulate<const OBS: usize, const ACT: usize>(run: SimRun<'_>) -> Result<()> {
         log: log_file.as_mut().map(|w| w as &mut dyn std::io::Write),
         observations: obs_file.as_mut().map(|w| w as &mut dyn std::io::Write),
     };
-    let r = sim::run(&mut lp, &mut plant, &mut WallClock::new(), config, outputs)?;
+    let r = sim::run(
+        &mut control,
+        &mut plant,
+        &mut WallClock::new(),
+        config,
+        outputs,
+    )?;
     if let Some(mut w) = obs_file {
         std::io::Write::flush(&mut w)?;
     }

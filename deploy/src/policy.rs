@@ -63,8 +63,8 @@ pub fn decode_loop<'a, const OBS: usize, const H1: usize, const H2: usize, const
     // Validate the configuration before touching the actor.
     ControlLoop::new(Unit, config)?;
     let header = blob::decode_into(bytes, actor)?;
-    let lp = ControlLoop::new(&*actor, config)?;
-    Ok((lp, header))
+    let control = ControlLoop::new(&*actor, config)?;
+    Ok((control, header))
 }
 
 /// A policy that is never run: lets [`decode_loop`] check a configuration up front.
@@ -116,11 +116,14 @@ mod tests {
         let src = small();
         let bytes = blob_of(&src);
         let mut dst = Small::zeroed();
-        let (lp, header) =
+        let (control, header) =
             decode_loop(&bytes, &mut dst, LoopConfig::new(10, [-3.0], [3.0])).expect("valid blob");
         assert_eq!(header.meta.seed, 7);
-        assert_eq!(lp.policy().act(&[0.5, -1.0]), src.forward(&[0.5, -1.0]));
-        assert_eq!(**lp.policy(), src);
+        assert_eq!(
+            control.policy().act(&[0.5, -1.0]),
+            src.forward(&[0.5, -1.0])
+        );
+        assert_eq!(**control.policy(), src);
     }
 
     #[test]

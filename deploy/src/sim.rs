@@ -357,13 +357,13 @@ impl From<io::Error> for RunError {
     }
 }
 
-/// Runs `lp` against `plant` for `config.ticks` ticks, timed by `clock` (module doc).
+/// Runs `control` against `plant` for `config.ticks` ticks, timed by `clock` (module doc).
 ///
 /// # Errors
 /// [`RunError::Io`] from one of the outputs, or [`RunError::Env`] when the plant's
 /// environment fails ([`Episodic::take_error`]); the run stops there.
 pub fn run<A, P, C, const OBS: usize, const ACT: usize>(
-    lp: &mut ControlLoop<A, OBS, ACT>,
+    control: &mut ControlLoop<A, OBS, ACT>,
     plant: &mut P,
     clock: &mut C,
     config: RunConfig,
@@ -388,19 +388,19 @@ where
     );
     let (mut falls, mut balanced, mut streak, mut longest) = (0u64, 0u64, 0u64, 0u64);
     if config.pacing == Pacing::Realtime {
-        lp.start(clock.now());
+        control.start(clock.now());
     }
     for _ in 0..config.ticks {
         match config.pacing {
-            Pacing::Fast => lp.start(clock.now()),
+            Pacing::Fast => control.start(clock.now()),
             Pacing::Realtime => {
-                if let Some(t) = lp.next_release() {
+                if let Some(t) = control.next_release() {
                     clock.sleep_until(t);
                 }
             }
         }
         let episode = plant.episode();
-        let r = lp.tick(plant, clock);
+        let r = control.tick(plant, clock);
         compute.push(r.compute);
         if let Some(log) = out.log.as_deref_mut() {
             log_row(log, &r, episode, config.dt)?;
@@ -426,7 +426,7 @@ where
             falls = falls.saturating_add(1);
             streak = 0;
             plant.restart();
-            lp.reset_action();
+            control.reset_action();
         } else {
             balanced = balanced.saturating_add(1);
             streak = streak.saturating_add(1);
@@ -443,7 +443,7 @@ where
         balanced_seconds: seconds(balanced),
         longest_balanced_seconds: seconds(longest),
         falls,
-        stats: *lp.stats(),
+        stats: *control.stats(),
         compute: Percentiles::of(&mut compute),
     })
 }
@@ -521,7 +521,7 @@ mod tests {
             fail_at: 5,
         });
         let mut plant = MujocoPlant::<4, 1>::from_env(env, 0).unwrap();
-        let mut lp = ControlLoop::new(
+        let mut control = ControlLoop::new(
             Still,
             crate::loop_config::<4, 1>(perch_tasks::Task::InvertedPendulum, 40_000_000).unwrap(),
         )
@@ -536,7 +536,13 @@ mod tests {
             log: Some(&mut log),
             observations: None,
         };
-        let r = run(&mut lp, &mut plant, &mut WallClock::new(), config, outputs);
+        let r = run(
+            &mut control,
+            &mut plant,
+            &mut WallClock::new(),
+            config,
+            outputs,
+        );
         let e = r.expect_err("the run stops with an error");
         let text = e.to_string();
         assert!(text.contains("tick 5"), "{text}");

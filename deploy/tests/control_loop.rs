@@ -82,29 +82,29 @@ fn plant(reads: &[Option<[f32; 2]>]) -> Script {
 /// overrun is counted and the statistics keep their meaning.
 #[test]
 fn a_clock_that_steps_back_within_a_tick_counts_no_overrun() {
-    let mut lp = ControlLoop::new(Linear { gain: 2.0 }, config()).unwrap();
+    let mut control = ControlLoop::new(Linear { gain: 2.0 }, config()).unwrap();
     let mut p = plant(&[Some([0.5, 0.25]), Some([0.5, 0.25])]);
     let mut clock = ScriptClock::new(&[1_000, 400, 1_100, 1_110]);
-    let r0 = lp.tick(&mut p, &mut clock);
+    let r0 = control.tick(&mut p, &mut clock);
     assert_eq!((r0.overrun, r0.compute), (false, 0));
-    let r1 = lp.tick(&mut p, &mut clock);
+    let r1 = control.tick(&mut p, &mut clock);
     assert_eq!((r1.overrun, r1.compute), (false, 10));
-    let s = lp.stats();
+    let s = control.stats();
     assert_eq!((s.overruns, s.compute_max), (0, 10));
 }
 
 #[test]
 fn a_clean_tick_writes_the_clamped_policy_action() {
-    let mut lp = ControlLoop::new(Linear { gain: 2.0 }, config()).unwrap();
+    let mut control = ControlLoop::new(Linear { gain: 2.0 }, config()).unwrap();
     let mut p = plant(&[Some([0.5, 0.25]), Some([0.9, 5.0])]);
     let mut clock = ScriptClock::new(&[0, 7, 100, 130]);
-    let r0 = lp.tick(&mut p, &mut clock);
+    let r0 = control.tick(&mut p, &mut clock);
     assert_eq!(r0.action, [1.25]);
     assert_eq!(
         (r0.fault, r0.late, r0.overrun, r0.compute),
         (None, false, false, 7)
     );
-    let r1 = lp.tick(&mut p, &mut clock);
+    let r1 = control.tick(&mut p, &mut clock);
     assert_eq!(
         r1.action,
         [3.0],
@@ -112,7 +112,7 @@ fn a_clean_tick_writes_the_clamped_policy_action() {
     );
     assert_eq!(r1.tick, 1);
     assert_eq!(p.written, vec![[1.25], [3.0]]);
-    let s = lp.stats();
+    let s = control.stats();
     assert_eq!((s.ticks, s.faults, s.overruns, s.late), (2, 0, 0, 0));
     assert_eq!(
         (s.compute_min, s.compute_max, s.compute_mean()),
@@ -122,7 +122,7 @@ fn a_clean_tick_writes_the_clamped_policy_action() {
 
 #[test]
 fn bad_observations_give_the_safe_action_and_are_counted_by_kind() {
-    let mut lp = ControlLoop::new(Linear { gain: 1.0 }, config()).unwrap();
+    let mut control = ControlLoop::new(Linear { gain: 1.0 }, config()).unwrap();
     let reads = [
         Some([f32::NAN, 0.0]),
         Some([0.0, f32::INFINITY]),
@@ -134,7 +134,7 @@ fn bad_observations_give_the_safe_action_and_are_counted_by_kind() {
     let mut p = plant(&reads);
     let mut clock = ScriptClock::new(&[]);
     let faults: Vec<_> = (0..reads.len())
-        .map(|_| lp.tick(&mut p, &mut clock).fault)
+        .map(|_| control.tick(&mut p, &mut clock).fault)
         .collect();
     assert_eq!(
         faults,
@@ -148,7 +148,7 @@ fn bad_observations_give_the_safe_action_and_are_counted_by_kind() {
         ]
     );
     assert_eq!(p.written, vec![[0.0], [0.0], [0.0], [0.0], [0.0], [1.0]]);
-    let s = lp.stats();
+    let s = control.stats();
     assert_eq!(
         (s.faults, s.nonfinite, s.out_of_range, s.read_failures),
         (5, 2, 2, 1)
@@ -159,7 +159,7 @@ fn bad_observations_give_the_safe_action_and_are_counted_by_kind() {
 fn hold_last_repeats_the_previous_action_on_a_fault() {
     let mut c = config();
     c.safe_action = SafeAction::HoldLast;
-    let mut lp = ControlLoop::new(Linear { gain: 1.0 }, c).unwrap();
+    let mut control = ControlLoop::new(Linear { gain: 1.0 }, c).unwrap();
     let mut p = plant(&[
         Some([0.5, 1.0]),
         Some([f32::NAN, 0.0]),
@@ -168,12 +168,12 @@ fn hold_last_repeats_the_previous_action_on_a_fault() {
     ]);
     let mut clock = ScriptClock::new(&[]);
     for _ in 0..4 {
-        lp.tick(&mut p, &mut clock);
+        control.tick(&mut p, &mut clock);
     }
     assert_eq!(p.written, vec![[1.5], [1.5], [1.5], [0.25]]);
-    lp.reset_action();
+    control.reset_action();
     let mut p2 = plant(&[None]);
-    lp.tick(&mut p2, &mut clock);
+    control.tick(&mut p2, &mut clock);
     assert_eq!(
         p2.written,
         vec![[0.0]],
@@ -184,15 +184,15 @@ fn hold_last_repeats_the_previous_action_on_a_fault() {
 #[test]
 fn zero_safe_action_is_clamped_into_bounds_that_exclude_zero() {
     let c = LoopConfig::new(10, [0.5], [2.0]);
-    let mut lp = ControlLoop::new(Linear { gain: 1.0 }, c).unwrap();
+    let mut control = ControlLoop::new(Linear { gain: 1.0 }, c).unwrap();
     let mut p = plant(&[None]);
-    let r = lp.tick(&mut p, &mut ScriptClock::new(&[]));
+    let r = control.tick(&mut p, &mut ScriptClock::new(&[]));
     assert_eq!(r.action, [0.5]);
 }
 
 #[test]
 fn a_non_finite_policy_output_is_a_fault_and_never_written() {
-    let mut lp = ControlLoop::new(
+    let mut control = ControlLoop::new(
         Linear {
             gain: f32::INFINITY,
         },
@@ -201,23 +201,23 @@ fn a_non_finite_policy_output_is_a_fault_and_never_written() {
     .unwrap();
     let mut p = plant(&[Some([0.0, 1.0]), Some([0.5, 1.0])]);
     let mut clock = ScriptClock::new(&[]);
-    let r0 = lp.tick(&mut p, &mut clock); // inf * 0 = NaN
-    let r1 = lp.tick(&mut p, &mut clock); // inf
+    let r0 = control.tick(&mut p, &mut clock); // inf * 0 = NaN
+    let r1 = control.tick(&mut p, &mut clock); // inf
     assert_eq!(r0.fault, Some(Fault::BadAction { index: 0 }));
     assert_eq!(r1.fault, Some(Fault::BadAction { index: 0 }));
     assert_eq!(p.written, vec![[0.0], [0.0]]);
-    assert_eq!(lp.stats().bad_actions, 2);
+    assert_eq!(control.stats().bad_actions, 2);
 }
 
 #[test]
 fn a_failed_write_is_counted_and_reported() {
-    let mut lp = ControlLoop::new(Linear { gain: 1.0 }, config()).unwrap();
+    let mut control = ControlLoop::new(Linear { gain: 1.0 }, config()).unwrap();
     let mut p = plant(&[Some([0.0, 1.0]), Some([f32::NAN, 0.0])]);
     p.fail_writes = [true, true].into_iter().collect();
     let mut clock = ScriptClock::new(&[]);
-    assert!(lp.tick(&mut p, &mut clock).write_failed);
-    assert!(lp.tick(&mut p, &mut clock).write_failed);
-    let s = lp.stats();
+    assert!(control.tick(&mut p, &mut clock).write_failed);
+    assert!(control.tick(&mut p, &mut clock).write_failed);
+    let s = control.stats();
     assert_eq!((s.faults, s.write_failures, s.nonfinite), (2, 2, 1));
 }
 
@@ -225,15 +225,15 @@ fn a_failed_write_is_counted_and_reported() {
 fn late_ticks_and_overruns_are_counted_and_the_schedule_keeps_its_phase() {
     let mut c = config();
     c.jitter = 5;
-    let mut lp = ControlLoop::new(Linear { gain: 1.0 }, c).unwrap();
-    lp.start(1000);
+    let mut control = ControlLoop::new(Linear { gain: 1.0 }, c).unwrap();
+    control.start(1000);
     let mut p = plant(&[Some([0.0, 0.0]); 5]);
     // (start, end) per tick; releases are 1000, 1100, 1200, ...
     // tick 1 starts 5 late (within jitter); tick 2 starts 10 late and computes for 140
     // (> period); tick 3 starts 120 late, so the 1400 slot is skipped and tick 4 is due
     // at 1500, keeping the phase.
     let mut clock = ScriptClock::new(&[1000, 1010, 1105, 1110, 1210, 1350, 1420, 1430, 1500, 1510]);
-    let r: Vec<_> = (0..5).map(|_| lp.tick(&mut p, &mut clock)).collect();
+    let r: Vec<_> = (0..5).map(|_| control.tick(&mut p, &mut clock)).collect();
     assert_eq!(
         r.iter().map(|t| t.late).collect::<Vec<_>>(),
         vec![false, false, true, true, false]
@@ -243,9 +243,9 @@ fn late_ticks_and_overruns_are_counted_and_the_schedule_keeps_its_phase() {
         vec![false, false, true, false, false]
     );
     assert_eq!(r[2].compute, 140);
-    let s = lp.stats();
+    let s = control.stats();
     assert_eq!((s.late, s.missed_slots, s.overruns), (2, 1, 1));
-    assert_eq!(lp.next_release(), Some(1600));
+    assert_eq!(control.next_release(), Some(1600));
 }
 
 #[test]
@@ -298,7 +298,7 @@ proptest! {
         script in proptest::collection::vec(injected(), 1..300),
         gain in -1e6f32..1e6,
     ) {
-        let mut lp = ControlLoop::new(Linear { gain }, config()).unwrap();
+        let mut control = ControlLoop::new(Linear { gain }, config()).unwrap();
         let reads: Vec<_> = script.iter().map(|inj| match *inj {
             Injected::Good(a, b) => Some([a, b]),
             Injected::NonFinite(0, v) => Some([v, 0.0]),
@@ -309,11 +309,11 @@ proptest! {
         let mut p = plant(&reads);
         let mut clock = ScriptClock::new(&[]);
         for _ in &script {
-            let r = lp.tick(&mut p, &mut clock);
+            let r = control.tick(&mut p, &mut clock);
             prop_assert!(r.action[0].is_finite() && (-3.0..=3.0).contains(&r.action[0]));
         }
         let count = |f: fn(&Injected) -> bool| script.iter().filter(|i| f(i)).count() as u64;
-        let s = *lp.stats();
+        let s = *control.stats();
         prop_assert_eq!(s.ticks, script.len() as u64);
         prop_assert_eq!(s.nonfinite, count(|i| matches!(i, Injected::NonFinite(..))));
         prop_assert_eq!(s.out_of_range, count(|i| matches!(i, Injected::OutOfRange(_))));

@@ -198,9 +198,9 @@ fn soak(ticks: u64, seed: u64, safe_action: SafeAction) -> Report {
     let policy = Faulty {
         actor: actor(&mut rng),
     };
-    let mut lp = ControlLoop::new(&policy, config).unwrap();
+    let mut control = ControlLoop::new(&policy, config).unwrap();
     let t0 = 1_000_000;
-    lp.start(t0);
+    control.start(t0);
 
     let mut want = Stats::new();
     let mut by_kind = [0u64; 5];
@@ -262,7 +262,7 @@ fn soak(ticks: u64, seed: u64, safe_action: SafeAction) -> Report {
             reads: [start, start + compute],
             next: 0,
         };
-        let r = lp.tick(&mut plant, &mut clock);
+        let r = control.tick(&mut plant, &mut clock);
         assert_eq!(clock.next, 2, "the loop reads the clock twice per tick");
 
         // The model.
@@ -310,13 +310,13 @@ fn soak(ticks: u64, seed: u64, safe_action: SafeAction) -> Report {
         );
         assert_eq!(a.to_bits(), action[0].to_bits(), "tick {tick}");
         assert_eq!(plant.written.take(), Some(r.action));
-        assert_eq!(lp.next_release(), Some(release));
-        assert_eq!(*lp.stats(), want, "tick {tick}");
+        assert_eq!(control.next_release(), Some(release));
+        assert_eq!(*control.stats(), want, "tick {tick}");
         last_action = r.action;
 
         by_kind[kind as usize] += 1;
     }
-    let s = *lp.stats();
+    let s = *control.stats();
     assert_eq!(s.compute_mean(), want.compute_sum / ticks.max(1));
     // The model's guard counters are the driver's own tally of what it injected.
     assert_eq!(
@@ -407,7 +407,7 @@ fn statistics_saturate_instead_of_overflowing() {
     let policy = Faulty {
         actor: actor(&mut rng),
     };
-    let mut lp = ControlLoop::new(&policy, pendulum::loop_config(40)).unwrap();
+    let mut control = ControlLoop::new(&policy, pendulum::loop_config(40)).unwrap();
     let mut plant = SoakPlant::default();
     for k in 0..4u64 {
         plant.read = Some([0.0; 4]);
@@ -415,11 +415,11 @@ fn statistics_saturate_instead_of_overflowing() {
             reads: [k, u64::MAX],
             next: 0,
         };
-        let r = lp.tick(&mut plant, &mut clock);
+        let r = control.tick(&mut plant, &mut clock);
         plant.written = None;
         assert!(r.overrun && r.compute == u64::MAX - k);
     }
-    let s = lp.stats();
+    let s = control.stats();
     assert_eq!((s.ticks, s.overruns), (4, 4));
     assert_eq!((s.compute_sum, s.compute_max), (u64::MAX, u64::MAX));
 }

@@ -299,7 +299,7 @@ fn regenerate<const OBS: usize, const H1: usize, const H2: usize, const ACT: usi
     let period = plant.period_ns();
     let mut actor = perch_core::shipped::boxed_zeroed::<OBS, H1, H2, ACT>();
     let config = perch_deploy::loop_config(f.task, period).unwrap();
-    let (mut lp, _) = perch_deploy::decode_loop(&blob, &mut actor, config).unwrap();
+    let (mut control, _) = perch_deploy::decode_loop(&blob, &mut actor, config).unwrap();
     let mut obs = Vec::new();
     let config = sim::RunConfig {
         ticks: f.recorded_ticks,
@@ -311,7 +311,7 @@ fn regenerate<const OBS: usize, const H1: usize, const H2: usize, const ACT: usi
         observations: Some(&mut obs),
     };
     sim::run(
-        &mut lp,
+        &mut control,
         &mut plant,
         &mut sim::WallClock::new(),
         config,
@@ -362,15 +362,15 @@ fn host_lines<const OBS: usize, const H1: usize, const H2: usize, const ACT: usi
     task: Task,
     obs: &[u8],
 ) -> (Vec<String>, Stats) {
-    let mut lp = ControlLoop::new(actor, firmware_loop::<OBS, ACT>(task)).unwrap();
+    let mut control = ControlLoop::new(actor, firmware_loop::<OBS, ACT>(task)).unwrap();
     let mut plant = Replay::<OBS> {
         rows: obs.chunks_exact(4 * OBS),
     };
     let mut clock = Count(0);
     let lines = (0..obs.len() / (4 * OBS))
         .map(|_| {
-            lp.start(clock.now());
-            let r = lp.tick(&mut plant, &mut clock);
+            control.start(clock.now());
+            let r = control.tick(&mut plant, &mut clock);
             let actions: Vec<String> = r
                 .action
                 .iter()
@@ -379,7 +379,7 @@ fn host_lines<const OBS: usize, const H1: usize, const H2: usize, const ACT: usi
             format!("{} {}", actions.join(" "), sim::fault_code(r.fault))
         })
         .collect();
-    (lines, *lp.stats())
+    (lines, *control.stats())
 }
 
 /// The fault code at the end of an output line.

@@ -81,7 +81,7 @@ fn config(ticks: u64, pacing: Pacing) -> RunConfig {
 }
 
 fn run_logged<P: Plant<4, 1> + Episodic>(
-    lp: &mut Loop,
+    control: &mut Loop,
     p: &mut P,
     clock: &mut VirtualClock,
     cfg: RunConfig,
@@ -91,17 +91,17 @@ fn run_logged<P: Plant<4, 1> + Episodic>(
         log: Some(&mut log),
         observations: None,
     };
-    let r = sim::run(lp, p, clock, cfg, outputs).unwrap();
+    let r = sim::run(control, p, clock, cfg, outputs).unwrap();
     (r, String::from_utf8(log).unwrap())
 }
 
 #[test]
 fn the_demo_actor_balances_from_several_seeds() {
     for seed in 0..4 {
-        let mut lp = demo_loop(demo::PENDULUM_GAINS);
+        let mut control = demo_loop(demo::PENDULUM_GAINS);
         let mut p = plant(seed);
         let (r, _) = run_logged(
-            &mut lp,
+            &mut control,
             &mut p,
             &mut virtual_clock(),
             config(1500, Pacing::Fast),
@@ -117,10 +117,10 @@ fn same_blob_and_seed_give_a_byte_identical_log_across_falls() {
     // Wrong-signed angle gain: the pole falls again and again, so resets are exercised.
     let falling = [0.0, -2.0, 0.0, 0.0];
     let once = || {
-        let mut lp = demo_loop(falling);
+        let mut control = demo_loop(falling);
         let mut p = plant(7);
         run_logged(
-            &mut lp,
+            &mut control,
             &mut p,
             &mut virtual_clock(),
             config(400, Pacing::Realtime),
@@ -143,23 +143,23 @@ fn same_blob_and_seed_give_a_byte_identical_log_across_falls() {
         .unwrap();
     assert!(last_episode == r1.falls || last_episode + 1 == r1.falls);
     // A different seed gives a different trajectory.
-    let mut lp = demo_loop(falling);
+    let mut control = demo_loop(falling);
     let (_, other) = run_logged(
-        &mut lp,
+        &mut control,
         &mut plant(8),
         &mut virtual_clock(),
         config(400, Pacing::Realtime),
     );
     assert_ne!(other, log1);
     // The wall-clock fast mode gives the same rows apart from the timing flags.
-    let mut lp = demo_loop(falling);
+    let mut control = demo_loop(falling);
     let mut log = Vec::new();
     let outputs = Outputs {
         log: Some(&mut log),
         observations: None,
     };
     sim::run(
-        &mut lp,
+        &mut control,
         &mut plant(7),
         &mut sim::WallClock::new(),
         config(400, Pacing::Fast),
@@ -237,14 +237,14 @@ fn injected_observation_faults_trip_each_guard_and_are_all_logged() {
     ]
     .into_iter()
     .collect();
-    let mut lp = demo_loop(demo::PENDULUM_GAINS);
+    let mut control = demo_loop(demo::PENDULUM_GAINS);
     let mut p = Faulty {
         inner: plant(3),
         tick: 0,
         script: script.clone(),
     };
     let (r, log) = run_logged(
-        &mut lp,
+        &mut control,
         &mut p,
         &mut virtual_clock(),
         config(120, Pacing::Fast),
@@ -282,9 +282,9 @@ fn a_late_waking_clock_and_slow_ticks_are_counted_exactly() {
     clock.oversleep = [(10, 500_000), (20, 5_000_000), (30, 100_000_000)].into();
     // Slow ticks: 50 ms compute (overrun; the next tick starts 10 ms late), 39 ms (no).
     clock.cost = [(40, 50_000_000), (50, 39_000_000)].into();
-    let mut lp = demo_loop(demo::PENDULUM_GAINS);
+    let mut control = demo_loop(demo::PENDULUM_GAINS);
     let (r, log) = run_logged(
-        &mut lp,
+        &mut control,
         &mut plant(0),
         &mut clock,
         config(80, Pacing::Realtime),

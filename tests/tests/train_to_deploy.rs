@@ -46,14 +46,14 @@ fn the_control_loop_takes_the_same_actions_as_perch_eval() {
         let mut plant =
             MujocoPlant::<4, 1>::new("inverted-pendulum", episode_seed(eval_seed, e as u64 + 1))
                 .unwrap();
-        let mut lp = ControlLoop::new(&*actor, pendulum_loop(1_000_000)).unwrap();
+        let mut control = ControlLoop::new(&*actor, pendulum_loop(1_000_000)).unwrap();
         let mut clock = Virtual(0);
         for (t, expected) in episode.actions.iter().enumerate() {
-            let record = lp.tick(&mut plant, &mut clock);
+            let record = control.tick(&mut plant, &mut clock);
             assert_eq!(record.fault, None, "episode {e} tick {t}");
             assert_eq!(record.action.to_vec(), *expected, "episode {e} tick {t}");
         }
-        assert_eq!(lp.stats().ticks as usize, episode.actions.len());
+        assert_eq!(control.stats().ticks as usize, episode.actions.len());
     }
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -324,16 +324,16 @@ impl Agent {
             actor_opt,
             critic_opt,
         } = &mut self.nets;
-        let b = &mut self.batch;
+        let batch = &mut self.batch;
 
         // 1. Gather the minibatch.
         for v in [
-            &mut b.obs,
-            &mut b.action,
-            &mut b.reward,
-            &mut b.next_obs,
-            &mut b.not_terminated,
-            &mut b.is_weights,
+            &mut batch.obs,
+            &mut batch.action,
+            &mut batch.reward,
+            &mut batch.next_obs,
+            &mut batch.not_terminated,
+            &mut batch.is_weights,
         ] {
             v.clear();
         }
@@ -341,38 +341,40 @@ impl Agent {
             let t = &s.transition;
             match &self.norm {
                 Some(n) => {
-                    n.apply_into(&t.obs, &mut b.obs);
-                    n.apply_into(&t.next_obs, &mut b.next_obs);
+                    n.apply_into(&t.obs, &mut batch.obs);
+                    n.apply_into(&t.next_obs, &mut batch.next_obs);
                 }
                 None => {
-                    b.obs.extend_from_slice(&t.obs);
-                    b.next_obs.extend_from_slice(&t.next_obs);
+                    batch.obs.extend_from_slice(&t.obs);
+                    batch.next_obs.extend_from_slice(&t.next_obs);
                 }
             }
-            b.action.extend_from_slice(&t.action);
-            b.reward.push(t.reward);
-            b.not_terminated.push(if t.terminated { 0.0 } else { 1.0 });
-            b.is_weights.push(s.is_weight);
+            batch.action.extend_from_slice(&t.action);
+            batch.reward.push(t.reward);
+            batch
+                .not_terminated
+                .push(if t.terminated { 0.0 } else { 1.0 });
+            batch.is_weights.push(s.is_weight);
         }
 
         // 2. TD targets from the target networks.
-        let next_action = actor_target.forward(&b.next_obs, &mut self.ws.actor);
-        let next_q = critic_target.forward(&b.next_obs, next_action, &mut self.ws.critic);
-        b.target_q.clear();
-        b.target_q.extend(
+        let next_action = actor_target.forward(&batch.next_obs, &mut self.ws.actor);
+        let next_q = critic_target.forward(&batch.next_obs, next_action, &mut self.ws.critic);
+        batch.target_q.clear();
+        batch.target_q.extend(
             next_q
                 .iter()
-                .zip(&b.reward)
-                .zip(&b.not_terminated)
+                .zip(&batch.reward)
+                .zip(&batch.not_terminated)
                 .map(|((q, r), nt)| (r + gamma * nt * q).clamp(lo, hi)),
         );
 
         // 3. Critic step on the importance-weighted TD loss.
         let td_batch = TdBatch {
-            obs: &b.obs,
-            action: &b.action,
-            target_q: &b.target_q,
-            is_weights: Some(&b.is_weights),
+            obs: &batch.obs,
+            action: &batch.action,
+            target_q: &batch.target_q,
+            is_weights: Some(&batch.is_weights),
         };
         // δ stays in the critic's workspace: the actor's pass below runs the critic
         // forward and backward but leaves `td_error` as this loss wrote it.
@@ -383,8 +385,13 @@ impl Agent {
         [self.finite[1], self.finite[3]] = [f.params, f.target];
 
         // 4. Actor step through the updated critic, 5b. and its target.
-        let actor_loss =
-            actor_loss_backward(actor, critic, &b.obs, &mut self.ws, &mut self.actor_grad);
+        let actor_loss = actor_loss_backward(
+            actor,
+            critic,
+            &batch.obs,
+            &mut self.ws,
+            &mut self.actor_grad,
+        );
         if train_actor {
             let f = actor_opt.step_with_target(actor, &self.actor_grad, actor_target, tau);
             [self.finite[0], self.finite[2]] = [f.params, f.target];

@@ -180,7 +180,7 @@ struct Run<const OBS: usize, const ACT: usize> {
     eval_env: Option<Box<dyn Env>>,
     /// The agent, its replay and its exploration ([`crate::learn`]).
     learner: Learner<OBS, ACT>,
-    h: History,
+    history: History,
     wall_before: f64,
     /// The run folder's lock, held while the run trains (none for a [`Stepper`]).
     lock: Option<std::fs::File>,
@@ -479,7 +479,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             env,
             eval_env,
             learner,
-            h: History {
+            history: History {
                 total_steps: 0,
                 updates: 0,
                 rows: Vec::new(),
@@ -551,7 +551,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         run.learner.agent.set_obs_norm(ck.obs_norm);
         run.learner.explore_rng = ck.explore_rng;
         run.learner.replay_rng = ck.replay_rng;
-        run.h = ck.history;
+        run.history = ck.history;
         run.wall_before = ck.wall_s;
         run.lock = Some(lock);
         Ok(run)
@@ -568,24 +568,27 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             replay_pushes: self.learner.replay.pushes(),
             replay_transitions: self.learner.replay.transitions().to_vec(),
             replay_heap: self.learner.replay.heap_entries().to_vec(),
-            history: self.h.clone(),
+            history: self.history.clone(),
             wall_s,
         };
         checkpoint::write(&self.dir, &ck)
     }
 
     fn write_logs(&self) -> Result<(), Error> {
-        let csv = runlog::episodes_csv(&self.h.rows);
+        let csv = runlog::episodes_csv(&self.history.rows);
         let path = self.dir.join("episodes.csv");
         atomic::write(&path, csv.as_bytes()).map_err(Error::io(&path))?;
         if self.config.eval_every > 0 {
             let path = self.dir.join("evals.csv");
-            atomic::write(&path, runlog::evals_csv(&self.h.evals).as_bytes())
+            atomic::write(&path, runlog::evals_csv(&self.history.evals).as_bytes())
                 .map_err(Error::io(&path))?;
         }
         let path = self.dir.join("sampling.csv");
-        atomic::write(&path, runlog::sampling_csv(&self.h.windows).as_bytes())
-            .map_err(Error::io(&path))
+        atomic::write(
+            &path,
+            runlog::sampling_csv(&self.history.windows).as_bytes(),
+        )
+        .map_err(Error::io(&path))
     }
 
     /// One evaluation of the current actor, without noise, on `--eval-episodes` episodes
@@ -614,19 +617,19 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             |_| {},
         )?;
         let row = EvalRow {
-            total_steps: self.h.total_steps,
-            episode: self.h.rows.len() as u64,
+            total_steps: self.history.total_steps,
+            episode: self.history.rows.len() as u64,
             mean_return: stats.mean,
             std_return: stats.std(),
             min_return: stats.min,
             max_return: stats.max,
             mean_length: stats.mean_length,
         };
-        if row.mean_return > self.h.best_eval {
-            self.h.best_eval = row.mean_return;
+        if row.mean_return > self.history.best_eval {
+            self.history.best_eval = row.mean_return;
             self.write_blob("best.perch")?;
         }
-        self.h.evals.push(row);
+        self.history.evals.push(row);
         Ok(())
     }
 
@@ -636,7 +639,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             self.learner.agent.obs_norm(),
             &self.config.task,
             self.config.seed,
-            self.h.total_steps,
+            self.history.total_steps,
         )?;
         let path = self.dir.join(name);
         atomic::write(&path, &bytes).map_err(Error::io(&path))
@@ -651,9 +654,9 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
     }
 
     fn finished(&self) -> bool {
-        (self.config.stop_at_solve && self.h.solved_episode.is_some())
-            || self.h.rows.len() as u64 >= self.config.episode_limit()
-            || self.h.total_steps >= self.config.step_limit()
+        (self.config.stop_at_solve && self.history.solved_episode.is_some())
+            || self.history.rows.len() as u64 >= self.config.episode_limit()
+            || self.history.total_steps >= self.config.step_limit()
     }
 
     fn run(&mut self) -> Result<Summary, Error> {
@@ -662,7 +665,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         let mut progress = Progress::new(self.config.log_every);
         let window = self.config.solve_window;
         let mut recent: VecDeque<f64> = self
-            .h
+            .history
             .rows
             .iter()
             .rev()
@@ -670,7 +673,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             .map(|r| r.episode_return)
             .rev()
             .collect();
-        let steps_at_start = self.h.total_steps;
+        let steps_at_start = self.history.total_steps;
         progress.note(&self.opening_line());
         while !self.finished() {
             if stop_requested() {
@@ -679,14 +682,14 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 self.checkpoint(wall(self.wall_before))?;
                 progress.finish(&format!(
                     "stopped after episode {} ({} steps)",
-                    self.h.rows.len(),
-                    self.h.total_steps
+                    self.history.rows.len(),
+                    self.history.total_steps
                 ));
                 return Err(Error::Interrupted {
                     dir: self.dir.clone(),
                 });
             }
-            let episode = self.h.rows.len() as u64 + 1;
+            let episode = self.history.rows.len() as u64 + 1;
             let result = self.episode(episode)?;
             if recent.len() == window {
                 recent.pop_front();
@@ -699,29 +702,29 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 steps: result.steps,
                 episode_return: result.episode_return,
                 avg100: avg,
-                total_steps: self.h.total_steps,
+                total_steps: self.history.total_steps,
                 wall_s,
                 critic_loss: result.critic_loss,
                 actor_loss: result.actor_loss,
                 mean_abs_td: result.mean_abs_td,
                 terminated: result.terminated,
             };
-            let sps = (self.h.total_steps - steps_at_start) as f64
+            let sps = (self.history.total_steps - steps_at_start) as f64
                 / started.elapsed().as_secs_f64().max(1e-9);
             progress.episode(&row, std::time::Duration::from_secs_f64(wall_s), sps);
-            self.h.rows.push(row);
-            if recent.len() == window && avg > self.h.best_avg {
-                self.h.best_avg = avg;
+            self.history.rows.push(row);
+            if recent.len() == window && avg > self.history.best_avg {
+                self.history.best_avg = avg;
                 if self.config.eval_every == 0 {
                     self.write_blob("best.perch")?;
                 }
             }
             if recent.len() == window
                 && avg >= self.solve_threshold()
-                && self.h.solved_episode.is_none()
+                && self.history.solved_episode.is_none()
             {
-                self.h.solved_episode = Some(episode);
-                self.h.solved_steps = Some(self.h.total_steps);
+                self.history.solved_episode = Some(episode);
+                self.history.solved_steps = Some(self.history.total_steps);
             }
             let every = self.config.checkpoint_every;
             if every > 0 && episode.is_multiple_of(every) && !self.finished() {
@@ -731,8 +734,8 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             }
         }
         let no_best = match self.config.eval_every {
-            0 => self.h.best_avg == f64::NEG_INFINITY,
-            _ => self.h.best_eval == f64::NEG_INFINITY,
+            0 => self.history.best_avg == f64::NEG_INFINITY,
+            _ => self.history.best_eval == f64::NEG_INFINITY,
         };
         if no_best {
             // Fewer episodes than the window, or no evaluation yet: the final policy is the
@@ -744,23 +747,23 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         let wall_s = wall(self.wall_before);
         self.checkpoint(wall_s)?;
         let summary = Summary {
-            solved: self.h.solved_episode.is_some(),
-            solved_episode: self.h.solved_episode,
-            solved_steps: self.h.solved_steps,
+            solved: self.history.solved_episode.is_some(),
+            solved_episode: self.history.solved_episode,
+            solved_steps: self.history.solved_steps,
             final_avg100: recent.iter().sum::<f64>() / recent.len().max(1) as f64,
-            episodes: self.h.rows.len() as u64,
-            total_steps: self.h.total_steps,
-            updates: self.h.updates,
+            episodes: self.history.rows.len() as u64,
+            total_steps: self.history.total_steps,
+            updates: self.history.updates,
             wall_s,
-            steps_per_s: self.h.total_steps as f64 / wall_s.max(1e-9),
-            best_avg100: if self.h.best_avg.is_finite() {
-                self.h.best_avg
+            steps_per_s: self.history.total_steps as f64 / wall_s.max(1e-9),
+            best_avg100: if self.history.best_avg.is_finite() {
+                self.history.best_avg
             } else {
                 f64::NAN
             },
-            best_eval: (!self.h.evals.is_empty()).then_some(self.h.best_eval),
-            final_eval: self.h.evals.last().map(|e| e.mean_return),
-            unstable_episodes: self.h.unstable_episodes,
+            best_eval: (!self.history.evals.is_empty()).then_some(self.history.best_eval),
+            final_eval: self.history.evals.last().map(|e| e.mean_return),
+            unstable_episodes: self.history.unstable_episodes,
             machine: Some(runlog::Machine::this()),
             isa: Some(crate::nn::isa::current().name().to_string()),
             threads: Some(self.config.threads),
@@ -777,13 +780,13 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
     /// What the run is, printed as it starts or resumes.
     fn opening_line(&self) -> String {
         let c = &self.config;
-        let verb = if self.h.rows.is_empty() {
+        let verb = if self.history.rows.is_empty() {
             "training".to_owned()
         } else {
             format!(
                 "resuming after episode {} ({} steps)",
-                self.h.rows.len(),
-                self.h.total_steps
+                self.history.rows.len(),
+                self.history.total_steps
             )
         };
         format!(
@@ -807,37 +810,37 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
 
     /// Why the run stopped, once [`Run::finished`].
     fn closing_line(&self) -> String {
-        let h = &self.h;
-        let mut line = match (h.solved_episode, h.solved_steps) {
+        let history = &self.history;
+        let mut line = match (history.solved_episode, history.solved_steps) {
             (Some(e), Some(s)) if self.config.stop_at_solve => {
                 format!("solved at episode {e} ({s} steps)")
             }
             (Some(e), Some(s)) => format!(
                 "first solved at episode {e} ({s} steps); trained on to {} steps, {} episodes",
-                h.total_steps,
-                h.rows.len()
+                history.total_steps,
+                history.rows.len()
             ),
-            _ if h.total_steps >= self.config.step_limit() => format!(
+            _ if history.total_steps >= self.config.step_limit() => format!(
                 "not solved: step limit (--max-steps {}) reached after {} episodes",
                 self.config.step_limit(),
-                h.rows.len()
+                history.rows.len()
             ),
             _ => format!(
                 "not solved: episode limit (--max-episodes {}) reached after {} steps",
                 self.config.episode_limit(),
-                h.total_steps
+                history.total_steps
             ),
         };
-        if let Some(last) = h.evals.last() {
+        if let Some(last) = history.evals.last() {
             line.push_str(&format!(
                 "; evaluation at {} steps {:.1} (best {:.1})",
-                last.total_steps, last.mean_return, h.best_eval
+                last.total_steps, last.mean_return, history.best_eval
             ));
         }
-        if h.unstable_episodes > 0 {
+        if history.unstable_episodes > 0 {
             line.push_str(&format!(
                 "; {} episodes ended by a simulator instability",
-                h.unstable_episodes
+                history.unstable_episodes
             ));
         }
         line
@@ -859,7 +862,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 sums[2] += f64::from(out.mean_abs_td);
                 n_updates += 1;
             }
-            if step.done || self.h.total_steps >= self.config.step_limit() {
+            if step.done || self.history.total_steps >= self.config.step_limit() {
                 break step.terminated;
             }
         };
@@ -898,12 +901,12 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             // MuJoCo reset the simulation: no transition to store (its next state would be
             // the restart), the episode ends here, and the run counts it.
             Err(unstable @ perch_tasks::Error::Unstable { .. }) => {
-                self.h.total_steps += 1;
-                self.h.unstable_episodes += 1;
+                self.history.total_steps += 1;
+                self.history.unstable_episodes += 1;
                 let _ = writeln!(
                     std::io::stderr(),
                     "warning: episode {}: {unstable}",
-                    self.h.rows.len() + 1
+                    self.history.rows.len() + 1
                 );
                 return Ok(EnvStep {
                     reward: 0.0,
@@ -922,24 +925,31 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             next_obs,
             terminated: step.terminated,
         });
-        self.h.total_steps += 1;
+        self.history.total_steps += 1;
         *obs = next_obs;
 
         let mut update = None;
         if self.learner.learning(&self.config) {
             self.learner.freeze_obs_norm(&self.config);
-            let out =
-                self.learner
-                    .learning_step(&self.config, self.h.total_steps, self.h.updates)?;
-            self.h.updates += 1;
-            self.h.record_minibatch(
+            let out = self.learner.learning_step(
+                &self.config,
+                self.history.total_steps,
+                self.history.updates,
+            )?;
+            self.history.updates += 1;
+            self.history.record_minibatch(
                 self.learner.minibatch(),
-                self.h.total_steps,
+                self.history.total_steps,
                 self.learner.replay.len(),
             );
             update = Some(out);
         }
-        if self.config.eval_every > 0 && self.h.total_steps.is_multiple_of(self.config.eval_every) {
+        if self.config.eval_every > 0
+            && self
+                .history
+                .total_steps
+                .is_multiple_of(self.config.eval_every)
+        {
             self.evaluate()?;
         }
         Ok(EnvStep {
@@ -1343,8 +1353,8 @@ mod tests {
         stepper.step().unwrap();
         assert_eq!(stepper.episode, 2, "the unstable step ends the episode");
         assert_eq!(stepper.replay_len(), 2, "and stores nothing");
-        assert_eq!(stepper.run.h.unstable_episodes, 1);
-        assert_eq!(stepper.run.h.total_steps, 3);
+        assert_eq!(stepper.run.history.unstable_episodes, 1);
+        assert_eq!(stepper.run.history.total_steps, 3);
         stepper.step().unwrap();
         assert_eq!(stepper.replay_len(), 3, "the next episode trains as before");
     }

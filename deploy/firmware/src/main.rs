@@ -259,8 +259,8 @@ fn main() -> ! {
             exit(false)
         }
     };
-    let mut lp = match ControlLoop::new(actor, config) {
-        Ok(lp) => lp,
+    let mut control = match ControlLoop::new(actor, config) {
+        Ok(control) => control,
         Err(e) => {
             hprintln!("# config error: {}", e);
             exit(false)
@@ -272,8 +272,8 @@ fn main() -> ! {
     };
     let ticks = OBSERVATIONS.len() / (4 * OBS);
     for _ in 0..ticks {
-        lp.start(clock.now());
-        let r = lp.tick(&mut plant, &mut clock);
+        control.start(clock.now());
+        let r = control.tick(&mut plant, &mut clock);
         for (i, a) in r.action.iter().enumerate() {
             let sep = if i == 0 { "" } else { " " };
             let _ = write!(out, "{sep}{:08x}", a.to_bits());
@@ -282,7 +282,7 @@ fn main() -> ! {
         let _ = fault_code(&mut out, r.fault);
         let _ = out.write_str("\n");
     }
-    let s = lp.stats();
+    let s = control.stats();
     let _ = writeln!(
         out,
         "# stats ticks {} faults {} nonfinite {} range {} late {} overruns {} compute_cycles min {} mean {} max {}",
