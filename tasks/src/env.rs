@@ -22,7 +22,78 @@
 
 use crate::Error;
 use mujoco_rs::prelude::{MjData, MjLogMessage, MjModel, MjtLogLevel, MjtWarning};
+use rand::SeedableRng;
+use rand_pcg::Pcg64;
 use std::io::Write as _;
+
+/// What every task's environment keeps: MuJoCo's data, the reset RNG and the steps since
+/// the last reset, with the operations all tasks share; a task adds its rules (reset
+/// noise, observation, reward, termination).
+pub(crate) struct Sim {
+    pub(crate) data: MjData<Box<MjModel>>,
+    pub(crate) rng: Pcg64,
+    pub(crate) elapsed_steps: usize,
+}
+
+impl Sim {
+    /// Compiles task `task`'s model `mjcf` (after [`quiet_mujoco`]), computes what follows
+    /// from the rest state (`mj_forward`) and seeds the reset RNG with `seed`.
+    pub(crate) fn new(task: &'static str, mjcf: &str, seed: u64) -> Result<Self, Error> {
+        quiet_mujoco();
+        let model = MjModel::from_xml_string(mjcf).map_err(|e| Error::ModelLoad {
+            task,
+            message: e.to_string(),
+        })?;
+        let mut data = MjData::new(Box::new(model));
+        data.forward();
+        Ok(Self {
+            data,
+            rng: Pcg64::seed_from_u64(seed),
+            elapsed_steps: 0,
+        })
+    }
+
+    /// The start of a reset: re-seeds the RNG if `seed` is given (Gymnasium's
+    /// `reset(seed=...)`), resets MuJoCo's data (`mj_resetData`) and the step count; the
+    /// task then draws its noise and writes the state with [`write_state`].
+    pub(crate) fn begin_reset(&mut self, seed: Option<u64>) {
+        if let Some(seed) = seed {
+            self.rng = Pcg64::seed_from_u64(seed);
+        }
+        self.data.reset();
+        self.elapsed_steps = 0;
+    }
+
+    /// One environment step: checks `action` (length `nu`, finite), counts the step and
+    /// runs `frame_skip` physics steps with the instability checks ([`advance`]).
+    pub(crate) fn step(
+        &mut self,
+        action: &[f64],
+        nu: usize,
+        frame_skip: usize,
+    ) -> Result<(), Error> {
+        check_action(action, nu)?;
+        self.elapsed_steps += 1;
+        advance(&mut self.data, action, frame_skip, self.elapsed_steps)
+    }
+
+    /// Gymnasium's `set_state`, after checking both vectors against the model's sizes.
+    pub(crate) fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), Error> {
+        check_state("qpos", qpos, self.data.qpos().len())?;
+        check_state("qvel", qvel, self.data.qvel().len())?;
+        write_state(&mut self.data, qpos, qvel);
+        Ok(())
+    }
+
+    /// A `Debug` rendering under the task type's `name`.
+    pub(crate) fn debug(&self, name: &str, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct(name)
+            .field("qpos", &self.data.qpos())
+            .field("qvel", &self.data.qvel())
+            .field("elapsed_steps", &self.elapsed_steps)
+            .finish_non_exhaustive()
+    }
+}
 
 /// MuJoCo's warnings that mean the simulation became unstable, with the names
 /// [`Error::Unstable`] gives them.

@@ -3,20 +3,16 @@
 
 use super::*;
 use crate::Error;
-use crate::env::{ActionBounds, Env, Step, check_state};
+use crate::env::{ActionBounds, Env, Sim, Step};
 use core::fmt;
-use mujoco_rs::prelude::{MjData, MjModel};
-use rand::{Rng, SeedableRng};
-use rand_pcg::Pcg64;
+use rand::Rng;
 
 const NQ: usize = 6;
 const NV: usize = 6;
 
 /// The hopper environment (Gymnasium `Hopper-v5`). See the module docs.
 pub struct Hopper {
-    data: MjData<Box<MjModel>>,
-    rng: Pcg64,
-    elapsed_steps: usize,
+    sim: Sim,
     /// `FRAME_SKIP` times the model's timestep, computed as Gymnasium computes its `dt`.
     dt: f64,
 }
@@ -28,37 +24,27 @@ impl Hopper {
     /// # Errors
     /// [`Error::ModelLoad`] if MuJoCo rejects the embedded model.
     pub fn new(seed: u64) -> Result<Self, Error> {
-        crate::env::quiet_mujoco();
-        let model = MjModel::from_xml_string(MJCF).map_err(|e| Error::ModelLoad {
-            task: "hopper",
-            message: e.to_string(),
-        })?;
-        let dt = model.opt().timestep * FRAME_SKIP as f64;
-        let mut data = MjData::new(Box::new(model));
-        data.forward();
-        Ok(Self {
-            data,
-            rng: Pcg64::seed_from_u64(seed),
-            elapsed_steps: 0,
-            dt,
-        })
+        let sim = Sim::new("hopper", MJCF, seed)?;
+        let dt = sim.data.model().opt().timestep * FRAME_SKIP as f64;
+        Ok(Self { sim, dt })
     }
 
     /// Current generalised positions `[x, z, θ, θ_thigh, θ_leg, θ_foot]`.
     pub fn qpos(&self) -> &[f64] {
-        self.data.qpos()
+        self.sim.data.qpos()
     }
 
     /// Current generalised velocities.
     pub fn qvel(&self) -> &[f64] {
-        self.data.qvel()
+        self.sim.data.qvel()
     }
 
     fn current_observation(&self) -> Vec<f64> {
         let mut obs = Vec::with_capacity(OBS);
-        obs.extend_from_slice(&self.data.qpos()[1..]);
+        obs.extend_from_slice(&self.sim.data.qpos()[1..]);
         obs.extend(
-            self.data
+            self.sim
+                .data
                 .qvel()
                 .iter()
                 .map(|v| v.clamp(-OBS_CLIP, OBS_CLIP)),
@@ -69,7 +55,7 @@ impl Hopper {
     /// Gymnasium's `is_healthy` on the current state (comparisons are false for NaN, so
     /// a non-finite state is unhealthy).
     fn is_healthy(&self) -> bool {
-        let (q, v) = (self.data.qpos(), self.data.qvel());
+        let (q, v) = (self.sim.data.qpos(), self.sim.data.qvel());
         let in_range = |s: &f64| -HEALTHY_STATE < *s && *s < HEALTHY_STATE;
         let state_ok = q[2..].iter().chain(v).all(in_range);
         let (z, angle) = (q[1], q[2]);
@@ -79,11 +65,7 @@ impl Hopper {
 
 impl fmt::Debug for Hopper {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.debug_struct("Hopper")
-            .field("qpos", &self.qpos())
-            .field("qvel", &self.qvel())
-            .field("elapsed_steps", &self.elapsed_steps)
-            .finish_non_exhaustive()
+        self.sim.debug("Hopper", f)
     }
 }
 
@@ -97,7 +79,7 @@ impl Env for Hopper {
     }
 
     fn action_bounds(&self) -> ActionBounds {
-        crate::env::ctrl_bounds(&self.data)
+        crate::env::ctrl_bounds(&self.sim.data)
     }
 
     fn max_episode_steps(&self) -> usize {
@@ -109,28 +91,23 @@ impl Env for Hopper {
     }
 
     fn reset(&mut self, seed: Option<u64>) -> Vec<f64> {
-        if let Some(seed) = seed {
-            self.rng = Pcg64::seed_from_u64(seed);
-        }
-        self.data.reset();
+        self.sim.begin_reset(seed);
         let s = RESET_NOISE_SCALE;
         // Position noise first, then velocity noise: Gymnasium's draw order.
-        let qpos: [f64; NQ] = crate::env::noisy_rest_positions(&self.data, &mut self.rng, s);
+        let qpos: [f64; NQ] =
+            crate::env::noisy_rest_positions(&self.sim.data, &mut self.sim.rng, s);
         let mut qvel = [0.0; NV];
         for v in &mut qvel {
-            *v = self.rng.random_range(-s..s);
+            *v = self.sim.rng.random_range(-s..s);
         }
-        crate::env::write_state(&mut self.data, &qpos, &qvel);
-        self.elapsed_steps = 0;
+        crate::env::write_state(&mut self.sim.data, &qpos, &qvel);
         self.current_observation()
     }
 
     fn step(&mut self, action: &[f64]) -> Result<Step, Error> {
-        crate::env::check_action(action, NU)?;
-        self.elapsed_steps += 1;
-        let x_before = self.data.qpos()[0];
-        crate::env::advance(&mut self.data, action, FRAME_SKIP, self.elapsed_steps)?;
-        let forward = (self.data.qpos()[0] - x_before) / self.dt;
+        let x_before = self.sim.data.qpos()[0];
+        self.sim.step(action, NU, FRAME_SKIP)?;
+        let forward = (self.sim.data.qpos()[0] - x_before) / self.dt;
         let healthy = self.is_healthy();
         let alive = if healthy { HEALTHY_REWARD } else { 0.0 };
         // numpy's sum of three squares runs left to right.
@@ -138,7 +115,7 @@ impl Env for Hopper {
         Ok(Step {
             reward: (forward + alive) - ctrl_cost,
             terminated: !healthy,
-            truncated: self.elapsed_steps >= MAX_EPISODE_STEPS,
+            truncated: self.sim.elapsed_steps >= MAX_EPISODE_STEPS,
             obs: self.current_observation(),
         })
     }
@@ -148,10 +125,7 @@ impl Env for Hopper {
     }
 
     fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), Error> {
-        check_state("qpos", qpos, NQ)?;
-        check_state("qvel", qvel, NV)?;
-        crate::env::write_state(&mut self.data, qpos, qvel);
-        Ok(())
+        self.sim.set_state(qpos, qvel)
     }
 }
 
@@ -162,7 +136,7 @@ mod tests {
     #[test]
     fn compiled_model_matches_gymnasium() {
         let env = Hopper::new(0).unwrap();
-        let m = env.data.model();
+        let m = env.sim.data.model();
         // Gymnasium's Hopper-v5 under MuJoCo 3.17.0 (world, torso, thigh, leg, foot).
         let masses = [0.0, 3.66519143, 4.05789051, 2.7813567, 5.31557477];
         for (got, want) in m.body_mass().iter().zip(masses) {

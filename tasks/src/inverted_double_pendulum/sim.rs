@@ -3,12 +3,10 @@
 
 use super::*;
 use crate::Error;
-use crate::env::{ActionBounds, Env, Step, check_state};
+use crate::env::{ActionBounds, Env, Sim, Step};
 use core::fmt;
-use mujoco_rs::prelude::{MjData, MjModel};
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_distr::StandardNormal;
-use rand_pcg::Pcg64;
 
 const NQ: usize = 3;
 const NV: usize = 3;
@@ -16,9 +14,7 @@ const NV: usize = 3;
 /// The double-pendulum environment (Gymnasium `InvertedDoublePendulum-v5`). See the
 /// module docs.
 pub struct InvertedDoublePendulum {
-    data: MjData<Box<MjModel>>,
-    rng: Pcg64,
-    elapsed_steps: usize,
+    sim: Sim,
 }
 
 impl InvertedDoublePendulum {
@@ -28,33 +24,25 @@ impl InvertedDoublePendulum {
     /// # Errors
     /// [`Error::ModelLoad`] if MuJoCo rejects the embedded model.
     pub fn new(seed: u64) -> Result<Self, Error> {
-        crate::env::quiet_mujoco();
-        let model = MjModel::from_xml_string(MJCF).map_err(|e| Error::ModelLoad {
-            task: "inverted-double-pendulum",
-            message: e.to_string(),
-        })?;
-        let mut data = MjData::new(Box::new(model));
-        data.forward();
         Ok(Self {
-            data,
-            rng: Pcg64::seed_from_u64(seed),
-            elapsed_steps: 0,
+            sim: Sim::new("inverted-double-pendulum", MJCF, seed)?,
         })
     }
 
     /// Current generalised positions `[x, theta1, theta2]`.
     pub fn qpos(&self) -> &[f64] {
-        self.data.qpos()
+        self.sim.data.qpos()
     }
 
     /// Current generalised velocities `[x_dot, omega1, omega2]`.
     pub fn qvel(&self) -> &[f64] {
-        self.data.qvel()
+        self.sim.data.qvel()
     }
 
     /// The tip's world position `(x, y, z)`.
     fn tip(&self) -> [f64; 3] {
-        self.data
+        self.sim
+            .data
             .site_xpos()
             .first()
             .copied()
@@ -62,8 +50,9 @@ impl InvertedDoublePendulum {
     }
 
     fn current_observation(&self) -> Vec<f64> {
-        let (q, v) = (self.data.qpos(), self.data.qvel());
+        let (q, v) = (self.sim.data.qpos(), self.sim.data.qvel());
         let force = self
+            .sim
             .data
             .qfrc_constraint()
             .first()
@@ -81,11 +70,7 @@ impl InvertedDoublePendulum {
 
 impl fmt::Debug for InvertedDoublePendulum {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.debug_struct("InvertedDoublePendulum")
-            .field("qpos", &self.qpos())
-            .field("qvel", &self.qvel())
-            .field("elapsed_steps", &self.elapsed_steps)
-            .finish_non_exhaustive()
+        self.sim.debug("InvertedDoublePendulum", f)
     }
 }
 
@@ -99,7 +84,7 @@ impl Env for InvertedDoublePendulum {
     }
 
     fn action_bounds(&self) -> ActionBounds {
-        crate::env::ctrl_bounds(&self.data)
+        crate::env::ctrl_bounds(&self.sim.data)
     }
 
     fn max_episode_steps(&self) -> usize {
@@ -111,29 +96,24 @@ impl Env for InvertedDoublePendulum {
     }
 
     fn reset(&mut self, seed: Option<u64>) -> Vec<f64> {
-        if let Some(seed) = seed {
-            self.rng = Pcg64::seed_from_u64(seed);
-        }
-        self.data.reset();
+        self.sim.begin_reset(seed);
         let s = RESET_NOISE_SCALE;
         // Position noise first, then velocity noise: Gymnasium's draw order.
-        let qpos: [f64; NQ] = crate::env::noisy_rest_positions(&self.data, &mut self.rng, s);
+        let qpos: [f64; NQ] =
+            crate::env::noisy_rest_positions(&self.sim.data, &mut self.sim.rng, s);
         let mut qvel = [0.0; NV];
         for v in &mut qvel {
-            *v = self.rng.sample::<f64, _>(StandardNormal) * s;
+            *v = self.sim.rng.sample::<f64, _>(StandardNormal) * s;
         }
-        crate::env::write_state(&mut self.data, &qpos, &qvel);
-        self.elapsed_steps = 0;
+        crate::env::write_state(&mut self.sim.data, &qpos, &qvel);
         self.current_observation()
     }
 
     fn step(&mut self, action: &[f64]) -> Result<Step, Error> {
-        crate::env::check_action(action, NU)?;
-        self.elapsed_steps += 1;
-        crate::env::advance(&mut self.data, action, FRAME_SKIP, self.elapsed_steps)?;
+        self.sim.step(action, NU, FRAME_SKIP)?;
         let [x, _, z] = self.tip();
         let terminated = z <= TIP_HEIGHT_LIMIT;
-        let (w1, w2) = (self.data.qvel()[1], self.data.qvel()[2]);
+        let (w1, w2) = (self.sim.data.qvel()[1], self.sim.data.qvel()[2]);
         // Gymnasium's order of operations: 0.01 * x**2 + (y - 2)**2, 1e-3 * v1**2 + ...
         let distance_penalty = 0.01 * (x * x) + (z - 2.0) * (z - 2.0);
         let velocity_penalty = 1e-3 * (w1 * w1) + 5e-3 * (w2 * w2);
@@ -141,7 +121,7 @@ impl Env for InvertedDoublePendulum {
         Ok(Step {
             reward: alive - distance_penalty - velocity_penalty,
             terminated,
-            truncated: self.elapsed_steps >= MAX_EPISODE_STEPS,
+            truncated: self.sim.elapsed_steps >= MAX_EPISODE_STEPS,
             obs: self.current_observation(),
         })
     }
@@ -151,10 +131,7 @@ impl Env for InvertedDoublePendulum {
     }
 
     fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), Error> {
-        check_state("qpos", qpos, NQ)?;
-        check_state("qvel", qvel, NV)?;
-        crate::env::write_state(&mut self.data, qpos, qvel);
-        Ok(())
+        self.sim.set_state(qpos, qvel)
     }
 }
 
@@ -175,7 +152,7 @@ mod tests {
         );
         assert_eq!(env.max_episode_steps(), 1000);
         assert_eq!(
-            env.data.model().opt().timestep * FRAME_SKIP as f64,
+            env.sim.data.model().opt().timestep * FRAME_SKIP as f64,
             CONTROL_DT
         );
     }

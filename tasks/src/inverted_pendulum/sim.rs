@@ -3,17 +3,13 @@
 
 use super::*;
 use crate::Error;
-use crate::env::{ActionBounds, Env, Step, check_state};
+use crate::env::{ActionBounds, Env, Sim, Step};
 use core::fmt;
-use mujoco_rs::prelude::{MjData, MjModel};
-use rand::{Rng, SeedableRng};
-use rand_pcg::Pcg64;
+use rand::Rng;
 
 /// The cart-pole environment (Gymnasium `InvertedPendulum-v5`). See the module docs.
 pub struct InvertedPendulum {
-    data: MjData<Box<MjModel>>,
-    rng: Pcg64,
-    elapsed_steps: usize,
+    sim: Sim,
 }
 
 impl InvertedPendulum {
@@ -25,58 +21,42 @@ impl InvertedPendulum {
     /// # Errors
     /// [`Error::ModelLoad`] if MuJoCo rejects the embedded model.
     pub fn new(seed: u64) -> Result<Self, Error> {
-        crate::env::quiet_mujoco();
-        let model = MjModel::from_xml_string(MJCF).map_err(|e| Error::ModelLoad {
-            task: "inverted-pendulum",
-            message: e.to_string(),
-        })?;
-        let data = MjData::new(Box::new(model));
-        let env = Self {
-            data,
-            rng: Pcg64::seed_from_u64(seed),
-            elapsed_steps: 0,
-        };
-        debug_assert_eq!(env.data.qpos().len(), NQ);
-        debug_assert_eq!(env.data.qvel().len(), NV);
-        debug_assert_eq!(env.data.ctrl().len(), NU);
-        Ok(env)
+        Ok(Self {
+            sim: Sim::new("inverted-pendulum", MJCF, seed)?,
+        })
     }
 
     /// Current generalised positions `[x, theta]`.
     pub fn qpos(&self) -> &[f64] {
-        self.data.qpos()
+        self.sim.data.qpos()
     }
 
     /// Current generalised velocities `[x_dot, theta_dot]`.
     pub fn qvel(&self) -> &[f64] {
-        self.data.qvel()
+        self.sim.data.qvel()
     }
 
     /// Steps taken since the last reset (or since construction).
     pub fn elapsed_steps(&self) -> usize {
-        self.elapsed_steps
+        self.sim.elapsed_steps
     }
 
     /// Simulated time in seconds since the last reset.
     pub fn time(&self) -> f64 {
-        self.data.time()
+        self.sim.data.time()
     }
 
     fn current_observation(&self) -> Vec<f64> {
         let mut obs = Vec::with_capacity(NQ + NV);
-        obs.extend_from_slice(self.data.qpos());
-        obs.extend_from_slice(self.data.qvel());
+        obs.extend_from_slice(self.sim.data.qpos());
+        obs.extend_from_slice(self.sim.data.qvel());
         obs
     }
 }
 
 impl fmt::Debug for InvertedPendulum {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.debug_struct("InvertedPendulum")
-            .field("qpos", &self.qpos())
-            .field("qvel", &self.qvel())
-            .field("elapsed_steps", &self.elapsed_steps)
-            .finish_non_exhaustive()
+        self.sim.debug("InvertedPendulum", f)
     }
 }
 
@@ -96,7 +76,7 @@ impl Env for InvertedPendulum {
     }
 
     fn action_bounds(&self) -> ActionBounds {
-        crate::env::ctrl_bounds(&self.data)
+        crate::env::ctrl_bounds(&self.sim.data)
     }
 
     fn max_episode_steps(&self) -> usize {
@@ -108,32 +88,27 @@ impl Env for InvertedPendulum {
     }
 
     fn reset(&mut self, seed: Option<u64>) -> Vec<f64> {
-        if let Some(seed) = seed {
-            self.rng = Pcg64::seed_from_u64(seed);
-        }
-        self.data.reset();
+        self.sim.begin_reset(seed);
         let s = RESET_NOISE_SCALE;
         // Position noise first, then velocity noise: Gymnasium's draw order.
-        let qpos: [f64; NQ] = crate::env::noisy_rest_positions(&self.data, &mut self.rng, s);
+        let qpos: [f64; NQ] =
+            crate::env::noisy_rest_positions(&self.sim.data, &mut self.sim.rng, s);
         let mut qvel = [0.0; NV];
         for v in &mut qvel {
-            *v = self.rng.random_range(-s..s);
+            *v = self.sim.rng.random_range(-s..s);
         }
-        crate::env::write_state(&mut self.data, &qpos, &qvel);
-        self.elapsed_steps = 0;
+        crate::env::write_state(&mut self.sim.data, &qpos, &qvel);
         self.current_observation()
     }
 
     fn step(&mut self, action: &[f64]) -> Result<Step, Error> {
-        crate::env::check_action(action, NU)?;
-        self.elapsed_steps += 1;
-        crate::env::advance(&mut self.data, action, FRAME_SKIP, self.elapsed_steps)?;
+        self.sim.step(action, NU, FRAME_SKIP)?;
         let obs = self.current_observation();
         let terminated = is_terminated(&obs);
         Ok(Step {
             reward: if terminated { 0.0 } else { 1.0 },
             terminated,
-            truncated: self.elapsed_steps >= MAX_EPISODE_STEPS,
+            truncated: self.sim.elapsed_steps >= MAX_EPISODE_STEPS,
             obs,
         })
     }
@@ -143,10 +118,7 @@ impl Env for InvertedPendulum {
     }
 
     fn set_state(&mut self, qpos: &[f64], qvel: &[f64]) -> Result<(), Error> {
-        check_state("qpos", qpos, NQ)?;
-        check_state("qvel", qvel, NV)?;
-        crate::env::write_state(&mut self.data, qpos, qvel);
-        Ok(())
+        self.sim.set_state(qpos, qvel)
     }
 }
 
@@ -169,7 +141,7 @@ mod tests {
     #[test]
     fn compiled_model_matches_gymnasium() {
         let env = env();
-        let m = env.data.model();
+        let m = env.sim.data.model();
         // Reference: compiled masses of Gymnasium's InvertedPendulum-v5 model under MuJoCo
         // 3.17.0 (world, cart, pole). Exact: both are computed from the same geoms.
         assert_eq!(m.body_mass(), &[0.0, 10.47197551196598, 5.018591641363306]);
