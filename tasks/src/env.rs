@@ -53,15 +53,30 @@ impl Sim {
         })
     }
 
-    /// The start of a reset: re-seeds the RNG if `seed` is given (Gymnasium's
-    /// `reset(seed=...)`), resets MuJoCo's data (`mj_resetData`) and the step count; the
-    /// task then draws its noise and writes the state with [`write_state`].
-    pub(crate) fn begin_reset(&mut self, seed: Option<u64>) {
+    /// Gymnasium's reset: re-seeds the RNG if `seed` is given (`reset(seed=...)`),
+    /// `mj_resetData`, the step count to 0; then `qpos = qpos0 + U[-scale, scale)` entry by
+    /// entry and, after all of them (Gymnasium's draw order), each velocity from
+    /// `velocity_noise`; then `mj_forward`.
+    pub(crate) fn reset(
+        &mut self,
+        seed: Option<u64>,
+        scale: f64,
+        mut velocity_noise: impl FnMut(&mut Pcg64) -> f64,
+    ) {
+        use rand::Rng;
         if let Some(seed) = seed {
             self.rng = Pcg64::seed_from_u64(seed);
         }
         self.data.reset();
         self.elapsed_steps = 0;
+        let rng = &mut self.rng;
+        let qpos: Vec<f64> = (self.data.model().qpos0().iter())
+            .map(|q0| q0 + rng.random_range(-scale..scale))
+            .collect();
+        let qvel: Vec<f64> = (0..self.data.qvel().len())
+            .map(|_| velocity_noise(rng))
+            .collect();
+        write_state(&mut self.data, &qpos, &qvel);
     }
 
     /// One environment step: checks `action` (length `nu`, finite), counts the step and
@@ -174,21 +189,6 @@ pub(crate) fn ctrl_bounds(data: &MjData<Box<MjModel>>) -> ActionBounds {
         low: ranges.iter().map(|r| r[0]).collect(),
         high: ranges.iter().map(|r| r[1]).collect(),
     }
-}
-
-/// The model's rest positions `qpos0`, each plus noise uniform on `[-scale, scale)`, drawn
-/// in order from `rng` (Gymnasium's reset draws its position noise first, so callers draw
-/// the velocity noise after this).
-pub(crate) fn noisy_rest_positions<const NQ: usize>(
-    data: &MjData<Box<MjModel>>,
-    rng: &mut impl rand::Rng,
-    scale: f64,
-) -> [f64; NQ] {
-    let mut qpos = [0.0; NQ];
-    for (q, q0) in qpos.iter_mut().zip(data.model().qpos0()) {
-        *q = q0 + rng.random_range(-scale..scale);
-    }
-    qpos
 }
 
 /// Writes `qpos` and `qvel` into `data` and recomputes what follows from them

@@ -8,9 +8,6 @@ use core::fmt;
 use rand::Rng;
 use rand_distr::StandardNormal;
 
-const NQ: usize = 3;
-const NV: usize = 3;
-
 /// The double-pendulum environment (Gymnasium `InvertedDoublePendulum-v5`). See the
 /// module docs.
 pub struct InvertedDoublePendulum {
@@ -96,16 +93,9 @@ impl Env for InvertedDoublePendulum {
     }
 
     fn reset(&mut self, seed: Option<u64>) -> Vec<f64> {
-        self.sim.begin_reset(seed);
         let s = RESET_NOISE_SCALE;
-        // Position noise first, then velocity noise: Gymnasium's draw order.
-        let qpos: [f64; NQ] =
-            crate::env::noisy_rest_positions(&self.sim.data, &mut self.sim.rng, s);
-        let mut qvel = [0.0; NV];
-        for v in &mut qvel {
-            *v = self.sim.rng.sample::<f64, _>(StandardNormal) * s;
-        }
-        crate::env::write_state(&mut self.sim.data, &qpos, &qvel);
+        self.sim
+            .reset(seed, s, |rng| rng.sample::<f64, _>(StandardNormal) * s);
         self.current_observation()
     }
 

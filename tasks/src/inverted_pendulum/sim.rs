@@ -88,16 +88,8 @@ impl Env for InvertedPendulum {
     }
 
     fn reset(&mut self, seed: Option<u64>) -> Vec<f64> {
-        self.sim.begin_reset(seed);
         let s = RESET_NOISE_SCALE;
-        // Position noise first, then velocity noise: Gymnasium's draw order.
-        let qpos: [f64; NQ] =
-            crate::env::noisy_rest_positions(&self.sim.data, &mut self.sim.rng, s);
-        let mut qvel = [0.0; NV];
-        for v in &mut qvel {
-            *v = self.sim.rng.random_range(-s..s);
-        }
-        crate::env::write_state(&mut self.sim.data, &qpos, &qvel);
+        self.sim.reset(seed, s, |rng| rng.random_range(-s..s));
         self.current_observation()
     }
 
