@@ -410,37 +410,30 @@ fn an_empty_actions_file_is_an_error() {
 #[test]
 fn clamped_actions_are_noted_once_on_stderr() {
     let note = "action entries outside [-3, 3] were clamped by the simulator";
+    // The pendulum from rest, stepped with the actions of file `name` holding `text`.
+    let from_rest = |name: &str, text: &str| {
+        let path = temp_file(name, text);
+        let path = path.to_str().unwrap();
+        let args = [
+            "rollout",
+            "--task",
+            "inverted-pendulum",
+            "--qpos",
+            "0,0",
+            "--qvel",
+            "0,0",
+            "--actions",
+            path,
+        ];
+        perch(&args, None)
+    };
     // Two out-of-range actions (one each way): one note. The steps are still printed.
-    let path = temp_file("clamped.txt", "0.5\n4\n-7\n0\n");
-    let args = [
-        "rollout",
-        "--task",
-        "inverted-pendulum",
-        "--qpos",
-        "0,0",
-        "--qvel",
-        "0,0",
-        "--actions",
-        path.to_str().unwrap(),
-    ];
-    let out = perch(&args, None);
+    let out = from_rest("clamped.txt", "0.5\n4\n-7\n0\n");
     assert_eq!(lines(&out).len(), 4);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(stderr.matches(note).count(), 1, "{stderr}");
     // In-range actions (the bounds included): no note.
-    let path = temp_file("in_range.txt", "3\n-3\n0\n");
-    let args = [
-        "rollout",
-        "--task",
-        "inverted-pendulum",
-        "--qpos",
-        "0,0",
-        "--qvel",
-        "0,0",
-        "--actions",
-        path.to_str().unwrap(),
-    ];
-    let out = perch(&args, None);
+    let out = from_rest("in_range.txt", "3\n-3\n0\n");
     assert_eq!(lines(&out).len(), 3);
     assert!(
         out.stderr.is_empty(),
