@@ -47,25 +47,10 @@ fn main() {
     let blob = read(&blob_path);
     let header = perch_core::blob::decode_header(&blob)
         .unwrap_or_else(|e| panic!("{}: {e}", blob_path.display()));
-    let task = perch_tasks::Task::find(header.meta.task.as_str()).unwrap_or_else(|| {
-        panic!(
-            "{}: the blob names task {:?}; the firmware knows {:?}",
-            blob_path.display(),
-            header.meta.task.as_str(),
-            perch_tasks::Task::NAMES
-        )
-    });
-    let spec = task.spec();
-    if (header.shape.obs, header.shape.act) != (spec.obs_dim, spec.action_dim) {
-        panic!(
-            "{}: the actor is {}, but task {} has {} observations and {} actions",
-            blob_path.display(),
-            header.shape,
-            spec.name,
-            spec.obs_dim,
-            spec.action_dim
-        );
-    }
+    // The host tools' own checks: the blob's task is registered and its actor fits it.
+    let task = perch_tasks::blob::blob_task(&header, None)
+        .and_then(|task| perch_tasks::blob::check_shape(&header, task).map(|()| task))
+        .unwrap_or_else(|e| panic!("{}: {e}", blob_path.display()));
     let obs = read(&obs_path);
     let row = 4 * header.shape.obs;
     if obs.is_empty() || !obs.len().is_multiple_of(row) {
