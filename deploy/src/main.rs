@@ -2,7 +2,7 @@
 //!
 //! - `perch-deploy sim BLOB [--task T] [--seconds T] [--seed N] [--realtime]
 //!   [--log FILE.csv] [--obs-out FILE]` runs the blob's actor in perch-deploy's control loop
-//!   with MuJoCo as the plant (see `perch_deploy::sim`) and prints time balanced, falls,
+//!   with MuJoCo as the plant (see `perch_deploy::sim`) and prints the time upright (not terminated), falls,
 //!   faults, overruns and compute-time percentiles.
 //! - `perch-deploy demo-blob OUT [--hidden H1,H2] [--seed N] [--noise X] [--force]` writes
 //!   the hand-made stabilising demo actor (see `perch_deploy::demo`) as a blob.
@@ -20,6 +20,15 @@
 //! anyhow is used only here, at the edge; the library returns typed errors.
 
 use anyhow::{Context, Result, bail};
+
+/// `println!` that hands a failed write to standard output (a full disk, a closed pipe)
+/// back as an error instead of panicking.
+macro_rules! say {
+    ($($arg:tt)*) => {
+        std::io::Write::write_fmt(&mut std::io::stdout().lock(), format_args!("{}\n", format_args!($($arg)*)))
+            .context("writing to standard output")
+    };
+}
 use clap::{Parser, Subcommand};
 use perch_deploy::ControlLoop;
 use perch_deploy::sim::{self, MujocoPlant, Outputs, Pacing, RunConfig, WallClock};
@@ -133,11 +142,11 @@ fn main() -> Result<()> {
                 bail!("--hidden {h1},{h2} is not a shipped size (or --noise is not finite)");
             };
             std::fs::write(&out, &bytes).with_context(|| format!("writing {}", out.display()))?;
-            println!(
+            say!(
                 "wrote {} ({} bytes, 4-{h1}-{h2}-1)",
                 out.display(),
                 bytes.len()
-            );
+            )?;
             Ok(())
         }
     }
@@ -281,24 +290,24 @@ fn simulate<const OBS: usize, const ACT: usize>(run: SimRun<'_>) -> Result<()> {
         std::io::Write::flush(&mut w)?;
     }
     let s = &r.stats;
-    println!(
+    say!(
         "actor {} (task {}, seed {}, {} training steps), {} mode",
         header.shape,
         task,
         header.meta.seed,
         header.meta.training_steps,
         if realtime { "realtime" } else { "fast" }
-    );
-    println!(
-        "simulated {:.2} s in {} ticks of {} ms: balanced {:.2} s (longest {:.2} s), {} falls",
+    )?;
+    say!(
+        "simulated {:.2} s in {} ticks of {} ms: upright {:.2} s (longest {:.2} s), {} falls",
         r.sim_seconds,
         r.ticks,
         period / 1_000_000,
         r.balanced_seconds,
         r.longest_balanced_seconds,
         r.falls
-    );
-    println!(
+    )?;
+    say!(
         "faults {} (non-finite {}, out of range {}, read {}, bad action {}, write {}), \
          overruns {}, late {} (missed slots {})",
         s.faults,
@@ -310,13 +319,13 @@ fn simulate<const OBS: usize, const ACT: usize>(run: SimRun<'_>) -> Result<()> {
         s.overruns,
         s.late,
         s.missed_slots
-    );
+    )?;
     let us = |ns: u64| ns as f64 / 1000.0;
-    println!(
+    say!(
         "compute per tick (read + actor + write, incl. MuJoCo step): p50 {:.1} us, p99 {:.1} us, max {:.1} us",
         us(r.compute.p50),
         us(r.compute.p99),
         us(r.compute.max)
-    );
+    )?;
     Ok(())
 }

@@ -65,7 +65,7 @@ fn demo_blob_then_sim_twice_gives_the_same_log() {
             .output()
             .unwrap());
         for needle in [
-            "balanced 4.00 s",
+            "upright 4.00 s",
             "0 falls",
             "faults 0",
             "overruns",

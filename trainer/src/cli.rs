@@ -52,6 +52,31 @@ use std::io::{self, Write};
 use std::path::PathBuf;
 
 use anyhow::{Context, bail, ensure};
+
+/// `eprintln!` that drops a failed write to standard error (there is nowhere left to
+/// say it) instead of panicking.
+macro_rules! tell {
+    ($($arg:tt)*) => {{
+        let _ = std::io::Write::write_fmt(&mut std::io::stderr().lock(), format_args!("{}\n", format_args!($($arg)*)));
+    }};
+}
+
+/// `println!` (and `say_raw!`: `print!`) that hands a failed write to standard output (a
+/// full disk, a closed pipe) back as an error instead of panicking.
+macro_rules! say {
+    ($($arg:tt)*) => {
+        std::io::Write::write_fmt(&mut std::io::stdout().lock(), format_args!("{}\n", format_args!($($arg)*)))
+            .context("writing to standard output")
+    };
+}
+
+/// `print!` that hands a failed write back as an error (see `say!`).
+macro_rules! say_raw {
+    ($($arg:tt)*) => {
+        std::io::Write::write_fmt(&mut std::io::stdout().lock(), format_args!($($arg)*))
+            .context("writing to standard output")
+    };
+}
 use clap::{ArgGroup, Args, Parser, Subcommand};
 use serde::Serialize;
 
@@ -345,7 +370,7 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
         Command::Eval(args) => eval(&args),
         Command::Export(args) => export(&args),
         Command::Tasks => {
-            print!("{}", tasks_table());
+            say_raw!("{}", tasks_table())?;
             Ok(())
         }
         Command::Experiment(ExperimentArgs {
@@ -358,12 +383,12 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
             let out = args.out.unwrap_or_else(|| args.dir.join("results.md"));
             let written = perch_trainer::lab::report::report(&args.dir, &out)?;
             for warning in &written.warnings {
-                eprintln!("warning: {warning}");
+                tell!("warning: {warning}");
             }
             if matches!(perch_trainer::lab::plot::font(), Ok(None)) {
-                eprintln!("warning: {}", perch_trainer::lab::plot::NO_FONT);
+                tell!("warning: {}", perch_trainer::lab::plot::NO_FONT);
             }
-            println!(
+            say!(
                 "{}: {} configurations from {} finished runs ({} unfinished, {} skipped), {} figures",
                 written.results.display(),
                 written.configurations,
@@ -371,13 +396,13 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
                 written.unfinished,
                 written.skipped,
                 written.figures.len()
-            );
+            )?;
             if let Some(page) = written
                 .task_page
                 .as_ref()
                 .filter(|p| **p != written.results)
             {
-                println!("{}: the task page", page.display());
+                say!("{}: the task page", page.display())?;
             }
             Ok(())
         }
@@ -390,16 +415,16 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
                 args.title.as_deref(),
             )?;
             for warning in &plotted.warnings {
-                eprintln!("warning: {warning}");
+                tell!("warning: {warning}");
             }
-            println!(
+            say!(
                 "{}: {} runs, {} skipped",
                 args.out.display(),
                 plotted.runs,
                 plotted.skipped
-            );
+            )?;
             if matches!(perch_trainer::lab::plot::font(), Ok(None)) {
-                eprintln!("warning: {}", perch_trainer::lab::plot::NO_FONT);
+                tell!("warning: {}", perch_trainer::lab::plot::NO_FONT);
             }
             Ok(())
         }
@@ -435,7 +460,7 @@ fn given_flags(matches: &clap::ArgMatches) -> Vec<String> {
 fn warn_resume_ignores(dir: &std::path::Path, given: &[String]) -> anyhow::Result<()> {
     let kept = perch_trainer::checkpoint::read_config(dir)?;
     for flag in given {
-        eprintln!(
+        tell!(
             "warning: {flag} ignored: a resumed run keeps the configuration its checkpoint records"
         );
     }
@@ -447,7 +472,7 @@ fn warn_resume_ignores(dir: &std::path::Path, given: &[String]) -> anyhow::Resul
         serde_json::from_str::<serde_json::Value>(&text),
         serde_json::to_value(&kept),
     ) else {
-        eprintln!(
+        tell!(
             "warning: {} is not a JSON object; the checkpoint's configuration is used",
             path.display()
         );
@@ -455,7 +480,7 @@ fn warn_resume_ignores(dir: &std::path::Path, given: &[String]) -> anyhow::Resul
     };
     for (key, value) in &ck {
         if file.get(key) != Some(value) {
-            eprintln!(
+            tell!(
                 "warning: {} sets `{key}` to {}, the checkpoint {value}: the checkpoint's is used",
                 path.display(),
                 file.get(key)
@@ -479,9 +504,9 @@ fn eval(args: &EvalArgs) -> anyhow::Result<()> {
     )
     .with_context(|| format!("evaluating {}", args.blob.display()))?;
     if args.json {
-        println!("{}", serde_json::to_string(&report)?);
+        say!("{}", serde_json::to_string(&report)?)?;
     } else {
-        println!(
+        say!(
             "{} {} (task {}, {} training steps), {} episodes: return {:.1} (std {:.1}, min \
              {:.1}, max {:.1}), mean length {:.1}",
             report.shape,
@@ -494,7 +519,7 @@ fn eval(args: &EvalArgs) -> anyhow::Result<()> {
             report.min_return,
             report.max_return,
             report.mean_length
-        );
+        )?;
     }
     Ok(())
 }
@@ -516,7 +541,7 @@ fn export(args: &ExportArgs) -> anyhow::Result<()> {
     .with_context(|| format!("quantizing {}", args.blob.display()))?;
     perch_trainer::atomic_write(&args.out, &q.blob)
         .with_context(|| format!("writing {}", args.out.display()))?;
-    println!(
+    say!(
         "{}: int8 blob of {} bytes (from {} f32 bytes), ranges calibrated on {} observations \
          of {} episodes of {} from seed {}",
         args.out.display(),
@@ -526,7 +551,7 @@ fn export(args: &ExportArgs) -> anyhow::Result<()> {
         args.calibration_episodes,
         q.task,
         args.calibration_seed
-    );
+    )?;
     Ok(())
 }
 
@@ -734,7 +759,7 @@ fn rollout(args: &RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
         };
         if !noted_clamp && out_of_bounds(action, &bounds) {
             noted_clamp = true;
-            eprintln!(
+            tell!(
                 "perch: note: action entries outside {} were clamped by the simulator",
                 bounds_text(&bounds)
             );

@@ -28,6 +28,8 @@ pub enum Error {
         path: std::path::PathBuf,
         /// The operating system's message.
         message: String,
+        /// Its kind: [`Error::is_environmental`] reads it.
+        kind: std::io::ErrorKind,
     },
     /// A checkpoint could not be encoded, decoded or restored.
     Checkpoint {
@@ -72,12 +74,16 @@ pub enum Error {
         /// The first `config.json` key that differs.
         key: String,
     },
-    /// Some runs of an experiment failed; the others ran to the end.
+    /// Some runs of an experiment failed; the others ran to the end, unless a run stopped
+    /// for its environment, after which no further run was started.
     RunsFailed {
         /// The failed runs' folders.
         dirs: Vec<std::path::PathBuf>,
         /// The folder of the runs' logs (`{run}.log`).
         logs: std::path::PathBuf,
+        /// Runs not started because a run stopped for its environment (exit status
+        /// [`EXIT_ENVIRONMENT`]: the disk full, say), which would stop them too.
+        not_started: usize,
     },
     /// A file of a run folder could not be parsed.
     RunFile {
@@ -126,8 +132,31 @@ impl Error {
         move |e| Error::Io {
             path: path.to_path_buf(),
             message: e.to_string(),
+            kind: e.kind(),
         }
     }
+
+    /// Whether this is a failure of the machine rather than of the run: an I/O error
+    /// of a kind [`environmental`] names. `perch` exits with [`EXIT_ENVIRONMENT`] for it.
+    pub fn is_environmental(&self) -> bool {
+        matches!(self, Self::Io { kind, .. } if environmental(*kind))
+    }
+}
+
+/// The exit status of `perch` when it stopped for its environment rather than for its
+/// input (sysexits' `EX_TEMPFAIL`: the same command may succeed once the cause is gone).
+/// `perch experiment` starts no further run after a run exits with it.
+pub const EXIT_ENVIRONMENT: u8 = 75;
+
+/// Whether an I/O error of this kind comes from the machine (a full disk, a quota, a
+/// read-only file system, no memory): every run on the machine would meet it, and the
+/// run that met it is saved up to its last checkpoint.
+pub fn environmental(kind: std::io::ErrorKind) -> bool {
+    use std::io::ErrorKind as K;
+    matches!(
+        kind,
+        K::StorageFull | K::QuotaExceeded | K::ReadOnlyFilesystem | K::OutOfMemory
+    )
 }
 
 impl fmt::Display for Error {
@@ -147,7 +176,7 @@ impl fmt::Display for Error {
                 dir.display()
             ),
             Self::Isa { requested, why } => write!(f, "PERCH_ISA={requested}: {why}"),
-            Self::Io { path, message } => write!(f, "{}: {message}", path.display()),
+            Self::Io { path, message, .. } => write!(f, "{}: {message}", path.display()),
             Self::Checkpoint { path, why } => {
                 write!(f, "checkpoint {}: {why}", path.display())
             }
@@ -163,12 +192,26 @@ impl fmt::Display for Error {
                  move it away or use another --out",
                 dir.display()
             ),
-            Self::RunsFailed { dirs, logs } => {
+            Self::RunsFailed {
+                dirs,
+                logs,
+                not_started,
+            } => {
                 write!(f, "{} run(s) failed:", dirs.len())?;
                 for d in dirs {
                     write!(f, " {}", d.display())?;
                 }
-                write!(f, " (logs in {})", logs.display())
+                write!(f, " (logs in {})", logs.display())?;
+                if *not_started > 0 {
+                    write!(
+                        f,
+                        "; {not_started} run(s) not started, since a run stopped for its \
+                         environment (a full disk, a quota, a read-only file system or no \
+                         memory: its log says which); fix that and run the same command \
+                         again, which resumes the stopped runs"
+                    )?;
+                }
+                Ok(())
             }
             Self::RunFile { path, why } => write!(f, "{}: {why}", path.display()),
             Self::Plot { path, why } => write!(f, "figure {}: {why}", path.display()),

@@ -35,3 +35,25 @@ fn experiment_out_at_an_existing_file_is_refused_in_words() {
     );
     assert_eq!(std::fs::read_to_string(&file).unwrap(), "the user's notes");
 }
+
+/// Standard output on a full disk (`/dev/full` answers every write with ENOSPC): the
+/// command says so and exits with the machine's status, 75, instead of panicking (101),
+/// so `perch experiment` can tell a full disk from a run's own failure.
+#[test]
+fn a_full_disk_under_standard_output_is_an_error_not_a_panic() {
+    let full = std::fs::OpenOptions::new()
+        .write(true)
+        .open("/dev/full")
+        .unwrap();
+    for args in [&["tasks"][..], &["experiment", "tasks", "--print-commands"]] {
+        let out = Command::new(env!("CARGO_BIN_EXE_perch"))
+            .args(args)
+            .stdout(full.try_clone().unwrap())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(75), "perch {args:?}: {err}");
+        assert!(err.contains("No space left on device"), "{err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+}

@@ -29,7 +29,7 @@
 //!   one folder at once (a folder locked by another process is counted as busy and left).
 
 use crate::config::TrainConfig;
-use crate::error::Error;
+use crate::error::{EXIT_ENVIRONMENT, Error};
 use crate::lab::paper::{SWEEPS, Sweep};
 use crate::lab::tasks::{TASK_GRIDS, TaskGrid, known_tasks, task_grid};
 use perch_core::replay::ReplayKind;
@@ -510,8 +510,11 @@ struct Active {
 }
 
 /// Trains every unfinished run of `plan` with `exe` (the `perch` binary), `jobs` at a
-/// time, printing progress lines to `progress`. Failed runs do not stop the others; they
-/// are reported at the end as [`Error::RunsFailed`].
+/// time, printing progress lines to `progress`. A failed run does not stop the others,
+/// unless it exited with [`EXIT_ENVIRONMENT`] (the machine failed it: a full disk, say),
+/// after which no queued run is started, the running ones are left to end, and the
+/// queued ones are counted as not started. Failures are reported at the end as
+/// [`Error::RunsFailed`].
 pub fn execute(
     plan: &Plan,
     exe: &Path,
@@ -554,6 +557,7 @@ pub fn execute(
         Err(Error::RunsFailed {
             dirs: grid.failed,
             logs,
+            not_started: grid.queue.len(),
         })
     }
 }
@@ -571,6 +575,8 @@ struct Execution<'p> {
     durations: Vec<f64>,
     active: Vec<Active>,
     failed: Vec<PathBuf>,
+    /// A run exited with [`EXIT_ENVIRONMENT`]: start no more.
+    halted: bool,
     started: Instant,
 }
 
@@ -587,6 +593,7 @@ impl<'p> Execution<'p> {
             durations: Vec::new(),
             active: Vec::new(),
             failed: Vec::new(),
+            halted: false,
             started: Instant::now(),
         };
         for (i, run) in plan.runs.iter().enumerate() {
@@ -624,12 +631,23 @@ impl<'p> Execution<'p> {
                         self.durations.push(a.started.elapsed().as_secs_f64());
                     } else {
                         self.failed.push(run.dir.clone());
+                        let log = self.plan.logs().join(format!("{}.log", run.name));
                         let _ = writeln!(
                             progress,
                             "run {} failed ({status}); see {}",
                             run.name,
-                            self.plan.logs().join(format!("{}.log", run.name)).display()
+                            log.display()
                         );
+                        let environment = status.code() == Some(i32::from(EXIT_ENVIRONMENT));
+                        if environment && !self.halted {
+                            self.halted = true;
+                            let _ = writeln!(
+                                progress,
+                                "run {} stopped for its environment (its log says why): \
+                                 no further run is started",
+                                run.name
+                            );
+                        }
                     }
                     changed = true;
                 }
@@ -641,7 +659,7 @@ impl<'p> Execution<'p> {
     /// Starts queued runs while slots are free; whether the queue moved.
     fn fill(&mut self, exe: &Path) -> Result<bool, Error> {
         let mut changed = false;
-        while self.active.len() < self.jobs {
+        while !self.halted && self.active.len() < self.jobs {
             let Some(i) = self.queue.pop_front() else {
                 break;
             };
@@ -847,6 +865,71 @@ mod tests {
             }
         }
         assert!(seen >= 10, "{seen} runs");
+    }
+
+    /// A fake `perch` that notes each start in `starts` and exits with `code`, and the
+    /// quick paper plan with its folders under a fresh `root`.
+    fn failing_grid(root: &Path, code: i32) -> (Plan, PathBuf, PathBuf) {
+        use std::os::unix::fs::PermissionsExt;
+        let _ = std::fs::remove_dir_all(root);
+        std::fs::create_dir_all(root).unwrap();
+        let starts = root.join("starts");
+        let exe = root.join("fake-perch");
+        std::fs::write(
+            &exe,
+            format!(
+                "#!/bin/sh\necho \"$@\" >> '{}'\nexit {code}\n",
+                starts.display()
+            ),
+        )
+        .unwrap();
+        std::fs::set_permissions(&exe, std::fs::Permissions::from_mode(0o755)).unwrap();
+        let mut p = plan(true);
+        p.out = root.join("grid");
+        for run in &mut p.runs {
+            run.dir = p.out.join(&run.name);
+        }
+        (p, exe, starts)
+    }
+
+    /// A run that exits with [`EXIT_ENVIRONMENT`] (a full disk, say) stops the grid from
+    /// starting more runs, which would all fail the same way; the rest are counted as
+    /// not started, for the rerun to do.
+    #[test]
+    fn a_run_stopped_by_its_environment_starts_no_further_run() {
+        let root = std::env::temp_dir().join(format!("perch-env-{}", std::process::id()));
+        let (p, exe, starts) = failing_grid(&root, i32::from(EXIT_ENVIRONMENT));
+        let mut progress = Vec::new();
+        let err = execute(&p, &exe, 1, &mut progress).unwrap_err();
+        let started = std::fs::read_to_string(&starts).unwrap().lines().count();
+        assert_eq!(started, 1);
+        match err {
+            Error::RunsFailed {
+                dirs, not_started, ..
+            } => {
+                assert_eq!(dirs, vec![p.runs[0].dir.clone()]);
+                assert_eq!(not_started, p.runs.len() - 1);
+            }
+            other => panic!("{other:?}"),
+        }
+        let text = String::from_utf8(progress).unwrap();
+        assert!(text.contains("no further run is started"), "{text}");
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+
+    /// Any other failure is the run's own: the grid goes on with the others.
+    #[test]
+    fn a_run_that_fails_on_its_own_leaves_the_others_running() {
+        let root = std::env::temp_dir().join(format!("perch-own-{}", std::process::id()));
+        let (p, exe, starts) = failing_grid(&root, 1);
+        let err = execute(&p, &exe, 2, &mut Vec::new()).unwrap_err();
+        let started = std::fs::read_to_string(&starts).unwrap().lines().count();
+        assert_eq!(started, p.runs.len());
+        assert!(
+            matches!(err, Error::RunsFailed { ref dirs, not_started: 0, .. } if dirs.len() == p.runs.len()),
+            "{err:?}"
+        );
+        std::fs::remove_dir_all(&root).unwrap();
     }
 
     /// A run that died before its first checkpoint left files `perch train` would refuse
