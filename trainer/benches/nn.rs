@@ -217,6 +217,7 @@ fn agent(hidden: HiddenSizes, rng: &mut impl Rng) -> Agent {
             ..AdamConfig::default()
         },
         td3: None,
+        batch_norm: false,
     };
     Agent::new(OBS, &[-3.0], &[3.0], hidden, params, rng)
 }

@@ -30,9 +30,10 @@ pub const FILE: &str = "checkpoint.bin";
 /// Format version; bumped whenever the layout changes. Version 5 added the checksum
 /// and the count of episodes ended by a simulator instability; version 6 the
 /// configuration's `stop_at_solve`; version 7 TD3 (the algorithm and its settings, a
-/// second critic, the smoothing noise's stream). Earlier versions are not read: a run
+/// second critic, the smoothing noise's stream); version 8 batch normalisation (the
+/// networks' normalisation layers, the configuration's `batch_norm`). Earlier versions are not read: a run
 /// begun by an earlier perch is resumed by that perch.
-pub const VERSION: u32 = 7;
+pub const VERSION: u32 = 8;
 
 /// The largest checkpoint read: far above what a replay of 10^7 transitions of the
 /// largest task needs, and a bound on what a corrupt or hostile path can make perch read.

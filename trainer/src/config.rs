@@ -149,6 +149,13 @@ pub struct TrainConfig {
     /// plus noise), so the first updates see actions across the whole range.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     pub random_start: bool,
+    /// Batch normalisation (Lillicrap et al. 2015, §7): on the state input and the actor's
+    /// hidden layers and the critic's first (before the action joins); by the batch in
+    /// updates, by running statistics when acting, in the targets and, folded into the
+    /// dense layers, in the exported blob.
+    #[arg(long = "batch-norm", action = clap::ArgAction::SetTrue)]
+    #[serde(default)]
+    pub batch_norm: bool,
     /// Ornstein–Uhlenbeck mean-reversion rate θ.
     #[arg(long, default_value_t = 0.15)]
     pub ou_theta: f64,

@@ -55,6 +55,8 @@ pub struct DdpgParams {
     pub critic_opt: AdamConfig,
     /// TD3's target-policy smoothing and twin critics, if on (see the module doc).
     pub td3: Option<Td3Params>,
+    /// Batch normalisation in the actor and the critic(s) (`crate::nn::norm`).
+    pub batch_norm: bool,
 }
 
 /// TD3's target-policy smoothing, in fractions of each action's half-range.
@@ -299,10 +301,16 @@ impl Agent {
             act_dim: action_low.len(),
             hidden,
         };
+        let bn = params.batch_norm;
         let actor = Actor::new(&actor_spec, rng);
-        let critic = Critic::new(&critic_spec, rng);
-        let twin = params.td3.map(|_| {
+        let actor = if bn { actor.with_batch_norm() } else { actor };
+        let new_critic = |rng: &mut _| {
             let critic = Critic::new(&critic_spec, rng);
+            if bn { critic.with_batch_norm() } else { critic }
+        };
+        let critic = new_critic(rng);
+        let twin = params.td3.map(|_| {
+            let critic = new_critic(rng);
             Twin {
                 critic_opt: Adam::new(params.critic_opt, &critic),
                 critic_target: critic.clone(),
@@ -456,6 +464,7 @@ impl Agent {
         // forward and backward but leaves `td_error` as this loss wrote it.
         let critic_loss =
             critic.td_loss_backward(&td_batch, &mut self.ws.critic, &mut self.critic_grad);
+        critic.commit_batch_stats(&self.ws.critic);
         // 5a. The critic's target follows in the same pass, on a policy step.
         [self.finite[1], self.finite[3]] = adam_step(
             critic_opt,
@@ -467,6 +476,7 @@ impl Agent {
         if let (Some(t), Some(grad)) = (twin.as_mut(), self.twin_grad.as_mut()) {
             t.critic
                 .td_loss_backward(&td_batch, &mut self.twin_ws, grad);
+            t.critic.commit_batch_stats(&self.twin_ws);
             let Twin {
                 critic,
                 critic_target,
@@ -483,13 +493,15 @@ impl Agent {
 
         // 4. Actor step through the updated critic, 5b. and its target.
         let actor_loss = policy_step.then(|| {
-            actor_loss_backward(
+            let loss = actor_loss_backward(
                 actor,
                 critic,
                 &batch.obs,
                 &mut self.ws,
                 &mut self.actor_grad,
-            )
+            );
+            actor.commit_batch_stats(&self.ws.actor);
+            loss
         });
         if policy_step && train_actor {
             let f = actor_opt.step_with_target(actor, &self.actor_grad, actor_target, tau);
@@ -616,6 +628,7 @@ mod tests {
             actor_opt: AdamConfig::default(),
             critic_opt: AdamConfig::default(),
             td3,
+            batch_norm: false,
         };
         let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
         let hidden = HiddenSizes { h1: 8, h2: 6 };

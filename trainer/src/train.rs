@@ -407,6 +407,7 @@ fn ddpg_params(config: &TrainConfig, task: Task) -> DdpgParams {
             noise: config.td3_noise.unwrap_or(0.2) as f32,
             noise_clip: config.td3_noise_clip.unwrap_or(0.5) as f32,
         }),
+        batch_norm: config.batch_norm,
     }
 }
 

@@ -552,14 +552,34 @@ fn proportional_replay_trains_deterministically_and_differs_from_the_others() {
 fn a_killed_proportional_run_resumes_to_the_uninterrupted_result() {
     // The checkpoint keeps the heap's priorities; the resume rebuilds the sum tree from
     // them, and the rest of the run samples exactly as without the kill.
+    let whole = killed_run_resumes_exactly("prop", &["--replay", "proportional"]);
+    let _ = std::fs::remove_dir_all(whole);
+}
+
+#[test]
+fn a_killed_batch_norm_run_resumes_to_the_uninterrupted_result() {
+    // The checkpoint keeps every normalisation's running statistics (online and target).
+    let whole = killed_run_resumes_exactly("bn", &["--batch-norm"]);
+    // Normalisation changed the run: its policy is not the plain one's.
+    assert_ne!(
+        std::fs::read(whole.join("policy.perch")).unwrap(),
+        std::fs::read(uninterrupted().0.join("policy.perch")).unwrap()
+    );
+    let _ = std::fs::remove_dir_all(whole);
+}
+
+/// A run with [`small_flags`] and `extra`, killed after a checkpoint and resumed, ends
+/// as the same run uninterrupted: episodes, policy and sampling log. Returns the
+/// uninterrupted run's folder.
+fn killed_run_resumes_exactly(tag: &str, extra: &[&str]) -> PathBuf {
     let flags = |dir: &Path| {
         let mut f = small_flags(dir);
-        f.extend(["--replay", "proportional"].map(String::from));
+        f.extend(extra.iter().map(|s| s.to_string()));
         f
     };
-    let whole = scratch("prop-whole");
+    let whole = scratch(&format!("{tag}-whole"));
     assert!(perch(&flags(&whole)).wait().unwrap().success());
-    let killed = scratch("prop-killed");
+    let killed = scratch(&format!("{tag}-killed"));
     kill_after_a_checkpoint(&flags(&killed), &killed);
     assert!(perch(&resume_flags(&killed)).wait().unwrap().success());
     assert_eq!(
@@ -573,7 +593,6 @@ fn a_killed_proportional_run_resumes_to_the_uninterrupted_result() {
             "{f}"
         );
     }
-    for d in [whole, killed] {
-        let _ = std::fs::remove_dir_all(d);
-    }
+    let _ = std::fs::remove_dir_all(killed);
+    whole
 }

@@ -195,6 +195,7 @@ const NEUTRAL: &[(&str, &str)] = &[
     ("td3_noise", "null"),
     ("td3_noise_clip", "null"),
     ("td3_delay", "null"),
+    ("batch_norm", "false"),
 ];
 
 /// 8 hex digits of FNV-1a (64-bit) over the configuration's key JSON (keys sorted).

@@ -13,6 +13,12 @@
 //!
 //! Buffers: [`ActorWorkspace`] holds the activations of the last forward and the
 //! backward temporaries; it grows to the largest batch seen and then never allocates.
+//!
+//! With batch normalisation ([`Actor::with_batch_norm`], module [`super::norm`]) the
+//! state input and both hidden layers (before their ReLU) are normalised: by the batch
+//! in [`Actor::forward_train`], which the backward pass differentiates, and by the
+//! running statistics in [`Actor::forward`], which is what acting, the target network
+//! and the exported blob (folded, see `crate::export`) compute.
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -20,6 +26,7 @@ use serde::{Deserialize, Serialize};
 use super::activation::{ScaledTanh, relu, relu_backward};
 use super::dense::{Dense, DenseGrad};
 use super::matmul::{MatMut, MatRef, transpose_into};
+use super::norm::{BatchNorm, BatchStats, NormGrad, input_layer_backward};
 use super::params::ParamView;
 
 /// Bound of the final layers' uniform initialisation (Lillicrap et al. 2015, §7).
@@ -66,12 +73,15 @@ pub struct ActorSpec {
 pub struct Actor {
     layers: [Dense; 3],
     output: ScaledTanh,
+    /// None, or the state input's, layer 1's and layer 2's batch normalisation.
+    norms: Vec<BatchNorm>,
 }
 
 #[derive(Deserialize)]
 struct ActorRepr {
     layers: [Dense; 3],
     output: ScaledTanh,
+    norms: Vec<BatchNorm>,
 }
 
 impl TryFrom<ActorRepr> for Actor {
@@ -86,9 +96,14 @@ impl TryFrom<ActorRepr> for Actor {
         {
             return Err("actor layer shapes do not chain".into());
         }
+        let dims: Vec<usize> = r.norms.iter().map(BatchNorm::dim).collect();
+        if !dims.is_empty() && dims != [l1.in_dim(), l1.out_dim(), l2.out_dim()] {
+            return Err("actor batch-norm layers do not fit its layers".into());
+        }
         Ok(Self {
             layers: r.layers,
             output: r.output,
+            norms: r.norms,
         })
     }
 }
@@ -107,6 +122,41 @@ impl Actor {
         Self {
             layers: [l1, l2, l3],
             output,
+            norms: Vec::new(),
+        }
+    }
+
+    /// This actor with batch normalisation on its state input and hidden layers, each
+    /// starting as the identity (see [`super::norm`]); draws nothing from any RNG.
+    pub fn with_batch_norm(mut self) -> Self {
+        let [l1, l2, _] = &self.layers;
+        self.norms = [l1.in_dim(), l1.out_dim(), l2.out_dim()]
+            .into_iter()
+            .map(BatchNorm::new)
+            .collect();
+        self
+    }
+
+    /// The batch-normalisation layers (state input, layer 1, layer 2), or none.
+    pub fn norms(&self) -> &[BatchNorm] {
+        &self.norms
+    }
+
+    /// Moves the running statistics towards the batch of the last
+    /// [`Actor::forward_train`] in `ws` (nothing without batch normalisation).
+    ///
+    /// # Panics
+    /// If `ws` holds no training-mode forward of this actor.
+    pub fn commit_batch_stats(&mut self, ws: &ActorWorkspace) {
+        if self.norms.is_empty() {
+            return;
+        }
+        assert!(
+            ws.trained,
+            "no training-mode forward to take statistics from"
+        );
+        for (n, s) in self.norms.iter_mut().zip(&ws.stats) {
+            n.commit(s);
         }
     }
 
@@ -153,14 +203,29 @@ impl Actor {
     pub fn zero_grad(&self) -> ActorGrad {
         ActorGrad {
             layers: self.layers.each_ref().map(Dense::zero_grad),
+            norms: self.norms.iter().map(BatchNorm::zero_grad).collect(),
         }
     }
 
-    /// `μ(obs)` for a batch; the actions live in `ws` until its next use.
+    /// `μ(obs)` for a batch, batch normalisation (if any) by its running statistics; the
+    /// actions live in `ws` until its next use.
     ///
     /// # Panics
     /// If `obs.len()` is not a multiple of `obs_dim`.
     pub fn forward<'w>(&self, obs: &[f32], ws: &'w mut ActorWorkspace) -> &'w [f32] {
+        self.run(obs, ws, false)
+    }
+
+    /// `μ(obs)` with batch normalisation (if any) by the batch's own statistics, which
+    /// [`Actor::backward`] differentiates; without it the same as [`Actor::forward`].
+    ///
+    /// # Panics
+    /// As [`Actor::forward`], or if a normalised actor gets an empty batch.
+    pub fn forward_train<'w>(&self, obs: &[f32], ws: &'w mut ActorWorkspace) -> &'w [f32] {
+        self.run(obs, ws, true)
+    }
+
+    fn run<'w>(&self, obs: &[f32], ws: &'w mut ActorWorkspace, train: bool) -> &'w [f32] {
         let obs_dim = self.obs_dim();
         assert!(
             obs.len().is_multiple_of(obs_dim),
@@ -169,17 +234,39 @@ impl Actor {
         );
         let batch = obs.len() / obs_dim;
         ws.resize(self, batch);
+        ws.trained = train;
         let HiddenSizes { h1, h2 } = self.hidden();
         let [l1, l2, l3] = &self.layers;
-        l1.forward_view(
-            MatRef::row_major(obs, batch, obs_dim),
-            MatMut::col_major(&mut ws.h1, batch, h1),
-        );
+        let stats = &mut ws.stats;
+        let norm = |i: usize, x: &mut [f32], stats: &mut [BatchStats; 3]| {
+            if let Some(n) = self.norms.get(i) {
+                if train {
+                    n.forward_train(x, batch, &mut stats[i]);
+                } else {
+                    n.forward_infer(x, batch);
+                }
+            }
+        };
+        if self.norms.is_empty() {
+            l1.forward_view(
+                MatRef::row_major(obs, batch, obs_dim),
+                MatMut::col_major(&mut ws.h1, batch, h1),
+            );
+        } else {
+            transpose_into(MatRef::row_major(obs, batch, obs_dim), &mut ws.x0);
+            norm(0, &mut ws.x0, stats);
+            l1.forward_view(
+                MatRef::col_major(&ws.x0, batch, obs_dim),
+                MatMut::col_major(&mut ws.h1, batch, h1),
+            );
+        }
+        norm(1, &mut ws.h1, stats);
         relu(&mut ws.h1);
         l2.forward_view(
             MatRef::col_major(&ws.h1, batch, h1),
             MatMut::col_major(&mut ws.h2, batch, h2),
         );
+        norm(2, &mut ws.h2, stats);
         relu(&mut ws.h2);
         // The output layer reads H2 as it is (column-major); its weight gradient reads a
         // row-major copy, made by the backward pass that needs it.
@@ -195,7 +282,8 @@ impl Actor {
     /// is in `ws` (the same `obs`), overwrites `grad` with `dL/dθ`.
     ///
     /// # Panics
-    /// If the lengths disagree with the last forward.
+    /// If the lengths disagree with the last forward, or a normalised actor's last
+    /// forward was not [`Actor::forward_train`].
     pub fn backward(
         &self,
         obs: &[f32],
@@ -209,10 +297,15 @@ impl Actor {
             "backward needs the forward's batch"
         );
         assert_eq!(d_action.len(), ws.action.len(), "d_action shape");
+        assert!(
+            self.norms.is_empty() || ws.trained,
+            "a normalised actor's backward needs forward_train"
+        );
         let (batch, obs_dim, act_dim) = (ws.batch, self.obs_dim(), self.act_dim());
         let HiddenSizes { h1, h2 } = self.hidden();
         let [l1, l2, l3] = &self.layers;
         let [g1, g2, g3] = &mut grad.layers;
+        let normed = !self.norms.is_empty();
         ws.d_z3.copy_from_slice(d_action);
         self.output.backward(&ws.tanh, &mut ws.d_z3);
         let d_z3 = MatRef::row_major(&ws.d_z3, batch, act_dim);
@@ -220,14 +313,39 @@ impl Actor {
         l3.backward_params_view(MatRef::row_major(&ws.h2_rows, batch, h2), d_z3, g3);
         l3.backward_input_view(d_z3, 0, h2, MatMut::col_major(&mut ws.d_h2, batch, h2));
         relu_backward(&ws.h2, &mut ws.d_h2);
+        if normed {
+            // Through layer 2's normalisation: d_h2 becomes dL/d(l2's output).
+            let n = &self.norms[2];
+            n.backward_in_place(
+                &ws.stats[2],
+                &mut ws.d_h2,
+                &mut ws.d_pre,
+                &mut grad.norms[2],
+            );
+        }
         let d_h2 = MatRef::col_major(&ws.d_h2, batch, h2);
         l2.backward_params_view(MatRef::col_major(&ws.h1, batch, h1), d_h2, g2);
         l2.backward_input_view(d_h2, 0, h1, MatMut::col_major(&mut ws.d_h1, batch, h1));
         relu_backward(&ws.h1, &mut ws.d_h1);
-        l1.backward_params_view(
-            MatRef::row_major(obs, batch, obs_dim),
-            MatRef::col_major(&ws.d_h1, batch, h1),
-            g1,
+        if !normed {
+            l1.backward_params_view(
+                MatRef::row_major(obs, batch, obs_dim),
+                MatRef::col_major(&ws.d_h1, batch, h1),
+                g1,
+            );
+            return;
+        }
+        let [g0, gn1, _] = &mut grad.norms[..] else {
+            unreachable!("a normalised actor has three normalisations")
+        };
+        self.norms[1].backward_in_place(&ws.stats[1], &mut ws.d_h1, &mut ws.d_pre, gn1);
+        input_layer_backward(
+            l1,
+            (&self.norms[0], &ws.stats[0]),
+            &ws.x0,
+            &ws.d_h1,
+            &mut ws.d_x0,
+            (g1, g0),
         );
     }
 }
@@ -247,6 +365,14 @@ pub struct ActorWorkspace {
     d_z3: Vec<f32>,
     d_h2: Vec<f32>,
     d_h1: Vec<f32>,
+    /// Batch normalisation only: the normalised state input (column-major), its
+    /// gradient, a gradient before a normalisation, and each normalisation's batch
+    /// statistics from the last [`Actor::forward_train`] (`trained`).
+    x0: Vec<f32>,
+    d_x0: Vec<f32>,
+    d_pre: Vec<f32>,
+    stats: [BatchStats; 3],
+    trained: bool,
 }
 
 impl ActorWorkspace {
@@ -277,6 +403,10 @@ impl ActorWorkspace {
         self.d_z3.resize(batch * act, 0.0);
         self.d_h2.resize(batch * h2, 0.0);
         self.d_h1.resize(batch * h1, 0.0);
+        if !actor.norms.is_empty() {
+            self.x0.resize(batch * actor.obs_dim(), 0.0);
+            self.d_x0.resize(batch * actor.obs_dim(), 0.0);
+        }
     }
 }
 
@@ -285,6 +415,8 @@ impl ActorWorkspace {
 pub struct ActorGrad {
     /// One gradient per dense layer, input side first.
     pub layers: [DenseGrad; 3],
+    /// One per batch-normalisation layer, in the actor's order (none without).
+    pub norms: Vec<NormGrad>,
 }
 
 super::params::layered_param_view!(Actor, ActorGrad);

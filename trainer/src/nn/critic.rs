@@ -12,6 +12,11 @@
 //! The weighted TD loss is `L = (1/K) Σ_j w_j δ_j²` with `δ_j = Q(s_j, a_j) − y_j`
 //! ([`Critic::td_loss_backward`]); the actor's update differentiates `Q` with respect to
 //! its action input without touching the critic's gradient ([`Critic::backward_action`]).
+//!
+//! With batch normalisation ([`Critic::with_batch_norm`], module [`super::norm`]) the
+//! state input and the first hidden layer (before its ReLU; the action joins after it)
+//! are normalised: by the batch in [`Critic::forward_train`] and the TD loss, by the
+//! running statistics in [`Critic::forward`] (the target network).
 
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -20,6 +25,7 @@ use super::activation::{relu, relu_backward};
 use super::actor::{FINAL_LAYER_INIT, HiddenSizes};
 use super::dense::{Dense, DenseGrad};
 use super::matmul::{MatMut, MatRef, transpose_into};
+use super::norm::{BatchNorm, BatchStats, NormGrad, input_layer_backward};
 use super::params::ParamView;
 
 /// What a [`Critic`] is built from.
@@ -52,12 +58,15 @@ pub struct TdBatch<'a> {
 pub struct Critic {
     layers: [Dense; 3],
     act_dim: usize,
+    /// None, or the state input's and layer 1's batch normalisation.
+    norms: Vec<BatchNorm>,
 }
 
 #[derive(Deserialize)]
 struct CriticRepr {
     layers: [Dense; 3],
     act_dim: usize,
+    norms: Vec<BatchNorm>,
 }
 
 impl TryFrom<CriticRepr> for Critic {
@@ -72,9 +81,14 @@ impl TryFrom<CriticRepr> for Critic {
         {
             return Err("critic layer shapes do not chain".into());
         }
+        let dims: Vec<usize> = r.norms.iter().map(BatchNorm::dim).collect();
+        if !dims.is_empty() && dims != [l1.in_dim(), l1.out_dim()] {
+            return Err("critic batch-norm layers do not fit its layers".into());
+        }
         Ok(Self {
             layers: r.layers,
             act_dim: r.act_dim,
+            norms: r.norms,
         })
     }
 }
@@ -93,6 +107,38 @@ impl Critic {
         Self {
             layers: [l1, l2, l3],
             act_dim: spec.act_dim,
+            norms: Vec::new(),
+        }
+    }
+
+    /// This critic with batch normalisation on its state input and first hidden layer,
+    /// each starting as the identity (see [`super::norm`]); draws nothing from any RNG.
+    pub fn with_batch_norm(mut self) -> Self {
+        let l1 = &self.layers[0];
+        self.norms = vec![BatchNorm::new(l1.in_dim()), BatchNorm::new(l1.out_dim())];
+        self
+    }
+
+    /// The batch-normalisation layers (state input, layer 1), or none.
+    pub fn norms(&self) -> &[BatchNorm] {
+        &self.norms
+    }
+
+    /// Moves the running statistics towards the batch of the last training-mode
+    /// forward in `ws` (nothing without batch normalisation).
+    ///
+    /// # Panics
+    /// If `ws` holds no training-mode forward of this critic.
+    pub fn commit_batch_stats(&mut self, ws: &CriticWorkspace) {
+        if self.norms.is_empty() {
+            return;
+        }
+        assert!(
+            ws.trained,
+            "no training-mode forward to take statistics from"
+        );
+        for (n, s) in self.norms.iter_mut().zip(&ws.stats) {
+            n.commit(s);
         }
     }
 
@@ -134,10 +180,12 @@ impl Critic {
     pub fn zero_grad(&self) -> CriticGrad {
         CriticGrad {
             layers: self.layers.each_ref().map(Dense::zero_grad),
+            norms: self.norms.iter().map(BatchNorm::zero_grad).collect(),
         }
     }
 
-    /// `Q(obs, action)` for a batch; the values live in `ws` until its next use.
+    /// `Q(obs, action)` for a batch, batch normalisation (if any) by its running
+    /// statistics; the values live in `ws` until its next use.
     ///
     /// # Panics
     /// If the lengths are not `K × obs_dim` and `K × act_dim` for one `K`.
@@ -146,6 +194,31 @@ impl Critic {
         obs: &[f32],
         action: &[f32],
         ws: &'w mut CriticWorkspace,
+    ) -> &'w [f32] {
+        self.run(obs, action, ws, false)
+    }
+
+    /// `Q(obs, action)` with batch normalisation (if any) by the batch's own statistics,
+    /// which the backward passes differentiate; without it the same as
+    /// [`Critic::forward`].
+    ///
+    /// # Panics
+    /// As [`Critic::forward`], or if a normalised critic gets an empty batch.
+    pub fn forward_train<'w>(
+        &self,
+        obs: &[f32],
+        action: &[f32],
+        ws: &'w mut CriticWorkspace,
+    ) -> &'w [f32] {
+        self.run(obs, action, ws, true)
+    }
+
+    fn run<'w>(
+        &self,
+        obs: &[f32],
+        action: &[f32],
+        ws: &'w mut CriticWorkspace,
+        train: bool,
     ) -> &'w [f32] {
         let (obs_dim, act_dim) = (self.obs_dim(), self.act_dim);
         assert!(
@@ -160,16 +233,36 @@ impl Critic {
             "action length for {batch} rows"
         );
         ws.resize(self, batch);
+        ws.trained = train;
         let HiddenSizes { h1, h2 } = self.hidden();
         let ld = h1 + act_dim;
         let [l1, l2, l3] = &self.layers;
+        let norm = |i: usize, x: &mut [f32], stats: &mut [BatchStats; 2]| {
+            if let Some(n) = self.norms.get(i) {
+                if train {
+                    n.forward_train(x, batch, &mut stats[i]);
+                } else {
+                    n.forward_infer(x, batch);
+                }
+            }
+        };
         // x2 = [relu(H1) ‖ a] is column-major: layer 1 writes its first h1 columns, the
         // actions fill the last act_dim.
         let (x2_h1, x2_a) = ws.x2.split_at_mut(batch * h1);
-        l1.forward_view(
-            MatRef::row_major(obs, batch, obs_dim),
-            MatMut::col_major(x2_h1, batch, h1),
-        );
+        if self.norms.is_empty() {
+            l1.forward_view(
+                MatRef::row_major(obs, batch, obs_dim),
+                MatMut::col_major(x2_h1, batch, h1),
+            );
+        } else {
+            transpose_into(MatRef::row_major(obs, batch, obs_dim), &mut ws.x0);
+            norm(0, &mut ws.x0, &mut ws.stats);
+            l1.forward_view(
+                MatRef::col_major(&ws.x0, batch, obs_dim),
+                MatMut::col_major(x2_h1, batch, h1),
+            );
+        }
+        norm(1, x2_h1, &mut ws.stats);
         relu(x2_h1);
         transpose_into(MatRef::row_major(action, batch, act_dim), x2_a);
         l2.forward_view(
@@ -199,7 +292,7 @@ impl Critic {
         ws: &mut CriticWorkspace,
         grad: &mut CriticGrad,
     ) -> f32 {
-        self.forward(batch.obs, batch.action, ws);
+        self.forward_train(batch.obs, batch.action, ws);
         let k = ws.batch;
         assert_eq!(batch.target_q.len(), k, "target_q length");
         if let Some(w) = batch.is_weights {
@@ -235,10 +328,26 @@ impl Critic {
         // Only the H1 part of dL/d[h1 ‖ a] is needed here.
         l2.backward_input_view(d_h2, 0, h1, MatMut::col_major(&mut ws.d_h1, batch, h1));
         relu_backward(&ws.x2[..batch * h1], &mut ws.d_h1);
-        l1.backward_params_view(
-            MatRef::row_major(obs, batch, obs_dim),
-            MatRef::col_major(&ws.d_h1, batch, h1),
-            g1,
+        if self.norms.is_empty() {
+            l1.backward_params_view(
+                MatRef::row_major(obs, batch, obs_dim),
+                MatRef::col_major(&ws.d_h1, batch, h1),
+                g1,
+            );
+            return;
+        }
+        // Through layer 1's normalisation, then the state input's (its parameters only).
+        let [g0, gn1] = &mut grad.norms[..] else {
+            unreachable!("a normalised critic has two normalisations")
+        };
+        self.norms[1].backward_in_place(&ws.stats[1], &mut ws.d_h1, &mut ws.d_pre, gn1);
+        input_layer_backward(
+            l1,
+            (&self.norms[0], &ws.stats[0]),
+            &ws.x0,
+            &ws.d_h1,
+            &mut ws.d_x0,
+            (g1, g0),
         );
     }
 
@@ -288,6 +397,14 @@ pub struct CriticWorkspace {
     d_h1: Vec<f32>,
     d_action: Vec<f32>,
     td_error: Vec<f32>,
+    /// Batch normalisation only: the normalised state input (column-major), its
+    /// gradient, a gradient before a normalisation, and each normalisation's batch
+    /// statistics from the last training-mode forward (`trained`).
+    x0: Vec<f32>,
+    d_x0: Vec<f32>,
+    d_pre: Vec<f32>,
+    stats: [BatchStats; 2],
+    trained: bool,
 }
 
 impl CriticWorkspace {
@@ -329,6 +446,10 @@ impl CriticWorkspace {
         self.d_h1.resize(batch * h1, 0.0);
         self.d_action.resize(batch * act, 0.0);
         self.td_error.resize(batch, 0.0);
+        if !critic.norms.is_empty() {
+            self.x0.resize(batch * critic.obs_dim(), 0.0);
+            self.d_x0.resize(batch * critic.obs_dim(), 0.0);
+        }
     }
 }
 
@@ -337,6 +458,8 @@ impl CriticWorkspace {
 pub struct CriticGrad {
     /// One gradient per dense layer, input side first.
     pub layers: [DenseGrad; 3],
+    /// One per batch-normalisation layer, in the critic's order (none without).
+    pub norms: Vec<NormGrad>,
 }
 
 super::params::layered_param_view!(Critic, CriticGrad);

@@ -56,6 +56,7 @@ mod dense;
 pub mod isa;
 mod kernels;
 mod matmul;
+pub mod norm;
 mod params;
 pub mod pool;
 pub(crate) mod simd;
@@ -115,8 +116,8 @@ pub fn actor_loss_backward(
         critic.act_dim(),
         "actor and critic act_dim"
     );
-    let action = actor.forward(obs, &mut ws.actor);
-    let q = critic.forward(obs, action, &mut ws.critic);
+    let action = actor.forward_train(obs, &mut ws.actor);
+    let q = critic.forward_train(obs, action, &mut ws.critic);
     let k = q.len();
     let loss = -(q.iter().map(|&q| f64::from(q)).sum::<f64>() / k as f64) as f32;
     ws.d_q.clear();

@@ -14,6 +14,11 @@ pub enum ParamKind {
     Weight,
     /// A bias vector, one per output unit.
     Bias,
+    /// A batch-normalisation scale `γ` or shift `β` (trained, no decay).
+    Norm,
+    /// A batch-normalisation running mean or variance: its gradient is always zero, so
+    /// Adam leaves it as it is, and soft updates carry it into the target network.
+    Statistic,
 }
 
 /// Read access to the parameter (or gradient) slices, in the fixed order.
@@ -101,18 +106,25 @@ pub fn max_abs(params: &impl ParamView) -> f32 {
 }
 
 /// Implements [`ParamView`] and [`ParamViewMut`] for types whose parameters are their
-/// `layers` field, in order: the networks and their gradients share this one definition.
+/// `layers` field, in order, then their `norms` field's (batch normalisation, empty
+/// without it): the networks and their gradients share this one definition.
 macro_rules! layered_param_view {
     ($($t:ty),+) => {$(
         impl $crate::nn::ParamView for $t {
             fn params(&self) -> impl Iterator<Item = ($crate::nn::ParamKind, &[f32])> {
-                self.layers.iter().flat_map(|l| l.params())
+                self.layers
+                    .iter()
+                    .flat_map(|l| l.params())
+                    .chain(self.norms.iter().flat_map(|n| n.params()))
             }
         }
 
         impl $crate::nn::ParamViewMut for $t {
             fn params_mut(&mut self) -> impl Iterator<Item = ($crate::nn::ParamKind, &mut [f32])> {
-                self.layers.iter_mut().flat_map(|l| l.params_mut())
+                self.layers
+                    .iter_mut()
+                    .flat_map(|l| l.params_mut())
+                    .chain(self.norms.iter_mut().flat_map(|n| n.params_mut()))
             }
         }
     )+};

@@ -87,12 +87,44 @@ fn ref_relu(z: &mut [f64], trace: &mut Trace) {
     }
 }
 
+/// Training-mode batch normalisation of row-major `x` (`batch × dim`), its `γ, β` (and
+/// the unused running statistics) read from `theta` at `at`; nothing without `normed`.
+fn ref_norm(theta: &[f64], at: &mut usize, dim: usize, x: &mut [f64], normed: bool) {
+    if !normed {
+        return;
+    }
+    let (gamma, beta) = (&theta[*at..*at + dim], &theta[*at + dim..*at + 2 * dim]);
+    *at += 4 * dim;
+    let batch = x.len() / dim;
+    for f in 0..dim {
+        let mean = (0..batch).map(|j| x[j * dim + f]).sum::<f64>() / batch as f64;
+        let var = (0..batch)
+            .map(|j| (x[j * dim + f] - mean).powi(2))
+            .sum::<f64>()
+            / batch as f64;
+        for j in 0..batch {
+            let x_hat = (x[j * dim + f] - mean) / (var + norm::EPSILON).sqrt();
+            x[j * dim + f] = gamma[f] * x_hat + beta[f];
+        }
+    }
+}
+
+/// Where the normalisation parameters start in a flat vector: after the dense layers.
+fn norms_at(s: &[(usize, usize); 3]) -> usize {
+    s.iter().map(|(i, o)| i * o + o).sum()
+}
+
 fn ref_actor(theta: &[f64], actor: &Actor, obs: &[f64], trace: &mut Trace) -> Vec<f64> {
     let s = shapes(actor.layers());
-    let mut at = 0;
-    let mut h = ref_dense(theta, &mut at, s[0], obs);
+    let normed = !actor.norms().is_empty();
+    let (mut at, mut at_n) = (0, norms_at(&s));
+    let mut x = obs.to_vec();
+    ref_norm(theta, &mut at_n, s[0].0, &mut x, normed);
+    let mut h = ref_dense(theta, &mut at, s[0], &x);
+    ref_norm(theta, &mut at_n, s[0].1, &mut h, normed);
     ref_relu(&mut h, trace);
     let mut h = ref_dense(theta, &mut at, s[1], &h);
+    ref_norm(theta, &mut at_n, s[1].1, &mut h, normed);
     ref_relu(&mut h, trace);
     let z = ref_dense(theta, &mut at, s[2], &h);
     let map = actor.output_map();
@@ -112,8 +144,12 @@ fn ref_critic(
 ) -> Vec<f64> {
     let s = shapes(critic.layers());
     let (h1, act_dim) = (critic.hidden().h1, critic.act_dim());
-    let mut at = 0;
-    let mut h = ref_dense(theta, &mut at, s[0], obs);
+    let normed = !critic.norms().is_empty();
+    let (mut at, mut at_n) = (0, norms_at(&s));
+    let mut x = obs.to_vec();
+    ref_norm(theta, &mut at_n, s[0].0, &mut x, normed);
+    let mut h = ref_dense(theta, &mut at, s[0], &x);
+    ref_norm(theta, &mut at_n, s[0].1, &mut h, normed);
     ref_relu(&mut h, trace);
     let x2: Vec<f64> = h
         .chunks_exact(h1)
@@ -287,11 +323,36 @@ fn td_batch_data(rng: &mut impl Rng, k: usize, obs_dim: usize, act_dim: usize) -
     ]
 }
 
+/// `γ, β` of every normalisation away from the identity, so the checks see them act.
+fn randomise_norms(net: &mut impl ParamViewMut, rng: &mut impl Rng) {
+    for (kind, p) in net.params_mut() {
+        if kind == ParamKind::Norm {
+            for v in p {
+                *v += rng.random_range(-0.5..0.5);
+            }
+        }
+    }
+}
+
 /// Every critic parameter of a 3-5-4 critic (2-d action), weighted loss with IS weights.
 #[test]
 fn critic_td_loss_gradient_matches_finite_differences() {
-    let mut rng = Pcg64Mcg::seed_from_u64(4);
-    let critic = small_critic(&mut rng, 3, 2);
+    critic_td_loss_gradient_check(4, false);
+}
+
+/// The same with batch normalisation on the state input and the first hidden layer.
+#[test]
+fn normalised_critic_td_loss_gradient_matches_finite_differences() {
+    critic_td_loss_gradient_check(4, true);
+}
+
+fn critic_td_loss_gradient_check(seed: u64, normed: bool) {
+    let mut rng = Pcg64Mcg::seed_from_u64(seed);
+    let mut critic = small_critic(&mut rng, 3, 2);
+    if normed {
+        critic = critic.with_batch_norm();
+        randomise_norms(&mut critic, &mut rng);
+    }
     let [obs, action, target_q, w] = td_batch_data(&mut rng, 6, 3, 2);
     let batch = TdBatch {
         obs: &obs,
@@ -388,9 +449,25 @@ fn paper_critic_gradient_matches_finite_differences_on_a_sample() {
 /// (2-d bounded action) against the f64 loss `−(1/K) Σ Q(s, μ(s))`.
 #[test]
 fn actor_gradient_through_critic_matches_finite_differences() {
-    let mut rng = Pcg64Mcg::seed_from_u64(6);
-    let actor = small_actor(&mut rng);
-    let critic = small_critic(&mut rng, 3, 2);
+    actor_gradient_check(6, false);
+}
+
+/// The same with batch normalisation in both networks (by the batch, as in training).
+#[test]
+fn normalised_actor_gradient_through_critic_matches_finite_differences() {
+    actor_gradient_check(6, true);
+}
+
+fn actor_gradient_check(seed: u64, normed: bool) {
+    let mut rng = Pcg64Mcg::seed_from_u64(seed);
+    let mut actor = small_actor(&mut rng);
+    let mut critic = small_critic(&mut rng, 3, 2);
+    if normed {
+        actor = actor.with_batch_norm();
+        critic = critic.with_batch_norm();
+        randomise_norms(&mut actor, &mut rng);
+        randomise_norms(&mut critic, &mut rng);
+    }
     let k = 6;
     let obs = random_vec(&mut rng, k * 3, 1.5);
     let mut ws = Workspace::new();
