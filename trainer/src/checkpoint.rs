@@ -30,9 +30,12 @@ pub const FILE: &str = "checkpoint.bin";
 /// Format version; bumped whenever the layout changes. Version 5 added the checksum
 /// and the count of episodes ended by a simulator instability; version 6 the
 /// configuration's `stop_at_solve`; version 7 TD3 (the algorithm and its settings, a
-/// second critic, the smoothing noise's stream). Earlier versions are not read: a run
-/// begun by an earlier perch is resumed by that perch.
-pub const VERSION: u32 = 7;
+/// second critic, the smoothing noise's stream); version 8 the configuration's
+/// ablation settings (`is_weights`, `insert_priority`, `cap_terminal_priority`,
+/// `terminal_oversample`; what they derive from the replay is rebuilt on restore).
+/// Earlier versions are not read: a run begun by an earlier perch is resumed by that
+/// perch.
+pub const VERSION: u32 = 8;
 
 /// The largest checkpoint read: far above what a replay of 10^7 transitions of the
 /// largest task needs, and a bound on what a corrupt or hostile path can make perch read.

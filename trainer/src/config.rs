@@ -173,9 +173,40 @@ pub struct TrainConfig {
     /// Initial importance-sampling exponent β0, annealed linearly to 1.
     #[arg(long, default_value_t = 0.5)]
     pub beta0: f64,
-    /// Environment steps over which β goes from β0 to 1 (default: --max-steps).
+    /// Environment steps over which β goes from β0 to 1 (default: --max-steps). A
+    /// number here fixes the schedule whatever the budget: β at step t is
+    /// β0 + (1 − β0) · min(1, t / --beta-steps).
     #[arg(long)]
     pub beta_steps: Option<u64>,
+    /// Importance-sampling weights: with `false`, β = 0 at every step (every weight 1),
+    /// whatever --beta0 and --beta-steps say; prioritized replay then samples as with
+    /// `true` but corrects nothing (the ablation of the IS correction).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    // Absent from the config.json of runs made before the flag existed: weighted.
+    #[serde(default = "yes")]
+    pub is_weights: bool,
+    /// The priority a new transition enters prioritized replay with: `max`, the current
+    /// maximum (Schaul et al.), or `td`, its own |δ| + --priority-eps from the critic
+    /// and targets at push time (the TD target clipped as in the updates). DDPG only.
+    #[arg(long, value_enum, default_value_t = InsertPriority::Max)]
+    // Absent from the config.json of runs made before the flag existed: the maximum.
+    #[serde(default)]
+    pub insert_priority: InsertPriority,
+    /// Cap the priority of every terminal transition (a fall) at the buffer's median
+    /// priority, on insertion and on every update (prioritized replay only): the lower
+    /// median, the ⌈n/2⌉-th smallest of the n stored priorities before the write,
+    /// found by selection on a copy, O(n) per minibatch or push that holds a terminal
+    /// transition.
+    #[arg(long, value_enum)]
+    #[serde(default)]
+    pub cap_terminal_priority: Option<TerminalCap>,
+    /// Uniform replay that draws each terminal transition F times as often as each
+    /// other one: every draw picks slot j with probability w_j / Σw, w_j = F for a
+    /// terminal transition and 1 otherwise, independently, with IS weights 1 (uniform
+    /// replay only; F > 0).
+    #[arg(long, value_name = "F")]
+    #[serde(default)]
+    pub terminal_oversample: Option<f64>,
     /// Added to |δ| when it becomes a priority.
     #[arg(long, default_value_t = 1e-6)]
     pub priority_eps: f64,
@@ -231,6 +262,30 @@ fn one_thread() -> usize {
     1
 }
 
+/// What a `config.json` without a boolean setting that defaults to on did: on.
+fn yes() -> bool {
+    true
+}
+
+/// The priority of a new transition in prioritized replay (`--insert-priority`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum InsertPriority {
+    /// The current maximum priority (Schaul et al. 2016, §3.3).
+    #[default]
+    Max,
+    /// The transition's own |δ| + ε, computed on insertion.
+    Td,
+}
+
+/// The cap of terminal transitions' priorities (`--cap-terminal-priority`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TerminalCap {
+    /// The buffer's lower median priority.
+    Median,
+}
+
 /// What a `config.json` without `stop_at_solve` did: stop at the solve.
 fn stops_at_solve() -> bool {
     true
@@ -238,6 +293,13 @@ fn stops_at_solve() -> bool {
 
 /// Fewest updates between two exact sorts of the priority heap by default.
 pub const DEFAULT_REBALANCE_EVERY: u64 = 1_000;
+
+/// `--rebalance-every`'s default for a replay of `buffer_size` and minibatches of
+/// `batch_size`: one sort per buffer's worth of rewritten priorities, at least
+/// [`DEFAULT_REBALANCE_EVERY`] updates apart.
+pub fn default_rebalance_every(buffer_size: usize, batch_size: usize) -> u64 {
+    ((buffer_size / batch_size.max(1)) as u64).max(DEFAULT_REBALANCE_EVERY)
+}
 
 fn parse_hidden(s: &str) -> Result<HiddenSizes, String> {
     let parts: Vec<&str> = s.split(',').map(str::trim).collect();
@@ -290,9 +352,8 @@ impl TrainConfig {
             self.td3_delay.get_or_insert(2);
         }
         self.beta_steps.get_or_insert(self.step_limit());
-        let per_turnover = (self.buffer_size / self.batch_size.max(1)) as u64;
         self.rebalance_every
-            .get_or_insert(per_turnover.max(DEFAULT_REBALANCE_EVERY));
+            .get_or_insert(default_rebalance_every(self.buffer_size, self.batch_size));
         self
     }
 
@@ -316,6 +377,7 @@ impl TrainConfig {
             return bad("--critic-l2", format!("must be >= 0, got {l2}"));
         }
         self.validate_td3()?;
+        self.validate_ablations()?;
         if !(self.tau > 0.0 && self.tau <= 1.0) {
             return bad("--tau", format!("must be in (0, 1], got {}", self.tau));
         }
@@ -425,6 +487,44 @@ impl TrainConfig {
         }
         if self.td3_delay == Some(0) {
             return bad("--td3-delay", "must be at least 1".into());
+        }
+        Ok(())
+    }
+}
+
+impl TrainConfig {
+    /// The ablation settings: each only where it means something.
+    fn validate_ablations(&self) -> Result<(), Error> {
+        let bad = |flag: &'static str, why: String| Err(Error::InvalidConfig { flag, why });
+        let prioritized = self.replay != ReplayKind::Uniform;
+        if self.insert_priority == InsertPriority::Td && !prioritized {
+            return bad(
+                "--insert-priority",
+                "td sets a priority; it needs a prioritized --replay".into(),
+            );
+        }
+        if self.insert_priority == InsertPriority::Td && self.algo != Algo::Ddpg {
+            return bad("--insert-priority", "td needs --algo ddpg".into());
+        }
+        if self.cap_terminal_priority.is_some() && !prioritized {
+            return bad(
+                "--cap-terminal-priority",
+                "caps priorities; it needs a prioritized --replay".into(),
+            );
+        }
+        if let Some(f) = self.terminal_oversample {
+            if self.replay != ReplayKind::Uniform {
+                return bad(
+                    "--terminal-oversample",
+                    "is a uniform-replay setting; it needs --replay uniform".into(),
+                );
+            }
+            if !(f > 0.0 && f.is_finite()) {
+                return bad(
+                    "--terminal-oversample",
+                    format!("must be a positive number, got {f}"),
+                );
+            }
         }
         Ok(())
     }

@@ -275,6 +275,17 @@ pub struct Agent {
     twin_ws: CriticWorkspace,
     twin_grad: Option<CriticGrad>,
     batch: Batch,
+    /// [`Agent::td_error`]'s own buffers (batch 1), apart from the minibatch's.
+    probe: Probe,
+}
+
+/// The buffers of one transition's TD error.
+#[derive(Debug, Clone, Default)]
+struct Probe {
+    batch: Batch,
+    actor: ActorWorkspace,
+    critic: CriticWorkspace,
+    target: CriticWorkspace,
 }
 
 impl Agent {
@@ -347,6 +358,7 @@ impl Agent {
             params,
             ws: Workspace::new(),
             batch: Batch::default(),
+            probe: Probe::default(),
         }
     }
 
@@ -373,6 +385,42 @@ impl Agent {
             None => self.act_in.extend_from_slice(obs),
         }
         self.nets.actor.forward(&self.act_in, &mut self.act_ws)
+    }
+
+    /// The TD error `δ = Q(s, a) − y` of one transition under the current critic and
+    /// targets, `y` the DDPG target of the update (clipped to
+    /// [`DdpgParams::target_range`] when one is set): what the next update would compute
+    /// for it. Changes no parameter and draws no random number; TD3's smoothing and
+    /// twin are not applied (callers use it with DDPG).
+    pub fn td_error<const OBS: usize, const ACT: usize>(
+        &mut self,
+        transition: &perch_core::replay::Transition<OBS, ACT>,
+    ) -> f32 {
+        let (lo, hi) = self
+            .params
+            .target_range
+            .unwrap_or((f32::NEG_INFINITY, f32::INFINITY));
+        let sample = Sample {
+            transition: *transition,
+            is_weight: 1.0,
+            ..Sample::EMPTY
+        };
+        let Probe {
+            batch,
+            actor,
+            critic,
+            target,
+        } = &mut self.probe;
+        gather(std::slice::from_ref(&sample), self.norm.as_ref(), batch);
+        let next_action = self.nets.actor_target.forward(&batch.next_obs, actor);
+        let next_q = self
+            .nets
+            .critic_target
+            .forward(&batch.next_obs, next_action, target);
+        let y = (batch.reward[0] + self.params.gamma * batch.not_terminated[0] * next_q[0])
+            .clamp(lo, hi);
+        let q = self.nets.critic.forward(&batch.obs, &batch.action, critic);
+        q[0] - y
     }
 
     /// Whether every parameter of every network is finite.
@@ -638,6 +686,32 @@ mod tests {
                 ..Sample::EMPTY
             })
             .collect()
+    }
+
+    /// A transition's TD error alone is the one the next update computes for it (with
+    /// the clipped target), and asking for it changes nothing.
+    #[test]
+    fn one_transitions_td_error_is_the_updates() {
+        for range in [Some((0.0, 100.0)), None] {
+            let mut a = agent(range);
+            let before = a.networks().critic.clone();
+            let alone: Vec<f32> = samples()
+                .iter()
+                .map(|s| a.td_error(&s.transition))
+                .collect();
+            assert_eq!(a.networks().critic, before);
+            for (s, want) in samples().iter().zip(&alone) {
+                let mut b = agent(range);
+                let step = b.update(std::slice::from_ref(s), false, true, &mut rng());
+                let got = step.td_errors[0];
+                assert!(
+                    (got - want).abs() <= 1e-5 * want.abs().max(1.0),
+                    "{got} {want}"
+                );
+            }
+            // The first sample's target is clipped to 100 only with the range.
+            assert_eq!(alone[0].abs() < 200.0, range.is_some(), "{alone:?}");
+        }
     }
 
     #[test]

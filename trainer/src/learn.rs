@@ -8,6 +8,10 @@
 //! ([`Learner::explore`]: uniform at random until learning starts, then μ(s) plus
 //! Ornstein–Uhlenbeck noise), when learning starts ([`Learner::learning`]), β's schedule
 //! ([`beta`]), the actor's warm-up ([`actor_trains`]) and TD3's delay ([`policy_step`]).
+//! The ablations of prioritized replay act here too: a new transition's priority
+//! ([`Learner::remember`]: the maximum, or its own |δ| + ε), the cap of terminal
+//! transitions' priorities at the median, and uniform replay that over-samples them
+//! ([`crate::terminals`]); at their defaults each leaves every bit as it was.
 //!
 //! Invariants: every random number comes from the learner's own streams (`explore_rng`
 //! for actions and noise, `replay_rng` for sampling, `target_rng` for TD3's smoothing
@@ -15,9 +19,10 @@
 //! learner keeps no record of the run (counters and logs are the caller's) and no second
 //! copy of δ (priorities are made from the update's own TD errors).
 
-use crate::config::{Algo, TrainConfig};
+use crate::config::{Algo, InsertPriority, TrainConfig};
 use crate::ddpg::{Agent, ObsNorm, UpdateOutcome};
 use crate::error::Error;
+use crate::terminals::{self, TerminalIndex};
 use perch_core::noise::OrnsteinUhlenbeck;
 use perch_core::replay::{HostReplay, ReplayKind, Sample, Transition};
 use rand::RngCore;
@@ -40,11 +45,19 @@ pub(crate) struct Learner<const OBS: usize, const ACT: usize> {
     samples: Vec<Sample<OBS, ACT>>,
     slots: Vec<usize>,
     priorities: Vec<f32>,
+    /// The terminal slots, kept only for `--terminal-oversample` (empty otherwise).
+    terminals: TerminalIndex,
+    /// The median's selection buffer (`--cap-terminal-priority`).
+    scratch: Vec<f32>,
 }
 
 /// β, the exponent of the importance-sampling weights, after `total_steps` steps: linear
-/// from `--beta0` to 1 over `--beta-steps` (default: the run's step limit), then 1.
+/// from `--beta0` to 1 over `--beta-steps` (default: the run's step limit), then 1; 0
+/// throughout with `--is-weights false`.
 pub(crate) fn beta(config: &TrainConfig, total_steps: u64) -> f32 {
+    if !config.is_weights {
+        return 0.0;
+    }
     let horizon = config.beta_steps.unwrap_or(config.step_limit()).max(1) as f64;
     let frac = (total_steps as f64 / horizon).min(1.0);
     (config.beta0 + (1.0 - config.beta0) * frac) as f32
@@ -75,7 +88,9 @@ impl<const OBS: usize, const ACT: usize> Learner<OBS, ACT> {
         [explore_rng, replay_rng, target_rng]: [Pcg64; 3],
         (action_low, action_high): ([f32; ACT], [f32; ACT]),
         batch_size: usize,
+        oversample: bool,
     ) -> Self {
+        let capacity = if oversample { replay.capacity() } else { 0 };
         Self {
             agent,
             replay,
@@ -88,7 +103,20 @@ impl<const OBS: usize, const ACT: usize> Learner<OBS, ACT> {
             samples: vec![Sample::EMPTY; batch_size],
             slots: Vec::with_capacity(batch_size),
             priorities: Vec::with_capacity(batch_size),
+            terminals: TerminalIndex::new(capacity),
+            scratch: Vec::new(),
         }
+    }
+
+    /// Rebuilds what the learner derives from the replay's contents (after a restore).
+    pub(crate) fn replay_restored(&mut self) {
+        self.terminals.rebuild(&self.replay);
+    }
+
+    /// The buffer's lower median priority, if it holds anything.
+    fn median_priority(&mut self) -> Option<f32> {
+        let priorities = self.replay.heap_entries().iter().map(|e| e.priority);
+        terminals::lower_median(priorities, &mut self.scratch)
     }
 
     /// Whether enough transitions are stored for updates to run: `--learning-starts`,
@@ -117,9 +145,39 @@ impl<const OBS: usize, const ACT: usize> Learner<OBS, ACT> {
         action
     }
 
-    /// Stores one transition.
-    pub(crate) fn remember(&mut self, transition: Transition<OBS, ACT>) {
-        self.replay.push(transition);
+    /// Stores one transition: at the maximum priority, or with `--insert-priority td` at
+    /// its own |δ| + ε from the critic and targets as they are; a terminal one capped at
+    /// the buffer's median priority (of the priorities stored before it) with
+    /// `--cap-terminal-priority`.
+    ///
+    /// # Errors
+    /// perch-core's error if the priority is not finite (a non-finite δ).
+    pub(crate) fn remember(
+        &mut self,
+        config: &TrainConfig,
+        transition: Transition<OBS, ACT>,
+    ) -> Result<(), Error> {
+        let mut priority = match config.insert_priority {
+            InsertPriority::Max => None,
+            InsertPriority::Td => {
+                Some(self.agent.td_error(&transition).abs() + config.priority_eps as f32)
+            }
+        };
+        if config.cap_terminal_priority.is_some()
+            && transition.terminated
+            && let Some(median) = self.median_priority()
+        {
+            let p = priority.unwrap_or(self.replay.max_priority());
+            priority = Some(p.min(median));
+        }
+        let slot = match priority {
+            None => self.replay.push(transition),
+            Some(p) => self.replay.push_with_priority(transition, p)?,
+        };
+        if config.terminal_oversample.is_some() {
+            self.terminals.set(slot, transition.terminated);
+        }
+        Ok(())
     }
 
     /// With `--obs-norm`, freezes the normalisation on everything stored so far, once.
@@ -143,9 +201,20 @@ impl<const OBS: usize, const ACT: usize> Learner<OBS, ACT> {
         update: u64,
     ) -> Result<UpdateOutcome, Error> {
         // 1. A minibatch: by rank with IS weights (S·P(j))^−β, or uniformly (weights 1).
+        //    With `--terminal-oversample F`: uniformly, falls F times as likely.
         let beta = beta(config, total_steps);
-        self.replay
-            .sample(&mut self.replay_rng, beta, &mut self.samples)?;
+        match config.terminal_oversample {
+            None => self
+                .replay
+                .sample(&mut self.replay_rng, beta, &mut self.samples)?,
+            Some(factor) => terminals::sample_oversampled(
+                &self.replay,
+                &self.terminals,
+                factor,
+                &mut self.replay_rng,
+                &mut self.samples,
+            )?,
+        }
         // 2. The DDPG (TD3) update on it: critic(s), then the actor unless still warming
         //    up (or between TD3's delayed steps); it returns the minibatch's TD errors δ_j.
         let step = self.agent.update(
@@ -166,6 +235,15 @@ impl<const OBS: usize, const ACT: usize> Learner<OBS, ACT> {
         for (s, d) in self.samples.iter().zip(step.td_errors) {
             self.slots.push(s.slot);
             self.priorities.push(d.abs() + eps);
+        }
+        //    With `--cap-terminal-priority`: the falls' at most the median before the write.
+        let falls = self.samples.iter().any(|s| s.transition.terminated);
+        if config.cap_terminal_priority.is_some()
+            && falls
+            && let Some(median) = self.median_priority()
+        {
+            let terminal = self.samples.iter().map(|s| s.transition.terminated);
+            terminals::cap_terminals(&mut self.priorities, terminal, median);
         }
         // 4. Prioritized replay keeps them: rank-based in its heap, sorted exactly on
         //    schedule; proportional in its heap and sum tree (exact after every update,
@@ -191,5 +269,137 @@ impl<const OBS: usize, const ACT: usize> Learner<OBS, ACT> {
     /// The last learning step's minibatch, in sample order.
     pub(crate) fn minibatch(&self) -> &[Sample<OBS, ACT>] {
         &self.samples
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::TerminalCap;
+    use crate::ddpg::DdpgParams;
+    use crate::nn::{AdamConfig, HiddenSizes};
+    use perch_core::noise::OuParams;
+    use perch_core::replay::ReplayParams;
+    use rand::SeedableRng;
+
+    fn learner(kind: ReplayKind, capacity: usize) -> Learner<2, 1> {
+        let params = DdpgParams {
+            gamma: 0.99,
+            tau: 0.01,
+            target_range: Some((0.0, 100.0)),
+            actor_opt: AdamConfig::default(),
+            critic_opt: AdamConfig::default(),
+            td3: None,
+        };
+        let mut rng = Pcg64::seed_from_u64(5);
+        let hidden = HiddenSizes { h1: 8, h2: 6 };
+        let agent = Agent::new(2, &[-1.0], &[1.0], hidden, params, &mut rng);
+        let replay_params = ReplayParams {
+            kind,
+            ..ReplayParams::DEFAULT
+        };
+        let replay = HostReplay::with_capacity(replay_params, capacity).unwrap();
+        let noise = OrnsteinUhlenbeck::new(OuParams::default()).unwrap();
+        let rngs = [1, 2, 3].map(Pcg64::seed_from_u64);
+        Learner::new(agent, replay, noise, rngs, ([-1.0], [1.0]), 4, false)
+    }
+
+    fn transition(i: usize, terminated: bool) -> Transition<2, 1> {
+        Transition {
+            obs: [i as f32 / 10.0, 0.5],
+            action: [0.25],
+            reward: 1.0 + i as f32,
+            next_obs: [i as f32 / 10.0 + 0.1, 0.4],
+            terminated,
+        }
+    }
+
+    /// `--insert-priority td` pushes each transition at its own |δ| + ε (not the
+    /// maximum); `max` keeps the maximum.
+    #[test]
+    fn insertion_at_td_pushes_each_transitions_own_td_error() {
+        let config = TrainConfig {
+            insert_priority: InsertPriority::Td,
+            priority_eps: 1e-3,
+            ..TrainConfig::default()
+        };
+        let mut l = learner(ReplayKind::Rank, 16);
+        for i in 0..6 {
+            let t = transition(i, i == 3);
+            let want = l.agent.td_error(&t).abs() + 1e-3;
+            l.remember(&config, t).unwrap();
+            assert_eq!(l.replay.priority(i).unwrap(), want, "slot {i}");
+        }
+        let priorities: Vec<f32> = (0..6).map(|i| l.replay.priority(i).unwrap()).collect();
+        assert!(priorities.iter().all(|&p| p != 1.0), "{priorities:?}");
+        let mut max = learner(ReplayKind::Rank, 16);
+        for i in 0..6 {
+            max.remember(&TrainConfig::default(), transition(i, false))
+                .unwrap();
+            assert_eq!(max.replay.priority(i).unwrap(), 1.0);
+        }
+    }
+
+    /// `--cap-terminal-priority median` holds a fall's priority to the lower median of
+    /// those stored, on insertion; the others keep theirs.
+    #[test]
+    fn a_falls_priority_is_capped_at_the_median() {
+        let config = TrainConfig {
+            cap_terminal_priority: Some(TerminalCap::Median),
+            ..TrainConfig::default()
+        };
+        let mut l = learner(ReplayKind::Rank, 16);
+        for i in 0..4 {
+            l.remember(&config, transition(i, false)).unwrap();
+        }
+        l.replay
+            .update_priorities(&[0, 1, 2, 3], &[4.0, 0.5, 2.0, 1.0])
+            .unwrap();
+        // Sorted: 0.5, 1, 2, 4; the lower median is 1.
+        l.remember(&config, transition(4, true)).unwrap();
+        assert_eq!(l.replay.priority(4).unwrap(), 1.0);
+        l.remember(&config, transition(5, false)).unwrap();
+        assert_eq!(
+            l.replay.priority(5).unwrap(),
+            4.0,
+            "not a fall: the maximum"
+        );
+        let mut uncapped = learner(ReplayKind::Rank, 16);
+        uncapped
+            .remember(&TrainConfig::default(), transition(0, true))
+            .unwrap();
+        uncapped.replay.update_priority(0, 4.0).unwrap();
+        uncapped
+            .remember(&TrainConfig::default(), transition(1, true))
+            .unwrap();
+        assert_eq!(uncapped.replay.priority(1).unwrap(), 4.0);
+    }
+
+    #[test]
+    fn without_is_weights_beta_is_zero_throughout() {
+        let on = TrainConfig::default().resolved();
+        let off = TrainConfig {
+            is_weights: false,
+            ..on.clone()
+        };
+        assert_eq!(beta(&on, 0), 0.5);
+        assert!(beta(&on, on.step_limit()) == 1.0);
+        for t in [0, 1_000, on.step_limit()] {
+            assert_eq!(beta(&off, t), 0.0);
+        }
+        // A fixed horizon does not move with the budget.
+        let fixed = |max_steps| {
+            TrainConfig {
+                beta_steps: Some(100_000),
+                max_steps: Some(max_steps),
+                ..TrainConfig::default()
+            }
+            .resolved()
+        };
+        assert_eq!(
+            beta(&fixed(400_000), 50_000),
+            beta(&fixed(1_000_000), 50_000)
+        );
+        assert_eq!(beta(&fixed(400_000), 50_000), 0.75);
     }
 }

@@ -24,6 +24,7 @@ mod learn;
 pub mod nn;
 pub mod quantize;
 pub mod runlog;
+mod terminals;
 pub mod train;
 
 pub use error::Error;

@@ -477,6 +477,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             [explore_rng, replay_rng, target_rng],
             (action_low, action_high),
             config.batch_size,
+            config.terminal_oversample.is_some(),
         );
         Ok(Self {
             config,
@@ -553,6 +554,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 path: dir.join(CHECKPOINT),
                 why: format!("its replay contents: {e}"),
             })?;
+        run.learner.replay_restored();
         run.learner.agent.set_obs_norm(ck.obs_norm);
         run.learner.explore_rng = ck.explore_rng;
         run.learner.replay_rng = ck.replay_rng;
@@ -926,13 +928,16 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             Err(e) => return Err(e.into()),
         };
         let next_obs: [f32; OBS] = to_array(&step.obs);
-        self.learner.remember(Transition {
-            obs: *obs,
-            action,
-            reward: step.reward as f32,
-            next_obs,
-            terminated: step.terminated,
-        });
+        self.learner.remember(
+            &self.config,
+            Transition {
+                obs: *obs,
+                action,
+                reward: step.reward as f32,
+                next_obs,
+                terminated: step.terminated,
+            },
+        )?;
         self.history.total_steps += 1;
         *obs = next_obs;
 
@@ -994,6 +999,7 @@ impl History {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use perch_core::replay::ReplayKind;
 
     fn small(out: &Path, max_episodes: u64) -> TrainConfig {
         TrainConfig {
@@ -1203,6 +1209,120 @@ mod tests {
         }
         for d in [plain, with, part] {
             let _ = std::fs::remove_dir_all(d);
+        }
+    }
+
+    /// Runs of one seed with either replay (and any ablation) start from the same
+    /// networks and store the same transitions until learning starts: the report's
+    /// pairing by seed rests on it.
+    #[test]
+    fn one_seed_gives_the_same_networks_and_prefill_for_every_replay() {
+        let prefill = |config: TrainConfig| {
+            let config = prepare(config).unwrap();
+            let mut run = Run::<4, 1>::build(config, PathBuf::new(), None).unwrap();
+            let nets = run.learner.agent.networks().clone();
+            let mut obs = run.reset(1);
+            let mut episode = 1;
+            while !run.learner.learning(&run.config) {
+                if run.env_step(&mut obs).unwrap().done {
+                    episode += 1;
+                    obs = run.reset(episode);
+                }
+            }
+            (nets, run.learner.replay.transitions().to_vec())
+        };
+        let base = small(Path::new("unused"), 10);
+        let rank = prefill(base.clone());
+        for other in [
+            TrainConfig {
+                replay: ReplayKind::Uniform,
+                ..base.clone()
+            },
+            TrainConfig {
+                replay: ReplayKind::Uniform,
+                terminal_oversample: Some(14.4),
+                ..base.clone()
+            },
+            TrainConfig {
+                insert_priority: crate::config::InsertPriority::Td,
+                cap_terminal_priority: Some(crate::config::TerminalCap::Median),
+                ..base.clone()
+            },
+        ] {
+            let got = prefill(other);
+            assert!(got.0 == rank.0, "the initial networks differ");
+            assert_eq!(got.1.len(), 300);
+            assert!(got.1 == rank.1, "the prefill differs");
+        }
+        let seed1 = prefill(TrainConfig { seed: 1, ..base });
+        assert!(seed1.1 != rank.1);
+    }
+
+    /// The ablations derive what they need from the replay's contents, so a run with
+    /// them resumed from a checkpoint is the run that never stopped.
+    #[test]
+    fn ablation_runs_resume_exactly() {
+        for (name, ablation) in [
+            (
+                "oversample",
+                TrainConfig {
+                    replay: ReplayKind::Uniform,
+                    terminal_oversample: Some(14.4),
+                    ..TrainConfig::default()
+                },
+            ),
+            (
+                "td-cap",
+                TrainConfig {
+                    insert_priority: crate::config::InsertPriority::Td,
+                    cap_terminal_priority: Some(crate::config::TerminalCap::Median),
+                    is_weights: false,
+                    ..TrainConfig::default()
+                },
+            ),
+        ] {
+            // Learning from the 50th step, so both halves of the run take updates.
+            let config = |dir: &Path, episodes: u64| TrainConfig {
+                learning_starts: 50,
+                batch_size: 8,
+                ..small(dir, episodes)
+            };
+            let with = |c: TrainConfig| TrainConfig {
+                replay: ablation.replay,
+                terminal_oversample: ablation.terminal_oversample,
+                insert_priority: ablation.insert_priority,
+                cap_terminal_priority: ablation.cap_terminal_priority,
+                is_weights: ablation.is_weights,
+                ..c
+            };
+            let (whole, part) = (
+                scratch(&format!("{name}-whole")),
+                scratch(&format!("{name}-part")),
+            );
+            train(with(config(&whole, 40)), None).unwrap();
+            train(with(config(&part, 20)), None).unwrap();
+            let read = |dir: &Path, f: &str| std::fs::read(dir.join(f)).unwrap();
+            let mut ck: Checkpoint<4, 1> = checkpoint::decode(&read(&part, CHECKPOINT)).unwrap();
+            ck.config.max_episodes = Some(40);
+            std::fs::write(part.join(CHECKPOINT), checkpoint::encode(&ck).unwrap()).unwrap();
+            std::fs::remove_file(part.join("summary.json")).unwrap();
+            train(TrainConfig::default(), Some(&part)).unwrap();
+            // The losses and |δ| of every episode (the actor is still held back, so the
+            // blobs would not tell), without the wall-clock column.
+            let no_wall = |dir: &Path| -> Vec<String> {
+                let csv = String::from_utf8(read(dir, "episodes.csv")).unwrap();
+                csv.lines()
+                    .map(|l| {
+                        let mut cols: Vec<&str> = l.split(',').collect();
+                        cols.remove(5);
+                        cols.join(",")
+                    })
+                    .collect()
+            };
+            assert_eq!(no_wall(&part), no_wall(&whole), "{name}");
+            for d in [whole, part] {
+                let _ = std::fs::remove_dir_all(d);
+            }
         }
     }
 

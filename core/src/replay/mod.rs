@@ -32,7 +32,8 @@
 //!
 //! A new transition enters with the current maximum priority (the heap root; `1.0` when
 //! the buffer is empty) and, on a tie, is moved above the equal entries, so it takes
-//! rank 1 and is likely replayed soon (Schaul et al. §3.3). Priorities given to
+//! rank 1 and is likely replayed soon (Schaul et al. §3.3);
+//! [`ReplayBuffer::push_with_priority`] gives it a priority of the caller's instead. Priorities given to
 //! [`ReplayBuffer::update_priority`] are meant to be `|td_error|` (plus the trainer's
 //! epsilon, if any). They must be finite and non-negative: `0` and subnormals are kept
 //! as they are (ranks only need an order, and rank `n` still has positive probability;
@@ -481,16 +482,37 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
     /// Stores `transition` with the current maximum priority, overwriting the oldest
     /// slot once full; returns the slot written. `O(log N)` (and for the proportional
     /// kind one leaf-to-root path of the sum tree).
+    pub fn push(&mut self, transition: Transition<OBS, ACT>) -> usize {
+        self.insert(transition, self.max_priority())
+    }
+
+    /// Stores `transition` with `priority` instead of the maximum (e.g. its own
+    /// `|td_error|`), overwriting the oldest slot once full; returns the slot written.
+    /// On a tie the new entry is moved above the equal entries it meets on its way up,
+    /// as [`push`](Self::push) does, so `push_with_priority(t, max_priority())` is
+    /// [`push`](Self::push). `O(log N)`.
+    ///
+    /// Errors: [`Error::ReplayBadPriority`] (negative, NaN, infinite); nothing changes.
+    pub fn push_with_priority(
+        &mut self,
+        transition: Transition<OBS, ACT>,
+        priority: f32,
+    ) -> Result<usize, Error> {
+        let p = valid_priority(priority).ok_or(Error::ReplayBadPriority { index: 0 })?;
+        Ok(self.insert(transition, p))
+    }
+
+    /// [`push`](Self::push) with a valid `priority`.
     #[allow(
         clippy::indexing_slicing,
         clippy::arithmetic_side_effects,
         reason = "ring invariant: `slot = next < cap` and `len < cap` while filling, every \
                   `Buf` has length >= cap, and `cap <= u32::MAX` so `+ 1` cannot overflow"
     )]
-    pub fn push(&mut self, transition: Transition<OBS, ACT>) -> usize {
+    fn insert(&mut self, transition: Transition<OBS, ACT>, priority: f32) -> usize {
         let slot = self.next;
         let entry = HeapEntry {
-            priority: self.max_priority(),
+            priority,
             slot: slot as u32,
         };
         // `slot = next < N` (ring invariant), and every Buf has length N.
@@ -507,10 +529,15 @@ impl<const OBS: usize, const ACT: usize, const N: usize, S: Storage> ReplayBuffe
             self.len += 1;
             heap::sift_up(&mut heap[..k + 1], &mut pos[..k + 1], k, entry, true);
         } else {
-            // Full: replace the oldest slot's heap entry in place. The new priority is
-            // the maximum, so it can only move up.
+            // Full: replace the oldest slot's heap entry in place. A priority not below
+            // the old one (always, for the maximum) can only move up; a lower one only
+            // down.
             let k = pos[slot] as usize;
-            heap::sift_up(heap, pos, k, entry, true);
+            if priority >= heap[k].priority {
+                heap::sift_up(heap, pos, k, entry, true);
+            } else {
+                heap::sift_down(heap, pos, k, entry);
+            }
         }
         self.set_mass(slot, entry.priority);
         self.next = if slot + 1 == self.cap { 0 } else { slot + 1 };

@@ -414,6 +414,46 @@ fn push_overwrites_the_oldest_with_max_priority() {
 }
 
 #[test]
+fn a_push_with_its_own_priority_keeps_it_and_the_heap() {
+    let mut b = ReplayBuffer::<1, 1, 4>::new(ReplayParams::DEFAULT).unwrap();
+    let mut twin = ReplayBuffer::<1, 1, 4>::new(ReplayParams::DEFAULT).unwrap();
+    for (i, p) in [4.0f32, 2.0, 1.0, 0.5].into_iter().enumerate() {
+        assert_eq!(b.push_with_priority(tr(i as u64), p), Ok(i));
+        assert_eq!(b.priority(i).unwrap(), p);
+        assert_invariants(&b);
+    }
+    // Full: slot 0, the root, is overwritten with the lowest priority, which must move
+    // down to the last position (past 2.0, then 0.5).
+    assert_eq!(b.push_with_priority(tr(4), 0.1), Ok(0));
+    assert_eq!(b.priority(0).unwrap(), 0.1);
+    assert_eq!(b.rank(0).unwrap(), 4);
+    assert_eq!(b.max_priority(), 2.0);
+    assert_invariants(&b);
+    // Refused priorities change nothing.
+    for bad in [f32::NAN, -1.0, f32::INFINITY] {
+        assert_eq!(
+            b.push_with_priority(tr(9), bad),
+            Err(Error::ReplayBadPriority { index: 0 })
+        );
+    }
+    assert_eq!(b.pushes(), 5);
+    // At the current maximum it is `push`, bit for bit.
+    for i in 0..6 {
+        let max = twin.max_priority();
+        let mut plain = ReplayBuffer::<1, 1, 4>::new(ReplayParams::DEFAULT).unwrap();
+        plain
+            .restore(twin.pushes(), twin.transitions(), twin.heap_entries())
+            .unwrap();
+        assert_eq!(twin.push_with_priority(tr(i), max), Ok(plain.push(tr(i))));
+        assert_eq!(twin.heap_entries(), plain.heap_entries());
+        if i == 2 {
+            twin.update_priorities(&[0, 1, 2], &[0.5, 3.0, 0.25])
+                .unwrap();
+        }
+    }
+}
+
+#[test]
 fn rebalance_sorts_descending_newest_first_on_ties() {
     let mut b = Small::new(ReplayParams::DEFAULT).unwrap();
     for i in 0..20 {
@@ -680,6 +720,7 @@ fn restore_roundtrips_and_validates() {
 #[derive(Debug, Clone)]
 enum Op {
     Push,
+    PushWith(f32),
     Update(usize, f32),
     UpdateBatch(Vec<(usize, f32)>),
     Rebalance,
@@ -701,6 +742,7 @@ fn priority_strategy() -> impl Strategy<Value = f32> {
 fn op_strategy() -> impl Strategy<Value = Op> {
     prop_oneof![
         4 => Just(Op::Push),
+        2 => priority_strategy().prop_map(Op::PushWith),
         4 => (0usize..20, priority_strategy()).prop_map(|(s, p)| Op::Update(s, p)),
         1 => proptest::collection::vec((0usize..20, priority_strategy()), 0..6).prop_map(Op::UpdateBatch),
         1 => Just(Op::Rebalance),
@@ -730,6 +772,22 @@ proptest! {
                     if slot == model.len() { model.push((max, pushes)); } else { model[slot] = (max, pushes); }
                     pushes += 1;
                     prop_assert_eq!(b.rank(slot).unwrap(), 1);
+                }
+                Op::PushWith(p) => {
+                    let ok = p.is_finite() && p >= 0.0;
+                    match b.push_with_priority(tr(pushes), p) {
+                        Ok(slot) => {
+                            prop_assert!(ok);
+                            prop_assert_eq!(slot as u64, pushes % 16);
+                            let p = if p == 0.0 { 0.0 } else { p };
+                            if slot == model.len() { model.push((p, pushes)); } else { model[slot] = (p, pushes); }
+                            pushes += 1;
+                        }
+                        Err(e) => {
+                            prop_assert!(!ok);
+                            prop_assert_eq!(e, Error::ReplayBadPriority { index: 0 });
+                        }
+                    }
                 }
                 Op::Update(slot, p) => {
                     let ok = slot < model.len() && p.is_finite() && p >= 0.0;

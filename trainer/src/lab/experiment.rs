@@ -188,13 +188,19 @@ pub fn config_key(
 /// Settings at the value that their absence meant before they existed, left out of
 /// [`key_hash`] so that adding them changed no configuration's hash (and no folder name):
 /// `stop_at_solve: true` is what every run did before the flag, and DDPG (with no TD3
-/// settings) what every run was before `--algo`. Values are JSON text.
+/// settings) what every run was before `--algo`; weighted replay, insertion at the
+/// maximum priority, no cap on falls and no over-sampling of them what every run did
+/// before the ablation settings. Values are JSON text.
 const NEUTRAL: &[(&str, &str)] = &[
     ("stop_at_solve", "true"),
     ("algo", "\"ddpg\""),
     ("td3_noise", "null"),
     ("td3_noise_clip", "null"),
     ("td3_delay", "null"),
+    ("is_weights", "true"),
+    ("insert_priority", "\"max\""),
+    ("cap_terminal_priority", "null"),
+    ("terminal_oversample", "null"),
 ];
 
 /// 8 hex digits of FNV-1a (64-bit) over the configuration's key JSON (keys sorted).

@@ -409,6 +409,14 @@ proptest! {
                     let slot = b.push(tr(b.pushes()));
                     prop_assert_eq!(b.priority(slot).unwrap(), max);
                 }
+                Op::PushWith(p) => {
+                    let ok = p.is_finite() && p >= 0.0;
+                    let r = b.push_with_priority(tr(b.pushes()), p);
+                    prop_assert_eq!(r.is_ok(), ok);
+                    if let Ok(slot) = r {
+                        prop_assert_eq!(b.priority(slot).unwrap(), if p == 0.0 { 0.0 } else { p });
+                    }
+                }
                 Op::Update(slot, p) => {
                     let ok = slot < b.len() && p.is_finite() && p >= 0.0;
                     prop_assert_eq!(b.update_priority(slot, p).is_ok(), ok);
