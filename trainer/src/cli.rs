@@ -22,7 +22,7 @@
 //! `perch eval` runs an int8 blob through perch-core's int8 actor and says so (`int8` in
 //! the text and `data_type` in the JSON).
 //!
-//! `perch experiment paper|tasks`: `--out` is a folder (new or existing); an existing file there
+//! `perch experiment paper|ablations|tasks`: `--out` is a folder (new or existing); an existing file there
 //! is refused before anything is written.
 //!
 //! `perch rollout` contract:
@@ -136,8 +136,15 @@ pub struct ExperimentArgs {
 pub enum Grid {
     /// Hou et al. (2017) for both replays: the main comparison (Fig. 2), replay size
     /// 10^4/10^5/10^6 (Figs. 3-4), minibatch 16/32/64 (Figs. 5-6) and tau 0.01/0.05/0.1
-    /// (Figs. 7-8), everything else at the `perch train` defaults.
+    /// (Figs. 7-8), every run 400,000 steps (not stopping at the solve, evaluated every
+    /// 20,000), everything else at the `perch train` defaults.
     Paper(PaperArgs),
+    /// PER's parts one at a time (docs/experiments.md): the main PER and uniform runs
+    /// and PER with IS weights off, beta over 100,000 steps, alpha 0.4 and 1.0,
+    /// insertion at |delta|, replay 10^6 sorted every 1,000 updates and by default, falls
+    /// capped at the median priority; uniform drawing falls 14.4 times as often; critic
+    /// L2 1e-2 with both replays; at the paper grid's budget.
+    Ablations(AblationArgs),
     /// PER and uniform on the tasks beyond the pendulum, each with its own settings
     /// (docs/experiments.md): inverted-double-pendulum (5 seeds, 300,000 steps) and hopper
     /// (3 seeds, 1,000,000 steps), evaluated periodically, not stopping at the solve.
@@ -174,10 +181,11 @@ pub struct TasksArgs {
 /// Arguments of `perch experiment paper`.
 #[derive(Debug, Args)]
 pub struct PaperArgs {
-    /// Seeds 0..N of each configuration of the main comparison [default: 5; 2 with --quick].
+    /// Seeds 0..N of each configuration of the main comparison [default: 10; 2 with
+    /// --quick].
     #[arg(long, value_name = "N")]
     pub seeds: Option<u64>,
-    /// Seeds of each other configuration [default: --seeds].
+    /// Seeds of each other configuration [default: 3, or --seeds if fewer].
     #[arg(long, value_name = "N")]
     pub sensitivity_seeds: Option<u64>,
     /// Runs at a time [default: the number of cores].
@@ -193,7 +201,33 @@ pub struct PaperArgs {
     #[arg(long)]
     pub print_commands: bool,
     /// More `perch train` flags for every run, after `--` (e.g. `-- --preset lillicrap`);
-    /// not the grid's own (--replay, --buffer-size, --batch-size, --tau, --seed, --out).
+    /// not the grid's own (--replay, --buffer-size, --batch-size, --tau, --seed, --out,
+    /// and the budget's --max-steps, --stop-at-solve, --eval-every, --eval-episodes).
+    #[arg(last = true, value_name = "TRAIN_FLAGS")]
+    pub train_flags: Vec<String>,
+}
+
+/// Arguments of `perch experiment ablations`.
+#[derive(Debug, Args)]
+pub struct AblationArgs {
+    /// Seeds 0..N of each configuration [default: 5; 2 with --quick].
+    #[arg(long, value_name = "N")]
+    pub seeds: Option<u64>,
+    /// Runs at a time [default: the number of cores].
+    #[arg(long, value_name = "J")]
+    pub jobs: Option<usize>,
+    /// Folder of the run folders (and of logs/); the paper grid's by default, whose main
+    /// runs and PER at replay 10^6 it shares.
+    #[arg(long, value_name = "DIR", default_value = "runs/paper")]
+    pub out: PathBuf,
+    /// Tiny networks (--hidden 16,16) and 5,400 steps per run, for tests.
+    #[arg(long)]
+    pub quick: bool,
+    /// Print one `perch train` command per run (all runs, in order) and exit.
+    #[arg(long)]
+    pub print_commands: bool,
+    /// More `perch train` flags for every run, after `--`; not the paper grid's own nor
+    /// a flag an ablation sets.
     #[arg(last = true, value_name = "TRAIN_FLAGS")]
     pub train_flags: Vec<String>,
 }
@@ -354,6 +388,9 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
         Command::Experiment(ExperimentArgs {
             grid: Grid::Tasks(args),
         }) => experiment_tasks(&args),
+        Command::Experiment(ExperimentArgs {
+            grid: Grid::Ablations(args),
+        }) => experiment_ablations(&args),
         Command::Report(args) => {
             let out = args.out.unwrap_or_else(|| args.dir.join("results.md"));
             let written = perch_trainer::lab::report::report(&args.dir, &out)?;
@@ -545,10 +582,26 @@ fn check_grid_out(out: &std::path::Path) -> anyhow::Result<()> {
 fn experiment_paper(args: &PaperArgs) -> anyhow::Result<()> {
     use perch_trainer::lab::experiment;
     check_grid_out(&args.out)?;
-    let seeds = args.seeds.unwrap_or(if args.quick { 2 } else { 5 });
+    let (main, sensitivity) = perch_trainer::lab::paper::SEEDS;
+    let seeds = args.seeds.unwrap_or(if args.quick { 2 } else { main });
     let plan = experiment::paper(&experiment::PaperOptions {
         seeds,
-        sensitivity_seeds: args.sensitivity_seeds.unwrap_or(seeds),
+        sensitivity_seeds: args.sensitivity_seeds.unwrap_or(sensitivity.min(seeds)),
+        quick: args.quick,
+        train_flags: args.train_flags.clone(),
+        out: args.out.clone(),
+    })?;
+    run_grid(&plan, args.print_commands, args.jobs)
+}
+
+/// `perch experiment ablations`: print the commands, or run the grid.
+fn experiment_ablations(args: &AblationArgs) -> anyhow::Result<()> {
+    use perch_trainer::lab::{ablations, experiment};
+    check_grid_out(&args.out)?;
+    let plan = experiment::ablations(&experiment::AblationOptions {
+        seeds: args
+            .seeds
+            .unwrap_or(if args.quick { 2 } else { ablations::SEEDS }),
         quick: args.quick,
         train_flags: args.train_flags.clone(),
         out: args.out.clone(),

@@ -571,7 +571,7 @@ fn quick_task_grid_then_report() {
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        !out.status.success() && err.contains("paper, tasks"),
+        !out.status.success() && err.contains("paper, ablations, tasks"),
         "{err}"
     );
     let _ = std::fs::remove_dir_all(root);

@@ -1,7 +1,8 @@
 //! `perch experiment`: grids of ordinary `perch train` runs, each in its own run folder,
 //! trained by child processes a few at a time; rerunning skips finished runs and resumes
-//! interrupted ones. Two grids: the paper's ([`paper`], over [`SWEEPS`]) and the task
-//! grid ([`tasks_grid`], over [`TASK_GRIDS`]); both are [`Plan`]s that one runner executes.
+//! interrupted ones. Three grids: the paper's ([`paper`], over [`SWEEPS`]), PER's parts
+//! one at a time ([`ablations`], over [`ABLATIONS`]) and the task grid ([`tasks_grid`],
+//! over [`TASK_GRIDS`]); all are [`Plan`]s that one runner executes.
 //!
 //! Invariants:
 //! - A run *is* its `perch train` flags. Its configuration is what `perch train`'s own
@@ -30,7 +31,8 @@
 
 use crate::config::TrainConfig;
 use crate::error::Error;
-use crate::lab::paper::{SWEEPS, Sweep};
+use crate::lab::ablations::ABLATIONS;
+use crate::lab::paper::{BUDGET, QUICK, SWEEPS, Sweep};
 use crate::lab::tasks::{TASK_GRIDS, TaskGrid, known_tasks, task_grid};
 use perch_core::replay::ReplayKind;
 use std::collections::VecDeque;
@@ -40,24 +42,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// Flags `--quick` adds to every run: tiny networks, a step budget just enough for one
-/// `sampling.csv` window (5,000 updates) and few checkpoints (each is synced to disk), so
-/// a whole grid takes seconds.
-pub const QUICK_FLAGS: &[&str] = &[
-    "--hidden",
-    "16,16",
-    "--max-steps",
-    "5400",
-    "--learning-starts",
-    "300",
-    "--checkpoint-every",
-    "1000",
-    "--log-every",
-    "1000",
-];
-
-/// The flags the grid sets itself, so extra train flags may not: the replay, the swept
-/// settings, the seed, the folder, and `--resume`.
+/// The flags the paper's grid sets itself, so extra train flags may not: the replay,
+/// the swept settings, the seed, the folder, `--resume`, and the budget's
+/// ([`BUDGET`]).
 pub const GRID_FLAGS: &[&str] = &[
     "--replay",
     "--buffer-size",
@@ -66,6 +53,10 @@ pub const GRID_FLAGS: &[&str] = &[
     "--seed",
     "--out",
     "--resume",
+    "--max-steps",
+    "--stop-at-solve",
+    "--eval-every",
+    "--eval-episodes",
 ];
 
 /// The flags every grid sets itself, whatever its points: the replay, the seed, the
@@ -94,12 +85,26 @@ pub struct PaperOptions {
     pub seeds: u64,
     /// Seeds `0..sensitivity_seeds` of every other grid point.
     pub sensitivity_seeds: u64,
-    /// Add [`QUICK_FLAGS`] to every run.
+    /// Put [`QUICK`]'s values in place of the budget's (and add the others).
     pub quick: bool,
     /// More `perch train` flags for every run (e.g. `--preset lillicrap`); none of
     /// [`GRID_FLAGS`].
     pub train_flags: Vec<String>,
     /// The folder that holds the run folders.
+    pub out: PathBuf,
+}
+
+/// Options of `perch experiment ablations`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AblationOptions {
+    /// Seeds `0..seeds` of every point ([`ABLATIONS`]).
+    pub seeds: u64,
+    /// Put [`QUICK`]'s values in place of the budget's (and add the others).
+    pub quick: bool,
+    /// More `perch train` flags for every run; none of [`GRID_FLAGS`] and none a point
+    /// sets.
+    pub train_flags: Vec<String>,
+    /// The folder that holds the run folders (the paper grid's, to share its main runs).
     pub out: PathBuf,
 }
 
@@ -235,18 +240,21 @@ pub fn without_neutral(
     key
 }
 
+/// The budget's flags ([`BUDGET`]), with [`QUICK`]'s in their place (and added) when
+/// `quick`, then `extra`.
+fn budget_flags(quick: bool, extra: &[String]) -> Vec<String> {
+    let mut flags = merged(BUDGET, if quick { QUICK } else { &[] });
+    flags.extend(extra.iter().cloned());
+    flags
+}
+
 /// The paper's grid for both replays: the main comparison, then each sweep of
-/// [`SWEEPS`] with every other setting at the train defaults. A sweep value that
-/// gives the main configuration again (e.g. the default τ) is that configuration, not a
-/// second one.
+/// [`SWEEPS`] with every other setting at the train defaults, every run at the fixed
+/// [`BUDGET`]. A sweep value that gives the main configuration again (e.g. the default
+/// τ) is that configuration, not a second one.
 pub fn paper(opts: &PaperOptions) -> Result<Plan, Error> {
     check_extra_flags(&opts.train_flags, GRID_FLAGS)?;
-    let mut extra: Vec<String> = if opts.quick {
-        QUICK_FLAGS.iter().map(|s| s.to_string()).collect()
-    } else {
-        Vec::new()
-    };
-    extra.extend(opts.train_flags.iter().cloned());
+    let extra = budget_flags(opts.quick, &opts.train_flags);
     let mut points: Vec<GridPoint> = Vec::new();
     let mut main_points = Vec::new();
     for replay in ReplayKind::ALL {
@@ -310,6 +318,42 @@ pub fn tasks_grid(opts: &TasksOptions) -> Result<Plan, Error> {
     })
 }
 
+/// The ablation grid ([`ABLATIONS`]) at the paper grid's budget, seed by seed. Its
+/// main pair and its PER at replay 10^6 are runs of the paper's grid too (the same
+/// folder names), so with the same `--out` the two grids share them.
+pub fn ablations(opts: &AblationOptions) -> Result<Plan, Error> {
+    let mut own: Vec<&str> = GRID_FLAGS.to_vec();
+    own.extend(
+        ABLATIONS
+            .iter()
+            .flat_map(|a| a.flags.iter().map(|(f, _)| *f)),
+    );
+    check_extra_flags(&opts.train_flags, &own)?;
+    let extra = budget_flags(opts.quick, &opts.train_flags);
+    let mut points = Vec::new();
+    for a in &ABLATIONS {
+        let mut flags = vec!["--replay".to_string(), a.replay.name().to_string()];
+        flags.extend(extra.iter().cloned());
+        flags.extend(
+            a.flags
+                .iter()
+                .flat_map(|(f, v)| [f.to_string(), v.to_string()]),
+        );
+        points.push(grid_point(a.label.into(), flags)?);
+    }
+    let mut runs = Vec::new();
+    for seed in 0..opts.seeds {
+        for p in 0..points.len() {
+            runs.push(make_run(&points, p, seed, &opts.out));
+        }
+    }
+    Ok(Plan {
+        points,
+        runs,
+        out: opts.out.clone(),
+    })
+}
+
 /// The grids of the named tasks (all for none), in [`TASK_GRIDS`] order.
 fn chosen_grids(names: &[String]) -> Result<Vec<&'static TaskGrid>, Error> {
     if let Some(bad) = names.iter().find(|n| task_grid(n).is_none()) {
@@ -329,8 +373,14 @@ fn chosen_grids(names: &[String]) -> Result<Vec<&'static TaskGrid>, Error> {
 
 /// A task's flags as arguments, `--quick`'s values in place of the full grid's.
 fn task_flags(grid: &TaskGrid, quick: bool) -> Vec<String> {
-    let mut pairs: Vec<(&str, &str)> = grid.flags.to_vec();
-    for &(flag, value) in grid.quick.iter().filter(|_| quick) {
+    merged(grid.flags, if quick { grid.quick } else { &[] })
+}
+
+/// `base`'s flags and values as arguments, each flag `over` sets with `over`'s value
+/// in its place, and `over`'s other flags after them.
+fn merged(base: &[(&str, &str)], over: &[(&str, &str)]) -> Vec<String> {
+    let mut pairs: Vec<(&str, &str)> = base.to_vec();
+    for &(flag, value) in over {
         match pairs.iter_mut().find(|(f, _)| *f == flag) {
             Some(pair) => pair.1 = value,
             None => pairs.push((flag, value)),
@@ -928,9 +978,24 @@ mod tests {
                 p.points[i].label
             );
         }
-        // Everything but the grid's own settings is the train default.
+        // Everything but the grid's own settings (the budget) is the train default.
         let main = &p.points[0].config;
-        assert_eq!(main, &TrainConfig::default().resolved());
+        let budget = parse_train_flags(&budget_flags(false, &[])).unwrap();
+        assert_eq!(main, &budget.clone().resolved());
+        assert_eq!(
+            (main.max_steps, main.stop_at_solve, main.eval_every),
+            (Some(400_000), false, 20_000)
+        );
+        assert_eq!(
+            TrainConfig {
+                max_steps: None,
+                stop_at_solve: true,
+                eval_every: 0,
+                eval_episodes: 10,
+                ..budget
+            },
+            TrainConfig::default()
+        );
         // 3 seeds of the 2 main points, 2 of every other point, main first.
         assert_eq!(p.runs.len(), 3 * 2 + 2 * (p.points.len() - 2));
         assert!(
@@ -1032,7 +1097,8 @@ mod tests {
         let p = plan(false);
         let cmds = p.commands(Path::new("/opt/perch"));
         assert_eq!(cmds.len(), p.runs.len());
-        assert!(cmds[0].starts_with("/opt/perch train --replay rank --seed 0 --out grid/"));
+        assert!(cmds[0].starts_with("/opt/perch train --replay rank --max-steps 400000 "));
+        assert!(cmds[0].contains(" --seed 0 --out grid/"), "{}", cmds[0]);
     }
 
     #[test]
@@ -1176,6 +1242,130 @@ mod tests {
         key.remove("stop_at_solve");
         assert_eq!(key_hash(&key), with);
         key.insert("stop_at_solve".into(), serde_json::Value::Bool(false));
+        assert_ne!(key_hash(&key), with);
+    }
+
+    fn ablation_plan(quick: bool, extra: &[&str]) -> Result<Plan, Error> {
+        ablations(&AblationOptions {
+            seeds: 2,
+            quick,
+            train_flags: extra.iter().map(|f| f.to_string()).collect(),
+            out: PathBuf::from("grid"),
+        })
+    }
+
+    /// The ablation grid: each point is the main configuration of its replay with only
+    /// its own flags changed, no two points are one configuration, and the points the
+    /// paper grid has too are the paper grid's runs (same folder names).
+    #[test]
+    fn the_ablation_grid_is_its_table_and_shares_the_paper_grids_runs() {
+        let a = ablation_plan(false, &[]).unwrap();
+        assert_eq!(a.points.len(), ABLATIONS.len());
+        assert_eq!(a.runs.len(), 2 * ABLATIONS.len());
+        let keys: Vec<_> = a
+            .points
+            .iter()
+            .map(|g| config_key(&g.config, false))
+            .collect();
+        for (i, k) in keys.iter().enumerate() {
+            assert!(
+                keys[i + 1..].iter().all(|b| b != k),
+                "{}",
+                a.points[i].label
+            );
+        }
+        let main = |replay: ReplayKind| {
+            a.points
+                .iter()
+                .find(|g| g.label == "main" && g.config.replay == replay)
+                .unwrap()
+                .config
+                .clone()
+        };
+        for (point, spec) in a.points.iter().zip(&ABLATIONS) {
+            assert_eq!(point.config.replay, spec.replay);
+            for (flag, _) in spec.flags {
+                assert!(!RUNNER_FLAGS.contains(flag) && !BUDGET.iter().any(|(f, _)| f == flag));
+            }
+            // Only the point's own settings differ from its replay's main.
+            let base = config_key(&main(spec.replay), false);
+            let own = config_key(&point.config, false);
+            let differ: Vec<&String> = own.keys().filter(|k| own.get(*k) != base.get(*k)).collect();
+            let allowed: Vec<String> = spec
+                .flags
+                .iter()
+                .map(|(f, _)| f.trim_start_matches('-').replace('-', "_"))
+                .chain(["rebalance_every".to_string()]) // derived from the replay size
+                .collect();
+            assert!(
+                differ.iter().all(|k| allowed.contains(k)),
+                "{}: {differ:?}",
+                point.label
+            );
+            assert_eq!(differ.is_empty(), spec.flags.is_empty(), "{}", point.label);
+        }
+        let l2 = a
+            .points
+            .iter()
+            .find(|g| g.label == "critic-l2-0.01")
+            .unwrap();
+        assert_eq!(l2.config.critic_l2, Some(1e-2));
+        assert_eq!(l2.config.preset, Some(crate::config::Preset::Paper));
+        let rebalance = &a.points[8].config;
+        assert_eq!(
+            (rebalance.buffer_size, rebalance.rebalance_every),
+            (1_000_000, Some(1_000))
+        );
+        assert_eq!(a.points[7].config.rebalance_every, Some(31_250));
+        // Shared runs: the same folder names as the paper grid's.
+        let paper = plan(false);
+        let names: Vec<&str> = paper.runs.iter().map(|r| r.name.as_str()).collect();
+        for label in ["main", "buffer-size-1000000"] {
+            let shared: Vec<&Run> = a
+                .runs
+                .iter()
+                .filter(|r| a.points[r.point].label == label)
+                .collect();
+            assert!(!shared.is_empty());
+            for run in shared {
+                assert!(names.contains(&run.name.as_str()), "{}", run.name);
+            }
+        }
+        // --quick in place of the budget; a run is its flags.
+        let q = ablation_plan(true, &[]).unwrap();
+        assert_eq!(q.points[0].config.max_steps, Some(5_400));
+        for run in &q.runs {
+            let mut config = parse_train_flags(&run.args[1..]).unwrap().resolved();
+            (config.seed, config.out) = (0, None);
+            assert_eq!(config, q.points[run.point].config);
+        }
+        for own in [
+            "--alpha",
+            "--max-steps",
+            "--terminal-oversample=2",
+            "--replay",
+        ] {
+            assert!(ablation_plan(false, &[own, "1"]).is_err(), "{own}");
+        }
+        assert!(ablation_plan(false, &["--ou-sigma", "0.3"]).is_ok());
+    }
+
+    /// The ablation settings at their defaults change no configuration's hash.
+    #[test]
+    fn the_ablation_settings_at_their_defaults_leave_hashes_as_they_were() {
+        let config = TrainConfig::default().resolved();
+        let mut key = config_key(&config, false);
+        let with = key_hash(&key);
+        for name in [
+            "is_weights",
+            "insert_priority",
+            "cap_terminal_priority",
+            "terminal_oversample",
+        ] {
+            assert!(key.remove(name).is_some(), "{name}");
+        }
+        assert_eq!(key_hash(&key), with);
+        key.insert("is_weights".into(), serde_json::Value::Bool(false));
         assert_ne!(key_hash(&key), with);
     }
 

@@ -1,7 +1,8 @@
 //! The results lab: grids of training runs ([`experiment`]), their results page and the
 //! `perch plot` figures ([`report`]), the drawing both use ([`plot`]), and the paper they
-//! reproduce as data ([`paper`]: its grid, figures and reported numbers), and the task
-//! grid beyond the paper's pendulum as data ([`tasks`]).
+//! reproduce as data ([`paper`]: its grid, figures and reported numbers), PER's parts one
+//! at a time as data ([`ablations`]), and the task grid beyond the paper's pendulum as
+//! data ([`tasks`]).
 //!
 //! Contract: the lab works on run folders, through the learner's own types for them
 //! ([`crate::runlog`], [`crate::config`], the file names of [`crate::train`]), and may
@@ -10,6 +11,7 @@
 //! which is the one place allowed to name both), so a learner module that imports the
 //! lab fails the suite rather than a review.
 
+pub mod ablations;
 pub mod experiment;
 pub mod paper;
 pub mod plot;

@@ -1,11 +1,13 @@
 //! The paper the lab reproduces (Hou et al. 2017), as data: the grid it sweeps, the
-//! figures it draws, the episodes to solve it reports and its rank segments.
+//! figures it draws, the episodes to solve it reports and its rank segments; and the
+//! budget, seeds and `--quick` values our grid runs it with.
 //!
 //! Nothing here computes or formats. [`crate::lab::experiment`] runs [`SWEEPS`];
 //! [`crate::lab::report`] recognises the same settings in run folders, draws
 //! [`FIGURES`] and sets [`EPISODES_TO_SOLVE`] and [`SEGMENTS`] beside what the runs did.
 //! A value the paper gives is written as the paper gives it (read off its text and
-//! figures), never derived from our runs.
+//! figures), never derived from our runs; [`BUDGET`] and [`SEEDS`] are our choices,
+//! with their reasons.
 
 use perch_core::replay::ReplayKind;
 
@@ -22,6 +24,38 @@ pub struct Sweep {
     /// `config.json`.
     pub values: &'static [&'static str],
 }
+
+/// The fixed budget of every run of the paper's grid and of the ablation grid ([`crate::lab::ablations`]): 400,000
+/// environment steps whether solved or not, evaluated every 20,000 steps on 10 episodes.
+/// Why 400,000: PER's main configuration solves by 115,155–371,300 env steps in the
+/// committed records (median 116,818), which leaves most of a run for the stability
+/// measure after the solve; uniform's solved at 395,354 steps or later (two of five
+/// not within 1,500,000), so at this budget a uniform run is mostly censored, which the
+/// censored statistics account for; and a run costs 10–15 minutes at the 450–730 steps/s
+/// the committed summaries record, so the grids fit a day on two cores.
+pub const BUDGET: &[(&str, &str)] = &[
+    ("--max-steps", "400000"),
+    ("--stop-at-solve", "false"),
+    ("--eval-every", "20000"),
+    ("--eval-episodes", "10"),
+];
+
+/// What `--quick` puts in place of the budget (and adds) in both grids: tiny networks,
+/// 5,400 steps (one `sampling.csv` window of 5,000 updates after 300 stored), two
+/// evaluations of 2 episodes and few checkpoints, so a whole grid takes seconds.
+pub const QUICK: &[(&str, &str)] = &[
+    ("--hidden", "16,16"),
+    ("--max-steps", "5400"),
+    ("--learning-starts", "300"),
+    ("--eval-every", "2500"),
+    ("--eval-episodes", "2"),
+    ("--checkpoint-every", "1000"),
+    ("--log-every", "1000"),
+];
+
+/// Seeds of the main pair and of every other point of the paper's grid, unless
+/// `--seeds` and `--sensitivity-seeds` say otherwise (issue 18: 10 and 3).
+pub const SEEDS: (u64, u64) = (10, 3);
 
 /// The paper's sensitivity grid (Figs. 3–8), in the order the page lists the sweeps.
 pub const SWEEPS: [Sweep; 3] = [
