@@ -566,4 +566,50 @@ mod tests {
         assert_eq!(resolved("hopper", None), lillicrap);
         assert_eq!(resolved("hopper", Some(Preset::Paper)), paper);
     }
+
+    /// Each ablation setting is refused where it means nothing, naming its flag.
+    #[test]
+    fn ablation_settings_are_refused_where_they_mean_nothing() {
+        let refused = |config: TrainConfig| match config.validate() {
+            Err(Error::InvalidConfig { flag, .. }) => flag,
+            other => panic!("accepted: {other:?}"),
+        };
+        let uniform = TrainConfig {
+            replay: ReplayKind::Uniform,
+            ..TrainConfig::default()
+        };
+        let td = TrainConfig {
+            insert_priority: InsertPriority::Td,
+            ..uniform.clone()
+        };
+        assert_eq!(refused(td.clone()), "--insert-priority");
+        let td3 = TrainConfig {
+            replay: ReplayKind::Rank,
+            algo: Algo::Td3,
+            ..td
+        };
+        assert_eq!(refused(td3), "--insert-priority");
+        let cap = TrainConfig {
+            cap_terminal_priority: Some(TerminalCap::Median),
+            ..uniform.clone()
+        };
+        assert_eq!(refused(cap), "--cap-terminal-priority");
+        let rank = TrainConfig {
+            terminal_oversample: Some(2.0),
+            ..TrainConfig::default()
+        };
+        assert_eq!(refused(rank), "--terminal-oversample");
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let c = TrainConfig {
+                terminal_oversample: Some(bad),
+                ..uniform.clone()
+            };
+            assert_eq!(refused(c), "--terminal-oversample", "{bad}");
+        }
+        let ok = TrainConfig {
+            terminal_oversample: Some(14.4),
+            ..uniform
+        };
+        assert!(ok.validate().is_ok());
+    }
 }

@@ -379,6 +379,7 @@ fn quick_grid_then_report_then_plot() {
             [
                 "config.json",
                 "episodes.csv",
+                "evals.csv", // the grid's runs evaluate on their budget
                 "sampling.csv",
                 "summary.json"
             ]
@@ -435,6 +436,102 @@ fn quick_grid_then_report_then_plot() {
         }
     }
 
+    let _ = std::fs::remove_dir_all(root);
+}
+
+/// `perch experiment ablations --quick` → `perch report`: one folder per point and
+/// seed, every run to its budget with evaluations, `--print-commands` names the same
+/// folders, and the page's ablation table holds each point against the configuration it
+/// changes, with the statistics sections beside it.
+#[test]
+fn quick_ablation_grid_then_report() {
+    let root = std::env::temp_dir().join(format!("perch-ablations-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let grid = root.join("grid");
+    let grid_s = grid.display().to_string();
+    let args = [
+        "experiment",
+        "ablations",
+        "--quick",
+        "--seeds",
+        "1",
+        "--out",
+        &grid_s,
+    ];
+    let said = stdout(&perch(&[&args[..], &["--jobs", "2"]].concat()));
+    assert!(said.contains("13 runs of 13 configurations"), "{said}");
+    let runs = run_folders(&grid);
+    assert_eq!(runs.len(), 13);
+    let printed = stdout(&perch(&[&args[..], &["--print-commands"]].concat()));
+    assert_eq!(printed.lines().count(), 13);
+    for (name, dir) in &runs {
+        assert!(printed.contains(&format!("/{name} ")) || printed.contains(&format!("/{name}\n")));
+        assert_eq!(
+            summary(dir)["total_steps"],
+            5400,
+            "{name}: the whole budget"
+        );
+        assert!(dir.join("evals.csv").is_file(), "{name}");
+    }
+    let config = |label: &str| {
+        let dir = runs
+            .iter()
+            .find(|(n, _)| n.contains(&format!("__{label}__")))
+            .unwrap()
+            .1;
+        config_without_out(dir)
+    };
+    assert_eq!(config("is-weights-false")["is_weights"], false);
+    assert_eq!(config("insert-priority-td")["insert_priority"], "td");
+    assert_eq!(
+        config("terminal-oversample-14.4")["terminal_oversample"],
+        14.4
+    );
+    assert_eq!(
+        config("cap-terminal-priority-median")["cap_terminal_priority"],
+        "median"
+    );
+
+    perch(&["report", &grid_s]);
+    let md = std::fs::read_to_string(grid.join("results.md")).unwrap();
+    let table = table_rows(&md, "## PER's parts, one at a time");
+    let labels: Vec<&str> = table.iter().map(|r| r[0].as_str()).collect();
+    for want in [
+        "PER, main",
+        "uniform, main",
+        "PER, IS weights false",
+        "PER, β over steps 10^5",
+        "PER, α 0.4",
+        "PER, α 1.0",
+        "PER, insertion at td",
+        "PER, replay 10^6",
+        "PER, replay 10^6, sort every 10^3",
+        "PER, falls capped at median",
+        "uniform, falls drawn × 14.4",
+        "PER, critic L2 0.01",
+        "uniform, critic L2 0.01",
+    ] {
+        assert!(labels.contains(&want), "{want} not in {labels:?}");
+    }
+    assert_eq!(table.len(), 13, "{labels:?}");
+    let against = |label: &str| table.iter().find(|r| r[0] == label).unwrap()[3].clone();
+    assert_eq!(
+        against("PER, replay 10^6, sort every 10^3"),
+        "PER, replay 10^6"
+    );
+    assert_eq!(against("uniform, falls drawn × 14.4"), "uniform, main");
+    assert_eq!(against("PER, α 0.4"), "PER, main");
+    for section in [
+        "## PER vs uniform, paired by seed",
+        "## After the first solve",
+        "## Compute",
+    ] {
+        assert!(md.contains(section), "{section}");
+    }
+    let compute = table_rows(&md, "## Compute");
+    assert_eq!(compute.len(), 14, "13 configurations and the total");
+    assert_eq!(compute[13][1], "13");
+    assert_eq!(compute[13][2], "70,200", "13 runs of 5,400 steps");
     let _ = std::fs::remove_dir_all(root);
 }
 

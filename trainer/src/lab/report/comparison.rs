@@ -25,14 +25,16 @@ pub(super) fn write_comparison(md: &mut String, groups: &[Group<'_>]) {
          PER run solves sooner than a uniform run, ties and undecidable pairs (both unsolved) \
          counted half: 0.5 means no difference, 1 means every PER run is sooner. *p* is exact \
          (all splits of the pooled runs enumerated) for small samples, else from the normal \
-         approximation with tie correction.\n"
+         approximation with tie correction. In brackets: the 95% percentile bootstrap \
+         interval of P(PER sooner) (each replay's runs resampled on their own; as in the table \
+         above).\n"
     );
     write_smallest_p(md, &pairs);
     let _ = writeln!(
         md,
-        "| grid point | PER solved | uniform solved | episodes: P(PER sooner) | episodes: p | env steps: P(PER sooner) | env steps: p |"
+        "| grid point | PER solved | uniform solved | episodes: P(PER sooner) | episodes: p | env steps: P(PER sooner) | env steps: p | episodes: P(PER sooner) [95% CI] |"
     );
-    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- |");
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- | --- |");
     for (per, uni) in pairs {
         write_row(md, per, uni);
     }
@@ -79,9 +81,10 @@ pub(super) fn write_smallest_p(md: &mut String, pairs: &[Pair<'_, '_>]) {
 fn write_row(md: &mut String, per: &Group<'_>, uni: &Group<'_>) {
     let (se, pe) = test_cells(&per.times(false), &uni.times(false));
     let (ss, ps) = test_cells(&per.times(true), &uni.times(true));
+    let interval = super::intervals::sooner_text(&per.times(false), &uni.times(false));
     let _ = writeln!(
         md,
-        "| {} | {} / {} | {} / {} | {se} | {pe} | {ss} | {ps} |",
+        "| {} | {} / {} | {} / {} | {se} | {pe} | {ss} | {ps} | {interval} |",
         per.point_label(),
         per.solved(),
         per.runs.len(),

@@ -1,7 +1,7 @@
 //! The *main configuration* section: every setting of the main configuration as
 //! `config.json` records it, and the settings that follow the swept ones.
 
-use super::groups::{Group, derived_keys};
+use super::groups::{Group, at_computed_default, derived_keys};
 use serde_json::Value;
 use std::fmt::Write as _;
 
@@ -25,7 +25,12 @@ pub(super) fn write_configurations(md: &mut String, groups: &[Group<'_>]) {
     md.push('\n');
     for key in derived_keys(groups) {
         let mut values: Vec<String> = Vec::new();
-        for g in groups.iter().filter(|g| g.replay == main.replay) {
+        let at_default = |g: &&Group<'_>| at_computed_default(&key, &g.config) != Some(false);
+        for g in groups
+            .iter()
+            .filter(|g| g.replay == main.replay)
+            .filter(at_default)
+        {
             let v = g.config.get(&key).map_or("—".into(), Value::to_string);
             values.push(format!("{v} ({})", g.point_label()));
         }

@@ -1,6 +1,6 @@
 //! The *Learning curves* section: one figure per paper figure ([`FIGURES`]) that has at
 //! least two configurations among the runs, each curve the mean over seeds with a band
-//! of one standard error.
+//! of its Student-t 95 % confidence interval.
 
 use super::groups::Group;
 use super::runs::RunData;
@@ -22,14 +22,15 @@ const MAX_POINTS: usize = 600;
 pub struct Curve {
     /// `(episode, mean over runs)`.
     pub mean: Vec<(f64, f64)>,
-    /// `(episode, mean - SE, mean + SE)`: one standard error of the mean over runs
-    /// (sample standard deviation / √runs; zero width for one run).
+    /// `(episode, mean - h, mean + h)`, `h = t(0.975, runs − 1) · SE`: the Student-t 95 %
+    /// confidence interval of the mean over runs (SE = sample standard deviation /
+    /// √runs; zero width for one run).
     pub band: Vec<(f64, f64, f64)>,
 }
 
 /// The learning curve of a set of runs: per episode, the mean over runs of each run's
-/// trailing mean return over [`CURVE_SMOOTHING`] episodes, with a band of one standard
-/// error of that mean. A run that has ended (solved, or out of budget) counts from then
+/// trailing mean return over [`CURVE_SMOOTHING`] episodes, with a band of the Student-t
+/// 95 % confidence interval of that mean. A run that has ended (solved, or out of budget) counts from then
 /// on with its final 100-episode average.
 pub fn learning_curve(runs: &[&RunData]) -> Curve {
     let longest = runs.iter().map(|r| r.episodes.len()).max().unwrap_or(0);
@@ -51,8 +52,13 @@ pub fn learning_curve(runs: &[&RunData]) -> Curve {
         if !ys.is_empty() {
             let x = (i + 1) as f64;
             let (m, se) = mean_and_se(&ys);
+            let h = if ys.len() < 2 {
+                0.0
+            } else {
+                super::intervals::t_975(ys.len() - 1) * se
+            };
             mean.push((x, m));
-            band.push((x, m - se, m + se));
+            band.push((x, m - h, m + h));
         }
         i = if i + step >= longest && i + 1 < longest {
             longest - 1
@@ -157,9 +163,10 @@ pub(super) fn write_curves(
     let _ = writeln!(
         md,
         "Return per episode, averaged over each run's last {CURVE_SMOOTHING} episodes, then the \
-         mean across seeds (line) ± one standard error of that mean (band: the sample standard \
-         deviation across seeds over √seeds, about a 68% confidence interval; with two seeds \
-         it spans exactly the two runs). A run that \
+         mean across seeds (line) with the Student-t 95% confidence interval of that mean \
+         (band: t(0.975, seeds − 1) times the sample standard deviation across seeds over \
+         √seeds; wide with few seeds: 12.7 standard errors each way for two, 4.3 for three, \
+         2.26 for ten). A run that \
          has ended (solved, or out of budget) counts from then on with its final 100-episode \
          average, so the curves do not drop when the best runs stop. Dashed: the solve \
          threshold. Each figure is also there as PNG (same name).\n"

@@ -11,12 +11,15 @@
 //!   configurations (the centre of the paper's one-at-a-time sweeps). Each group is
 //!   labelled by its replay and by what differs from the reference.
 //! - Settings *derived* from the swept ones (a default `perch train` computes from the
-//!   replay size) are part of their grid point, not a difference of their own.
+//!   replay size) are part of their grid point, not a difference of their own; one that
+//!   `perch train` computes (`rebalance_every`, `beta_steps`) set apart from its computed
+//!   value is a difference (an ablation), judged against that value.
 //! - Groups come sorted: the main configuration, then each sweep by value, then the rest;
 //!   PER before uniform at each point.
 
 use super::runs::RunData;
 use super::stats::Obs;
+use crate::lab::ablations::SETTING_NAMES;
 use crate::lab::paper::SWEEPS;
 use crate::runlog::Summary;
 use perch_core::replay::ReplayKind;
@@ -108,9 +111,14 @@ fn sweep_index(key: &str) -> Option<usize> {
     SWEEPS.iter().position(|s| s.key == key)
 }
 
-/// `replay 10^5`, `minibatch 16`, `τ 0.05`, or `key value`.
+/// `replay 10^5`, `minibatch 16`, `τ 0.05`, `α 0.4` (the ablations' names,
+/// [`SETTING_NAMES`]), or `key value`.
 fn setting_label(key: &str, value: &Value) -> String {
-    let name = sweep_index(key).map_or(key, |i| SWEEPS[i].name);
+    let ablation = SETTING_NAMES
+        .iter()
+        .find(|(k, _)| *k == key)
+        .map(|(_, n)| *n);
+    let name = sweep_index(key).map_or(ablation.unwrap_or(key), |i| SWEEPS[i].name);
     let v = match value.as_u64() {
         Some(n) if n >= 1000 && is_power_of_ten(n) => format!("10^{}", n.ilog10()),
         _ => match value {
@@ -191,8 +199,8 @@ fn sort_key(g: &Group<'_>) -> (usize, String, f64, bool, String) {
     }
 }
 
-/// The settings apart from replay, the swept ones and those `derived` from them, as a
-/// comparable string.
+/// The settings apart from replay, the swept ones and those `derived` from them (at
+/// their computed default, for those that have one), as a comparable string.
 fn family(config: &Map<String, Value>, derived: &[String]) -> String {
     let mut rest = config.clone();
     rest.remove("replay");
@@ -200,9 +208,29 @@ fn family(config: &Map<String, Value>, derived: &[String]) -> String {
         rest.remove(sweep.key);
     }
     for k in derived {
-        rest.remove(k);
+        if at_computed_default(k, config) != Some(false) {
+            rest.remove(k);
+        }
     }
     Value::Object(rest).to_string()
+}
+
+/// For a setting whose default `perch train` computes from other settings
+/// (`rebalance_every` from the replay and minibatch sizes, `beta_steps` from the step
+/// budget): whether `config` has it at that default. `None` for other settings, or when
+/// `config` lacks what the default needs.
+pub(super) fn at_computed_default(key: &str, config: &Map<String, Value>) -> Option<bool> {
+    let number = |k: &str| config.get(k).and_then(Value::as_u64);
+    let value = number(key)?;
+    let default = match key {
+        "rebalance_every" => crate::config::default_rebalance_every(
+            usize::try_from(number("buffer_size")?).ok()?,
+            usize::try_from(number("batch_size")?).ok()?,
+        ),
+        "beta_steps" => number("max_steps")?,
+        _ => return None,
+    };
+    Some(value == default)
 }
 
 /// The settings that follow the swept ones: not swept themselves, different between
@@ -219,11 +247,20 @@ pub fn derived_keys(groups: &[Group<'_>]) -> Vec<String> {
     keys.into_iter()
         .filter(|k| *k != "replay" && *k != "seed" && sweep_index(k).is_none())
         .filter(|k| {
-            let varies = groups
+            // A setting with a computed default is judged on the groups that have it
+            // there: one set apart from it (an ablation) is a difference of its own.
+            let judged: Vec<&Group<'_>> = groups
                 .iter()
-                .any(|g| g.config.get(*k) != groups[0].config.get(*k));
-            let follows = groups.iter().enumerate().all(|(i, g)| {
-                groups[i + 1..]
+                .filter(|g| at_computed_default(k, &g.config) != Some(false))
+                .collect();
+            let Some(first) = judged.first() else {
+                return false;
+            };
+            let varies = judged
+                .iter()
+                .any(|g| g.config.get(*k) != first.config.get(*k));
+            let follows = judged.iter().enumerate().all(|(i, g)| {
+                judged[i + 1..]
                     .iter()
                     .filter(|h| swept(h) == swept(g))
                     .all(|h| h.config.get(*k) == g.config.get(*k))
@@ -293,8 +330,8 @@ fn reference_config(
 }
 
 /// What `config` sets differently from `reference` (the replay and the `derived`
-/// settings aside), swept settings first, then by name; a setting missing on one side
-/// counts as different.
+/// settings aside, unless set apart from their computed default), swept settings
+/// first, then by name; a setting missing on one side counts as different.
 fn differences(
     reference: &Map<String, Value>,
     config: &Map<String, Value>,
@@ -304,8 +341,12 @@ fn differences(
     keys.sort_by_key(|k| (sweep_index(k).unwrap_or(SWEEPS.len()), *k));
     keys.dedup();
     keys.into_iter()
-        .filter(|k| *k != "replay" && *k != "seed" && !derived.contains(k))
-        .filter(|k| reference.get(*k) != config.get(*k))
+        .filter(|k| *k != "replay" && *k != "seed")
+        .filter(|k| match at_computed_default(k, config) {
+            // Set apart from its computed default: a difference whatever the reference.
+            Some(at_default) if derived.contains(k) => !at_default,
+            _ => !derived.contains(k) && reference.get(*k) != config.get(*k),
+        })
         .map(|k| (k.clone(), config.get(k).cloned().unwrap_or(Value::Null)))
         .collect()
 }

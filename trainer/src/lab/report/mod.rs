@@ -1,13 +1,15 @@
 //! `perch report` and `perch plot`: run folders in, `results.md` and figures out.
 //!
 //! One module per section of the page, in page order: `solve` (the criterion and the
-//! table of times to solve), `comparison` (PER vs uniform), `every_run`,
-//! `machines`, `curves` (learning curves), `sampling` (ranks and ages of sampled
+//! table of times to solve), `comparison` (PER vs uniform), `after_solve` (PER vs
+//! uniform paired by seed; then, after `ablation`'s table of PER's parts one at a time,
+//! the stability measure after the first solve), `every_run`, `machines`,
+//! `after_solve`'s compute, `curves` (learning curves), `sampling` (ranks and ages of sampled
 //! transitions), `falls` (terminal transitions in the buffers) and `configurations`
 //! (the main configuration); the unfinished and skipped runs close it. Below them:
 //! `runs` reads run folders, `groups` groups them by configuration and places each
 //! group in the paper's grid, `stats` holds the censored quantiles and the rank test,
-//! `text` the number formats. `plot_runs` is `perch plot`. Runs of the tasks beyond the
+//! `intervals` the bootstrap and Student-t 95 % intervals, `text` the number formats. `plot_runs` is `perch plot`. Runs of the tasks beyond the
 //! paper's pendulum make a page of their own, `task_page` (one section per task), from
 //! the same pieces; the paper's page is made from the pendulum runs alone, so task runs
 //! beside them change none of its bytes.
@@ -25,12 +27,15 @@
 //! - The page is a pure function of the run folders (and of whether a font is found):
 //!   the same folders make the same bytes.
 
+mod ablation;
+mod after_solve;
 mod comparison;
 mod configurations;
 mod curves;
 mod every_run;
 mod falls;
 mod groups;
+mod intervals;
 mod machines;
 mod plot_runs;
 mod runs;
@@ -169,8 +174,12 @@ fn paper_page(
     solve::write_criterion(&mut md, &groups);
     solve::write_solve_table(&mut md, &groups);
     comparison::write_comparison(&mut md, &groups);
+    after_solve::write_paired(&mut md, &groups);
+    ablation::write_ablations(&mut md, &groups);
+    after_solve::write_after_solve(&mut md, &groups);
     every_run::write_every_run(&mut md, &groups);
     machines::write_machines(&mut md, &groups);
+    after_solve::write_compute(&mut md, &groups);
     curves::write_curves(&mut md, &groups, fig_dir, figures)?;
     sampling::write_sampling(&mut md, &groups, fig_dir, figures)?;
     falls::write_falls(&mut md, &groups);

@@ -2,6 +2,7 @@
 //! to solve per configuration beside the paper's values ([`EPISODES_TO_SOLVE`]).
 
 use super::groups::Group;
+use super::intervals::{LOWER, RESAMPLES, UPPER, median_interval_text};
 use super::text::{median_iqr, thousands};
 use crate::lab::paper::EPISODES_TO_SOLVE;
 use perch_core::replay::ReplayKind;
@@ -40,19 +41,20 @@ pub(super) fn write_solve_table(md: &mut String, groups: &[Group<'_>]) {
     let _ = writeln!(md, "## Episodes and steps to solve\n");
     let _ = writeln!(
         md,
-        "| configuration | config | solved / runs | episodes to solve: median [IQR] | env steps to solve: median [IQR] | paper: episodes to solve |"
+        "| configuration | config | solved / runs | episodes to solve: median [IQR] | env steps to solve: median [IQR] | episodes: 95% CI of the median | paper: episodes to solve |"
     );
-    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- |");
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- |");
     for g in groups {
         let _ = writeln!(
             md,
-            "| {} | `{}` | {} / {} | {} | {} | {} |",
+            "| {} | `{}` | {} / {} | {} | {} | {} | {} |",
             g.label(),
             g.hash,
             g.solved(),
             g.runs.len(),
             median_iqr(&g.times(false)),
             median_iqr(&g.times(true)),
+            median_interval_text(&g.times(false)),
             paper_value(g)
         );
     }
@@ -62,7 +64,14 @@ pub(super) fn write_solve_table(md: &mut String, groups: &[Group<'_>]) {
          (`{{task}}__{{replay}}__{{label}}__{{config}}__{{seed}}`). Paper values: Hou et al. (2017), \
          read off their text and figures; the paper gives none for the minibatch sweep or τ = 0.05, \
          and for uniform replay only the trend from about 1,300 episodes at 10^4 to about 1,400 at \
-         10^6 (the 10^5 entry is that range, not a value of theirs).\n"
+         10^6 (the 10^5 entry is that range, not a value of theirs). The 95% interval of the \
+         median is a percentile bootstrap: {} resamples of the configuration's runs with \
+         replacement, fixed seed, the values ranked {} and {} of their sorted medians; an end that \
+         depends on unsolved runs is a bound. With three runs it can only span the runs \
+         themselves.\n",
+        thousands(RESAMPLES as f64),
+        thousands(LOWER as f64),
+        thousands(UPPER as f64)
     );
 }
 

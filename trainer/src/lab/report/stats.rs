@@ -83,7 +83,7 @@ pub fn quantile(obs: &[Obs], p: f64) -> Option<Quantile> {
 }
 
 /// `+1` if `a` certainly comes sooner than `b`, `-1` if certainly later, else `0`.
-fn score(a: Obs, b: Obs) -> i64 {
+pub(super) fn score(a: Obs, b: Obs) -> i64 {
     match (a.censored, b.censored) {
         (false, false) => match a.value.partial_cmp(&b.value) {
             Some(std::cmp::Ordering::Less) => 1,
@@ -94,6 +94,32 @@ fn score(a: Obs, b: Obs) -> i64 {
         (true, false) => -i64::from(b.value <= a.value),
         (true, true) => 0,
     }
+}
+
+/// The chance that a run of `a` is sooner than one of `b`, ties and undecidable pairs
+/// counted half: `(W + n1 n2) / (2 n1 n2)` with `W` the sum of the cross-pair scores
+/// (what [`gehan`] reports as [`RankTest::sooner`]); `None` if either is empty.
+pub fn sooner(a: &[Obs], b: &[Obs]) -> Option<f64> {
+    if a.is_empty() || b.is_empty() {
+        return None;
+    }
+    let w: i64 = a
+        .iter()
+        .map(|&x| b.iter().map(|&y| score(x, y)).sum::<i64>())
+        .sum();
+    let pairs = (a.len() * b.len()) as f64;
+    Some((w as f64 + pairs) / (2.0 * pairs))
+}
+
+/// The order of [`ordered`] on two quantiles: values by value, then bounds by bound
+/// (a bound leans on a run that never solved, which ranks after every solved one).
+pub fn quantile_order(a: &Quantile, b: &Quantile) -> std::cmp::Ordering {
+    let key = |q: &Quantile| match *q {
+        Quantile::Value(v) => (false, v),
+        Quantile::Above(v) => (true, v),
+    };
+    let (ka, kb) = (key(a), key(b));
+    ka.0.cmp(&kb.0).then(ka.1.total_cmp(&kb.1))
 }
 
 /// Most splits of the pooled runs that the exact test enumerates.
@@ -131,7 +157,7 @@ pub fn gehan(a: &[Obs], b: &[Obs]) -> Option<RankTest> {
         .map(|&x| pooled.iter().map(|&y| score(x, y)).sum())
         .collect();
     let w: i64 = u[..n1].iter().sum();
-    let sooner = (w as f64 + (n1 * n2) as f64) / (2 * n1 * n2) as f64;
+    let sooner = sooner(a, b)?;
     let splits = binomial(n as u64, n1 as u64);
     let (p, exact) = if splits <= EXACT_MAX {
         let mut extreme = 0u64;
@@ -249,6 +275,25 @@ mod tests {
         let t = gehan(&a, &b).unwrap();
         assert!(!t.exact && t.p < 1e-3 && t.p > 0.0, "{t:?}");
         assert_eq!(gehan(&a, &[]), None);
+    }
+
+    #[test]
+    fn sooner_is_the_tests_share_of_pairs() {
+        let a = solved(&[3.0, 8.0, 1.0]);
+        let mut b = solved(&[5.0, 2.0]);
+        b.push(Obs::censored(10.0));
+        let t = gehan(&a, &b).unwrap();
+        assert_eq!(sooner(&a, &b), Some(t.sooner));
+        // 1 beats 5, 2, c; 3 beats 5, c; 8 beats c: 6 of 9 pairs, none tied.
+        assert_eq!(sooner(&a, &b), Some(6.0 / 9.0));
+        assert_eq!(sooner(&a, &[]), None);
+        use std::cmp::Ordering::*;
+        let (v, above) = (Quantile::Value(900.0), Quantile::Above(500.0));
+        assert_eq!(quantile_order(&v, &above), Less);
+        assert_eq!(
+            quantile_order(&Quantile::Value(1.0), &Quantile::Value(2.0)),
+            Less
+        );
     }
 
     #[test]

@@ -244,13 +244,61 @@ fn curves_hold_ended_runs_at_their_final_average() {
     let Curve { mean, band } = learning_curve(&[&a, &b]);
     assert_eq!(mean.len(), 20);
     // Episode 20: a's trailing mean of 11..=20 is 15.5; b holds its avg100 of 10.
-    // With two runs, mean ± SE spans exactly the two values.
+    // With two runs the band is the mean ± t(0.975, 1) = 12.706 standard errors, and one
+    // SE spans exactly the two values (half their distance).
     assert_eq!(mean[19], (20.0, 12.75));
-    assert_eq!(band[19], (20.0, 10.0, 15.5));
+    let h = 12.706 * 2.75;
+    assert_eq!(band[19], (20.0, 12.75 - h, 12.75 + h));
     // Early on, the trailing mean covers the episodes so far: (1 + 2) / 2 for both.
     assert_eq!((mean[1], band[1]), ((2.0, 1.5), (2.0, 1.5, 1.5)));
     let (m, se) = mean_and_se(&[1.0, 2.0, 3.0, 4.0]);
     assert_eq!(m, 2.5);
     assert!((se - (5.0f64 / 3.0 / 4.0).sqrt()).abs() < 1e-12);
     assert_eq!(mean_and_se(&[7.0]), (7.0, 0.0));
+}
+
+/// A constructed curve: solved at episode 3, then the average falls back twice
+/// (episodes 5 and 8), spends 3 of the 7 episodes after the solve below the threshold,
+/// at worst 150 under it; the evaluation before the solve is left out.
+#[test]
+fn the_stability_measure_of_a_constructed_curve() {
+    use super::after_solve::after_solve;
+    let avgs = [
+        500.0, 900.0, 950.0, 970.0, 940.0, 960.0, 980.0, 800.0, 930.0, 990.0,
+    ];
+    let curve = |solved: u64, avgs: &[f64], evals: &[(u64, f64)]| {
+        let mut r = run(json!({}), 0, Some(solved), avgs.len() as u64);
+        for (e, &a) in r.episodes.iter_mut().zip(avgs) {
+            e.avg100 = a;
+        }
+        r.evals = evals
+            .iter()
+            .map(|&(total_steps, mean_return)| crate::runlog::EvalRow {
+                total_steps,
+                episode: 0,
+                mean_return,
+                std_return: 0.0,
+                min_return: mean_return,
+                max_return: mean_return,
+                mean_length: 0.0,
+            })
+            .collect();
+        r
+    };
+    // Episodes are 500 steps each: the solve at episode 3 is at step 1,500.
+    let evals = [(1_000, 10.0), (1_500, 1_000.0), (3_500, 600.0)];
+    let a = after_solve(&curve(3, &avgs, &evals), 950.0).unwrap();
+    assert_eq!(a.episodes, 7);
+    assert_eq!(a.fall_backs, 2);
+    assert!((a.share_below - 3.0 / 7.0).abs() < 1e-12);
+    assert_eq!(a.deepest, 150.0);
+    assert_eq!(a.evals, Some((800.0, 600.0)));
+    // Solved on the last episode: nothing after it.
+    assert_eq!(after_solve(&curve(10, &avgs, &[]), 950.0), None);
+    // Never below after the solve.
+    let steady = after_solve(&curve(1, &[960.0, 970.0, 955.0], &[]), 950.0).unwrap();
+    assert_eq!(
+        (steady.fall_backs, steady.deepest, steady.evals),
+        (0, 0.0, None)
+    );
 }

@@ -1,0 +1,104 @@
+//! The *PER's parts, one at a time* section, when the runs hold ablations: each
+//! configuration that differs from the main one in a setting the ablation grid changes
+//! ([`SETTING_NAMES`]), against the PER configuration it was changed from and against
+//! uniform's main configuration.
+//!
+//! Contract: an ablation's *reference* is the group of its replay whose differences are
+//! the ablation's swept ones alone (PER at replay 10^6 for an ablation there; the main
+//! configuration of its replay for the others); P(sooner) is the chance that a run of the ablation
+//! solves sooner than one of the reference ([`stats::sooner`]), with Gehan's test and
+//! the bootstrap interval of [`intervals`]. The section is left out when no group is an
+//! ablation, so pages of other grids are unchanged by it.
+
+use super::groups::Group;
+use super::intervals::{median_interval_text, sooner_text};
+use super::stats;
+use super::text::quantile_text;
+use crate::lab::ablations::SETTING_NAMES;
+use crate::lab::paper::SWEEPS;
+use perch_core::replay::ReplayKind;
+use std::fmt::Write as _;
+
+/// Whether `g` changes a setting the ablation grid changes.
+fn is_ablation(g: &Group<'_>) -> bool {
+    g.diffs
+        .iter()
+        .any(|(k, _)| SETTING_NAMES.iter().any(|(name, _)| name == k))
+}
+
+/// The group an ablation was changed from: of its replay, with exactly the ablation's
+/// swept differences.
+fn reference<'g, 'a>(groups: &'g [Group<'a>], g: &Group<'_>) -> Option<&'g Group<'a>> {
+    let swept: Vec<_> = g
+        .diffs
+        .iter()
+        .filter(|(k, _)| SWEEPS.iter().any(|s| s.key == k))
+        .cloned()
+        .collect();
+    groups
+        .iter()
+        .find(|r| r.replay == g.replay && r.diffs == swept)
+}
+
+/// The section (nothing when no group is an ablation).
+pub(super) fn write_ablations(md: &mut String, groups: &[Group<'_>]) {
+    let ablations: Vec<&Group<'_>> = groups.iter().filter(|g| is_ablation(g)).collect();
+    if ablations.is_empty() {
+        return;
+    }
+    let uniform_main = groups
+        .iter()
+        .find(|g| g.replay == Some(ReplayKind::Uniform) && g.diffs.is_empty());
+    let _ = writeln!(md, "## PER's parts, one at a time\n");
+    let _ = writeln!(
+        md,
+        "Each row changes one part of PER (or of uniform replay) and nothing else; *against* \
+         names the configuration it was changed from. *P(sooner)* is the chance that one of \
+         its runs solves in fewer episodes than one of that configuration's, ties and \
+         undecidable pairs counted half, with its 95% bootstrap interval; *p* is Gehan's \
+         test, as in *PER vs uniform*. The last column is the same chance against uniform \
+         replay's main configuration. Episodes to solve: the median with its 95% bootstrap \
+         interval.\n"
+    );
+    let _ = writeln!(
+        md,
+        "| configuration | solved / runs | episodes to solve: median [95% CI] | against | P(sooner) [95% CI] | p | P(sooner than uniform, main) [95% CI] |"
+    );
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- |");
+    let mut rows: Vec<&Group<'_>> = groups.iter().filter(|g| g.diffs.is_empty()).collect();
+    for a in &ablations {
+        if let Some(r) = reference(groups, a)
+            && !rows.iter().any(|g| std::ptr::eq(*g, r))
+        {
+            rows.push(r);
+        }
+        rows.push(a);
+    }
+    for g in rows {
+        let times = g.times(false);
+        let against = is_ablation(g).then(|| reference(groups, g)).flatten();
+        let (name, sooner, p) = match against {
+            Some(r) => {
+                let theirs = r.times(false);
+                let p =
+                    stats::gehan(&times, &theirs).map_or("—".into(), |t| format!("{:.3}", t.p));
+                (r.label(), sooner_text(&times, &theirs), p)
+            }
+            None => ("—".into(), "—".into(), "—".into()),
+        };
+        let vs_uniform = match uniform_main {
+            Some(u) if !std::ptr::eq(u, g) => sooner_text(&times, &u.times(false)),
+            _ => "—".into(),
+        };
+        let _ = writeln!(
+            md,
+            "| {} | {} / {} | {} {} | {name} | {sooner} | {p} | {vs_uniform} |",
+            g.label(),
+            g.solved(),
+            g.runs.len(),
+            quantile_text(stats::quantile(&times, 0.5)),
+            median_interval_text(&times),
+        );
+    }
+    md.push('\n');
+}
