@@ -31,8 +31,9 @@ pub struct Sweep {
 /// committed records (median 116,818), which leaves most of a run for the stability
 /// measure after the solve; uniform's solved at 395,354 steps or later (two of five
 /// not within 1,500,000), so at this budget a uniform run is mostly censored, which the
-/// censored statistics account for; and a run costs 10–15 minutes at the 450–730 steps/s
-/// the committed summaries record, so the grids fit a day on two cores.
+/// censored statistics account for; and a run costs 9–22 minutes at the 305–734 steps/s
+/// the main pair's committed summaries record, so this grid and the ablations' take one
+/// to two days on two cores (docs/cluster.md).
 pub const BUDGET: &[(&str, &str)] = &[
     ("--max-steps", "400000"),
     ("--stop-at-solve", "false"),
