@@ -188,6 +188,20 @@ pub struct PaperArgs {
     /// Seeds of each other configuration [default: 3, or --seeds if fewer].
     #[arg(long, value_name = "N")]
     pub sensitivity_seeds: Option<u64>,
+    /// Where and how the grid runs.
+    #[command(flatten)]
+    pub run: PaperRunArgs,
+    /// More `perch train` flags for every run, after `--` (e.g. `-- --preset lillicrap`);
+    /// not the grid's own (--replay, --buffer-size, --batch-size, --tau, --seed, --out,
+    /// and the budget's --max-steps, --stop-at-solve, --eval-every, --eval-episodes).
+    #[arg(last = true, value_name = "TRAIN_FLAGS")]
+    pub train_flags: Vec<String>,
+}
+
+/// What `perch experiment paper` and `ablations` share: where the runs go and how they
+/// run.
+#[derive(Debug, Args)]
+pub struct PaperRunArgs {
     /// Runs at a time [default: the number of cores].
     #[arg(long, value_name = "J")]
     pub jobs: Option<usize>,
@@ -200,11 +214,6 @@ pub struct PaperArgs {
     /// Print one `perch train` command per run (all runs, in order) and exit.
     #[arg(long)]
     pub print_commands: bool,
-    /// More `perch train` flags for every run, after `--` (e.g. `-- --preset lillicrap`);
-    /// not the grid's own (--replay, --buffer-size, --batch-size, --tau, --seed, --out,
-    /// and the budget's --max-steps, --stop-at-solve, --eval-every, --eval-episodes).
-    #[arg(last = true, value_name = "TRAIN_FLAGS")]
-    pub train_flags: Vec<String>,
 }
 
 /// Arguments of `perch experiment ablations`.
@@ -213,19 +222,10 @@ pub struct AblationArgs {
     /// Seeds 0..N of each configuration [default: 5; 2 with --quick].
     #[arg(long, value_name = "N")]
     pub seeds: Option<u64>,
-    /// Runs at a time [default: the number of cores].
-    #[arg(long, value_name = "J")]
-    pub jobs: Option<usize>,
-    /// Folder of the run folders (and of logs/); the paper grid's by default, whose main
-    /// runs and PER at replay 10^6 it shares.
-    #[arg(long, value_name = "DIR", default_value = "runs/paper")]
-    pub out: PathBuf,
-    /// Tiny networks (--hidden 16,16) and 5,400 steps per run, for tests.
-    #[arg(long)]
-    pub quick: bool,
-    /// Print one `perch train` command per run (all runs, in order) and exit.
-    #[arg(long)]
-    pub print_commands: bool,
+    /// Where and how the grid runs (the paper grid's folder by default, whose main runs
+    /// and PER at replay 10^6 it shares).
+    #[command(flatten)]
+    pub run: PaperRunArgs,
     /// More `perch train` flags for every run, after `--`; not the paper grid's own nor
     /// a flag an ablation sets.
     #[arg(last = true, value_name = "TRAIN_FLAGS")]
@@ -581,32 +581,32 @@ fn check_grid_out(out: &std::path::Path) -> anyhow::Result<()> {
 /// `perch experiment paper`: print the commands, or run the grid.
 fn experiment_paper(args: &PaperArgs) -> anyhow::Result<()> {
     use perch_trainer::lab::experiment;
-    check_grid_out(&args.out)?;
+    check_grid_out(&args.run.out)?;
     let (main, sensitivity) = perch_trainer::lab::paper::SEEDS;
-    let seeds = args.seeds.unwrap_or(if args.quick { 2 } else { main });
+    let seeds = args.seeds.unwrap_or(if args.run.quick { 2 } else { main });
     let plan = experiment::paper(&experiment::PaperOptions {
         seeds,
         sensitivity_seeds: args.sensitivity_seeds.unwrap_or(sensitivity.min(seeds)),
-        quick: args.quick,
+        quick: args.run.quick,
         train_flags: args.train_flags.clone(),
-        out: args.out.clone(),
+        out: args.run.out.clone(),
     })?;
-    run_grid(&plan, args.print_commands, args.jobs)
+    run_grid(&plan, args.run.print_commands, args.run.jobs)
 }
 
 /// `perch experiment ablations`: print the commands, or run the grid.
 fn experiment_ablations(args: &AblationArgs) -> anyhow::Result<()> {
     use perch_trainer::lab::{ablations, experiment};
-    check_grid_out(&args.out)?;
+    check_grid_out(&args.run.out)?;
     let plan = experiment::ablations(&experiment::AblationOptions {
         seeds: args
             .seeds
-            .unwrap_or(if args.quick { 2 } else { ablations::SEEDS }),
-        quick: args.quick,
+            .unwrap_or(if args.run.quick { 2 } else { ablations::SEEDS }),
+        quick: args.run.quick,
         train_flags: args.train_flags.clone(),
-        out: args.out.clone(),
+        out: args.run.out.clone(),
     })?;
-    run_grid(&plan, args.print_commands, args.jobs)
+    run_grid(&plan, args.run.print_commands, args.run.jobs)
 }
 
 /// `perch experiment tasks`: print the commands, or run the grid.

@@ -19,7 +19,7 @@
 //!   used, one where `summary.json` does not say) of the finished runs, per configuration
 //!   and in total.
 
-use super::comparison::pairs;
+use super::comparison::section_pairs;
 use super::groups::Group;
 use super::runs::RunData;
 use super::stats::Obs;
@@ -243,12 +243,9 @@ pub fn sign_test_p(k: usize, n: usize) -> f64 {
 /// The *Paired by seed* section: at each grid point with both replays, the seeds run
 /// with both, how many each replay solved sooner, and the sign test.
 pub(super) fn write_paired(md: &mut String, groups: &[Group<'_>]) {
-    let pairs = pairs(groups);
-    let _ = writeln!(md, "## PER vs uniform, paired by seed\n");
-    if pairs.is_empty() {
-        let _ = writeln!(md, "No grid point has finished runs of both replays.\n");
+    let Some(pairs) = section_pairs(md, "PER vs uniform, paired by seed", groups) else {
         return;
-    }
+    };
     let _ = writeln!(
         md,
         "Runs of one seed start from the same initial networks and the same transitions \

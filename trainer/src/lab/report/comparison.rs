@@ -12,12 +12,9 @@ pub(super) type Pair<'g, 'a> = (&'g Group<'a>, &'g Group<'a>);
 /// The section: how the test reads, the smallest p-values the run counts allow, and one
 /// row per grid point with both replays.
 pub(super) fn write_comparison(md: &mut String, groups: &[Group<'_>]) {
-    let pairs = pairs(groups);
-    let _ = writeln!(md, "## PER vs uniform\n");
-    if pairs.is_empty() {
-        let _ = writeln!(md, "No grid point has finished runs of both replays.\n");
+    let Some(pairs) = section_pairs(md, "PER vs uniform", groups) else {
         return;
-    }
+    };
     let _ = writeln!(
         md,
         "At each grid point that has runs of both replays: Gehan's generalisation of the \
@@ -39,6 +36,22 @@ pub(super) fn write_comparison(md: &mut String, groups: &[Group<'_>]) {
         write_row(md, per, uni);
     }
     md.push('\n');
+}
+
+/// Writes the heading of a section on `pairs`, and its note when there are none;
+/// `None` then.
+pub(super) fn section_pairs<'g, 'a>(
+    md: &mut String,
+    heading: &str,
+    groups: &'g [Group<'a>],
+) -> Option<Vec<Pair<'g, 'a>>> {
+    let pairs = pairs(groups);
+    let _ = writeln!(md, "## {heading}\n");
+    if pairs.is_empty() {
+        let _ = writeln!(md, "No grid point has finished runs of both replays.\n");
+        return None;
+    }
+    Some(pairs)
 }
 
 /// Every PER group with the uniform group of the same grid point, in table order.
