@@ -12,12 +12,9 @@ pub(super) type Pair<'g, 'a> = (&'g Group<'a>, &'g Group<'a>);
 /// The section: how the test reads, the smallest p-values the run counts allow, and one
 /// row per grid point with both replays.
 pub(super) fn write_comparison(md: &mut String, groups: &[Group<'_>]) {
-    let pairs = pairs(groups);
-    let _ = writeln!(md, "## PER vs uniform\n");
-    if pairs.is_empty() {
-        let _ = writeln!(md, "No grid point has finished runs of both replays.\n");
+    let Some(pairs) = section_pairs(md, "PER vs uniform", groups) else {
         return;
-    }
+    };
     let _ = writeln!(
         md,
         "At each grid point that has runs of both replays: Gehan's generalisation of the \
@@ -25,18 +22,36 @@ pub(super) fn write_comparison(md: &mut String, groups: &[Group<'_>]) {
          PER run solves sooner than a uniform run, ties and undecidable pairs (both unsolved) \
          counted half: 0.5 means no difference, 1 means every PER run is sooner. *p* is exact \
          (all splits of the pooled runs enumerated) for small samples, else from the normal \
-         approximation with tie correction.\n"
+         approximation with tie correction. In brackets: the 95% percentile bootstrap \
+         interval of P(PER sooner) (each replay's runs resampled on their own; as in the table \
+         above).\n"
     );
     write_smallest_p(md, &pairs);
     let _ = writeln!(
         md,
-        "| grid point | PER solved | uniform solved | episodes: P(PER sooner) | episodes: p | env steps: P(PER sooner) | env steps: p |"
+        "| grid point | PER solved | uniform solved | episodes: P(PER sooner) | episodes: p | env steps: P(PER sooner) | env steps: p | episodes: P(PER sooner) [95% CI] |"
     );
-    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- |");
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- | --- |");
     for (per, uni) in pairs {
         write_row(md, per, uni);
     }
     md.push('\n');
+}
+
+/// Writes the heading of a section on `pairs`, and its note when there are none;
+/// `None` then.
+pub(super) fn section_pairs<'g, 'a>(
+    md: &mut String,
+    heading: &str,
+    groups: &'g [Group<'a>],
+) -> Option<Vec<Pair<'g, 'a>>> {
+    let pairs = pairs(groups);
+    let _ = writeln!(md, "## {heading}\n");
+    if pairs.is_empty() {
+        let _ = writeln!(md, "No grid point has finished runs of both replays.\n");
+        return None;
+    }
+    Some(pairs)
 }
 
 /// Every PER group with the uniform group of the same grid point, in table order.
@@ -79,9 +94,10 @@ pub(super) fn write_smallest_p(md: &mut String, pairs: &[Pair<'_, '_>]) {
 fn write_row(md: &mut String, per: &Group<'_>, uni: &Group<'_>) {
     let (se, pe) = test_cells(&per.times(false), &uni.times(false));
     let (ss, ps) = test_cells(&per.times(true), &uni.times(true));
+    let interval = super::intervals::sooner_text(&per.times(false), &uni.times(false));
     let _ = writeln!(
         md,
-        "| {} | {} / {} | {} / {} | {se} | {pe} | {ss} | {ps} |",
+        "| {} | {} / {} | {} / {} | {se} | {pe} | {ss} | {ps} | {interval} |",
         per.point_label(),
         per.solved(),
         per.runs.len(),
