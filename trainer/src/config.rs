@@ -153,7 +153,7 @@ pub struct TrainConfig {
     /// hidden layers and the critic's first (before the action joins); by the batch in
     /// updates, by running statistics when acting, in the targets and, folded into the
     /// dense layers, in the exported blob.
-    #[arg(long = "batch-norm", action = clap::ArgAction::SetTrue)]
+    #[arg(long = "batch-norm", num_args = 0..=1, default_value_t = false, default_missing_value = "true", action = clap::ArgAction::Set)]
     #[serde(default)]
     pub batch_norm: bool,
     /// Ornstein–Uhlenbeck mean-reversion rate θ.
@@ -171,7 +171,7 @@ pub struct TrainConfig {
     /// the exported blob carries. Off by default: statistics frozen from the short
     /// pre-learning episodes misdescribe the states a good policy reaches later (what
     /// runs with it did: docs/engineering-notes.md).
-    #[arg(long = "obs-norm", action = clap::ArgAction::SetTrue)]
+    #[arg(long = "obs-norm", num_args = 0..=1, default_value_t = false, default_missing_value = "true", action = clap::ArgAction::Set)]
     pub obs_norm: bool,
     /// Priority exponent α of prioritized replay (of the ranks, or of the priorities for
     /// proportional).

@@ -290,6 +290,7 @@ mod tests {
             actor_opt: AdamConfig::default(),
             critic_opt: AdamConfig::default(),
             td3: None,
+            batch_norm: false,
         };
         let mut rng = Pcg64::seed_from_u64(5);
         let hidden = HiddenSizes { h1: 8, h2: 6 };

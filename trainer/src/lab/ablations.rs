@@ -24,7 +24,11 @@
 //! - Uniform replay drawing falls 14.4 times as often as their share: PER's measured
 //!   factor in its main configuration (docs/results.md, *Falls in the replay buffer*).
 //! - The paper's preset with Lillicrap et al.'s critic L2 of 10^-2 (the paper says
-//!   there is L2 but gives no value), with both replays.
+//!   there is L2 but gives no value), with both replays; and with Lillicrap et al.'s
+//!   batch normalisation (`--batch-norm`), with both replays.
+//! - The deviations the README gives reasons for, each undone once (PER): no actor
+//!   warm-up (`--actor-delay 0`), TD targets not clipped, observations normalised by the
+//!   statistics of the first transitions (`--obs-norm`).
 
 #[cfg(doc)]
 use crate::lab::paper::BUDGET;
@@ -45,7 +49,7 @@ pub struct Ablation {
 pub const SEEDS: u64 = 5;
 
 /// The ablation grid, in the order it runs and the report lists it.
-pub const ABLATIONS: [Ablation; 13] = [
+pub const ABLATIONS: [Ablation; 18] = [
     Ablation {
         label: "main",
         replay: ReplayKind::Rank,
@@ -111,10 +115,35 @@ pub const ABLATIONS: [Ablation; 13] = [
         replay: ReplayKind::Uniform,
         flags: &[("--critic-l2", "1e-2")],
     },
+    Ablation {
+        label: "batch-norm",
+        replay: ReplayKind::Rank,
+        flags: &[("--batch-norm", "true")],
+    },
+    Ablation {
+        label: "batch-norm",
+        replay: ReplayKind::Uniform,
+        flags: &[("--batch-norm", "true")],
+    },
+    Ablation {
+        label: "actor-delay-0",
+        replay: ReplayKind::Rank,
+        flags: &[("--actor-delay", "0")],
+    },
+    Ablation {
+        label: "clip-targets-false",
+        replay: ReplayKind::Rank,
+        flags: &[("--clip-targets", "false")],
+    },
+    Ablation {
+        label: "obs-norm",
+        replay: ReplayKind::Rank,
+        flags: &[("--obs-norm", "true")],
+    },
 ];
 
 /// The `config.json` keys the ablations change, with the name the report gives each.
-pub const SETTING_NAMES: [(&str, &str); 8] = [
+pub const SETTING_NAMES: [(&str, &str); 12] = [
     ("is_weights", "IS weights"),
     ("beta_steps", "β over steps"),
     ("alpha", "α"),
@@ -123,4 +152,8 @@ pub const SETTING_NAMES: [(&str, &str); 8] = [
     ("cap_terminal_priority", "falls capped at"),
     ("terminal_oversample", "falls drawn ×"),
     ("critic_l2", "critic L2"),
+    ("batch_norm", "batch norm"),
+    ("actor_delay", "actor delay"),
+    ("clip_targets", "TD targets clipped"),
+    ("obs_norm", "obs. normalised"),
 ];
