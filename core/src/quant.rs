@@ -53,16 +53,26 @@ use crate::mlp::{Activation, Actor, Normalisation, Shape};
 
 #[cfg(perch_dsp)]
 mod dsp;
+pub mod packed;
+mod view;
+
+pub use view::{QActorView, QDenseRef, QTables};
 
 /// The largest magnitude of a quantized activation.
 pub const QMAX: i32 = 127;
 
 /// The requantisation of one hidden row (module doc, step 3):
 /// `q = clamp(((acc · mult + 2^31) >> 32 + ⌊2^shift / 2⌋) >> shift, lo, 127)`.
+///
+/// `repr(C)`, three words in this order, `half` derived from `shift`: the Cortex-M4
+/// kernel loads a row's three with one `LDM` (`quant/dsp.rs`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(C)]
 pub struct Requant {
     /// `2^30 ≤ mult < 2^31`: the f32 factor's significand times 2^7.
     mult: i32,
+    /// `⌊2^shift / 2⌋` (0 for shift 0, at most 2^30).
+    half: i32,
     /// `0 ≤ shift ≤ 31`: the factor is `mult · 2^−(32 + shift)`.
     shift: u32,
 }
@@ -77,6 +87,7 @@ impl Requant {
     /// The factor 1/4.
     pub const QUARTER: Self = Self {
         mult: 1 << 30,
+        half: 0,
         shift: 0,
     };
 
@@ -91,12 +102,15 @@ impl Requant {
             return None;
         }
         let significand = (bits & 0x007f_ffff) | 0x0080_0000;
+        // factor = significand · 2^(exponent − 150) = mult · 2^−(157 − exponent);
+        // exponent is in 94..=125 (checked above), so shift is in 0..=31.
+        let shift = 125u32.wrapping_sub(exponent);
         Some(Self {
             // < 2^31: fits i32.
             mult: (significand << 7) as i32,
-            // factor = significand · 2^(exponent − 150) = mult · 2^−(157 − exponent);
-            // exponent ≤ 125 (checked above), so no wrap.
-            shift: 125u32.wrapping_sub(exponent),
+            // ⌊2^shift / 2⌋ ≤ 2^30: fits i32.
+            half: (1u32.wrapping_shl(shift) >> 1) as i32,
+            shift,
         })
     }
 
@@ -114,24 +128,32 @@ impl Requant {
             .wrapping_mul(i64::from(self.mult))
             .wrapping_add(1 << 31)
             >> 32) as i32;
-        // ⌊2^shift / 2⌋ (in u32: 2^31 would be negative as i32), < 2^31.
-        let half = (1u32.wrapping_shl(self.shift) >> 1) as i32;
-        high.wrapping_add(half).wrapping_shr(self.shift)
+        // |high| < 2^30 and half ≤ 2^30: the sum does not wrap.
+        high.wrapping_add(self.half).wrapping_shr(self.shift)
     }
 }
 
 /// Quantizes one input value: `sat(roundf(x · mult))` (module doc, step 1).
+///
+/// Computed without `roundf`, to the same integer: `t = x · mult` clamped to
+/// `[-127, 127]` (NaN stays NaN), `i = t` rounded toward zero (`as`: NaN gives 0), then
+/// one step away from zero if the remainder `t − i` (exact in f32, `|t| ≤ 127`) is at
+/// least one half in magnitude: rounding half away from zero, then saturating, as the
+/// module doc says (checked against `libm::roundf` in the tests).
 #[inline]
 pub fn quantize_input(x: f32, mult: f32) -> i8 {
-    let t = libm::roundf(x * mult);
-    if t >= 127.0 {
-        127
-    } else if t <= -127.0 {
-        -127
+    let t = (x * mult).clamp(-127.0, 127.0);
+    let i = t as i32;
+    let rest = t - i as f32;
+    let q = if rest >= 0.5 {
+        i.wrapping_add(1)
+    } else if rest <= -0.5 {
+        i.wrapping_sub(1)
     } else {
-        // An integer in (-127, 127), or NaN, which `as` maps to 0.
-        t as i8
-    }
+        i
+    };
+    // |t| ≤ 127 and |rest| < 1: q is in [-127, 127] (and 0 for NaN).
+    q as i8
 }
 
 /// `init + Σ w[i] · x[i]` in int32 (exact under the decoder's bias bound).
@@ -144,20 +166,24 @@ pub fn dot_i8<const N: usize>(w: &[i8; N], x: &[i8; N], init: i32) -> i32 {
 
 /// One int8 dense layer: `acc[j] = bias[j] + Σ weights[j][i] · x[i]`, pre-activation
 /// `scale[j] · acc[j]`.
+///
+/// `repr(C)` with the weights last: they start 8 · `OUT` bytes into a 4-aligned struct,
+/// so at a 4-byte-aligned address, as the Cortex-M4's word-loading kernel wants.
 #[derive(Debug, Clone, PartialEq)]
+#[repr(C)]
 pub struct QDense<const IN: usize, const OUT: usize> {
-    pub(crate) weights: [[i8; IN]; OUT],
     pub(crate) bias: [i32; OUT],
     pub(crate) scale: [f32; OUT],
+    pub(crate) weights: [[i8; IN]; OUT],
 }
 
 impl<const IN: usize, const OUT: usize> QDense<IN, OUT> {
     /// Zero weights and biases, scale 1.
     pub const fn zeroed() -> Self {
         Self {
-            weights: [[0; IN]; OUT],
             bias: [0; OUT],
             scale: [1.0; OUT],
+            weights: [[0; IN]; OUT],
         }
     }
 
@@ -190,10 +216,8 @@ impl<const IN: usize, const OUT: usize> QDense<IN, OUT> {
         self.map_rows(x, &[(); OUT], acc, |a, _| a, true);
     }
 
-    /// `out[j] = f(acc[j], &params[j])` for every row, each accumulator handed on as it is
-    /// computed (no array of them); `portable` forces [`dot_i8`] on every target.
     #[inline(always)]
-    pub(crate) fn map_rows<P, T>(
+    fn map_rows<P, T>(
         &self,
         x: &[i8; IN],
         params: &[P; OUT],
@@ -201,20 +225,31 @@ impl<const IN: usize, const OUT: usize> QDense<IN, OUT> {
         f: impl Fn(i32, &P) -> T,
         portable: bool,
     ) {
-        #[cfg(perch_dsp)]
-        if !portable {
-            dsp::map_rows(&self.weights, &self.bias, x, params, out, f);
-            return;
-        }
-        let _ = portable;
-        for (((o, row), b), p) in out
-            .iter_mut()
-            .zip(&self.weights)
-            .zip(&self.bias)
-            .zip(params)
-        {
-            *o = f(dot_i8(row, x, *b), p);
-        }
+        map_rows(&self.weights, &self.bias, x, params, out, f, portable);
+    }
+}
+
+/// `out[j] = f(bias[j] + Σ w[j][i] · x[i], &params[j])` for every row, each accumulator
+/// handed on as it is computed (no array of them); `portable` forces [`dot_i8`] on every
+/// target, otherwise the Cortex-M4 uses its unpacked `SMLAD` kernel.
+#[inline(always)]
+pub(crate) fn map_rows<const IN: usize, const OUT: usize, P, T>(
+    w: &[[i8; IN]; OUT],
+    bias: &[i32; OUT],
+    x: &[i8; IN],
+    params: &[P; OUT],
+    out: &mut [T; OUT],
+    f: impl Fn(i32, &P) -> T,
+    portable: bool,
+) {
+    #[cfg(perch_dsp)]
+    if !portable {
+        dsp::map_rows(w, bias, x, params, out, f);
+        return;
+    }
+    let _ = portable;
+    for (((o, row), b), p) in out.iter_mut().zip(w).zip(bias).zip(params) {
+        *o = f(dot_i8(row, x, *b), p);
     }
 }
 
@@ -318,77 +353,28 @@ impl<const OBS: usize, const H1: usize, const H2: usize, const ACT: usize>
     /// The quantized observation (module doc, step 1).
     #[inline]
     pub fn quantize_obs(&self, obs: &[f32; OBS]) -> [i8; OBS] {
-        let x = match &self.normalisation {
-            Some(n) => n.apply(obs),
-            None => *obs,
-        };
-        let mut q = [0i8; OBS];
-        for ((q, x), m) in q.iter_mut().zip(&x).zip(&self.input_mult) {
-            *q = quantize_input(*x, *m);
-        }
-        q
+        QActorView::from(self).quantize_obs(obs)
     }
 
-    /// Computes the action for one observation (module doc). Allocates nothing, cannot
-    /// panic; the stack holds the int8 activations and one layer's accumulators.
+    /// Computes the action for one observation (module doc): [`QActorView::forward`] of
+    /// this actor's view, so the same bits as a view over its blob. Allocates nothing,
+    /// cannot panic.
     #[inline]
     pub fn forward(&self, obs: &[f32; OBS]) -> [f32; ACT] {
-        self.forward_with(obs, false)
+        QActorView::from(self).forward(obs)
     }
 
     /// [`QActor::forward`] with the portable integer kernel on every target: the
-    /// reference the Cortex-M4 kernel is checked against.
+    /// reference the Cortex-M4 kernels are checked against.
     pub fn forward_portable(&self, obs: &[f32; OBS]) -> [f32; ACT] {
-        self.forward_with(obs, true)
+        QActorView::from(self).forward_portable(obs)
     }
 
-    #[inline(always)]
-    fn forward_with(&self, obs: &[f32; OBS], portable: bool) -> [f32; ACT] {
-        let [act1, act2, act3] = self.activations;
-        let q0 = self.quantize_obs(obs);
-        let q1 = hidden_layer(&self.layer1, &self.hidden1, &q0, act1, portable);
-        let q2 = hidden_layer(&self.layer2, &self.hidden2, &q1, act2, portable);
-        let mut a = [0.0f32; ACT];
-        let layer3 = &self.layer3;
-        layer3.map_rows(
-            &q2,
-            &layer3.scale,
-            &mut a,
-            |acc, s| acc as f32 * *s,
-            portable,
-        );
-        for ((a, scale), offset) in a
-            .iter_mut()
-            .zip(&self.action_scale)
-            .zip(&self.action_offset)
-        {
-            *a = *scale * act3.apply(*a) + *offset;
-        }
-        a
+    /// The Cortex-M4's packed path with its instructions emulated in Rust
+    /// ([`QActorView::forward_emulated`]).
+    pub fn forward_emulated(&self, obs: &[f32; OBS]) -> [f32; ACT] {
+        QActorView::from(self).forward_emulated(obs)
     }
-}
-
-/// One hidden layer: accumulate, then requantise with the activation's clamp (ReLU:
-/// `[0, 127]`; the decoder admits only ReLU and identity, whose clamp is
-/// `[-127, 127]`). The clamp is a constant of each loop, so the Cortex-M4 gets `USAT`.
-#[inline(always)]
-fn hidden_layer<const IN: usize, const OUT: usize>(
-    layer: &QDense<IN, OUT>,
-    hidden: &Hidden<OUT>,
-    x: &[i8; IN],
-    act: Activation,
-    portable: bool,
-) -> [i8; OUT] {
-    let mut q = [0i8; OUT];
-    let requant = &hidden.requant;
-    if act == Activation::Relu {
-        let f = |acc: i32, r: &Requant| r.high(acc).clamp(0, QMAX) as i8;
-        layer.map_rows(x, requant, &mut q, f, portable);
-    } else {
-        let f = |acc: i32, r: &Requant| r.high(acc).clamp(-QMAX, QMAX) as i8;
-        layer.map_rows(x, requant, &mut q, f, portable);
-    }
-    q
 }
 
 /// Calibration statistics for [`quantize`]: the largest magnitude of every layer's input

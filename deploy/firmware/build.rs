@@ -9,7 +9,8 @@
 //!
 //! Outputs in `OUT_DIR`: `policy.blob`, `obs.bin` (copies, so `include_bytes!` has fixed
 //! paths) and `config.rs` with `type FwActor = ActorView<'static, obs, h1, h2, act>`
-//! (`QActor<obs, h1, h2, act>` for an int8 blob, with the cfg `fw_int8`), the blob's length and the padding that aligns its f32 body in flash, and the task
+//! (`QActorView<'static, obs, h1, h2, act>` for an int8 blob, with the cfg `fw_int8`),
+//! the blob's length and the padding that aligns its body in flash, and the task
 //! `TASK` (whose loop configuration the firmware runs), both read from the blob's header.
 //! A blob that does not decode, names no registered task or does not fit its task fails
 //! the build with a message saying so.
@@ -64,24 +65,27 @@ pub fn main() {
             header.shape.obs
         );
     }
-    // A float actor runs in place from flash (perch_core::view): its f32 body must sit at
-    // a 4-byte-aligned address, so the firmware puts this many bytes before the blob in a
-    // 4-aligned static. An int8 blob is decoded into a static `QActor` (no alignment need).
+    // Either actor runs in place from flash (perch_core::view::ActorView for f32,
+    // perch_core::quant::QActorView for int8): the blob's body (its first f32, or its
+    // first 4-byte array for int8) must sit at a 4-byte-aligned address, so the firmware
+    // puts this many bytes before the blob in a 4-aligned static.
     println!("cargo::rustc-check-cfg=cfg(fw_int8)");
-    let (actor_type, pad) = match header.data_type {
-        perch_core::blob::DataType::F32 => {
-            let body_offset = perch_core::view::body_offset(&header, blob.len())
-                .unwrap_or_else(|| panic!("{}: shorter than its header says", blob_path.display()));
-            (
-                "perch_core::view::ActorView<'static, ",
-                (4 - body_offset % 4) % 4,
-            )
-        }
+    let (actor_type, body_offset) = match header.data_type {
+        perch_core::blob::DataType::F32 => (
+            "perch_core::view::ActorView<'static, ",
+            perch_core::view::body_offset(&header, blob.len()),
+        ),
         perch_core::blob::DataType::Int8 => {
             println!("cargo::rustc-cfg=fw_int8");
-            ("perch_core::quant::QActor<", 0)
+            (
+                "perch_core::quant::QActorView<'static, ",
+                perch_core::blob::int8::body_offset(&header, blob.len()),
+            )
         }
     };
+    let body_offset = body_offset
+        .unwrap_or_else(|| panic!("{}: shorter than its header says", blob_path.display()));
+    let pad = (4 - body_offset % 4) % 4;
     fs::write(out.join("policy.blob"), &blob).expect("write OUT_DIR/policy.blob");
     fs::write(out.join("obs.bin"), &obs).expect("write OUT_DIR/obs.bin");
     let s = header.shape;
@@ -93,6 +97,8 @@ pub fn main() {
          pub const BLOB_PAD: usize = {pad};\n\
          /// Observation entries per tick.\npub const OBS: usize = {};\n\
          /// Action entries per tick.\npub const ACT: usize = {};\n\
+         /// First hidden layer's size (the int8 view's tables).\n#[allow(dead_code)]\npub const FW_H1: usize = {};\n\
+         /// Second hidden layer's size.\n#[allow(dead_code)]\npub const FW_H2: usize = {};\n\
          /// The task the blob was trained on (its loop configuration is the firmware's).\n\
          pub const TASK: perch_tasks::Task = perch_tasks::Task::{task:?};\n\
          /// Extra back-to-back inferences after the replay (0: none).\n\
@@ -103,7 +109,9 @@ pub fn main() {
         s.act,
         blob.len(),
         s.obs,
-        s.act
+        s.act,
+        s.h1,
+        s.h2
     );
     fs::write(out.join("config.rs"), config).expect("write OUT_DIR/config.rs");
 }

@@ -50,6 +50,6 @@ pub mod task;
 pub use control::{ControlLoop, Fault, LoopConfig, SafeAction, TickRecord};
 pub use error::Error;
 pub use plant::{Clock, Plant, Policy};
-pub use policy::{decode_loop, task_view_loop, view_loop};
+pub use policy::{decode_loop, task_qview_loop, task_view_loop, view_loop};
 pub use stats::Stats;
 pub use task::loop_config;

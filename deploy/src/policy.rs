@@ -16,7 +16,7 @@ use crate::error::Error;
 use crate::plant::Policy;
 use perch_core::blob::{self, Header};
 use perch_core::mlp::Actor;
-use perch_core::quant::QActor;
+use perch_core::quant::{QActor, QActorView, QTables};
 use perch_core::view::ActorView;
 use perch_tasks::Task;
 
@@ -44,6 +44,17 @@ impl<const OBS: usize, const H1: usize, const H2: usize, const ACT: usize> Polic
 /// [`Policy::act`] is [`ActorView::forward`], the same bits as the decoded [`Actor`].
 impl<const OBS: usize, const H1: usize, const H2: usize, const ACT: usize> Policy<OBS, ACT>
     for ActorView<'_, OBS, H1, H2, ACT>
+{
+    #[inline]
+    fn act(&self, obs: &[f32; OBS]) -> [f32; ACT] {
+        self.forward(obs)
+    }
+}
+
+/// An int8 view over a blob's bytes ([`QActorView`]): [`Policy::act`] is
+/// [`QActorView::forward`], the same bits as the decoded [`QActor`].
+impl<const OBS: usize, const H1: usize, const H2: usize, const ACT: usize> Policy<OBS, ACT>
+    for QActorView<'_, OBS, H1, H2, ACT>
 {
     #[inline]
     fn act(&self, obs: &[f32; OBS]) -> [f32; ACT] {
@@ -134,11 +145,45 @@ pub fn task_view_loop<'a, const OBS: usize, const H1: usize, const H2: usize, co
     ),
     Error,
 > {
+    view_loop(bytes, task_config(task, clock_hz)?)
+}
+
+/// [`task_view_loop`] for an int8 blob: validates `bytes` once, fills `tables` with the
+/// view's derived constants and builds `task`'s loop running the int8 actor in place
+/// ([`QActorView::from_blob`]: no weight is copied).
+///
+/// # Errors
+/// As [`task_view_loop`] (a float blob is [`perch_core::Error::BlobDataTypeMismatch`]);
+/// on error `tables` is untouched.
+pub fn task_qview_loop<'a, const OBS: usize, const H1: usize, const H2: usize, const ACT: usize>(
+    task: Task,
+    bytes: &'a [u8],
+    tables: &'a mut QTables<OBS, H1, H2>,
+    clock_hz: u64,
+) -> Result<
+    (
+        ControlLoop<QActorView<'a, OBS, H1, H2, ACT>, OBS, ACT>,
+        Header,
+    ),
+    Error,
+> {
+    let config = task_config(task, clock_hz)?;
+    ControlLoop::new(Unit, config)?;
+    let (view, header) = QActorView::from_blob(bytes, tables)?;
+    let control = ControlLoop::new(view, config)?;
+    Ok((control, header))
+}
+
+/// `task`'s loop configuration for a clock of `clock_hz` ticks per second.
+fn task_config<const OBS: usize, const ACT: usize>(
+    task: Task,
+    clock_hz: u64,
+) -> Result<LoopConfig<OBS, ACT>, Error> {
     let period = clock_hz
         .checked_mul(task.spec().control_period_us)
         .ok_or(Error::ConfigClockRate { hz: clock_hz })?
         / 1_000_000;
-    view_loop(bytes, crate::loop_config(task, period)?)
+    crate::loop_config(task, period)
 }
 
 /// A policy that is never run: lets [`decode_loop`] check a configuration up front.

@@ -514,6 +514,34 @@ fn parse_int8(bytes: &[u8]) -> Result<super::Parsed<'_>, Error> {
     Ok(parsed)
 }
 
+/// Offset of the body (the first 4-byte array) from the start of an int8 blob of
+/// `blob_len` bytes with this header, or `None` if the blob is shorter than its header
+/// says. A blob placed so that `address + body_offset` is a multiple of 4 can be viewed
+/// in place ([`crate::quant::QActorView`]).
+pub fn body_offset(header: &Header, blob_len: usize) -> Option<usize> {
+    let body = body_len(header.shape, header.normalised)?;
+    blob_len.checked_sub(body.checked_add(CRC_LEN)?)
+}
+
+/// Every check of [`decode_into`] for an actor of shape `expected`, in its order; the
+/// header and the body's arrays as wire bytes (in [`layout`] order, lengths checked).
+pub(crate) fn validated(bytes: &[u8], expected: Shape) -> Result<(Header, [&[u8]; FIELDS]), Error> {
+    let parsed = parse_int8(bytes)?;
+    if parsed.header.shape != expected {
+        return Err(Error::BlobShapeMismatch {
+            expected,
+            found: parsed.header.shape,
+        });
+    }
+    let fields = body_fields(&parsed.header, parsed.body)?;
+    check_fields(expected, parsed.header.activations, &fields)?;
+    let wire = fields.map(|(_, v)| match v {
+        Values::Wire(b, _) => b,
+        _ => &[][..],
+    });
+    Ok((parsed.header, wire))
+}
+
 /// Decodes an int8 blob into `actor` in place (no allocation) and returns the header.
 ///
 /// Checks in the order of `docs/blob-format.md`: structure (as [`super::decode_header`]),
@@ -523,16 +551,14 @@ pub fn decode_into<const OBS: usize, const H1: usize, const H2: usize, const ACT
     bytes: &[u8],
     actor: &mut QActor<OBS, H1, H2, ACT>,
 ) -> Result<Header, Error> {
-    let parsed = parse_int8(bytes)?;
-    let expected = QActor::<OBS, H1, H2, ACT>::SHAPE;
-    if parsed.header.shape != expected {
-        return Err(Error::BlobShapeMismatch {
-            expected,
-            found: parsed.header.shape,
-        });
+    let (header, fields) = validated(bytes, QActor::<OBS, H1, H2, ACT>::SHAPE)?;
+    let lens = layout(header.shape, header.normalised).ok_or(Error::BlobInvalidShape {
+        shape: header.shape,
+    })?;
+    let mut typed = [Values::Wire(&[], Elem::F32); FIELDS];
+    for ((t, b), (_, elem, _)) in typed.iter_mut().zip(fields).zip(lens) {
+        *t = Values::Wire(b, elem);
     }
-    let fields = body_fields(&parsed.header, parsed.body)?;
-    check_fields(expected, parsed.header.activations, &fields)?;
     let [
         mean,
         std,
@@ -550,7 +576,7 @@ pub fn decode_into<const OBS: usize, const H1: usize, const H2: usize, const ACT
         w1,
         w2,
         w3,
-    ] = fields.map(|(_, v)| v);
+    ] = typed;
     let f32_into = |dst: &mut [f32], src: Values<'_>| {
         for (i, d) in dst.iter_mut().enumerate() {
             *d = src.f32_at(i);
@@ -582,8 +608,8 @@ pub fn decode_into<const OBS: usize, const H1: usize, const H2: usize, const ACT
     let hidden2 = hidden(&scale2, &range2, 2)?;
 
     // Validated: from here on nothing fails.
-    actor.activations = parsed.header.activations;
-    if parsed.header.normalised {
+    actor.activations = header.activations;
+    if header.normalised {
         let n = actor
             .normalisation
             .get_or_insert_with(Normalisation::identity);
@@ -627,7 +653,7 @@ pub fn decode_into<const OBS: usize, const H1: usize, const H2: usize, const ACT
     actor.hidden2 = hidden2;
     f32_into(&mut actor.action_scale, scale);
     f32_into(&mut actor.action_offset, offset);
-    Ok(parsed.header)
+    Ok(header)
 }
 
 fn fill_layer<const IN: usize, const OUT: usize>(

@@ -1,26 +1,331 @@
 //! The Cortex-M4 (Armv7E-M DSP extension; compiled where `core/build.rs` sets
-//! `cfg(perch_dsp)`, the `thumbv7em-*` targets) kernel behind [`super::QDense::accumulate`]:
-//! int8 dot products with `SXTB16` and `SMLAD`, as CMSIS-NN computes them.
+//! `cfg(perch_dsp)`, the `thumbv7em-*` targets) int8 kernels: dot products with `SXTB16`
+//! and `SMLAD`, as CMSIS-NN computes them.
 //!
 //! `SXTB16 d, w` sign-extends bytes 0 and 2 of `w` into the two halfwords of `d`;
 //! with `ROR #8` it takes bytes 1 and 3. `SMLAD d, a, b, acc` adds both halfword
-//! products to `acc`: `acc + a.lo · b.lo + a.hi · b.hi`. So four int8 weights of a row
-//! and four int8 inputs, each loaded as one little-endian word, cost two `SXTB16` for
-//! the weights and two `SMLAD`; the inputs are widened once per layer (not per row) into
-//! `(x0, x2), (x1, x3)` halfword pairs, and rows go four at a time so that each widened
-//! pair serves four rows.
+//! products to `acc`: `acc + a.lo · b.lo + a.hi · b.hi`.
+//!
+//! Two paths:
+//! - [`Asm`], the packed kernels of `quant/packed.rs` (inputs already int16 pairs in
+//!   the weights' order), each a single assembly block: a hidden layer two rows at a
+//!   time with the loop counted down, per eight inputs one `LDM` of four pair words
+//!   shared by both rows, one `LDM`/`LDRD` of each row's eight weights, four `SXTB16` and
+//!   four `SMLAD` per row (19 instructions per 16 multiply-accumulates, fully unrolled over
+//!   the inputs), then each row's requantisation (`LDM` of its [`Requant`], `SMMLAR`,
+//!   `ASR`, `USAT`) stored as the next layer's int16 pair entry. [`Asm`] checks its
+//!   preconditions (shape, alignment, offsets in reach) itself and hands anything else to
+//!   [`Emulated`], so it is safe to call with any arguments.
+//! - [`map_rows`], for layers that are not packable (e.g. 9 observations): int8 inputs
+//!   widened per call into `(x0, x2), (x1, x3)` pairs, rows four at a time.
 //!
 //! Numerics: the same integers as the portable [`super::dot_i8`]. Integer addition is
 //! associative, and `SMLAD` wraps modulo 2^32 (setting the sticky Q flag) exactly as
 //! `wrapping_add` does, so the order of the pair sums does not matter; the decoder's
-//! bias bound means no sum wraps anyway. Elements past the last whole group of four take
-//! the portable loop.
+//! bias bound means no sum wraps anyway. `SMMLAR d, n, m, a` is `(a · 2^32 + n · m +
+//! 2^31) >> 32`, i.e. [`Requant`]'s rounded high word plus its `half`, which cannot wrap
+//! (`|high| < 2^30`, `half ≤ 2^30`); `ASR` by the shift (0..=31) and `USAT #7` (clamp to
+//! `[0, 127]`) finish [`Requant::apply`] for ReLU.
 //!
-//! `core::arch::arm`'s `__sxtb16` and `__smlad` are unstable (`stdarch_arm_dsp`), so each
-//! instruction is a one-line `asm!` on registers only, and the loops around them are
-//! safe Rust, except the hot loop over whole groups of four rows ([`quad_asm`]), one
-//! assembly block with each row's weights at a constant offset from the first's: the
-//! compiled loop keeps a pointer per row and spills them on large layers.
+//! `core::arch::arm`'s `__sxtb16` and `__smlad` are unstable (`stdarch_arm_dsp`), hence
+//! `asm!`. The blocks name their registers (`LDM` lists must be in ascending order,
+//! which compiler-chosen registers do not promise); r6, r7 (the frame pointer), sp and pc
+//! are never used.
+
+use super::Requant;
+use super::packed::{Emulated, Kernels, Pairs, packable};
+
+/// The packed kernels in assembly (module doc).
+pub(crate) struct Asm;
+
+/// The largest `LDRD`/`LDR` offset the hidden kernel uses (`IN` bytes, the second row's
+/// weights) must be an `LDRD` immediate: a multiple of 4 up to 1020.
+const MAX_ROW_BYTES: usize = 1020;
+
+/// `p` is 4-byte aligned.
+#[inline(always)]
+fn aligned<T>(p: *const T) -> bool {
+    (p as usize).is_multiple_of(4)
+}
+
+/// The eight-input step of the hidden kernel: with r12 the pairs, r11 the first row's
+/// weights and the second row `IN` bytes further, r0/r1 the two rows' sums.
+macro_rules! hidden_step8 {
+    () => {
+        concat!(
+            "ldm r12!, {{r2, r3, r4, r5}}\n",
+            "ldrd r8, r9, [r11, #{inb}]\n",
+            "sxtb16 r10, r8\n",
+            "smlad r1, r10, r2, r1\n",
+            "sxtb16 r8, r8, ror #8\n",
+            "smlad r1, r8, r3, r1\n",
+            "sxtb16 r10, r9\n",
+            "smlad r1, r10, r4, r1\n",
+            "sxtb16 r9, r9, ror #8\n",
+            "smlad r1, r9, r5, r1\n",
+            "ldm r11!, {{r8, r9}}\n",
+            "sxtb16 r10, r8\n",
+            "smlad r0, r10, r2, r0\n",
+            "sxtb16 r8, r8, ror #8\n",
+            "smlad r0, r8, r3, r0\n",
+            "sxtb16 r10, r9\n",
+            "smlad r0, r10, r4, r0\n",
+            "sxtb16 r9, r9, ror #8\n",
+            "smlad r0, r9, r5, r0\n",
+        )
+    };
+}
+
+/// The last four inputs of the hidden kernel when `IN % 8 == 4`.
+macro_rules! hidden_step4 {
+    () => {
+        concat!(
+            "ldm r12!, {{r2, r3}}\n",
+            "ldr r8, [r11, #{inb}]\n",
+            "sxtb16 r10, r8\n",
+            "smlad r1, r10, r2, r1\n",
+            "sxtb16 r8, r8, ror #8\n",
+            "smlad r1, r8, r3, r1\n",
+            "ldr r8, [r11], #4\n",
+            "sxtb16 r10, r8\n",
+            "smlad r0, r10, r2, r0\n",
+            "sxtb16 r8, r8, ror #8\n",
+            "smlad r0, r8, r3, r0\n",
+        )
+    };
+}
+
+/// Requantises the sum in r0 (`$a = "r0"`) or r1 with the next [`Requant`] at r3
+/// (post-incremented; r5, r8, r9 take its three words) and stores it as the halfword at
+/// byte `$off` of r4.
+macro_rules! requant_store {
+    ($a:literal, $off:literal) => {
+        concat!(
+            "ldm r3!, {{r5, r8, r9}}\n",
+            "smmlar ",
+            $a,
+            ", ",
+            $a,
+            ", r5, r8\n",
+            "asr ",
+            $a,
+            ", ",
+            $a,
+            ", r9\n",
+            "usat ",
+            $a,
+            ", #7, ",
+            $a,
+            "\n",
+            "strh ",
+            $a,
+            ", [r4, #",
+            $off,
+            "]\n",
+        )
+    };
+}
+
+/// One pair of rows of the hidden kernel, stored at bytes `$o0` and `$o1` of r4.
+/// Entry: r2 biases, r3 requantisations, r4 output, r11 the first row's weights, r12
+/// the pairs. Exit: r2, r3 past the pair's entries, r11 at the next pair's first row,
+/// r12 back at the pairs' start.
+macro_rules! hidden_pair {
+    ($o0:literal, $o1:literal) => {
+        concat!(
+            "ldm r2!, {{r0, r1}}\n",
+            "push {{r2, r3, r4, r5}}\n",
+            ".rept {n8}\n",
+            hidden_step8!(),
+            ".endr\n",
+            ".if {t4}\n",
+            hidden_step4!(),
+            ".endif\n",
+            "pop {{r2, r3, r4, r5}}\n",
+            "sub r12, r12, #{xb}\n",
+            "add r11, r11, #{inb}\n",
+            requant_store!("r0", $o0),
+            requant_store!("r1", $o1),
+        )
+    };
+}
+
+/// One pair of rows of the four-input hidden kernel: the pairs in r9, r10, stored at
+/// bytes `$o0` and `$o1` of r4 (r5, r8, r12 scratch).
+macro_rules! hidden4_pair {
+    ($o0:literal, $o1:literal) => {
+        concat!(
+            "ldm r2!, {{r0, r1}}\n",
+            "ldm r11!, {{r5, r8}}\n",
+            "sxtb16 r12, r5\n",
+            "smlad r0, r12, r9, r0\n",
+            "sxtb16 r5, r5, ror #8\n",
+            "smlad r0, r5, r10, r0\n",
+            "sxtb16 r12, r8\n",
+            "smlad r1, r12, r9, r1\n",
+            "sxtb16 r8, r8, ror #8\n",
+            "smlad r1, r8, r10, r1\n",
+            "ldm r3!, {{r5, r8, r12}}\n",
+            "smmlar r0, r0, r5, r8\n",
+            "asr r0, r0, r12\n",
+            "usat r0, #7, r0\n",
+            "strh r0, [r4, #",
+            $o0,
+            "]\n",
+            "ldm r3!, {{r5, r8, r12}}\n",
+            "smmlar r1, r1, r5, r8\n",
+            "asr r1, r1, r12\n",
+            "usat r1, #7, r1\n",
+            "strh r1, [r4, #",
+            $o1,
+            "]\n",
+        )
+    };
+}
+
+impl Kernels for Asm {
+    #[inline(always)]
+    fn hidden_relu<const IN: usize, const OUT: usize>(
+        w: &[[i8; IN]; OUT],
+        bias: &[i32; OUT],
+        requant: &[Requant; OUT],
+        x: &Pairs<IN>,
+        out: &mut Pairs<OUT>,
+    ) {
+        if !packable(IN, OUT) || IN > MAX_ROW_BYTES || !aligned(w.as_ptr()) {
+            Emulated::hidden_relu(w, bias, requant, x, out);
+            return;
+        }
+        let quads = OUT / 4;
+        if IN == 4 {
+            // SAFETY (the four-input kernel; every pointer below is 4-byte aligned: `w`
+            // checked above, the others by their types, `Pairs` being `align(4)` and
+            // `Requant` three `i32`s):
+            // - reads: the two pair words of `x` (its 4 inputs); per pair of rows two
+            //   bias words, the rows' 8 weight bytes (`IN == 4`, rows contiguous) and two
+            //   `Requant`s (12 bytes each, `repr(C)`), post-incremented; `quads` loops of
+            //   two pairs cover exactly the `OUT` rows, biases and requantisations.
+            // - writes: four halfwords per loop, at bytes 0, 2, 4, 6 of r4, which then
+            //   moves 8: `OUT` halfwords in all, the whole of `out` (`OUT % 4 == 0`), each
+            //   row `j` at halfword `slot(j)`.
+            // - registers: all named ones are declared clobbered or `inout`; `quads ≥ 1`
+            //   so the count-down loop ends; flags (and the sticky Q) are clobbered.
+            unsafe {
+                core::arch::asm!(
+                    "ldm r12, {{r9, r10}}",
+                    "2:",
+                    hidden4_pair!("0", "4"),
+                    hidden4_pair!("2", "6"),
+                    "add r4, r4, #8",
+                    "subs lr, lr, #1",
+                    "bne 2b",
+                    inout("r2") bias.as_ptr() => _,
+                    inout("r3") requant.as_ptr() => _,
+                    inout("r4") out.0.as_mut_ptr() => _,
+                    inout("r11") w.as_ptr() => _,
+                    inout("r12") x.0.as_ptr() => _,
+                    inout("lr") quads => _,
+                    out("r0") _,
+                    out("r1") _,
+                    out("r5") _,
+                    out("r8") _,
+                    out("r9") _,
+                    out("r10") _,
+                    options(nostack)
+                );
+            }
+            return;
+        }
+        // SAFETY (the general kernel, `IN ≥ 8`, `IN % 4 == 0`, `IN ≤ 1020`; pointers
+        // 4-byte aligned as above, and every row starts 4-aligned since `IN % 4 == 0`):
+        // - reads, per pair of rows: two bias words; the `2 · IN` bytes of the pairs
+        //   (`LDM` with writeback, then rewound by `SUB #2·IN`); each row's `IN` weight
+        //   bytes, the first row's through `LDM`/`LDR` with writeback, the second's at
+        //   offset `IN` from the first's current position (`LDRD`/`LDR` immediates: `IN`
+        //   is a multiple of 4 below 1021), then `ADD #IN` moves past the second row; two
+        //   `Requant`s. `quads` loops of two pairs read exactly `OUT` rows.
+        // - writes: as the four-input kernel, the `OUT` halfwords of `out`.
+        // - stack: each pair pushes four words and pops them before anything else uses
+        //   the stack (no `nostack`); sp is back where it was at the end.
+        // - registers and flags: as the four-input kernel.
+        unsafe {
+            core::arch::asm!(
+                "2:",
+                hidden_pair!("0", "4"),
+                hidden_pair!("2", "6"),
+                "add r4, r4, #8",
+                "subs lr, lr, #1",
+                "bne 2b",
+                n8 = const IN / 8,
+                t4 = const (IN % 8) / 4,
+                inb = const IN,
+                xb = const 2 * IN,
+                inout("r2") bias.as_ptr() => _,
+                inout("r3") requant.as_ptr() => _,
+                inout("r4") out.0.as_mut_ptr() => _,
+                inout("r11") w.as_ptr() => _,
+                inout("r12") x.0.as_ptr() => _,
+                inout("lr") quads => _,
+                out("r0") _,
+                out("r1") _,
+                out("r5") _,
+                out("r8") _,
+                out("r9") _,
+                out("r10") _,
+            );
+        }
+    }
+
+    #[inline(always)]
+    fn row<const IN: usize>(w: &[i8; IN], x: &Pairs<IN>, init: i32) -> i32 {
+        if IN < 4 || !IN.is_multiple_of(4) || !aligned(w.as_ptr()) {
+            return Emulated::row(w, x, init);
+        }
+        let acc: i32;
+        // SAFETY: `w` is 4-byte aligned (checked) and `IN % 4 == 0`; the block reads the
+        // `IN` weight bytes (`LDM`/`LDR` with writeback, eight then four at a time) and
+        // the `2 · IN` bytes of `x` (4-aligned by type) once each, writes no memory and
+        // no stack; every named register is declared.
+        unsafe {
+            core::arch::asm!(
+                ".rept {n8}",
+                "ldm r12!, {{r2, r3, r4, r5}}",
+                "ldm r11!, {{r8, r9}}",
+                "sxtb16 r10, r8",
+                "smlad r0, r10, r2, r0",
+                "sxtb16 r8, r8, ror #8",
+                "smlad r0, r8, r3, r0",
+                "sxtb16 r10, r9",
+                "smlad r0, r10, r4, r0",
+                "sxtb16 r9, r9, ror #8",
+                "smlad r0, r9, r5, r0",
+                ".endr",
+                ".if {t4}",
+                "ldm r12!, {{r2, r3}}",
+                "ldr r8, [r11], #4",
+                "sxtb16 r10, r8",
+                "smlad r0, r10, r2, r0",
+                "sxtb16 r8, r8, ror #8",
+                "smlad r0, r8, r3, r0",
+                ".endif",
+                n8 = const IN / 8,
+                t4 = const (IN % 8) / 4,
+                inout("r0") init => acc,
+                inout("r11") w.as_ptr() => _,
+                inout("r12") x.0.as_ptr() => _,
+                out("r2") _,
+                out("r3") _,
+                out("r4") _,
+                out("r5") _,
+                out("r8") _,
+                out("r9") _,
+                out("r10") _,
+                options(readonly, nostack)
+            );
+        }
+        acc
+    }
+}
 
 /// `SXTB16 r, x`: bytes 0 and 2 of `x`, sign-extended to halfwords.
 #[inline(always)]

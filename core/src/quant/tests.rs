@@ -251,3 +251,171 @@ fn the_widest_accumulator_does_not_wrap() {
     l.accumulate(&[127; 64], &mut acc);
     assert_eq!(acc[1], -i32::MAX);
 }
+
+/// A quantized actor with arbitrary integers: weights over the whole int8 range (−128
+/// included), biases up to the decoder's bound, requantisation factors over the whole
+/// admitted range, ReLU or identity hidden layers.
+fn random_qactor<const O: usize, const H1: usize, const H2: usize, const A: usize>(
+    rng: &mut Pcg64,
+) -> Box<QActor<O, H1, H2, A>> {
+    let mut q = Box::new(QActor::<O, H1, H2, A>::zeroed());
+    fn layer<const I: usize, const N: usize>(rng: &mut Pcg64, l: &mut QDense<I, N>) {
+        for w in l.weights.as_flattened_mut() {
+            *w = rng.random();
+        }
+        let bound = i32::MAX - (I as i32) * 128 * 127;
+        for b in &mut l.bias {
+            *b = match rng.random_range(0..4) {
+                0 => rng.random_range(-bound..=bound),
+                1 => [bound, -bound][rng.random_range(0..2)],
+                _ => rng.random_range(-20_000..20_000),
+            };
+        }
+        for s in &mut l.scale {
+            *s = rng.random_range(1e-4f32..1e-2);
+        }
+    }
+    fn requant(rng: &mut Pcg64, r: &mut [Requant]) {
+        for r in r {
+            // Mostly factors that keep outputs in range, some anywhere in [2^-33, 2^-1).
+            let factor = if rng.random_range(0..4) == 0 {
+                f32::from_bits(rng.random_range((94u32 << 23)..(126u32 << 23)))
+            } else {
+                rng.random_range(1e-4f32..2e-2)
+            };
+            *r = Requant::from_f32(factor).unwrap();
+        }
+    }
+    layer(rng, &mut q.layer1);
+    layer(rng, &mut q.layer2);
+    layer(rng, &mut q.layer3);
+    requant(rng, &mut q.hidden1.requant);
+    requant(rng, &mut q.hidden2.requant);
+    for m in &mut q.input_mult {
+        *m = rng.random_range(10.0f32..200.0);
+    }
+    let hidden = [Activation::Relu, Activation::Identity];
+    q.activations = [
+        hidden[usize::from(rng.random_range(0..4) == 0)],
+        hidden[usize::from(rng.random_range(0..4) == 0)],
+        Activation::Tanh,
+    ];
+    q.action_scale = core::array::from_fn(|i| 1.0 + i as f32);
+    q
+}
+
+/// The packed path's layout (emulated instructions) against the portable path, bit for
+/// bit, on `cases` random actors of this shape and random observations.
+fn packed_matches_portable<const O: usize, const H1: usize, const H2: usize, const A: usize>(
+    seed: u64,
+    cases: usize,
+) {
+    let mut rng = Pcg64::seed_from_u64(seed);
+    for case in 0..cases {
+        let q = random_qactor::<O, H1, H2, A>(&mut rng);
+        for _ in 0..8 {
+            let obs: [f32; O] = core::array::from_fn(|_| match rng.random_range(0..8) {
+                0 => [f32::NAN, f32::INFINITY, -1e30, 0.0][rng.random_range(0..4)],
+                _ => rng.random_range(-2.0f32..2.0),
+            });
+            let want = q.forward_portable(&obs).map(f32::to_bits);
+            assert_eq!(
+                q.forward_emulated(&obs).map(f32::to_bits),
+                want,
+                "{O}-{H1}-{H2}-{A} case {case} {:?}",
+                q.activations
+            );
+            assert_eq!(q.forward(&obs).map(f32::to_bits), want);
+        }
+    }
+}
+
+#[test]
+fn the_packed_path_is_the_portable_path_bit_for_bit() {
+    let n = if cfg!(miri) { 1 } else { 12 };
+    // The shipped pendulum and double-pendulum shapes (the double pendulum's 9 inputs
+    // take the unpacked first layer), IN % 8 == 4 tails, a four-input layer, and shapes
+    // that are not packable at all (the unpacked path throughout).
+    packed_matches_portable::<4, 64, 64, 1>(1, n);
+    packed_matches_portable::<9, 64, 64, 1>(2, n);
+    packed_matches_portable::<11, 16, 16, 3>(3, n);
+    packed_matches_portable::<4, 12, 20, 2>(4, n);
+    packed_matches_portable::<8, 4, 8, 1>(5, n);
+    packed_matches_portable::<12, 28, 8, 3>(6, n);
+    packed_matches_portable::<3, 13, 7, 2>(7, n);
+    packed_matches_portable::<4, 8, 6, 1>(8, n);
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(if cfg!(miri) { 2 } else { 64 }))]
+
+    /// One packed hidden layer and one packed row on arbitrary integers: exactly the
+    /// portable sums, requantised and stored at their slots.
+    #[test]
+    fn packed_kernels_equal_the_portable_sums(
+        w in proptest::collection::vec(proptest::num::i8::ANY, 24 * 12),
+        x in proptest::collection::vec(-127i8..=127, 24),
+        bias in proptest::collection::vec(-1_000_000i32..1_000_000, 12),
+        factor in 1e-6f32..0.4,
+    ) {
+        use packed::{Emulated, Kernels, Pairs};
+        let mut rows = [[0i8; 24]; 12];
+        for (r, c) in rows.iter_mut().zip(w.chunks(24)) {
+            r.copy_from_slice(c);
+        }
+        let x: [i8; 24] = x.try_into().unwrap();
+        let b: [i32; 12] = bias.try_into().unwrap();
+        let r = [Requant::from_f32(factor).unwrap(); 12];
+        let mut out = Pairs::<12>::ZERO;
+        let p = Pairs::pack(&x);
+        Emulated::hidden_relu(&rows, &b, &r, &p, &mut out);
+        let got = out.unpack();
+        for j in 0..12 {
+            let acc = dot_i8(&rows[j], &x, b[j]);
+            proptest::prop_assert_eq!(Emulated::row(&rows[j], &p, b[j]), acc);
+            proptest::prop_assert_eq!(got[j], r[j].apply(acc, 0));
+        }
+        proptest::prop_assert_eq!(Pairs::pack(&got).unpack(), got);
+    }
+}
+
+#[test]
+fn pairs_put_every_input_at_its_slot() {
+    let x: [i8; 8] = core::array::from_fn(|i| i as i8 + 1);
+    assert_eq!(packed::Pairs::pack(&x).0, [1, 3, 2, 4, 5, 7, 6, 8]);
+    assert_eq!(packed::Pairs::pack(&x).unpack(), x);
+    // A permutation within each group of four.
+    let slots: std::vec::Vec<usize> = (0..8).map(packed::slot).collect();
+    assert_eq!(slots, [0, 2, 1, 3, 4, 6, 5, 7]);
+    assert!(packed::packable(4, 64) && packed::packable(400, 300));
+    assert!(!packed::packable(9, 64) && !packed::packable(64, 1) && !packed::packable(0, 0));
+}
+
+/// The documented formula, `sat(roundf(x · m))` with NaN giving 0.
+fn quantize_input_reference(x: f32, m: f32) -> i8 {
+    let t = libm::roundf(x * m);
+    if t >= 127.0 {
+        127
+    } else if t <= -127.0 {
+        -127
+    } else {
+        t as i8
+    }
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(if cfg!(miri) { 16 } else { 20_000 }))]
+
+    /// Any f32 bits (NaN, infinities, subnormals, half-way values near every integer).
+    #[test]
+    fn input_quantisation_is_saturated_roundf(xb in proptest::num::u32::ANY, m in 0.01f32..400.0, k in -130i32..130) {
+        let x = f32::from_bits(xb);
+        proptest::prop_assert_eq!(quantize_input(x, m), quantize_input_reference(x, m));
+        // Exact half-way points and their neighbours.
+        for t in [k as f32 + 0.5, k as f32 - 0.5, k as f32] {
+            for v in [t, f32::from_bits(t.to_bits().wrapping_add(1)), f32::from_bits(t.to_bits().wrapping_sub(1))] {
+                proptest::prop_assert_eq!(quantize_input(v, 1.0), quantize_input_reference(v, 1.0), "{}", v);
+            }
+        }
+    }
+}

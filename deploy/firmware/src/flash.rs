@@ -6,11 +6,14 @@
 //! their plant and clock differ. It uses the crate root's generated `config.rs` (see
 //! `build.rs`): `FwActor`, `OBS`, `ACT`, `TASK`, `BLOB_LEN` and `BLOB_PAD`.
 //!
-//! Invariant: the blob sits `BLOB_PAD` bytes into a 4-aligned static, which puts its f32
-//! body at a 4-byte-aligned address, so `ActorView` borrows it without copying. An int8
-//! blob (cfg `fw_int8`, set by `build.rs`) is decoded once into a static `QActor`, which
-//! the loop borrows.
+//! Invariant: the blob sits `BLOB_PAD` bytes into a 4-aligned static, which puts its
+//! body at a 4-byte-aligned address, so `ActorView` (f32) or `QActorView` (int8, cfg
+//! `fw_int8`, set by `build.rs`) borrows it without copying. The int8 view's derived
+//! constants (input multipliers, requantisations) go into a static `QTables`, the only
+//! RAM the actor takes.
 
+#[cfg(fw_int8)]
+use crate::{FW_H1, FW_H2};
 use crate::{ACT, BLOB_LEN, BLOB_PAD, FwActor, OBS, TASK};
 use perch_core::blob::Header;
 use perch_deploy::ControlLoop;
@@ -29,12 +32,12 @@ pub static PLACED: Placed = Placed {
     blob: *include_bytes!(concat!(env!("OUT_DIR"), "/policy.blob")),
 };
 
-/// What the loop runs: the actor read in place (a float blob).
-#[cfg(not(fw_int8))]
+/// What the loop runs: the actor read in place.
 pub type FwPolicy = FwActor;
-/// What the loop runs: the decoded int8 actor, borrowed from its static.
+
+/// The int8 view's derived constants (see `perch_core::quant::QTables`).
 #[cfg(fw_int8)]
-pub type FwPolicy = &'static FwActor;
+pub type FwTables = perch_core::quant::QTables<OBS, { FW_H1 }, { FW_H2 }>;
 
 /// The firmware's loop: the task's guard around the actor.
 pub type FwLoop = ControlLoop<FwPolicy, OBS, ACT>;
@@ -46,20 +49,13 @@ pub fn control_loop(clock_hz: u64) -> Result<(FwLoop, Header), perch_deploy::Err
     perch_deploy::task_view_loop(TASK, &PLACED.blob, clock_hz)
 }
 
-/// Decodes the int8 blob into `slot` (the firmware's static actor) and builds the task's
-/// loop around it for a clock of `clock_hz` ticks per second; returns it with the blob's
-/// header.
+/// Validates the int8 blob once, fills `tables` with its derived constants and builds
+/// the task's loop around the view for a clock of `clock_hz` ticks per second; returns
+/// it with the blob's header.
 #[cfg(fw_int8)]
 pub fn control_loop_int8(
     clock_hz: u64,
-    slot: &'static mut FwActor,
+    tables: &'static mut FwTables,
 ) -> Result<(FwLoop, Header), perch_deploy::Error> {
-    let period = clock_hz
-        .checked_mul(TASK.spec().control_period_us)
-        .ok_or(perch_deploy::Error::ConfigClockRate { hz: clock_hz })?
-        / 1_000_000;
-    let config = perch_deploy::loop_config(TASK, period)?;
-    let header = perch_core::blob::int8::decode_into(&PLACED.blob, slot)?;
-    let actor: &'static FwActor = slot;
-    Ok((ControlLoop::new(actor, config)?, header))
+    perch_deploy::task_qview_loop(TASK, &PLACED.blob, tables, clock_hz)
 }

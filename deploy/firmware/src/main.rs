@@ -60,6 +60,10 @@ const SYST_RELOAD: u32 = 0x00ff_ffff;
 /// Core clock of the mps2-an386 board in Hz (QEMU's model), SysTick's rate.
 const CORE_HZ: u64 = 25_000_000;
 
+/// The int8 view's derived constants (`flash::FwTables`), filled once by `main`.
+#[cfg(fw_int8)]
+static mut TABLES: flash::FwTables = flash::FwTables::new();
+
 /// SysTick wraps so far (incremented by the SysTick exception).
 static SYST_WRAPS: AtomicU32 = AtomicU32::new(0);
 
@@ -198,6 +202,55 @@ fn dot2_matches_dot<const N: usize>(out: &mut impl core::fmt::Write) -> bool {
     true
 }
 
+/// The int8 actor's packed assembly path (`forward`) against its portable integer path
+/// (`forward_portable`), bit for bit, on 64 pseudo-random observations (entries in about
+/// `[-2, 2)` times 1, 4 and 16, so that inputs also saturate) and on NaN, infinite and
+/// zero observations; on the first mismatch, prints it and returns `false`.
+#[cfg(fw_int8)]
+#[inline(never)]
+fn int8_kernels_match(actor: &FwActor, out: &mut impl core::fmt::Write) -> bool {
+    let mut state = 0x2545_f491u32;
+    let mut obs = [0.0f32; OBS];
+    for case in 0..core::hint::black_box(64u32) {
+        fill_row(&mut state, &mut obs);
+        let gain = [1.0f32, 4.0, 16.0][(case % 3) as usize];
+        for o in &mut obs {
+            *o *= gain;
+        }
+        if case >= 60 {
+            obs = [[f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 0.0][(case - 60) as usize]; OBS];
+        }
+        let got = packed(actor, core::hint::black_box(&obs));
+        let want = portable(actor, core::hint::black_box(&obs));
+        if got.map(f32::to_bits) != want.map(f32::to_bits) {
+            let _ = writeln!(
+                out,
+                "# int8 kernel mismatch at case {case}: {:08x} vs portable {:08x}",
+                got[0].to_bits(),
+                want[0].to_bits()
+            );
+            return false;
+        }
+    }
+    let _ = writeln!(out, "# int8 packed kernels match the portable path (64 observations)");
+    true
+}
+
+/// The int8 actor's `forward`, in a frame of its own (not inlined: the check's two
+/// passes then share stack instead of adding up).
+#[cfg(fw_int8)]
+#[inline(never)]
+fn packed(actor: &FwActor, obs: &[f32; OBS]) -> [f32; ACT] {
+    actor.forward(obs)
+}
+
+/// The int8 actor's `forward_portable`, in a frame of its own.
+#[cfg(fw_int8)]
+#[inline(never)]
+fn portable(actor: &FwActor, obs: &[f32; OBS]) -> [f32; ACT] {
+    actor.forward_portable(obs)
+}
+
 /// Runs the actor `n` times back to back on a fixed observation (instruction counting).
 #[inline(never)]
 fn bench(actor: &impl perch_deploy::plant::Policy<OBS, ACT>, n: u32) -> f32 {
@@ -253,11 +306,12 @@ fn main() -> ! {
     let made = flash::control_loop(CORE_HZ);
     #[cfg(fw_int8)]
     let made = {
-        // `main` runs once, so this is its only `&'static mut` (cortex_m::singleton!).
-        match cortex_m::singleton!(: FwActor = FwActor::zeroed()) {
-            Some(slot) => flash::control_loop_int8(CORE_HZ, slot),
-            None => exit(false),
-        }
+        // SAFETY: `main` runs once (cortex-m-rt's entry, never returns) and is the only
+        // code naming `TABLES`, so this is the one reference to it ever made. A const-
+        // initialised static rather than `cortex_m::singleton!`, whose initialiser would
+        // be built on the stack first (1.5 KB for 4-64-64-1).
+        let tables = unsafe { &mut *(&raw mut TABLES) };
+        flash::control_loop_int8(CORE_HZ, tables)
     };
     let (mut control, header) = match made {
         Ok(v) => v,
@@ -267,6 +321,10 @@ fn main() -> ! {
         }
     };
     let actor: flash::FwPolicy = *control.policy();
+    #[cfg(fw_int8)]
+    if !int8_kernels_match(&actor, &mut out) {
+        exit(false)
+    }
     let _ = writeln!(
         out,
         "# actor {} task {:?} ({} blob bytes, {} observation rows)",
