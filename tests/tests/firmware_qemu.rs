@@ -8,8 +8,10 @@
 //! - `data/inverted-double-pendulum/{policy.blob,obs.bin}`: a trained 9-64-64-1 double
 //!   pendulum blob, 300 recorded ticks and 7 fault rows;
 //! - `data/inverted-pendulum-int8/{policy.blob,obs.bin}`: the int8 quantisation of the
-//!   pendulum's demo blob, run by the firmware's int8 actor (its `SMLAD` kernel) against
-//!   the host's portable integer path, with the pendulum's observations.
+//!   pendulum's demo blob, run in place by the firmware's int8 view (its packed `SMLAD`
+//!   kernels, which the firmware also checks against its portable path on pseudo-random
+//!   observations) against the host's portable integer path, with the pendulum's
+//!   observations.
 //!
 //! Each fixture goes through the same code path ([`check`], generic over the actor's
 //! sizes): the test builds the firmware (release, `--locked`) with `PERCH_FIRMWARE_BLOB`
@@ -369,15 +371,16 @@ where
         "{name}: expected a line starting {stats:?}:\n{stdout}"
     );
 
-    // An int8 blob is decoded into a static QActor (perch-core has no in-place int8
-    // view), so its RAM is the weights' and is not held to the float view's 4 KB; and
-    // perch-capi reads float blobs only, so the C firmware is not built for it.
+    // An int8 blob runs in place too (perch-core's QActorView), its derived constants in
+    // a static QTables: the same 4 KB. The firmware first checks its packed assembly path
+    // against the portable one on pseudo-random observations. perch-capi reads float
+    // blobs only, so the C firmware is not built for it.
     if matches!(f.blob, Source::Int8 { .. }) {
-        let (statics, _stack) = ram(name, &stdout);
         assert!(
-            statics > 4 * (H1 + H2),
-            "{name}: {statics} B of static RAM hold the actor"
+            stdout.contains("# int8 packed kernels match the portable path"),
+            "{name}: the firmware's kernel check:\n{stdout}"
         );
+        check_ram::<H1, H2>(name, &stdout);
         return;
     }
     check_ram::<H1, H2>(name, &stdout);

@@ -239,6 +239,19 @@ pub struct TrainArgs {
     /// The run's configuration.
     #[command(flatten)]
     pub config: perch_trainer::config::TrainConfig,
+    /// At the end of the run, also write int8 blobs into the run folder, calibrated as
+    /// `perch export --quantize int8` does: `policy-int8.perch` beside `policy.perch`,
+    /// and `best-int8.perch` beside `best.perch` if the run evaluates (--eval-every > 0).
+    /// Not part of the run's configuration (config.json).
+    #[arg(long, value_enum)]
+    pub quantize: Option<Quantize>,
+    /// With --quantize: evaluation episodes of each float policy whose observations
+    /// calibrate the ranges.
+    #[arg(long, default_value_t = perch_trainer::quantize::CALIBRATION_EPISODES, requires = "quantize")]
+    pub calibration_episodes: u64,
+    /// With --quantize: seed of the calibration episodes' resets.
+    #[arg(long, default_value_t = perch_trainer::quantize::CALIBRATION_SEED, requires = "quantize")]
+    pub calibration_seed: u64,
 }
 
 /// Arguments of `perch eval`.
@@ -340,6 +353,29 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
                 .map_err(|e| anyhow::anyhow!("cannot handle signals: {e}"))?;
             let (dir, summary) = perch_trainer::train::train(args.config, args.resume.as_deref())?;
             ensure!(summary.episodes > 0, "no episode ran in {}", dir.display());
+            if let Some(Quantize::Int8) = args.quantize {
+                // The run's own configuration (a resume keeps its checkpoint's).
+                let config = perch_trainer::checkpoint::read_config(&dir)?;
+                let written = perch_trainer::quantize::quantize_run(
+                    &dir,
+                    config.eval_every > 0,
+                    args.calibration_episodes,
+                    args.calibration_seed,
+                )
+                .with_context(|| format!("quantizing the blobs of {}", dir.display()))?;
+                for (path, q) in &written {
+                    println!(
+                        "{}: int8 blob of {} bytes, ranges calibrated on {} observations of {} \
+                         episodes of {} from seed {}",
+                        path.display(),
+                        q.blob.len(),
+                        q.observations,
+                        args.calibration_episodes,
+                        q.task,
+                        args.calibration_seed
+                    );
+                }
+            }
             Ok(())
         }
         Command::Eval(args) => eval(&args),
@@ -421,7 +457,18 @@ fn given_flags(matches: &clap::ArgMatches) -> Vec<String> {
         .ids()
         // --threads is not part of the configuration: a resume uses the one given (and
         // giving it marks the flattened group `TrainConfig` as given too).
-        .filter(|id| !matches!(id.as_str(), "resume" | "threads" | "TrainConfig"))
+        // Nor are --quantize and its calibration flags, which act after the run.
+        .filter(|id| {
+            !matches!(
+                id.as_str(),
+                "resume"
+                    | "threads"
+                    | "TrainConfig"
+                    | "quantize"
+                    | "calibration_episodes"
+                    | "calibration_seed"
+            )
+        })
         .filter(|id| {
             matches.value_source(id.as_str()) == Some(clap::parser::ValueSource::CommandLine)
         })

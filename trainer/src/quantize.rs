@@ -8,9 +8,16 @@
 //! episodes are not the calibration ones). The quantisation itself is perch-core's
 //! (`perch_core::shipped::quantize_blob`, scheme in `docs/quantization.md`).
 //!
+//! `perch train --quantize int8` calls the same [`quantize_int8`] at the end of a run
+//! ([`quantize_run`]): `policy-int8.perch` beside `policy.perch`, and `best-int8.perch`
+//! beside `best.perch` when the run evaluates (`--eval-every` > 0), each calibrated as
+//! `perch export --quantize int8` with the same episodes and seed would calibrate it.
+//!
 //! Invariants: only a float blob of its task's shape is quantized (an int8 blob is
 //! refused, naming both data types); the result is deterministic for the same blob,
 //! episodes and seed.
+
+use std::path::{Path, PathBuf};
 
 use crate::error::Error;
 use crate::eval::rollouts;
@@ -72,4 +79,38 @@ pub fn quantize_int8(blob: &[u8], episodes: u64, seed: u64) -> Result<Quantized,
         observations,
         task,
     })
+}
+
+/// The run files [`quantize_run`] reads and the int8 blobs it writes beside them.
+pub const RUN_INT8_BLOBS: [(&str, &str); 2] = [
+    ("policy.perch", "policy-int8.perch"),
+    ("best.perch", "best-int8.perch"),
+];
+
+/// Writes the int8 blobs of a finished run in `dir` (module doc): `policy-int8.perch`
+/// always, `best-int8.perch` if `with_best`; each [`quantize_int8`] of its float blob
+/// with `episodes` and `seed`, written atomically. Returns the paths and what was made.
+///
+/// # Errors
+/// A float blob that cannot be read, [`quantize_int8`]'s errors, a failed write; the
+/// blobs written before the error stay.
+pub fn quantize_run(
+    dir: &Path,
+    with_best: bool,
+    episodes: u64,
+    seed: u64,
+) -> Result<Vec<(PathBuf, Quantized)>, Error> {
+    let mut written = Vec::new();
+    for (float, int8) in RUN_INT8_BLOBS {
+        if float == "best.perch" && !with_best {
+            continue;
+        }
+        let src = dir.join(float);
+        let bytes = std::fs::read(&src).map_err(Error::io(&src))?;
+        let q = quantize_int8(&bytes, episodes, seed)?;
+        let dst = dir.join(int8);
+        crate::atomic::write(&dst, &q.blob).map_err(Error::io(&dst))?;
+        written.push((dst, q));
+    }
+    Ok(written)
 }

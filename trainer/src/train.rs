@@ -291,6 +291,9 @@ pub const RUN_FILES: &[&str] = &[
     "summary.json",
     "policy.perch",
     "best.perch",
+    // Written by `perch train --quantize int8` at the end (crate::quantize::quantize_run).
+    "policy-int8.perch",
+    "best-int8.perch",
     CHECKPOINT,
 ];
 
