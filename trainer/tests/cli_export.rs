@@ -2,7 +2,8 @@
 //! here with perch-core and checks the int8 blob it writes (its data type, that `perch
 //! eval` runs it through the int8 actor with the float policy's return) and its refusals
 //! (an int8 input, a calibration whose ranges are all zero, an existing `--out`), each
-//! leaving no file behind.
+//! leaving no file behind; and `perch train --quantize int8`, whose int8 blobs are the
+//! exports of its float ones.
 
 use std::path::PathBuf;
 use std::process::{Command, Output};
@@ -156,4 +157,100 @@ fn a_calibration_with_all_zero_ranges_is_refused_and_writes_nothing() {
         "0",
     ]));
     assert!(err.contains("--calibration-episodes"), "{err}");
+}
+
+/// `perch train --quantize int8` writes `policy-int8.perch` (and, with evaluations,
+/// `best-int8.perch`) beside the float blobs: byte for byte what `perch export
+/// --quantize int8` makes of each with the same calibration flags.
+#[test]
+fn train_with_quantize_writes_the_exports_of_its_blobs() {
+    let base = dir();
+    for eval in [true, false] {
+        let run = base.join(format!("train-quantize-{eval}"));
+        let _ = std::fs::remove_dir_all(&run);
+        let mut args = vec![
+            "train",
+            "--seed",
+            "3",
+            "--hidden",
+            "16,16",
+            "--max-steps",
+            "1500",
+            "--learning-starts",
+            "300",
+            "--buffer-size",
+            "1000",
+            "--log-every",
+            "100000",
+            "--quantize",
+            "int8",
+            "--calibration-episodes",
+            "2",
+            "--calibration-seed",
+            "9",
+        ];
+        if eval {
+            args.extend(["--eval-every", "500", "--eval-episodes", "2"]);
+        }
+        let run_s = run.to_str().unwrap();
+        args.extend(["--out", run_s]);
+        let out = perch(&args);
+        assert!(out.status.success(), "{out:?}");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        let pairs = [
+            ("policy.perch", "policy-int8.perch"),
+            ("best.perch", "best-int8.perch"),
+        ];
+        for (float, int8) in pairs {
+            let q = run.join(int8);
+            if int8 == "best-int8.perch" && !eval {
+                assert!(!q.exists(), "no evaluations: no best-int8.perch");
+                continue;
+            }
+            assert!(stdout.contains(q.to_str().unwrap()), "{stdout}");
+            let got = std::fs::read(&q).unwrap();
+            assert_eq!(
+                blob::decode_any_header(&got).unwrap().data_type,
+                DataType::Int8
+            );
+            let again = run.join(format!("again-{int8}"));
+            let f = run.join(float);
+            let exported = perch(&[
+                "export",
+                f.to_str().unwrap(),
+                "--quantize",
+                "int8",
+                "--calibration-episodes",
+                "2",
+                "--calibration-seed",
+                "9",
+                "--out",
+                again.to_str().unwrap(),
+            ]);
+            assert!(exported.status.success(), "{exported:?}");
+            assert_eq!(std::fs::read(&again).unwrap(), got, "{int8}");
+        }
+        // A new run refuses a folder holding only the int8 blob: a record of a run too.
+        for entry in std::fs::read_dir(&run).unwrap() {
+            let path = entry.unwrap().path();
+            if !path.ends_with("policy-int8.perch") {
+                std::fs::remove_file(path).unwrap();
+            }
+        }
+        let again = perch(&["train", "--max-steps", "10", "--out", run_s]);
+        assert!(
+            stderr_of_failure(&again).contains("policy-int8.perch"),
+            "{again:?}"
+        );
+        let _ = std::fs::remove_dir_all(&run);
+    }
+    // --calibration-episodes without --quantize is a usage error.
+    let out = perch(&[
+        "train",
+        "--calibration-episodes",
+        "3",
+        "--out",
+        base.join("x").to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2), "{out:?}");
 }
