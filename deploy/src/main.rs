@@ -3,7 +3,9 @@
 //! - `perch-deploy sim BLOB [--task T] [--seconds T] [--seed N] [--realtime]
 //!   [--log FILE.csv] [--obs-out FILE]` runs the blob's actor in perch-deploy's control loop
 //!   with MuJoCo as the plant (see `perch_deploy::sim`) and prints time balanced, falls,
-//!   faults, overruns and compute-time percentiles.
+//!   faults, overruns and compute-time percentiles. A float blob runs through perch-core's
+//!   float actor, an int8 blob (`perch export --quantize int8`) through its int8 actor;
+//!   the first output line names the data type.
 //! - `perch-deploy demo-blob OUT [--hidden H1,H2] [--seed N] [--noise X] [--force]` writes
 //!   the hand-made stabilising demo actor (see `perch_deploy::demo`) as a blob.
 //!
@@ -43,7 +45,7 @@ struct Cli {
 enum Command {
     /// Run a blob's actor in the control loop against the MuJoCo simulator.
     Sim {
-        /// The weight blob (a shipped shape, e.g. 4-64-64-1).
+        /// The weight blob (a shipped shape, e.g. 4-64-64-1), float or int8.
         blob: PathBuf,
         /// The task to run the plant for; must be the blob's own [default: the blob's task].
         #[arg(long)]
@@ -190,7 +192,9 @@ fn sim_command(
         bail!("--seconds {seconds}: must be a positive number");
     }
     let bytes = perch_tasks::blob::read_blob(blob)?;
-    let header = perch_core::blob::decode_header(&bytes)
+    // Either data type: a float blob runs through the float actor, an int8 one through
+    // the int8 actor; any other data type byte is perch-core's typed error.
+    let header = perch_core::blob::decode_any_header(&bytes)
         .with_context(|| format!("decoding {}", blob.display()))?;
     let task = perch_tasks::blob::blob_task(&header, task)
         .with_context(|| format!("{}: choosing the task", blob.display()))?;
@@ -237,7 +241,7 @@ fn simulate<const OBS: usize, const ACT: usize>(run: SimRun<'_>) -> Result<()> {
         log,
         obs_out,
     } = run;
-    let actor = perch_core::shipped::decode_boxed::<OBS, ACT>(bytes)
+    let actor = perch_core::shipped::decode_boxed_any::<OBS, ACT>(bytes)
         .with_context(|| format!("decoding {}", blob.display()))?;
     let mut plant = MujocoPlant::<OBS, ACT>::new(task.name(), seed).map_err(anyhow::Error::msg)?;
     let period = plant.period_ns();
@@ -282,8 +286,9 @@ fn simulate<const OBS: usize, const ACT: usize>(run: SimRun<'_>) -> Result<()> {
     }
     let s = &r.stats;
     println!(
-        "actor {} (task {}, seed {}, {} training steps), {} mode",
+        "actor {} {} (task {}, seed {}, {} training steps), {} mode",
         header.shape,
+        header.data_type,
         task,
         header.meta.seed,
         header.meta.training_steps,

@@ -324,3 +324,76 @@ fn the_double_pendulum_runs_with_its_own_period_and_a_wrong_shape_is_refused() {
         "{err}"
     );
 }
+
+/// CRC-32 (ISO-HDLC, the blob's checksum), bit by bit.
+fn crc32(bytes: &[u8]) -> u32 {
+    let mut crc = !0u32;
+    for b in bytes {
+        crc ^= u32::from(*b);
+        for _ in 0..8 {
+            crc = if crc & 1 != 0 {
+                (crc >> 1) ^ 0xEDB8_8320
+            } else {
+                crc >> 1
+            };
+        }
+    }
+    !crc
+}
+
+/// An int8 blob runs through the int8 actor (the output says so) and balances as its
+/// float source does; a blob whose data-type byte this build does not know is refused
+/// with perch-core's typed error, naming the byte.
+#[test]
+fn an_int8_blob_runs_through_the_int8_actor_and_an_unknown_data_type_is_refused() {
+    let float = perch_deploy::demo::pendulum_blob(32, 32, 1e-3, 1).unwrap();
+    // Calibration: a spread of upright-ish pendulum states.
+    let obs: Vec<[f32; 4]> = (0..200)
+        .map(|k| {
+            let t = k as f32 / 200.0 - 0.5;
+            [0.4 * t, 0.2 * t, -t, 0.5 * t]
+        })
+        .collect();
+    let int8 = perch_core::shipped::quantize_blob::<4, 1>(&float, &obs).unwrap();
+    assert_eq!(
+        perch_core::blob::decode_any_header(&int8).unwrap().data_type,
+        perch_core::blob::DataType::Int8
+    );
+    let path = scratch("demo32-int8.blob");
+    std::fs::write(&path, &int8).unwrap();
+    let log = scratch("int8.csv");
+    let text = ok(bin()
+        .arg("sim")
+        .arg(&path)
+        .args(["--seconds", "4", "--seed", "5", "--log"])
+        .arg(&log)
+        .output()
+        .unwrap());
+    assert!(text.contains("actor 4-32-32-1 int8 (task inverted-pendulum"), "{text}");
+    for needle in ["balanced 4.00 s", "0 falls", "faults 0"] {
+        assert!(text.contains(needle), "missing {needle:?} in:\n{text}");
+    }
+    assert_eq!(rows_without_overrun(&log).len(), 101, "header + 100 ticks");
+    let fpath = scratch("demo32-f32.blob");
+    std::fs::write(&fpath, &float).unwrap();
+    let text = ok(bin()
+        .arg("sim")
+        .arg(&fpath)
+        .args(["--seconds", "1"])
+        .output()
+        .unwrap());
+    assert!(text.contains("actor 4-32-32-1 f32 (task"), "{text}");
+
+    // Data type byte 7 (after the magic and the version), CRC made valid again.
+    let mut odd = int8.clone();
+    assert_eq!(odd[6], 1, "the int8 data-type byte");
+    odd[6] = 7;
+    let n = odd.len() - 4;
+    let crc = crc32(&odd[..n]).to_le_bytes();
+    odd[n..].copy_from_slice(&crc);
+    let bad = scratch("type7.blob");
+    std::fs::write(&bad, &odd).unwrap();
+    let out = bin().arg("sim").arg(&bad).output().unwrap();
+    let err = failure(&out);
+    assert!(err.contains("data type 7 unsupported"), "{err}");
+}
