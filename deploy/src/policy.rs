@@ -307,4 +307,68 @@ mod tests {
         assert_eq!(e, Some(Error::ConfigZeroPeriod));
         assert_eq!(dst, Small::zeroed());
     }
+
+    #[test]
+    fn the_int8_view_loop_runs_an_int8_blob_in_place_and_refuses_the_other_data_type() {
+        use perch_core::quant::{Calibration, quantize};
+        type P = Actor<4, 16, 16, 1>;
+        let mut a = P::zeroed();
+        for (j, row) in a.layer1.weights.iter_mut().enumerate() {
+            *row = [0.25, -0.5, 0.75, 1.0].map(|v| v * (j as f32 - 7.5) / 8.0);
+        }
+        for (j, row) in a.layer2.weights.iter_mut().enumerate() {
+            row[j] = 1.0;
+        }
+        a.layer3.weights[0] = core::array::from_fn(|i| if i % 2 == 0 { 0.5 } else { -0.5 });
+        a.action_scale = [3.0];
+        let mut cal = Calibration::new();
+        for k in 0..50 {
+            let t = k as f32 / 25.0 - 1.0;
+            cal.observe(&a, &[t, -t, 0.5 * t, 0.25]);
+        }
+        let mut q = QActor::<4, 16, 16, 1>::zeroed();
+        quantize(&a, &cal, &mut q).unwrap();
+        let meta = Meta::new("inverted-pendulum", 1, 2).unwrap();
+        let mut buf = vec![0u8; blob::int8::max_encoded_len(P::SHAPE)];
+        let n = blob::int8::encode_actor(&q, &meta, &mut buf).unwrap();
+        let bytes = &buf[..n];
+        let off = blob::int8::body_offset(&blob::int8::decode_header(bytes).unwrap(), n).unwrap();
+        let shift = (4 - off % 4) % 4;
+        let mut words = vec![0u32; (n + shift).div_ceil(4)];
+        let store: &mut [u8] = bytemuck::cast_slice_mut(&mut words);
+        store[shift..shift + n].copy_from_slice(bytes);
+        let here = &store[shift..shift + n];
+        let task = Task::InvertedPendulum;
+        let mut tables = QTables::new();
+        let (control, header) = task_qview_loop::<4, 16, 16, 1>(task, here, &mut tables, 1_000_000)
+            .expect("an aligned int8 blob");
+        assert_eq!(header.data_type, blob::DataType::Int8);
+        for obs in [[0.1, -0.2, 0.3, 0.0], [1.0, 1.0, -1.0, 0.5]] {
+            assert_eq!(
+                control.policy().act(&obs).map(f32::to_bits),
+                q.forward(&obs).map(f32::to_bits)
+            );
+        }
+        // The int8 blob to the float view, and a float blob to the int8 view.
+        let e = task_view_loop::<4, 16, 16, 1>(task, here, 1_000_000).err();
+        assert_eq!(
+            e,
+            Some(Error::Blob(perch_core::Error::BlobDataTypeMismatch {
+                expected: blob::DataType::F32,
+                found: blob::DataType::Int8
+            }))
+        );
+        let mut fbuf = vec![0u8; max_encoded_len(P::SHAPE)];
+        let fnum = encode_actor(&a, &meta, &mut fbuf).unwrap();
+        let mut fresh = QTables::new();
+        let e = task_qview_loop::<4, 16, 16, 1>(task, &fbuf[..fnum], &mut fresh, 1_000_000).err();
+        assert_eq!(
+            e,
+            Some(Error::Blob(perch_core::Error::BlobDataTypeMismatch {
+                expected: blob::DataType::Int8,
+                found: blob::DataType::F32
+            }))
+        );
+        assert_eq!(fresh, QTables::new());
+    }
 }

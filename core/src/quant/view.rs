@@ -243,6 +243,11 @@ impl<'a, const OBS: usize, const H1: usize, const H2: usize, const ACT: usize>
         self.activations
     }
 
+    /// The first layer's int8 weights (borrowed from the blob by [`QActorView::from_blob`]).
+    pub fn layer1_weights(&self) -> &'a [[i8; OBS]; H1] {
+        self.layer1.weights
+    }
+
     /// The quantized observation (module doc of [`crate::quant`], step 1).
     #[inline]
     pub fn quantize_obs(&self, obs: &[f32; OBS]) -> [i8; OBS] {

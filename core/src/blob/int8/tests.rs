@@ -465,3 +465,143 @@ fn shape_mismatch_and_invalid_shapes() {
     assert_eq!(max_encoded_len(Shape::new(MAX_IN + 1, 1, 1, 1)), usize::MAX);
     assert!(max_encoded_len(Shape::new(MAX_IN, 1, 1, 1)) < usize::MAX);
 }
+
+/// `bytes` in 4-byte-aligned storage, starting `shift` (0..4) bytes past an aligned
+/// address.
+fn placed(bytes: &[u8], shift: usize) -> Vec<u32> {
+    let mut words = vec![0u32; (bytes.len() + shift).div_ceil(4)];
+    bytemuck::cast_slice_mut::<u32, u8>(&mut words)[shift..shift + bytes.len()]
+        .copy_from_slice(bytes);
+    words
+}
+
+/// The shift that aligns the golden blob's body.
+fn golden_shift() -> usize {
+    let off = body_offset(&decode_header(GOLDEN).unwrap(), GOLDEN.len()).unwrap();
+    (4 - off % 4) % 4
+}
+
+/// `QActorView::from_blob` of `bytes` placed at the golden blob's aligned shift: the
+/// same result as `decode_into` (errors included), `tables` untouched on error.
+fn view_agrees_with_decode(bytes: &[u8]) -> Result<Header, Error> {
+    let shift = golden_shift();
+    let store = placed(bytes, shift);
+    let here = &bytemuck::cast_slice::<u32, u8>(&store)[shift..shift + bytes.len()];
+    let mut q = Tiny::zeroed();
+    let want = decode_into(bytes, &mut q);
+    let mut tables = crate::quant::QTables::<2, 3, 3>::new();
+    let got = crate::quant::QActorView::<2, 3, 3, 1>::from_blob(here, &mut tables);
+    match (&got, &want) {
+        (Ok((view, h)), Ok(w)) => {
+            assert_eq!(h, w);
+            for obs in [[0.5f32, -1.0], [3.0, 0.25], [f32::NAN, 1e9], [-0.75, 0.125]] {
+                assert_eq!(
+                    view.forward(&obs).map(f32::to_bits),
+                    q.forward(&obs).map(f32::to_bits)
+                );
+                assert_eq!(
+                    view.forward_portable(&obs).map(f32::to_bits),
+                    q.forward_portable(&obs).map(f32::to_bits)
+                );
+            }
+        }
+        (Err(e), Err(w)) => {
+            assert_eq!(e, w);
+            assert_eq!(tables, crate::quant::QTables::new(), "tables touched");
+        }
+        _ => panic!("view {:?} vs decode {want:?}", got.as_ref().map(|(_, h)| h)),
+    }
+    want
+}
+
+#[test]
+fn the_view_runs_the_blob_in_place_as_the_decoded_actor() {
+    let off = body_offset(&decode_header(GOLDEN).unwrap(), GOLDEN.len()).unwrap();
+    // The body starts with the mean: 0.5.
+    assert_eq!(GOLDEN[off..off + 4], 0.5f32.to_le_bytes());
+    assert!(view_agrees_with_decode(GOLDEN).is_ok());
+    // Exactly one of the four placements aligns the body; the others are refused.
+    let mut ok = 0;
+    for shift in 0..4 {
+        let store = placed(GOLDEN, shift);
+        let here = &bytemuck::cast_slice::<u32, u8>(&store)[shift..shift + GOLDEN.len()];
+        let mut tables = crate::quant::QTables::<2, 3, 3>::new();
+        match crate::quant::QActorView::<2, 3, 3, 1>::from_blob(here, &mut tables) {
+            Ok((view, _)) => {
+                ok += 1;
+                assert_eq!((shift + off) % 4, 0);
+                // The weights are the blob's bytes, not a copy.
+                let w = view_weights_ptr(&view);
+                assert!(here.as_ptr_range().contains(&w));
+            }
+            Err(e) => {
+                assert_eq!(e, Error::BlobMisaligned { body_offset: off });
+                assert_eq!(tables, crate::quant::QTables::new());
+            }
+        }
+    }
+    assert_eq!(ok, 1);
+}
+
+/// Where a view's first weight lives.
+fn view_weights_ptr(v: &crate::quant::QActorView<'_, 2, 3, 3, 1>) -> *const u8 {
+    v.layer1_weights().as_ptr().cast()
+}
+
+#[test]
+fn the_view_refuses_what_decode_into_refuses_in_the_same_order() {
+    // Every truncation and bit flip.
+    for len in 0..GOLDEN.len() {
+        assert!(view_agrees_with_decode(&GOLDEN[..len]).is_err(), "len {len}");
+    }
+    for byte in (0..GOLDEN.len()).step_by(if cfg!(miri) { 7 } else { 1 }) {
+        for bit in 0..8 {
+            let mut b = GOLDEN.to_vec();
+            b[byte] ^= 1 << bit;
+            assert!(view_agrees_with_decode(&b).is_err(), "byte {byte} bit {bit}");
+        }
+    }
+    // Scales of zero, infinity and NaN, a zero range, an unrepresentable requantisation,
+    // a bias past the bound (resealed, so that the value checks are what fails).
+    for (k, v) in [
+        (7, 0.0f32.to_le_bytes()),
+        (6, f32::INFINITY.to_le_bytes()),
+        (15, f32::NAN.to_le_bytes()),
+        (4, 0.0f32.to_le_bytes()),
+        (13, 1e-30f32.to_le_bytes()),
+        (9, i32::MAX.to_le_bytes()),
+    ] {
+        let mut b = GOLDEN.to_vec();
+        let at = value_at(k);
+        b[at..at + 4].copy_from_slice(&v);
+        reseal(&mut b);
+        assert!(view_agrees_with_decode(&b).is_err(), "value {k}");
+    }
+    // A float blob given to the int8 view.
+    let float = {
+        let a = Actor::<2, 3, 3, 1>::zeroed();
+        let mut out = vec![0u8; blob::max_encoded_len(Actor::<2, 3, 3, 1>::SHAPE)];
+        let n = encode_f32_actor(&a, &meta(), &mut out).unwrap();
+        out.truncate(n);
+        out
+    };
+    assert_eq!(
+        view_agrees_with_decode(&float),
+        Err(Error::BlobDataTypeMismatch {
+            expected: DataType::Int8,
+            found: DataType::F32
+        })
+    );
+    // Another shape.
+    let mut tables = crate::quant::QTables::<4, 3, 3>::new();
+    let store = placed(GOLDEN, golden_shift());
+    let s = golden_shift();
+    let here = &bytemuck::cast_slice::<u32, u8>(&store)[s..s + GOLDEN.len()];
+    assert_eq!(
+        crate::quant::QActorView::<4, 3, 3, 1>::from_blob(here, &mut tables).err(),
+        Some(Error::BlobShapeMismatch {
+            expected: Shape::new(4, 3, 3, 1),
+            found: Shape::new(2, 3, 3, 1)
+        })
+    );
+}
