@@ -13,8 +13,12 @@
 //! - on any error the destination actor is untouched (it starts as a sentinel decoded
 //!   from a fixed blob with values this generator never writes);
 //! - on success the actor re-encodes to the input's body bytes exactly (headers may
-//!   differ only by padded varints), its action is finite, and the portable kernel gives
-//!   the same bits as `forward`.
+//!   differ only by padded varints), its action is finite, and the portable kernel and
+//!   the packed path (its instructions emulated) give the same bits as `forward`;
+//! - the in-place view (`quant::QActorView::from_blob`) agrees with `decode_into` on
+//!   every input: the same error (its tables then untouched), or, with the body placed at
+//!   a 4-byte-aligned address, a view whose actions are the decoded actor's bits, and
+//!   `BlobMisaligned` naming the body offset at every other placement.
 
 use crate::blob_checks::{edit, prefix_error, reseal};
 use crate::input::{Input, rng};
@@ -24,7 +28,7 @@ use perch_core::blob::{
     int8,
 };
 use perch_core::mlp::{Activation, Shape};
-use perch_core::quant::QActor;
+use perch_core::quant::{QActor, QActorView, QTables};
 use perch_core::shipped;
 use rand_core::RngCore;
 
@@ -115,6 +119,7 @@ fn check_into<const OBS: usize, const H1: usize, const H2: usize, const ACT: usi
         }
         (Err(e), _) => assert_eq!(got, Err(*e)),
     }
+    check_view::<OBS, H1, H2, ACT>(bytes, &got, &actor);
     let Ok(h) = got else {
         assert!(actor == sentinel, "{shape} touched by a failed decode");
         return None;
@@ -134,7 +139,63 @@ fn check_into<const OBS: usize, const H1: usize, const H2: usize, const ACT: usi
         a.map(f32::to_bits),
         actor.forward_portable(&obs).map(f32::to_bits)
     );
+    assert_eq!(
+        a.map(f32::to_bits),
+        actor.forward_emulated(&obs).map(f32::to_bits)
+    );
     Some(a[0].to_bits())
+}
+
+/// `bytes` in 4-byte-aligned storage starting `shift` bytes past an aligned address.
+fn placed(bytes: &[u8], shift: usize) -> Vec<u32> {
+    let mut words = vec![0u32; (bytes.len() + shift).div_ceil(4)];
+    bytemuck::cast_slice_mut::<u32, u8>(&mut words)[shift..shift + bytes.len()]
+        .copy_from_slice(bytes);
+    words
+}
+
+/// The view of `bytes` against `decode_into`'s result `got` and its `actor` (module doc).
+fn check_view<const OBS: usize, const H1: usize, const H2: usize, const ACT: usize>(
+    bytes: &[u8],
+    got: &Result<Header, Error>,
+    actor: &QActor<OBS, H1, H2, ACT>,
+) {
+    let fresh = QTables::<OBS, H1, H2>::new();
+    let Ok(h) = got else {
+        for shift in 0..4 {
+            let store = placed(bytes, shift);
+            let here = &bytemuck::cast_slice::<u32, u8>(&store)[shift..shift + bytes.len()];
+            let mut tables = fresh.clone();
+            let view = QActorView::<OBS, H1, H2, ACT>::from_blob(here, &mut tables);
+            assert_eq!(view.err(), got.as_ref().err().copied());
+            assert!(tables == fresh, "tables touched by a failed view");
+        }
+        return;
+    };
+    let off = int8::body_offset(h, bytes.len()).expect("a decoded blob has a body");
+    for shift in 0..4 {
+        let store = placed(bytes, shift);
+        let here = &bytemuck::cast_slice::<u32, u8>(&store)[shift..shift + bytes.len()];
+        let mut tables = fresh.clone();
+        match QActorView::<OBS, H1, H2, ACT>::from_blob(here, &mut tables) {
+            Ok((view, vh)) => {
+                assert_eq!((shift + off) % 4, 0, "a misaligned body was viewed");
+                assert_eq!(&vh, h);
+                for obs in [[0.25f32, -0.5, 1.0, -0.125], [f32::NAN, 3e5, -7.0, 0.0]] {
+                    let o: [f32; OBS] = core::array::from_fn(|i| obs[i % 4]);
+                    assert_eq!(
+                        view.forward(&o).map(f32::to_bits),
+                        actor.forward(&o).map(f32::to_bits)
+                    );
+                }
+            }
+            Err(e) => {
+                assert_ne!((shift + off) % 4, 0, "an aligned body was refused: {e}");
+                assert_eq!(e, Error::BlobMisaligned { body_offset: off });
+                assert!(tables == fresh, "tables touched by a misaligned view");
+            }
+        }
+    }
 }
 
 /// Every reader on `bytes` (module doc).
