@@ -356,7 +356,9 @@ fn an_int8_blob_runs_through_the_int8_actor_and_an_unknown_data_type_is_refused(
         .collect();
     let int8 = perch_core::shipped::quantize_blob::<4, 1>(&float, &obs).unwrap();
     assert_eq!(
-        perch_core::blob::decode_any_header(&int8).unwrap().data_type,
+        perch_core::blob::decode_any_header(&int8)
+            .unwrap()
+            .data_type,
         perch_core::blob::DataType::Int8
     );
     let path = scratch("demo32-int8.blob");
@@ -369,7 +371,10 @@ fn an_int8_blob_runs_through_the_int8_actor_and_an_unknown_data_type_is_refused(
         .arg(&log)
         .output()
         .unwrap());
-    assert!(text.contains("actor 4-32-32-1 int8 (task inverted-pendulum"), "{text}");
+    assert!(
+        text.contains("actor 4-32-32-1 int8 (task inverted-pendulum"),
+        "{text}"
+    );
     for needle in ["balanced 4.00 s", "0 falls", "faults 0"] {
         assert!(text.contains(needle), "missing {needle:?} in:\n{text}");
     }

@@ -12,9 +12,9 @@
 //! constants (input multipliers, requantisations) go into a static `QTables`, the only
 //! RAM the actor takes.
 
+use crate::{ACT, BLOB_LEN, BLOB_PAD, FwActor, OBS, TASK};
 #[cfg(fw_int8)]
 use crate::{FW_H1, FW_H2};
-use crate::{ACT, BLOB_LEN, BLOB_PAD, FwActor, OBS, TASK};
 use perch_core::blob::Header;
 use perch_deploy::ControlLoop;
 

@@ -232,7 +232,10 @@ fn int8_kernels_match(actor: &FwActor, out: &mut impl core::fmt::Write) -> bool 
             return false;
         }
     }
-    let _ = writeln!(out, "# int8 packed kernels match the portable path (64 observations)");
+    let _ = writeln!(
+        out,
+        "# int8 packed kernels match the portable path (64 observations)"
+    );
     true
 }
 

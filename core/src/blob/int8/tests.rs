@@ -552,13 +552,19 @@ fn view_weights_ptr(v: &crate::quant::QActorView<'_, 2, 3, 3, 1>) -> *const u8 {
 fn the_view_refuses_what_decode_into_refuses_in_the_same_order() {
     // Every truncation and bit flip.
     for len in 0..GOLDEN.len() {
-        assert!(view_agrees_with_decode(&GOLDEN[..len]).is_err(), "len {len}");
+        assert!(
+            view_agrees_with_decode(&GOLDEN[..len]).is_err(),
+            "len {len}"
+        );
     }
     for byte in (0..GOLDEN.len()).step_by(if cfg!(miri) { 7 } else { 1 }) {
         for bit in 0..8 {
             let mut b = GOLDEN.to_vec();
             b[byte] ^= 1 << bit;
-            assert!(view_agrees_with_decode(&b).is_err(), "byte {byte} bit {bit}");
+            assert!(
+                view_agrees_with_decode(&b).is_err(),
+                "byte {byte} bit {bit}"
+            );
         }
     }
     // Scales of zero, infinity and NaN, a zero range, an unrepresentable requantisation,
