@@ -313,7 +313,8 @@ fn main() -> ! {
         // code naming `TABLES`, so this is the one reference to it ever made. A const-
         // initialised static rather than `cortex_m::singleton!`, whose initialiser would
         // be built on the stack first (1.5 KB for 4-64-64-1).
-        let tables = unsafe { &mut *(&raw mut TABLES) };
+        let tables_ptr = &raw mut TABLES;
+        let tables = unsafe { &mut *tables_ptr };
         flash::control_loop_int8(CORE_HZ, tables)
     };
     let (mut control, header) = match made {
