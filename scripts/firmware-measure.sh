@@ -8,7 +8,9 @@
 # + .text + .rodata + .data (arm-none-eabi-size -A), RAM is static RAM (.data + .bss +
 # .uninit) plus the stack's high-water mark the firmware prints after its replay
 # (`# ram static S stack P`, from cortex-m-rt's stack paint), i.e. the whole loop's RAM.
-# The int8 actors are measured the same way (sizes, instructions, the cycle model).
+# The int8 actors are measured the same way (sizes, instructions, the cycle model); they
+# too run in place from flash (perch_core::quant::QActorView), their RAM the view's
+# derived constants (perch_core::quant::QTables) and the stack.
 #
 # Counting: the firmware is built with PERCH_FIRMWARE_BENCH=N (skip the replay, run N
 # inferences back to back) and run under `qemu-system-arm -singlestep -d nochain,exec`,
@@ -160,11 +162,16 @@ q8=data/inverted-pendulum-int8
 measure int8-4-64-64-1 "$q8/policy.blob" "$q8/obs.bin" $((4 * 64 + 64 * 64 + 64 * 1))
 say "== int8 4-64-64-1 firmware size (its fixture, as tests/tests/firmware_qemu.rs builds it)"
 build "$q8/policy.blob" "$q8/obs.bin" 0; arm-none-eabi-size -A "$elf" | grep -E '^(\.text|\.rodata|\.data|\.bss)'; arm-none-eabi-size "$elf"
+sizes int8-4-64-64-1 "$q8/policy.blob"
 measure int8-9-64-64-1 "$out/idp-int8.blob" "$idp/obs.bin" $((9 * 64 + 64 * 64 + 64 * 1))
 say "== int8 9-64-64-1 firmware size"
 build "$out/idp-int8.blob" "$idp/obs.bin" 0; arm-none-eabi-size "$elf"
-# No int8 4-400-300-1: decoded into RAM (there is no in-place int8 view), its 136 kB do
-# not fit the firmware's 64 KiB of RAM (deploy/firmware/memory.x).
+# The int8 4-400-300-1 (the 400-300 demo blob exported the same way): read in place
+# from flash like the others, its RAM the view's tables (12 B per hidden row).
+LD_LIBRARY_PATH="$root/target/mujoco/lib" "$perch_bin" export "$out/demo-400-300.blob" \
+  --quantize int8 --out "$out/demo-400-300-int8.blob" --force >&2
+measure int8-4-400-300-1 "$out/demo-400-300-int8.blob" "$pobs" $((4 * 400 + 400 * 300 + 300 * 1))
+sizes int8-4-400-300-1 "$out/demo-400-300-int8.blob"
 # The int8 4-64-64-1 fixture on a Cortex-M0 (deploy/firmware-m0, QEMU's micro:bit): the
 # portable integer path, floats in software.
 m0_elf="$root/target/firmware-m0/thumbv6m-none-eabi/release/perch-firmware-m0"

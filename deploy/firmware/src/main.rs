@@ -2,11 +2,12 @@
 //!
 //! At reset (cortex-m-rt has already enabled the FPU and painted the stack): validate the
 //! embedded weight blob once and run its actor in place from flash (perch-core's
-//! `ActorView`: no weight is copied to RAM), or, for an int8 blob, decode it into a
-//! static `QActor` (its `SMLAD` kernel; `build.rs` picks by the blob's data type); on a
-//! blob error print it and exit with status 1. Then run perch-deploy's [`ControlLoop`] against a plant that replays the embedded
-//! observation sequence, print one line per tick, print the loop's statistics and its RAM
-//! use, and exit with status 0 through semihosting.
+//! `ActorView`, or for an int8 blob `QActorView` with its packed `SMLAD` kernels and its
+//! derived constants in a static `QTables`; `build.rs` picks by the blob's data type): no
+//! weight is copied to RAM. On a blob error print it and exit with status 1. Then run
+//! perch-deploy's [`ControlLoop`] against a plant that replays the embedded observation
+//! sequence, print one line per tick, print the loop's statistics and its RAM use, and
+//! exit with status 0 through semihosting.
 //!
 //! Output lines (so that the host can compare bit for bit):
 //! - per tick: the action entries as 8-digit hex f32 bits, then the fault code
@@ -31,8 +32,14 @@
 //! the exit status and the `#` line. The check costs about 2.4 KB of flash (`dot` and
 //! `dot2` unroll per length, hence only three lengths).
 //!
-//! With `PERCH_FIRMWARE_BENCH=N` at build time the firmware skips the replay and runs `N`
-//! inferences back to back, for `scripts/firmware-measure.sh` to count instructions.
+//! For an int8 blob it first checks the actor's packed assembly path (`forward`) against
+//! its portable integer path on 64 pseudo-random observations and NaN, infinite and zero
+//! ones, bit for bit; a mismatch prints `# int8 kernel mismatch ...` and exits with
+//! status 1.
+//!
+//! With `PERCH_FIRMWARE_BENCH=N` at build time the firmware skips the checks and the
+//! replay and runs `N` inferences back to back, for `scripts/firmware-measure.sh` to count
+//! instructions.
 #![no_std]
 #![no_main]
 
@@ -325,10 +332,6 @@ fn main() -> ! {
         }
     };
     let actor: flash::FwPolicy = *control.policy();
-    #[cfg(fw_int8)]
-    if !int8_kernels_match(&actor, &mut out) {
-        exit(false)
-    }
     let _ = writeln!(
         out,
         "# actor {} task {:?} ({} blob bytes, {} observation rows)",
@@ -348,6 +351,10 @@ fn main() -> ! {
         exit(true)
     }
 
+    #[cfg(fw_int8)]
+    if !int8_kernels_match(&actor, &mut out) {
+        exit(false)
+    }
     let kernel_ok = dot2_matches_dot::<8>(&mut out)
         & dot2_matches_dot::<16>(&mut out)
         & dot2_matches_dot::<24>(&mut out);
