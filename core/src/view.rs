@@ -90,27 +90,34 @@ pub fn body_offset(header: &Header, blob_len: usize) -> Option<usize> {
     blob_len.checked_sub(values.checked_mul(4)?.checked_add(CRC_LEN)?)
 }
 
-/// Borrows `bytes` (a validated field, little-endian f32s) as `N` f32s in place.
-fn floats<const N: usize>(bytes: &[u8], body_offset: usize) -> Result<&[f32; N], Error> {
+/// Borrows `bytes` (a validated field of little-endian 4-byte values, f32 or i32, or of
+/// bytes) as `N` values in place; [`Error::BlobMisaligned`] naming `body_offset` if the
+/// bytes are not aligned for `T` (or the target is big-endian, where the in-memory value
+/// is not the wire's). Shared with the int8 view (`crate::quant::QActorView`).
+pub(crate) fn borrow_array<T: bytemuck::Pod, const N: usize>(
+    bytes: &[u8],
+    body_offset: usize,
+) -> Result<&[T; N], Error> {
     let misaligned = Error::BlobMisaligned { body_offset };
     if cfg!(target_endian = "big") {
         return Err(misaligned);
     }
-    let values: &[f32] = bytemuck::try_cast_slice(bytes).map_err(|_| misaligned)?;
-    // The field's length is the header's (checked by `validated_fields`), so this holds.
+    let values: &[T] = bytemuck::try_cast_slice(bytes).map_err(|_| misaligned)?;
+    // The field's length is the header's (checked by the validation), so this holds.
     values.try_into().map_err(|_| Error::BlobTruncated)
 }
 
-/// Borrows a validated weight field as `OUT` rows of `IN` f32s in place.
-fn rows<const IN: usize, const OUT: usize>(
+/// Borrows a validated weight field as `OUT` rows of `IN` values in place (as
+/// [`borrow_array`]).
+pub(crate) fn borrow_rows<T: bytemuck::Pod, const IN: usize, const OUT: usize>(
     bytes: &[u8],
     body_offset: usize,
-) -> Result<&[[f32; IN]; OUT], Error> {
+) -> Result<&[[T; IN]; OUT], Error> {
     let misaligned = Error::BlobMisaligned { body_offset };
     if cfg!(target_endian = "big") {
         return Err(misaligned);
     }
-    let values: &[f32] = bytemuck::try_cast_slice(bytes).map_err(|_| misaligned)?;
+    let values: &[T] = bytemuck::try_cast_slice(bytes).map_err(|_| misaligned)?;
     if IN == 0 {
         // Unreachable after the shape check (dimensions are ≥ 1), and `as_chunks` needs it.
         return Err(Error::BlobInvalidShape {
@@ -141,27 +148,27 @@ impl<'a, const OBS: usize, const H1: usize, const H2: usize, const ACT: usize>
         let off = body_offset(&header, bytes.len()).ok_or(Error::BlobTruncated)?;
         let [mean, std, w1, b1, w2, b2, w3, b3, scale, offset] = fields;
         let normalisation = if header.normalised {
-            Some((floats(mean, off)?, floats(std, off)?))
+            Some((borrow_array(mean, off)?, borrow_array(std, off)?))
         } else {
             None
         };
         let view = Self {
             normalisation,
             layer1: DenseRef {
-                weights: rows(w1, off)?,
-                bias: floats(b1, off)?,
+                weights: borrow_rows(w1, off)?,
+                bias: borrow_array(b1, off)?,
             },
             layer2: DenseRef {
-                weights: rows(w2, off)?,
-                bias: floats(b2, off)?,
+                weights: borrow_rows(w2, off)?,
+                bias: borrow_array(b2, off)?,
             },
             layer3: DenseRef {
-                weights: rows(w3, off)?,
-                bias: floats(b3, off)?,
+                weights: borrow_rows(w3, off)?,
+                bias: borrow_array(b3, off)?,
             },
             activations: header.activations,
-            action_scale: floats(scale, off)?,
-            action_offset: floats(offset, off)?,
+            action_scale: borrow_array(scale, off)?,
+            action_offset: borrow_array(offset, off)?,
         };
         Ok((view, header))
     }

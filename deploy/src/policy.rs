@@ -8,6 +8,9 @@
 //! in a big enough stack) and the loop borrows it, so a 490 KB paper actor never passes
 //! through a small stack.
 //!
+//! An int8 blob runs in place too ([`task_qview_loop`]: perch-core's [`QActorView`], its
+//! derived constants in a caller's [`QTables`]).
+//!
 //! Invariant: on any decode error the caller's actor is untouched (perch-core's
 //! [`perch_core::blob::decode_into`] guarantees it) and no loop is built.
 

@@ -22,6 +22,11 @@
 //! `perch eval` runs an int8 blob through perch-core's int8 actor and says so (`int8` in
 //! the text and `data_type` in the JSON).
 //!
+//! `perch train --quantize int8` writes, after the run, `policy-int8.perch` (and
+//! `best-int8.perch` if the run evaluates) into the run folder: the export of each float
+//! blob with the same `--calibration-*` flags (`perch_trainer::quantize::quantize_run`);
+//! a quantisation error is reported after the float blobs are safely written.
+//!
 //! `perch experiment paper|tasks`: `--out` is a folder (new or existing); an existing file there
 //! is refused before anything is written.
 //!

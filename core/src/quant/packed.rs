@@ -15,11 +15,11 @@
 //! once per layer anyway, take the order and the weights stay row-major as the blob
 //! stores them, so a blob runs in place and no blob layout changes.
 //!
-//! # Kernels ([`Kernels`])
+//! # Kernels (`Kernels`)
 //!
 //! The same integers as the portable [`super::dot_i8`] path: integer addition is
 //! associative and the decoder's bias bound keeps every sum exact, so the order of the
-//! products is free. [`Emulated`] is the layout in plain Rust (the two instructions
+//! products is free. `Emulated` is the layout in plain Rust (the two instructions
 //! emulated), run on every target by the tests against the portable path; on the
 //! Cortex-M4 (`cfg(perch_dsp)`) `quant/dsp.rs` runs it in assembly. Both handle only
 //! [`packable`] layers (every dimension a multiple of 4); the caller checks.

@@ -24,6 +24,7 @@ use super::{QActor, QMAX, Requant, hidden_floor, map_rows, quantize_input};
 use crate::Error;
 use crate::blob::{Field, Header, int8};
 use crate::mlp::{Activation, Shape, normalise};
+use crate::view::{borrow_array as words, borrow_rows};
 
 /// One int8 layer borrowed: row-major weights and int32 biases.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -111,36 +112,6 @@ impl<'a, const OBS: usize, const H1: usize, const H2: usize, const ACT: usize>
     }
 }
 
-/// Borrows a validated 4-byte field (f32 or i32, little-endian) as `N` values in place.
-fn words<T: bytemuck::Pod, const N: usize>(
-    bytes: &[u8],
-    body_offset: usize,
-) -> Result<&[T; N], Error> {
-    let misaligned = Error::BlobMisaligned { body_offset };
-    if cfg!(target_endian = "big") {
-        return Err(misaligned);
-    }
-    let values: &[T] = bytemuck::try_cast_slice(bytes).map_err(|_| misaligned)?;
-    // The field's length is the header's (checked by `int8::validated`), so this holds.
-    values.try_into().map_err(|_| Error::BlobTruncated)
-}
-
-/// Borrows a validated int8 weight field as `OUT` rows of `IN` in place (any alignment).
-fn rows<const IN: usize, const OUT: usize>(bytes: &[u8]) -> Result<&[[i8; IN]; OUT], Error> {
-    let values: &[i8] = bytemuck::cast_slice(bytes);
-    if IN == 0 {
-        // Unreachable after the shape check (dimensions are ≥ 1), and `as_chunks` needs it.
-        return Err(Error::BlobInvalidShape {
-            shape: Shape::new(IN, OUT, 0, 0),
-        });
-    }
-    let (chunks, rest) = values.as_chunks::<IN>();
-    if !rest.is_empty() {
-        return Err(Error::BlobTruncated);
-    }
-    chunks.try_into().map_err(|_| Error::BlobTruncated)
-}
-
 /// The requantisations of a hidden layer into `out`, or the first row's error (module
 /// doc of [`crate::quant`], step 3).
 fn requants(scale: &[f32], range: &[f32], layer: u8, out: &mut [Requant]) -> Result<(), Error> {
@@ -200,15 +171,15 @@ impl<'a, const OBS: usize, const H1: usize, const H2: usize, const ACT: usize>
         let (s1, r1): (&[f32; H1], &[f32; H1]) = (words(s1, off)?, words(r1, off)?);
         let (s2, r2): (&[f32; H2], &[f32; H2]) = (words(s2, off)?, words(r2, off)?);
         let layer1 = QDenseRef {
-            weights: rows(w1)?,
+            weights: borrow_rows(w1, off)?,
             bias: words(b1, off)?,
         };
         let layer2 = QDenseRef {
-            weights: rows(w2)?,
+            weights: borrow_rows(w2, off)?,
             bias: words(b2, off)?,
         };
         let layer3 = QDenseRef {
-            weights: rows(w3)?,
+            weights: borrow_rows(w3, off)?,
             bias: words(b3, off)?,
         };
         let scale3 = words(s3, off)?;
