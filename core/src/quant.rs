@@ -91,6 +91,13 @@ impl Requant {
         shift: 0,
     };
 
+    /// All zero: only a placeholder in an unfilled [`QTables`] (not a valid factor).
+    pub(crate) const ZERO: Self = Self {
+        mult: 0,
+        half: 0,
+        shift: 0,
+    };
+
     /// The exact integer form of the f32 `factor`, or `None` unless it is in
     /// [`REQUANT_MIN`]` ..` [`REQUANT_MAX`] (so not zero, negative, subnormal, infinite or
     /// NaN either).

@@ -57,12 +57,14 @@ pub struct QTables<const OBS: usize, const H1: usize, const H2: usize> {
 }
 
 impl<const OBS: usize, const H1: usize, const H2: usize> QTables<OBS, H1, H2> {
-    /// Unit multipliers and requantisations (overwritten by [`QActorView::from_blob`]).
+    /// All zero: a placeholder, never read (only a view reads tables, and
+    /// [`QActorView::from_blob`] fills them before it makes one). Zero, so that a `static`
+    /// of it takes no flash for its initial value (`.bss`).
     pub const fn new() -> Self {
         Self {
-            input_mult: [1.0; OBS],
-            requant1: [Requant::QUARTER; H1],
-            requant2: [Requant::QUARTER; H2],
+            input_mult: [0.0; OBS],
+            requant1: [Requant::ZERO; H1],
+            requant2: [Requant::ZERO; H2],
         }
     }
 }
