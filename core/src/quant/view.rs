@@ -294,7 +294,7 @@ impl<'a, const OBS: usize, const H1: usize, const H2: usize, const ACT: usize>
     fn forward_packed<K: Kernels>(&self, obs: &[f32; OBS]) -> [f32; ACT] {
         let [act1, act2, _] = self.activations;
         if !packable(H1, H2) || act2 != Activation::Relu {
-            return self.forward_with(obs, false);
+            return self.forward_unpacked(obs);
         }
         let q0 = self.quantize_obs(obs);
         let mut p1 = Pairs::<H1>::ZERO;
@@ -322,6 +322,13 @@ impl<'a, const OBS: usize, const H1: usize, const H2: usize, const ACT: usize>
             *a = K::row(row, &p2, *b);
         }
         self.output(&acc)
+    }
+
+    /// [`QActorView::forward_with`] on the Cortex-M4's unpacked kernel, in a frame of its
+    /// own: inlined into the packed path, its buffers would add to the packed ones' stack.
+    #[inline(never)]
+    fn forward_unpacked(&self, obs: &[f32; OBS]) -> [f32; ACT] {
+        self.forward_with(obs, false)
     }
 
     /// The output layer's accumulators to actions (step 4 of the contract).
