@@ -2,11 +2,12 @@
 //!
 //! At reset (cortex-m-rt has already enabled the FPU and painted the stack): validate the
 //! embedded weight blob once and run its actor in place from flash (perch-core's
-//! `ActorView`: no weight is copied to RAM), or, for an int8 blob, decode it into a
-//! static `QActor` (its `SMLAD` kernel; `build.rs` picks by the blob's data type); on a
-//! blob error print it and exit with status 1. Then run perch-deploy's [`ControlLoop`] against a plant that replays the embedded
-//! observation sequence, print one line per tick, print the loop's statistics and its RAM
-//! use, and exit with status 0 through semihosting.
+//! `ActorView`, or for an int8 blob `QActorView` with its packed `SMLAD` kernels and its
+//! derived constants in a static `QTables`; `build.rs` picks by the blob's data type): no
+//! weight is copied to RAM. On a blob error print it and exit with status 1. Then run
+//! perch-deploy's [`ControlLoop`] against a plant that replays the embedded observation
+//! sequence, print one line per tick, print the loop's statistics and its RAM use, and
+//! exit with status 0 through semihosting.
 //!
 //! Output lines (so that the host can compare bit for bit):
 //! - per tick: the action entries as 8-digit hex f32 bits, then the fault code
@@ -31,8 +32,14 @@
 //! the exit status and the `#` line. The check costs about 2.4 KB of flash (`dot` and
 //! `dot2` unroll per length, hence only three lengths).
 //!
-//! With `PERCH_FIRMWARE_BENCH=N` at build time the firmware skips the replay and runs `N`
-//! inferences back to back, for `scripts/firmware-measure.sh` to count instructions.
+//! For an int8 blob it first checks the actor's packed assembly path (`forward`) against
+//! its portable integer path on 64 pseudo-random observations and NaN, infinite and zero
+//! ones, bit for bit; a mismatch prints `# int8 kernel mismatch ...` and exits with
+//! status 1.
+//!
+//! With `PERCH_FIRMWARE_BENCH=N` at build time the firmware skips the checks and the
+//! replay and runs `N` inferences back to back, for `scripts/firmware-measure.sh` to count
+//! instructions.
 #![no_std]
 #![no_main]
 
@@ -59,6 +66,10 @@ const SYST_RELOAD: u32 = 0x00ff_ffff;
 
 /// Core clock of the mps2-an386 board in Hz (QEMU's model), SysTick's rate.
 const CORE_HZ: u64 = 25_000_000;
+
+/// The int8 view's derived constants (`flash::FwTables`), filled once by `main`.
+#[cfg(fw_int8)]
+static mut TABLES: flash::FwTables = flash::FwTables::new();
 
 /// SysTick wraps so far (incremented by the SysTick exception).
 static SYST_WRAPS: AtomicU32 = AtomicU32::new(0);
@@ -198,6 +209,58 @@ fn dot2_matches_dot<const N: usize>(out: &mut impl core::fmt::Write) -> bool {
     true
 }
 
+/// The int8 actor's packed assembly path (`forward`) against its portable integer path
+/// (`forward_portable`), bit for bit, on 64 pseudo-random observations (entries in about
+/// `[-2, 2)` times 1, 4 and 16, so that inputs also saturate) and on NaN, infinite and
+/// zero observations; on the first mismatch, prints it and returns `false`.
+#[cfg(fw_int8)]
+#[inline(never)]
+fn int8_kernels_match(actor: &FwActor, out: &mut impl core::fmt::Write) -> bool {
+    let mut state = 0x2545_f491u32;
+    let mut obs = [0.0f32; OBS];
+    for case in 0..core::hint::black_box(64u32) {
+        fill_row(&mut state, &mut obs);
+        let gain = [1.0f32, 4.0, 16.0][(case % 3) as usize];
+        for o in &mut obs {
+            *o *= gain;
+        }
+        if case >= 60 {
+            obs = [[f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 0.0][(case - 60) as usize]; OBS];
+        }
+        let got = packed(actor, core::hint::black_box(&obs));
+        let want = portable(actor, core::hint::black_box(&obs));
+        if got.map(f32::to_bits) != want.map(f32::to_bits) {
+            let _ = writeln!(
+                out,
+                "# int8 kernel mismatch at case {case}: {:08x} vs portable {:08x}",
+                got[0].to_bits(),
+                want[0].to_bits()
+            );
+            return false;
+        }
+    }
+    let _ = writeln!(
+        out,
+        "# int8 packed kernels match the portable path (64 observations)"
+    );
+    true
+}
+
+/// The int8 actor's `forward`, in a frame of its own (not inlined: the check's two
+/// passes then share stack instead of adding up).
+#[cfg(fw_int8)]
+#[inline(never)]
+fn packed(actor: &FwActor, obs: &[f32; OBS]) -> [f32; ACT] {
+    actor.forward(obs)
+}
+
+/// The int8 actor's `forward_portable`, in a frame of its own.
+#[cfg(fw_int8)]
+#[inline(never)]
+fn portable(actor: &FwActor, obs: &[f32; OBS]) -> [f32; ACT] {
+    actor.forward_portable(obs)
+}
+
 /// Runs the actor `n` times back to back on a fixed observation (instruction counting).
 #[inline(never)]
 fn bench(actor: &impl perch_deploy::plant::Policy<OBS, ACT>, n: u32) -> f32 {
@@ -253,11 +316,13 @@ fn main() -> ! {
     let made = flash::control_loop(CORE_HZ);
     #[cfg(fw_int8)]
     let made = {
-        // `main` runs once, so this is its only `&'static mut` (cortex_m::singleton!).
-        match cortex_m::singleton!(: FwActor = FwActor::zeroed()) {
-            Some(slot) => flash::control_loop_int8(CORE_HZ, slot),
-            None => exit(false),
-        }
+        // SAFETY: `main` runs once (cortex-m-rt's entry, never returns) and is the only
+        // code naming `TABLES`, so this is the one reference to it ever made. A const-
+        // initialised static rather than `cortex_m::singleton!`, whose initialiser would
+        // be built on the stack first (1.5 KB for 4-64-64-1).
+        let tables_ptr = &raw mut TABLES;
+        let tables = unsafe { &mut *tables_ptr };
+        flash::control_loop_int8(CORE_HZ, tables)
     };
     let (mut control, header) = match made {
         Ok(v) => v,
@@ -286,6 +351,10 @@ fn main() -> ! {
         exit(true)
     }
 
+    #[cfg(fw_int8)]
+    if !int8_kernels_match(&actor, &mut out) {
+        exit(false)
+    }
     let kernel_ok = dot2_matches_dot::<8>(&mut out)
         & dot2_matches_dot::<16>(&mut out)
         & dot2_matches_dot::<24>(&mut out);
