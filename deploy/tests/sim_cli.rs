@@ -375,7 +375,7 @@ fn an_int8_blob_runs_through_the_int8_actor_and_an_unknown_data_type_is_refused(
         text.contains("actor 4-32-32-1 int8 (task inverted-pendulum"),
         "{text}"
     );
-    for needle in ["balanced 4.00 s", "0 falls", "faults 0"] {
+    for needle in ["upright 4.00 s", "0 falls", "faults 0"] {
         assert!(text.contains(needle), "missing {needle:?} in:\n{text}");
     }
     assert_eq!(rows_without_overrun(&log).len(), 101, "header + 100 ticks");
