@@ -459,11 +459,11 @@ fn quick_ablation_grid_then_report() {
         &grid_s,
     ];
     let said = stdout(&perch(&[&args[..], &["--jobs", "2"]].concat()));
-    assert!(said.contains("13 runs of 13 configurations"), "{said}");
+    assert!(said.contains("18 runs of 18 configurations"), "{said}");
     let runs = run_folders(&grid);
-    assert_eq!(runs.len(), 13);
+    assert_eq!(runs.len(), 18);
     let printed = stdout(&perch(&[&args[..], &["--print-commands"]].concat()));
-    assert_eq!(printed.lines().count(), 13);
+    assert_eq!(printed.lines().count(), 18);
     for (name, dir) in &runs {
         assert!(printed.contains(&format!("/{name} ")) || printed.contains(&format!("/{name}\n")));
         assert_eq!(
@@ -491,6 +491,10 @@ fn quick_ablation_grid_then_report() {
         config("cap-terminal-priority-median")["cap_terminal_priority"],
         "median"
     );
+    assert_eq!(config("batch-norm")["batch_norm"], true);
+    assert_eq!(config("actor-delay-0")["actor_delay"], 0);
+    assert_eq!(config("clip-targets-false")["clip_targets"], false);
+    assert_eq!(config("obs-norm")["obs_norm"], true);
 
     perch(&["report", &grid_s]);
     let md = std::fs::read_to_string(grid.join("results.md")).unwrap();
@@ -513,7 +517,7 @@ fn quick_ablation_grid_then_report() {
     ] {
         assert!(labels.contains(&want), "{want} not in {labels:?}");
     }
-    assert_eq!(table.len(), 13, "{labels:?}");
+    assert_eq!(table.len(), 18, "{labels:?}");
     let against = |label: &str| table.iter().find(|r| r[0] == label).unwrap()[3].clone();
     assert_eq!(
         against("PER, replay 10^6, sort every 10^3"),
@@ -529,9 +533,9 @@ fn quick_ablation_grid_then_report() {
         assert!(md.contains(section), "{section}");
     }
     let compute = table_rows(&md, "## Compute");
-    assert_eq!(compute.len(), 14, "13 configurations and the total");
-    assert_eq!(compute[13][1], "13");
-    assert_eq!(compute[13][2], "70,200", "13 runs of 5,400 steps");
+    assert_eq!(compute.len(), 19, "18 configurations and the total");
+    assert_eq!(compute[18][1], "18");
+    assert_eq!(compute[18][2], "97,200", "18 runs of 5,400 steps");
     let _ = std::fs::remove_dir_all(root);
 }
 
