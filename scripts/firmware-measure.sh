@@ -166,12 +166,15 @@ sizes int8-4-64-64-1 "$q8/policy.blob"
 measure int8-9-64-64-1 "$out/idp-int8.blob" "$idp/obs.bin" $((9 * 64 + 64 * 64 + 64 * 1))
 say "== int8 9-64-64-1 firmware size"
 build "$out/idp-int8.blob" "$idp/obs.bin" 0; arm-none-eabi-size "$elf"
-# The int8 4-400-300-1 (the 400-300 demo blob exported the same way): read in place
-# from flash like the others, its RAM the view's tables (12 B per hidden row).
-LD_LIBRARY_PATH="$root/target/mujoco/lib" "$perch_bin" export "$out/demo-400-300.blob" \
-  --quantize int8 --out "$out/demo-400-300-int8.blob" --force >&2
-measure int8-4-400-300-1 "$out/demo-400-300-int8.blob" "$pobs" $((4 * 400 + 400 * 300 + 300 * 1))
-sizes int8-4-400-300-1 "$out/demo-400-300-int8.blob"
+# The other shipped sizes in int8 (each demo blob exported the same way): read in place
+# from flash like the others, their RAM the view's tables (12 B per hidden row).
+for hidden in 400,300 256,256 32,32 16,16; do
+  h1=${hidden%,*} h2=${hidden#*,}
+  LD_LIBRARY_PATH="$root/target/mujoco/lib" "$perch_bin" export "$out/demo-$h1-$h2.blob" \
+    --quantize int8 --out "$out/demo-$h1-$h2-int8.blob" --force >&2
+  measure "int8-4-$h1-$h2-1" "$out/demo-$h1-$h2-int8.blob" "$pobs" $((4 * h1 + h1 * h2 + h2 * 1))
+  sizes "int8-4-$h1-$h2-1" "$out/demo-$h1-$h2-int8.blob"
+done
 # The int8 4-64-64-1 fixture on a Cortex-M0 (deploy/firmware-m0, QEMU's micro:bit): the
 # portable integer path, floats in software.
 m0_elf="$root/target/firmware-m0/thumbv6m-none-eabi/release/perch-firmware-m0"
