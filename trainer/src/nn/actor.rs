@@ -26,7 +26,7 @@ use serde::{Deserialize, Serialize};
 use super::activation::{ScaledTanh, relu, relu_backward};
 use super::dense::{Dense, DenseGrad};
 use super::matmul::{MatMut, MatRef, transpose_into};
-use super::norm::{BatchNorm, BatchStats, NormGrad, input_layer_backward};
+use super::norm::{self, BatchNorm, BatchStats, NormGrad, input_layer_backward};
 use super::params::ParamView;
 
 /// Bound of the final layers' uniform initialisation (Lillicrap et al. 2015, §7).
@@ -148,16 +148,7 @@ impl Actor {
     /// # Panics
     /// If `ws` holds no training-mode forward of this actor.
     pub fn commit_batch_stats(&mut self, ws: &ActorWorkspace) {
-        if self.norms.is_empty() {
-            return;
-        }
-        assert!(
-            ws.trained,
-            "no training-mode forward to take statistics from"
-        );
-        for (n, s) in self.norms.iter_mut().zip(&ws.stats) {
-            n.commit(s);
-        }
+        norm::commit_all(&mut self.norms, &ws.stats, ws.trained);
     }
 
     /// The three dense layers, input side first.
@@ -239,13 +230,7 @@ impl Actor {
         let [l1, l2, l3] = &self.layers;
         let stats = &mut ws.stats;
         let norm = |i: usize, x: &mut [f32], stats: &mut [BatchStats; 3]| {
-            if let Some(n) = self.norms.get(i) {
-                if train {
-                    n.forward_train(x, batch, &mut stats[i]);
-                } else {
-                    n.forward_infer(x, batch);
-                }
-            }
+            norm::apply(&self.norms, i, x, batch, train, stats);
         };
         if self.norms.is_empty() {
             l1.forward_view(

@@ -25,7 +25,7 @@ use super::activation::{relu, relu_backward};
 use super::actor::{FINAL_LAYER_INIT, HiddenSizes};
 use super::dense::{Dense, DenseGrad};
 use super::matmul::{MatMut, MatRef, transpose_into};
-use super::norm::{BatchNorm, BatchStats, NormGrad, input_layer_backward};
+use super::norm::{self, BatchNorm, BatchStats, NormGrad, input_layer_backward};
 use super::params::ParamView;
 
 /// What a [`Critic`] is built from.
@@ -130,16 +130,7 @@ impl Critic {
     /// # Panics
     /// If `ws` holds no training-mode forward of this critic.
     pub fn commit_batch_stats(&mut self, ws: &CriticWorkspace) {
-        if self.norms.is_empty() {
-            return;
-        }
-        assert!(
-            ws.trained,
-            "no training-mode forward to take statistics from"
-        );
-        for (n, s) in self.norms.iter_mut().zip(&ws.stats) {
-            n.commit(s);
-        }
+        norm::commit_all(&mut self.norms, &ws.stats, ws.trained);
     }
 
     /// The three dense layers, input side first.
@@ -238,13 +229,7 @@ impl Critic {
         let ld = h1 + act_dim;
         let [l1, l2, l3] = &self.layers;
         let norm = |i: usize, x: &mut [f32], stats: &mut [BatchStats; 2]| {
-            if let Some(n) = self.norms.get(i) {
-                if train {
-                    n.forward_train(x, batch, &mut stats[i]);
-                } else {
-                    n.forward_infer(x, batch);
-                }
-            }
+            norm::apply(&self.norms, i, x, batch, train, stats);
         };
         // x2 = [relu(H1) ‖ a] is column-major: layer 1 writes its first h1 columns, the
         // actions fill the last act_dim.

@@ -320,3 +320,38 @@ pub(crate) fn input_layer_backward(
     layer.backward_input_view(d_z, 0, n_in, MatMut::col_major(d_x0, batch, n_in));
     input_norm.backward(stats, d_x0, norm_grad, None);
 }
+
+/// Normalisation `i` of a network's `norms` (if it has one) on column-major `x`: by the
+/// batch into `stats[i]` when `train`, else by the running statistics. The actor's and
+/// the critic's forwards share it.
+pub(crate) fn apply(
+    norms: &[BatchNorm],
+    i: usize,
+    x: &mut [f32],
+    batch: usize,
+    train: bool,
+    stats: &mut [BatchStats],
+) {
+    if let Some(n) = norms.get(i) {
+        if train {
+            n.forward_train(x, batch, &mut stats[i]);
+        } else {
+            n.forward_infer(x, batch);
+        }
+    }
+}
+
+/// Moves every normalisation of `norms` towards the batch statistics a training-mode
+/// forward left (`trained`); nothing without normalisation.
+///
+/// # Panics
+/// If there are normalisations and no training-mode forward left statistics.
+pub(crate) fn commit_all(norms: &mut [BatchNorm], stats: &[BatchStats], trained: bool) {
+    if norms.is_empty() {
+        return;
+    }
+    assert!(trained, "no training-mode forward to take statistics from");
+    for (n, s) in norms.iter_mut().zip(stats) {
+        n.commit(s);
+    }
+}
