@@ -409,6 +409,36 @@ fn pack(a: MatRef<'_>, out: &mut Vec<f32>) {
     }
 }
 
+/// Floats of the panel one block of [`Job::run_tiles`] reads: 16 KB, half of L1d on
+/// the x86-64 cores this runs on, the rest for `B`'s lines and the destination's tiles.
+/// Speed only: blocks cut the work, never a chain's order.
+const BLOCK_FLOATS: usize = 4096;
+
+/// One range of a tile's chains: steps `p0..p0 + len`, continuing from the destination
+/// (`accumulate`) or starting from `+0.0`.
+#[derive(Debug, Clone, Copy)]
+struct Chain {
+    p0: usize,
+    len: usize,
+    accumulate: bool,
+}
+
+/// The rows (a multiple of [`MR`], or all `m_pad`) and the steps of `k` of one block of
+/// a product whose panel has `m_pad` rows: all of it when it fits [`BLOCK_FLOATS`];
+/// else, for a panel of at most 64 rows (the minibatch), every row and `k` in ranges;
+/// else, ranges of rows over `k` up to 256 at a time.
+fn block_sizes(m_pad: usize, k: usize) -> (usize, usize) {
+    if m_pad * k <= BLOCK_FLOATS {
+        return (m_pad, k);
+    }
+    let rows = if m_pad <= 64 {
+        m_pad
+    } else {
+        (BLOCK_FLOATS / k.min(256) / MR * MR).max(MR)
+    };
+    (rows, (BLOCK_FLOATS / rows).max(LANES).min(k))
+}
+
 /// The destination's pointer, shared by the threads of one product; each writes only
 /// the columns (of the oriented product) it was given.
 #[derive(Clone, Copy)]
@@ -457,41 +487,64 @@ impl Job<'_> {
         );
     }
 
-    /// Every tile of the column tiles `first..end`, row tiles inner: the tile's `B`
-    /// columns stay in L1 while the row tiles pass.
+    /// Every tile of the column tiles `first..end`, blocked so that the part of the
+    /// panel a block reads (at most [`BLOCK_FLOATS`]) stays in L1 while the column tiles
+    /// pass: `k` in consecutive ranges (each range continues the chains from the values
+    /// the previous one stored, so every element is still one chain over `p` in
+    /// increasing order), the rows in ranges of whole tiles, and inside them the column
+    /// tiles, row tiles inner (the tile's `B` columns stay in L1 while its rows pass).
     fn run_tiles(&self, first: usize, end: usize) {
         let m_pad = self.m.next_multiple_of(LANES);
-        for tile in first..end {
-            let j0 = tile * NR;
-            let nr = NR.min(self.n - j0);
-            let mut i0 = 0;
-            while i0 < m_pad {
-                let mr = if m_pad - i0 >= MR { MR } else { LANES };
-                self.tile(i0, mr, j0, nr);
-                i0 += mr;
+        let (rows_per_block, k_per_block) = block_sizes(m_pad, self.k);
+        let mut p0 = 0;
+        while p0 < self.k {
+            let chain = Chain {
+                p0,
+                len: k_per_block.min(self.k - p0),
+                accumulate: self.accumulate || p0 > 0,
+            };
+            let mut r0 = 0;
+            while r0 < m_pad {
+                let r1 = (r0 + rows_per_block).min(m_pad);
+                for tile in first..end {
+                    let j0 = tile * NR;
+                    let nr = NR.min(self.n - j0);
+                    let mut i0 = r0;
+                    while i0 < r1 {
+                        let mr = if r1 - i0 >= MR { MR } else { LANES };
+                        self.tile(i0, mr, j0, nr, chain);
+                        i0 += mr;
+                    }
+                }
+                r0 = r1;
             }
+            p0 += chain.len;
         }
     }
 
-    /// The tile of rows `i0..i0 + mr` (`mr` 8 or 16; rows from `m` on are padding) and
-    /// columns `j0..j0 + nr`.
-    fn tile(&self, i0: usize, mr: usize, j0: usize, nr: usize) {
+    /// The steps `chain.p0..chain.p0 + chain.len` of the tile of rows `i0..i0 + mr`
+    /// (`mr` 8 or 16; rows from `m` on are padding) and columns `j0..j0 + nr`.
+    fn tile(&self, i0: usize, mr: usize, j0: usize, nr: usize, chain: Chain) {
         let rows = mr.min(self.m - i0);
-        let (k, lda) = (self.k, self.lda);
-        // The panel holds rows i0..i0 + mr of every p; B(p, j0 + j) for p < k, j < nr.
+        let (k, lda, accumulate) = (chain.len, self.lda, chain.accumulate);
+        let last = chain.p0 + k - 1;
+        // The panel holds rows i0..i0 + mr of every p; B(p, j0 + j) for p ≤ last, j < nr.
+        assert!(k > 0 && last < self.k, "chain range");
         assert!(i0 + mr <= self.m.next_multiple_of(LANES), "panel rows");
-        assert!((k - 1) * lda + i0 + mr <= self.a.len(), "panel extent");
+        assert!(last * lda + i0 + mr <= self.a.len(), "panel extent");
         assert!(
-            (k - 1) * self.b_rs + (j0 + nr - 1) * self.b_cs < self.b.len(),
+            last * self.b_rs + (j0 + nr - 1) * self.b_cs < self.b.len(),
             "B extent"
         );
+        let a_at = chain.p0 * lda + i0;
+        let b_at = chain.p0 * self.b_rs + j0 * self.b_cs;
         let direct = self.c_rs == 1 && rows == mr && self.isa.has_fma_kernels();
         if direct {
             let origin = i0 + j0 * self.c_cs;
             assert!(origin + (nr - 1) * self.c_cs + mr <= self.c_len, "C extent");
             #[cfg(target_arch = "x86_64")]
             // SAFETY: the CPU has AVX2 and FMA (`isa` is available and has the FMA
-            // kernels). Panel rows i0..i0 + mr exist for every p < k, B(p, j0 + j) and
+            // kernels). Panel rows i0..i0 + mr exist for every p of the chain range, B(p, j0 + j) and
             // C(i0 + i, j0 + j) lie inside their slices (asserted above), and only this
             // thread writes columns j0..j0 + nr of C.
             unsafe {
@@ -499,14 +552,14 @@ impl Job<'_> {
                     mr / LANES,
                     nr,
                     k,
-                    self.a.as_ptr().add(i0),
+                    self.a.as_ptr().add(a_at),
                     lda,
-                    self.b.as_ptr().add(j0 * self.b_cs),
+                    self.b.as_ptr().add(b_at),
                     self.b_rs,
                     self.b_cs,
                     self.c.0.add(origin),
                     self.c_cs,
-                    self.accumulate,
+                    accumulate,
                 );
             }
             return;
@@ -514,7 +567,7 @@ impl Job<'_> {
         // Through a tile buffer: padding rows, a strided destination, or the portable path.
         let mut tmp = [0.0f32; MR * NR];
         let at = |i: usize, j: usize| (i0 + i) * self.c_rs + (j0 + j) * self.c_cs;
-        if self.accumulate {
+        if accumulate {
             for j in 0..nr {
                 for i in 0..rows {
                     let idx = at(i, j);
@@ -530,14 +583,14 @@ impl Job<'_> {
                 mr,
                 nr,
                 k,
-                &self.a[i0..],
+                &self.a[a_at..],
                 lda,
-                &self.b[j0 * self.b_cs..],
+                &self.b[b_at..],
                 self.b_rs,
                 self.b_cs,
                 &mut tmp,
                 MR,
-                self.accumulate,
+                accumulate,
             ),
             #[cfg(target_arch = "x86_64")]
             // SAFETY: the CPU has AVX2 and FMA; the panel and B extents are asserted
@@ -547,14 +600,14 @@ impl Job<'_> {
                     mr / LANES,
                     nr,
                     k,
-                    self.a.as_ptr().add(i0),
+                    self.a.as_ptr().add(a_at),
                     lda,
-                    self.b.as_ptr().add(j0 * self.b_cs),
+                    self.b.as_ptr().add(b_at),
                     self.b_rs,
                     self.b_cs,
                     tmp.as_mut_ptr(),
                     MR,
-                    self.accumulate,
+                    accumulate,
                 )
             },
             #[cfg(not(target_arch = "x86_64"))]
@@ -881,6 +934,54 @@ mod tests {
                 .zip(&want)
                 .all(|(g, w)| g.to_bits() == w.to_bits());
             assert!(same, "{m}×{k}×{n}");
+        }
+    }
+
+    /// Products large enough to be cut into blocks of rows and of `k` (every kind of
+    /// block [`block_sizes`] makes, ragged last blocks included) give the reference
+    /// chain's bits on every path, accumulating or not, on one thread and on two.
+    #[test]
+    fn blocked_products_keep_the_reference_chain() {
+        let mut rng = Pcg64Mcg::seed_from_u64(18);
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
+        let shapes: [(usize, usize, usize); 4] =
+            [(2000, 3, 5), (200, 700, 7), (40, 1000, 13), (300, 33, 9)];
+        for &(m, k, n) in &shapes {
+            assert!(m.next_multiple_of(LANES) * k > BLOCK_FLOATS);
+            let a = random(&mut rng, m * k);
+            let b = random(&mut rng, k * n);
+            let init = random(&mut rng, m * n);
+            let av = MatRef::row_major(&a, m, k);
+            let bv = MatRef::row_major(&b, k, n);
+            for isa in Isa::ALL.into_iter().filter(|i| i.is_available()) {
+                for along in [Along::M, Along::N] {
+                    for (start, want) in [
+                        (None, chain(av, bv, None)),
+                        (Some(&init), chain(av, bv, Some(&init))),
+                    ] {
+                        for threads in [false, true] {
+                            let mut got = start.cloned().unwrap_or_else(|| vec![f32::NAN; m * n]);
+                            let mut run = || {
+                                let dst = MatMut::row_major(&mut got, m, n);
+                                matmul_with(isa, Some(along), dst, av, bv, start.is_some())
+                            };
+                            if threads {
+                                pool.install(run)
+                            } else {
+                                run()
+                            }
+                            let same = got
+                                .iter()
+                                .zip(&want)
+                                .all(|(g, w)| g.to_bits() == w.to_bits());
+                            assert!(same, "{m}×{k}×{n} {isa} {along:?} threads {threads}");
+                        }
+                    }
+                }
+            }
         }
     }
 
