@@ -65,6 +65,12 @@ mkdir -p fuzz/target && ln -sfn ../../target/mujoco fuzz/target/mujoco
 step "cargo test (workspace)"
 cargo test --workspace --locked
 
+# perch-capi's int8 actor is an opt-in feature (it about doubles the library's flash):
+# its clippy and its C-interface tests here (the QEMU test builds the C firmware with it).
+step "perch-capi with the int8 feature: clippy and tests"
+cargo clippy -p perch-capi --all-targets --features int8 --locked -- -D warnings
+cargo test -p perch-capi --features int8 --locked
+
 # Miri over perch-core's tests (the unsafe kernels' host paths, the replay's index
 # arithmetic): about 2.5 minutes of CPU. Needs a nightly toolchain with the miri and
 # rust-src components (`rustup component add miri rust-src --toolchain nightly`); where

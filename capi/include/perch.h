@@ -55,9 +55,13 @@ typedef enum PerchStatus {
   PERCH_STATUS_ERR_UNSUPPORTED_SHAPE = -19,
   // Any other blob error.
   PERCH_STATUS_ERR_BLOB_OTHER = -20,
-  // The blob's data type is one this interface does not run (an int8 blob: it runs
-  // float actors) or one this build does not know.
+  // The blob's data type is not the one the function runs (an int8 blob given to
+  // [`perch_init`], a float blob to [`perch_init_int8`]) or one this build does not
+  // know.
   PERCH_STATUS_ERR_BLOB_DATA_TYPE = -21,
+  // The tables buffer given to [`perch_init_int8`] is shorter than
+  // [`perch_int8_tables_len`] says.
+  PERCH_STATUS_ERR_TABLES_LENGTH = -22,
 } PerchStatus;
 
 // Which guard fired on a tick.
@@ -151,9 +155,10 @@ typedef struct PerchDims {
 extern "C" {
 #endif // __cplusplus
 
-// Validates the blob (`blob_len` bytes at `blob`, which must stay readable and unchanged
-// while the controller is used) and sets up the task's guarded loop around its actor,
-// read in place. `clock` is required and counts at `clock_hz` ticks per second; the
+// Validates the float blob (`blob_len` bytes at `blob`, which must stay readable and
+// unchanged while the controller is used) and sets up the task's guarded loop around its
+// actor, read in place. An int8 blob is [`PerchStatus::ErrBlobDataType`]: it takes
+// [`perch_init_int8`]. `clock` is required and counts at `clock_hz` ticks per second; the
 // loop's period is the blob's task's control period in those ticks ([`perch_dims`]).
 //
 // On error the controller is left initialised but empty: [`perch_tick`] then writes 0.0
@@ -169,6 +174,34 @@ enum PerchStatus perch_init(struct PerchController *ctrl,
                             uint64_t clock_hz,
                             PerchClockFn clock,
                             void *clock_ctx);
+
+// [`perch_init`] for an int8 blob: its actor runs in place from the blob, and the
+// constants derived from its scales and ranges (computed once, here) go to `tables`,
+// `tables_len` bytes aligned to 4, at least [`perch_int8_tables_len`] of them. A float
+// blob, or any blob in a build without the `int8` feature, is
+// [`PerchStatus::ErrBlobDataType`]; a short buffer
+// [`PerchStatus::ErrTablesLength`]; a null or misaligned one [`PerchStatus::ErrNull`]
+// or [`PerchStatus::ErrAlign`]. On error the controller is left initialised but empty.
+//
+// # Safety
+// As for [`perch_init`]; and `tables` must be valid for reads and writes of
+// `tables_len` bytes, used by nothing else, for as long as the controller is used.
+enum PerchStatus perch_init_int8(struct PerchController *ctrl,
+                                 const uint8_t *blob,
+                                 size_t blob_len,
+                                 uint64_t clock_hz,
+                                 PerchClockFn clock,
+                                 void *clock_ctx,
+                                 void *tables,
+                                 size_t tables_len);
+
+// Writes to `len` the bytes of tables [`perch_init_int8`] needs for the int8 blob at
+// `blob` (its header only is read: the blob is validated by [`perch_init_int8`]);
+// [`PerchStatus::ErrBlobDataType`] in a build without the `int8` feature.
+//
+// # Safety
+// `blob` valid for reads of `blob_len` bytes; a non-null aligned `len` valid for a write.
+enum PerchStatus perch_int8_tables_len(const uint8_t *blob, size_t blob_len, size_t *len);
 
 // Runs one control tick: guards the `obs_len` observation entries at `obs`, runs the
 // actor, clamps, and writes the action (`action_len` entries) to `action`.
@@ -222,8 +255,8 @@ enum PerchStatus perch_stats(struct PerchController *ctrl, struct PerchStats *ou
 // `ctrl` as for [`perch_init`]; a non-null aligned `out` valid for a write.
 enum PerchStatus perch_dims(struct PerchController *ctrl, struct PerchDims *out);
 
-// Validates the blob and writes the offset of its f32 body from its first byte to
-// `offset`: place the blob so that `address + offset` is a multiple of 4.
+// Validates the blob (float or int8) and writes the offset of its body from its first
+// byte to `offset`: place the blob so that `address + offset` is a multiple of 4.
 //
 // # Safety
 // `blob` valid for reads of `blob_len` bytes; a non-null aligned `offset` valid for a write.

@@ -575,3 +575,210 @@ fn body_offset_is_perch_core_s() {
         );
     }
 }
+
+/// The committed int8 firmware fixture (4-64-64-1 pendulum).
+#[cfg(feature = "int8")]
+const INT8: &[u8] = include_bytes!("../../deploy/firmware/data/inverted-pendulum-int8/policy.blob");
+
+#[cfg(feature = "int8")]
+/// `perch_init_int8` of `store`'s blob with `tables` (`None`: null) of `len` bytes.
+fn init_int8(
+    ctrl: &mut PerchController,
+    store: &(Vec<u32>, usize),
+    blob_len: usize,
+    tables: Option<*mut c_void>,
+    len: usize,
+    clock: &mut u64,
+) -> PerchStatus {
+    let base = bytemuck::cast_slice::<u32, u8>(&store.0);
+    // SAFETY: the blob's storage and the tables outlive the controller in every test.
+    unsafe {
+        perch_init_int8(
+            ctrl,
+            base[store.1..].as_ptr(),
+            blob_len,
+            1_000_000,
+            Some(counter),
+            ptr::from_mut(clock).cast(),
+            tables.unwrap_or(ptr::null_mut()),
+            len,
+        )
+    }
+}
+
+#[cfg(feature = "int8")]
+#[test]
+fn an_int8_blob_runs_through_the_c_interface_as_the_host_loop_runs_it() {
+    let store = placed(INT8, 0);
+    let bytes = &bytemuck::cast_slice::<u32, u8>(&store.0)[store.1..][..INT8.len()];
+    let mut need = 0usize;
+    assert_eq!(
+        unsafe { perch_int8_tables_len(bytes.as_ptr(), bytes.len(), &mut need) },
+        PerchStatus::Ok
+    );
+    assert_eq!(
+        need,
+        size_of::<perch_core::quant::QTables<4, 64, 64>>(),
+        "the fixture is 4-64-64-1"
+    );
+    let mut host_tables = perch_core::quant::QTables::<4, 64, 64>::new();
+    let task = Task::InvertedPendulum;
+    let (mut host, _) =
+        perch_deploy::task_qview_loop::<4, 64, 64, 1>(task, bytes, &mut host_tables, 1_000_000)
+            .unwrap();
+    let rows = observations::<4>(task, 60);
+    let mut plant = Replay(rows.clone().into_iter());
+    let mut host_clock = Count(0);
+
+    let mut tables = vec![0u32; need.div_ceil(4)];
+    let mut ctrl = controller();
+    let mut clock = 0u64;
+    let t = tables.as_mut_ptr().cast::<c_void>();
+    assert_eq!(
+        init_int8(&mut ctrl, &store, INT8.len(), Some(t), need, &mut clock),
+        PerchStatus::Ok
+    );
+    let mut moved = 0;
+    for (k, row) in rows.iter().enumerate() {
+        let want = host.tick(&mut plant, &mut host_clock);
+        let mut action = [99.0f32];
+        let s = unsafe { perch_tick(&mut *ctrl, row.as_ptr(), 4, action.as_mut_ptr(), 1) };
+        assert_eq!(action[0].to_bits(), want.action[0].to_bits(), "tick {k}");
+        assert_eq!(s == PerchStatus::Fault, want.fault.is_some(), "tick {k}");
+        moved += usize::from(action[0] != 0.0);
+    }
+    assert!(moved > 30, "the actor acts ({moved} non-zero actions)");
+    let mut stats = zero_stats();
+    assert_eq!(
+        unsafe { perch_stats(&mut *ctrl, &mut stats) },
+        PerchStatus::Ok
+    );
+    assert_eq!(
+        (stats.ticks, stats.nonfinite, stats.out_of_range),
+        (63, 2, 1)
+    );
+}
+
+#[cfg(feature = "int8")]
+#[test]
+fn bad_int8_initialisation_is_a_status_and_leaves_an_empty_controller() {
+    let store = placed(INT8, 0);
+    let mut need = 0usize;
+    let base = &bytemuck::cast_slice::<u32, u8>(&store.0)[store.1..];
+    assert_eq!(
+        unsafe { perch_int8_tables_len(base.as_ptr(), INT8.len(), &mut need) },
+        PerchStatus::Ok
+    );
+    assert_eq!(
+        unsafe { perch_int8_tables_len(base.as_ptr(), INT8.len(), ptr::null_mut()) },
+        PerchStatus::ErrNull
+    );
+    assert_eq!(
+        unsafe { perch_int8_tables_len(base.as_ptr(), 3, &mut need) },
+        PerchStatus::ErrBlobTruncated
+    );
+    let mut tables = vec![0u32; need.div_ceil(4) + 1];
+    let t = tables.as_mut_ptr().cast::<c_void>();
+    let misaligned = tables
+        .as_mut_ptr()
+        .cast::<u8>()
+        .wrapping_add(1)
+        .cast::<c_void>();
+    let float = pendulum();
+    let float_store = placed(&float, 0);
+    // (placed blob, blob length, tables, tables length, the status wanted)
+    type Case<'a> = (
+        &'a (Vec<u32>, usize),
+        usize,
+        Option<*mut c_void>,
+        usize,
+        PerchStatus,
+    );
+    let cases: [Case<'_>; 5] = [
+        (&store, INT8.len(), None, need, PerchStatus::ErrNull),
+        (
+            &store,
+            INT8.len(),
+            Some(t),
+            need - 1,
+            PerchStatus::ErrTablesLength,
+        ),
+        (
+            &store,
+            INT8.len(),
+            Some(misaligned),
+            need,
+            PerchStatus::ErrAlign,
+        ),
+        (
+            &float_store,
+            float.len(),
+            Some(t),
+            need,
+            PerchStatus::ErrBlobDataType,
+        ),
+        (
+            // One byte short: the CRC no longer matches.
+            &store,
+            INT8.len() - 1,
+            Some(t),
+            need,
+            PerchStatus::ErrBlobCrc,
+        ),
+    ];
+    for (k, (st, len, tab, tlen, want)) in cases.into_iter().enumerate() {
+        let mut ctrl = controller();
+        let mut clock = 0u64;
+        assert_eq!(
+            init_int8(&mut ctrl, st, len, tab, tlen, &mut clock),
+            want,
+            "case {k}"
+        );
+        let mut action = [5.0f32];
+        let obs = [0.0f32; 4];
+        let s = unsafe { perch_tick(&mut *ctrl, obs.as_ptr(), 4, action.as_mut_ptr(), 1) };
+        assert_eq!(
+            (s, action[0].to_bits()),
+            (PerchStatus::ErrNotInitialised, 0),
+            "case {k}"
+        );
+    }
+    // A blob misplaced by one byte: its body is not 4-aligned.
+    let shifted = placed(INT8, 1);
+    let mut ctrl = controller();
+    let mut clock = 0u64;
+    assert_eq!(
+        init_int8(&mut ctrl, &shifted, INT8.len(), Some(t), need, &mut clock),
+        PerchStatus::ErrBlobMisaligned
+    );
+}
+
+/// Without the `int8` feature an int8 blob is a data type this build does not run.
+#[cfg(not(feature = "int8"))]
+#[test]
+fn a_build_without_int8_refuses_int8_blobs_with_a_status() {
+    let int8 = include_bytes!("../../deploy/firmware/data/inverted-pendulum-int8/policy.blob");
+    let store = placed(int8, 0);
+    let base = &bytemuck::cast_slice::<u32, u8>(&store.0)[store.1..];
+    let mut need = 0usize;
+    assert_eq!(
+        unsafe { perch_int8_tables_len(base.as_ptr(), int8.len(), &mut need) },
+        PerchStatus::ErrBlobDataType
+    );
+    let mut tables = vec![0u32; 1024];
+    let mut ctrl = controller();
+    let mut clock = 0u64;
+    let s = unsafe {
+        perch_init_int8(
+            &mut *ctrl,
+            base.as_ptr(),
+            int8.len(),
+            1_000_000,
+            Some(counter),
+            ptr::from_mut(&mut clock).cast(),
+            tables.as_mut_ptr().cast(),
+            4096,
+        )
+    };
+    assert_eq!(s, PerchStatus::ErrBlobDataType);
+}

@@ -27,7 +27,8 @@
 //! which the firmware prints) at most 4 KB, the weights being read in place from flash.
 //! Then the C example firmware (`capi/examples/qemu-c`, `arm-none-eabi-gcc` linking
 //! perch-capi's staticlib) is built around the same fixture and must print the same tick
-//! lines and statistics counters, within the same 4 KB of RAM.
+//! lines and statistics counters, within the same 4 KB of RAM (6 KB for the int8 fixture,
+//! whose tables the C program holds).
 //! A missing `qemu-system-arm` is a failure, not a skip
 //! (`scripts/setup.sh --qemu` installs it).
 //!
@@ -373,20 +374,24 @@ where
 
     // An int8 blob runs in place too (perch-core's QActorView), its derived constants in
     // a static QTables: the same 4 KB. The firmware first checks its packed assembly path
-    // against the portable one on pseudo-random observations. perch-capi reads float
-    // blobs only, so the C firmware is not built for it.
-    if matches!(f.blob, Source::Int8 { .. }) {
+    // against the portable one on pseudo-random observations.
+    let int8 = matches!(f.blob, Source::Int8 { .. });
+    if int8 {
         assert!(
             stdout.contains("# int8 packed kernels match the portable path"),
             "{name}: the firmware's kernel check:\n{stdout}"
         );
-        check_ram::<H1, H2>(name, &stdout);
-        return;
     }
     check_ram::<H1, H2>(name, &stdout);
 
-    // The C example firmware (capi/examples/qemu-c) through perch-capi: the same lines.
-    let c_elf = build_c_firmware(f, &blob_path, &obs_path, &blob);
+    // The C example firmware (capi/examples/qemu-c) through perch-capi: the same lines
+    // (an int8 blob through perch_init_int8, its tables in a buffer of the C program's).
+    let tables = if int8 {
+        size_of::<perch_core::quant::QTables<OBS, H1, H2>>()
+    } else {
+        0
+    };
+    let c_elf = build_c_firmware(f, &blob_path, &obs_path, &blob, tables);
     let (status, c_stdout) = run_qemu(&c_elf);
     assert!(
         status.success(),
@@ -409,17 +414,27 @@ where
         c_stdout.lines().any(|l| l.starts_with(&stats)),
         "{name}: expected a line starting {stats:?}:\n{c_stdout}"
     );
-    check_ram::<H1, H2>(&format!("{name} (C)"), &c_stdout);
+    // The C firmware's int8 build holds the tables in its own buffer and its stack
+    // peaks in perch_init_int8's validation: bounded at 6 KB, not 4 (README, "Int8
+    // actors", has the figure).
+    let limit = if int8 { 6144 } else { 4096 };
+    check_ram_within::<H1, H2>(&format!("{name} (C)"), &c_stdout, limit);
 }
 
 /// The `# ram static S stack P` line of a firmware's output: RAM within 4 KB.
 fn check_ram<const H1: usize, const H2: usize>(name: &str, stdout: &str) {
     // RAM: the weights stay in flash, so static RAM and the stack's high-water mark
     // (printing included) fit in 4 KB for these 64-64 actors.
+    check_ram_within::<H1, H2>(name, stdout, 4096);
+}
+
+/// The `# ram static S stack P` line of a firmware's output: RAM within `limit` bytes.
+fn check_ram_within<const H1: usize, const H2: usize>(name: &str, stdout: &str, limit: usize) {
     let (statics, stack) = ram(name, stdout);
+    eprintln!("{name}: RAM {statics} static + {stack} stack bytes");
     assert!(
-        stack > 4 * (H1 + H2) && statics + stack <= 4096,
-        "{name}: RAM {statics} static + {stack} stack bytes, over 4 KB (or a stack too \
+        stack > 4 * (H1 + H2) && statics + stack <= limit,
+        "{name}: RAM {statics} static + {stack} stack bytes, over {limit} (or a stack too \
          shallow to hold the hidden activations)"
     );
 }
@@ -628,16 +643,25 @@ fn build_firmware<const OBS: usize>(f: &Fixture<OBS>) -> PathBuf {
 }
 
 /// Builds perch-capi for the Cortex-M4F (one target folder for every fixture) and the C
-/// example firmware around fixture `f`'s blob and observations; returns the ELF.
+/// example firmware around fixture `f`'s blob and observations (`tables`: the bytes of
+/// an int8 blob's tables buffer, 0 for a float blob); returns the ELF.
 fn build_c_firmware<const OBS: usize>(
     f: &Fixture<OBS>,
     blob_path: &Path,
     obs_path: &Path,
     blob: &[u8],
+    tables: usize,
 ) -> PathBuf {
-    let target = root().join("target/capi-firmware");
+    // The int8 build has perch-capi's `int8` feature, in a target folder of its own (the
+    // tests run in parallel, and each links its own library).
+    let (target, features) = if tables > 0 {
+        (root().join("target/capi-firmware-int8"), "int8")
+    } else {
+        (root().join("target/capi-firmware"), "")
+    };
     let status = Command::new(env!("CARGO"))
         .args(["build", "--profile", "capi", "--locked", "-p", "perch-capi"])
+        .args(["--features", features])
         .args(["--target", "thumbv7em-none-eabihf"])
         .current_dir(root())
         .env("CARGO_TARGET_DIR", &target)
@@ -647,13 +671,21 @@ fn build_c_firmware<const OBS: usize>(
         .expect("cargo runs");
     assert!(status.success(), "building perch-capi for thumbv7em failed");
     let lib = target.join("thumbv7em-none-eabihf/capi/libperch_capi.a");
-    let header = perch_core::blob::decode_header(blob).unwrap();
-    let offset = perch_core::view::body_offset(&header, blob.len()).unwrap();
-    let elf = target.join(format!("{}-c.elf", f.task.name()));
+    let header = perch_core::blob::decode_any_header(blob).unwrap();
+    let offset = match header.data_type {
+        perch_core::blob::DataType::F32 => perch_core::view::body_offset(&header, blob.len()),
+        perch_core::blob::DataType::Int8 => {
+            perch_core::blob::int8::body_offset(&header, blob.len())
+        }
+    }
+    .unwrap();
+    let kind = if tables > 0 { "-int8" } else { "" };
+    let elf = target.join(format!("{}{kind}-c.elf", f.task.name()));
     let status = Command::new("bash")
         .arg(root().join("capi/examples/qemu-c/build.sh"))
         .args([lib.as_path(), blob_path, obs_path, elf.as_path()])
         .env("PERCH_BLOB_PAD", ((4 - offset % 4) % 4).to_string())
+        .env("PERCH_TABLES_BYTES", tables.to_string())
         .status()
         .expect("bash runs");
     assert!(

@@ -10,9 +10,13 @@ lib=$1 blob=$2 obs=$3 out=$4
 # (4 - body_offset % 4) % 4 with body_offset from perch_blob_body_offset (C) or
 # perch_core::view::body_offset (Rust); the link needs it, so the caller works it out.
 pad=${PERCH_BLOB_PAD:?set PERCH_BLOB_PAD to the bytes that align the blob body}
+# PERCH_TABLES_BYTES: for an int8 blob, the bytes of the buffer for its tables (at least
+# perch_int8_tables_len); unset or 0 for a float blob.
+tables=${PERCH_TABLES_BYTES:-0}
 arm-none-eabi-gcc -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard \
   -std=c11 -O2 -Wall -Wextra -Werror -ffreestanding -nostdlib \
   -ffunction-sections -fdata-sections -Wl,--gc-sections -Wl,-z,noexecstack \
   -I"$here/../../include" -T "$here/link.ld" \
   -DPERCH_BLOB_PATH="\"$blob\"" -DPERCH_OBS_PATH="\"$obs\"" -DPERCH_BLOB_PAD="$pad" \
+  -DPERCH_TABLES_BYTES="$tables" \
   "$here/startup.c" "$here/main.c" "$here/data.S" "$lib" -lgcc -o "$out"

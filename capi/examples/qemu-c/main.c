@@ -1,7 +1,8 @@
 /* perch's C example firmware for QEMU's mps2-an386 (Cortex-M4F): the Rust firmware
    (deploy/firmware) in C, through perch-capi.
 
-   It initialises a controller from the blob in flash (data.S), runs one tick per
+   It initialises a controller from the blob in flash (data.S; a float blob with
+   perch_init, an int8 one with perch_init_int8 when PERCH_TABLES_BYTES is set), runs one tick per
    embedded observation row, and prints what deploy/firmware prints, so that the host
    can compare the two bit for bit:
    - per tick: the action entries as 8-digit hex f32 bits, then the fault code (ok,
@@ -47,6 +48,15 @@ static uint64_t systick_now(void *ctx) {
 
 static PerchController ctrl;
 static struct systick clk = {SYST_RELOAD, 0};
+
+/* PERCH_TABLES_BYTES (build.sh): 0 for a float blob (perch_init), else the bytes of the
+   buffer an int8 blob's tables go to (perch_init_int8; at least perch_int8_tables_len). */
+#ifndef PERCH_TABLES_BYTES
+#define PERCH_TABLES_BYTES 0
+#endif
+#if PERCH_TABLES_BYTES > 0
+static uint32_t tables[(PERCH_TABLES_BYTES + 3) / 4];
+#endif
 
 /* A line being built: text appended, then written out. */
 struct line {
@@ -108,9 +118,20 @@ int main(void) {
   SYST_CVR = 0;
   SYST_CSR = 0x5; /* core clock, no interrupt, enabled */
 
-  PerchStatus s = perch_init(&ctrl, perch_blob, (size_t)(perch_blob_end - perch_blob),
-                             CORE_HZ, systick_now, &clk);
+  size_t blob_len = (size_t)(perch_blob_end - perch_blob);
+#if PERCH_TABLES_BYTES > 0
+  /* An int8 blob: its derived constants go to a buffer of ours. */
+  size_t need = 0;
+  PerchStatus s = perch_int8_tables_len(perch_blob, blob_len, &need);
+  if (s != PERCH_STATUS_OK) return fail("perch_int8_tables_len", s);
+  if (need > sizeof tables) return fail("tables size", PERCH_STATUS_ERR_TABLES_LENGTH);
+  s = perch_init_int8(&ctrl, perch_blob, blob_len, CORE_HZ, systick_now, &clk, tables,
+                      sizeof tables);
+  if (s != PERCH_STATUS_OK) return fail("perch_init_int8", s);
+#else
+  PerchStatus s = perch_init(&ctrl, perch_blob, blob_len, CORE_HZ, systick_now, &clk);
   if (s != PERCH_STATUS_OK) return fail("perch_init", s);
+#endif
   PerchDims d;
   s = perch_dims(&ctrl, &d);
   if (s != PERCH_STATUS_OK) return fail("perch_dims", s);
