@@ -331,7 +331,7 @@ fn bad_blobs_are_status_codes_and_leave_an_empty_controller() {
     init_fails(&[], PerchStatus::ErrBlobTruncated);
     init_fails(b"PRCH", PerchStatus::ErrBlobTruncated);
     init_fails(b"NOPE\x01\x00\x00\x00\x00\x00", PerchStatus::ErrBlobMagic);
-    // An int8 blob (the committed firmware fixture): this interface runs float actors.
+    // An int8 blob (the committed firmware fixture): perch_init runs float actors only.
     let int8 = include_bytes!("../../deploy/firmware/data/inverted-pendulum-int8/policy.blob");
     init_fails(int8, PerchStatus::ErrBlobDataType);
     // Version 3 is one no perch reads (1 and 2 are the float and typed formats).
