@@ -924,6 +924,33 @@ mod tests {
         assert!(seen >= 10, "{seen} runs");
     }
 
+    /// The records of the paper grid being re-made (docs/runs/paper-next) are runs of
+    /// today's `perch experiment paper`: a setting that changed their hash would orphan
+    /// them.
+    #[test]
+    fn the_kept_runs_of_the_new_paper_grid_are_runs_of_todays_grid() {
+        // Ten seeds everywhere: a superset of the grid's names (a name holds its seed).
+        let plan = paper(&PaperOptions {
+            seeds: 10,
+            sensitivity_seeds: 10,
+            quick: false,
+            train_flags: Vec::new(),
+            out: PathBuf::from("grid"),
+        })
+        .unwrap();
+        let names: Vec<&str> = plan.runs.iter().map(|r| r.name.as_str()).collect();
+        let docs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/runs/paper-next");
+        let mut seen = 0;
+        for entry in std::fs::read_dir(docs).unwrap() {
+            let name = entry.unwrap().file_name().to_string_lossy().into_owned();
+            if name.contains("__") {
+                assert!(names.contains(&name.as_str()), "{name}");
+                seen += 1;
+            }
+        }
+        assert!(seen >= 2, "{seen} runs");
+    }
+
     /// A fake `perch` that notes each start in `starts` and exits with `code`, and the
     /// quick paper plan with its folders under a fresh `root`.
     fn failing_grid(root: &Path, code: i32) -> (Plan, PathBuf, PathBuf) {
