@@ -911,8 +911,16 @@ mod tests {
     #[test]
     fn the_committed_task_runs_are_runs_of_todays_grid() {
         let plan = task_plan(&[], Some(10), false, &[]).unwrap();
+        assert_kept_runs_are_of(&plan, "tasks", 10);
+    }
+
+    /// Every run folder of `docs/runs/{folder}` is named as one of `plan`'s runs, and
+    /// there are at least `min` of them.
+    fn assert_kept_runs_are_of(plan: &Plan, folder: &str, min: usize) {
         let names: Vec<&str> = plan.runs.iter().map(|r| r.name.as_str()).collect();
-        let docs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/runs/tasks");
+        let docs = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../docs/runs")
+            .join(folder);
         let mut seen = 0;
         for entry in std::fs::read_dir(docs).unwrap() {
             let name = entry.unwrap().file_name().to_string_lossy().into_owned();
@@ -921,7 +929,7 @@ mod tests {
                 seen += 1;
             }
         }
-        assert!(seen >= 10, "{seen} runs");
+        assert!(seen >= min, "{seen} runs in docs/runs/{folder}");
     }
 
     /// The records of the paper grid being re-made (docs/runs/paper-next) are runs of
@@ -938,17 +946,7 @@ mod tests {
             out: PathBuf::from("grid"),
         })
         .unwrap();
-        let names: Vec<&str> = plan.runs.iter().map(|r| r.name.as_str()).collect();
-        let docs = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/runs/paper-next");
-        let mut seen = 0;
-        for entry in std::fs::read_dir(docs).unwrap() {
-            let name = entry.unwrap().file_name().to_string_lossy().into_owned();
-            if name.contains("__") {
-                assert!(names.contains(&name.as_str()), "{name}");
-                seen += 1;
-            }
-        }
-        assert!(seen >= 2, "{seen} runs");
+        assert_kept_runs_are_of(&plan, "paper-next", 4);
     }
 
     /// A fake `perch` that notes each start in `starts` and exits with `code`, and the
