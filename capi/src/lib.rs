@@ -1046,15 +1046,8 @@ pub unsafe extern "C" fn perch_blob_body_offset(
     unsafe {
         blob_value(blob, blob_len, offset, |bytes| {
             let header = perch_core::blob::decode_any_header(bytes).map_err(core_status)?;
-            match header.data_type {
-                perch_core::blob::DataType::F32 => {
-                    perch_core::view::body_offset(&header, bytes.len())
-                }
-                perch_core::blob::DataType::Int8 => {
-                    perch_core::blob::int8::body_offset(&header, bytes.len())
-                }
-            }
-            .ok_or(PerchStatus::ErrBlobTruncated)
+            perch_core::blob::any_body_offset(&header, bytes.len())
+                .ok_or(PerchStatus::ErrBlobTruncated)
         })
     }
 }

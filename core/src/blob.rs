@@ -645,6 +645,17 @@ pub fn decode_any_header(bytes: &[u8]) -> Result<Header, Error> {
     Ok(parsed.header)
 }
 
+/// Offset of the body from the start of a blob of `blob_len` bytes with this header,
+/// whatever its data type ([`crate::view::body_offset`] for f32, [`int8::body_offset`]
+/// for int8), or `None` if the blob is shorter than its header says. A blob placed so
+/// that `address + offset` is a multiple of 4 can be read in place.
+pub fn any_body_offset(header: &Header, blob_len: usize) -> Option<usize> {
+    match header.data_type {
+        DataType::F32 => crate::view::body_offset(header, blob_len),
+        DataType::Int8 => int8::body_offset(header, blob_len),
+    }
+}
+
 /// [`parse`] for the float readers: a quantized blob is [`Error::BlobDataTypeMismatch`].
 fn parse_f32(bytes: &[u8]) -> Result<Parsed<'_>, Error> {
     let parsed = parse(bytes)?;

@@ -672,13 +672,7 @@ fn build_c_firmware<const OBS: usize>(
     assert!(status.success(), "building perch-capi for thumbv7em failed");
     let lib = target.join("thumbv7em-none-eabihf/capi/libperch_capi.a");
     let header = perch_core::blob::decode_any_header(blob).unwrap();
-    let offset = match header.data_type {
-        perch_core::blob::DataType::F32 => perch_core::view::body_offset(&header, blob.len()),
-        perch_core::blob::DataType::Int8 => {
-            perch_core::blob::int8::body_offset(&header, blob.len())
-        }
-    }
-    .unwrap();
+    let offset = perch_core::blob::any_body_offset(&header, blob.len()).unwrap();
     let kind = if tables > 0 { "-int8" } else { "" };
     let elf = target.join(format!("{}{kind}-c.elf", f.task.name()));
     let status = Command::new("bash")
