@@ -512,6 +512,41 @@ mod tests {
         }
     }
 
+    /// A non-finite value is reported wherever it lies: at any lane of a vector or in the
+    /// scalars after the last whole vector (40 weights), in the parameters (from a NaN gradient) or only in the target.
+    #[test]
+    fn a_non_finite_value_is_reported_at_every_position() {
+        let mut rng = Pcg64Mcg::seed_from_u64(13);
+        let p0 = Dense::uniform(20, 2, 0.5, 0.5, &mut rng);
+        let g0 = random_grad(&mut rng, &p0);
+        let config = AdamConfig::default();
+        for tau in [0.01, 1.0] {
+            for at in 0..40 {
+                let (mut p, mut target, mut g) = (p0.clone(), p0.clone(), g0.clone());
+                g.params_mut().next().unwrap().1[at] = f32::NAN;
+                let mut opt = Adam::new(config, &p);
+                let finite = opt.step_with_target(&mut p, &g, &mut target, tau);
+                assert_eq!(
+                    (finite.params, finite.target),
+                    (false, false),
+                    "NaN at {at}"
+                );
+
+                let (mut p, mut target) = (p0.clone(), p0.clone());
+                target.params_mut().next().unwrap().1[at] = f32::INFINITY;
+                let mut opt = Adam::new(config, &p);
+                let finite = opt.step_with_target(&mut p, &g0, &mut target, tau);
+                // At τ = 1 the target is overwritten by the (finite) parameters.
+                assert_eq!(
+                    (finite.params, finite.target),
+                    (true, tau == 1.0),
+                    "∞ at {at}"
+                );
+                assert!(opt.step_finite(&mut p, &g0), "plain step, ∞ target at {at}");
+            }
+        }
+    }
+
     /// The fused pass is `step` followed by `soft_update`, bit for bit, for τ < 1 and
     /// τ = 1, and reports non-finite values in either network.
     #[test]
