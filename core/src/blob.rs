@@ -463,13 +463,18 @@ pub(crate) fn take<'b>(rest: &mut &'b mut [u8], n: usize) -> Option<&'b mut [u8]
     Some(head)
 }
 
-/// Encodes `spec` into the front of `out` and returns the number of bytes written.
-///
-/// Validates first (shape, slice lengths, finite values, positive std) and writes nothing
-/// on error. Deterministic: the same spec always gives the same bytes.
-pub fn encode(spec: &BlobSpec<'_>, out: &mut [u8]) -> Result<usize, Error> {
-    let mut scratch = [0u8; MAX_HEADER_LEN];
-    let (header_len, total) = prepare(spec, &mut scratch)?;
+/// Writes a blob of `total` bytes to the front of `out`: [`MAGIC`], the version
+/// ([`VERSION`] without a `data_type`, else [`VERSION_TYPED`] and the data-type byte),
+/// `header`, the body `write_body` writes into the bytes between the header and the CRC
+/// (`None` from it: the buffer is too small), and the CRC of everything before it.
+/// Returns `total`. The one framing of both encoders.
+pub(crate) fn write_blob(
+    out: &mut [u8],
+    total: usize,
+    data_type: Option<DataType>,
+    header: &[u8],
+    write_body: impl FnOnce(&mut &mut [u8]) -> Option<()>,
+) -> Result<usize, Error> {
     let too_small = Error::BlobBufferTooSmall {
         needed: total,
         available: out.len(),
@@ -477,27 +482,49 @@ pub fn encode(spec: &BlobSpec<'_>, out: &mut [u8]) -> Result<usize, Error> {
     let (blob, _) = out.split_at_mut_checked(total).ok_or(too_small)?;
     let (covered, crc_bytes) = blob.split_last_chunk_mut::<CRC_LEN>().ok_or(too_small)?;
     let mut rest = &mut *covered;
+    let version = match data_type {
+        None => VERSION,
+        Some(_) => VERSION_TYPED,
+    };
     take(&mut rest, MAGIC.len())
         .ok_or(too_small)?
         .copy_from_slice(&MAGIC);
     take(&mut rest, 2)
         .ok_or(too_small)?
-        .copy_from_slice(&VERSION.to_le_bytes());
-    let header = scratch.get(..header_len).ok_or(too_small)?;
-    take(&mut rest, header_len)
+        .copy_from_slice(&version.to_le_bytes());
+    if let Some(data_type) = data_type {
+        take(&mut rest, 1)
+            .ok_or(too_small)?
+            .copy_from_slice(&[data_type.byte()]);
+    }
+    take(&mut rest, header.len())
         .ok_or(too_small)?
         .copy_from_slice(header);
-    for (_, values) in spec.fields() {
-        let bytes = values.len().checked_mul(4).ok_or(too_small)?;
-        let dst = take(&mut rest, bytes).ok_or(too_small)?;
-        // postcard encodes an f32 as its 4 little-endian IEEE-754 bytes.
-        for (d, v) in dst.chunks_exact_mut(4).zip(values) {
-            d.copy_from_slice(&v.to_le_bytes());
-        }
-    }
-    let crc = CRC32.checksum(covered);
-    *crc_bytes = crc.to_le_bytes();
+    write_body(&mut rest).ok_or(too_small)?;
+    *crc_bytes = CRC32.checksum(covered).to_le_bytes();
     Ok(total)
+}
+
+/// Encodes `spec` into the front of `out` and returns the number of bytes written.
+///
+/// Validates first (shape, slice lengths, finite values, positive std) and writes nothing
+/// on error. Deterministic: the same spec always gives the same bytes.
+pub fn encode(spec: &BlobSpec<'_>, out: &mut [u8]) -> Result<usize, Error> {
+    let mut scratch = [0u8; MAX_HEADER_LEN];
+    let (header_len, total) = prepare(spec, &mut scratch)?;
+    let header = scratch
+        .get(..header_len)
+        .ok_or(Error::BlobMalformedHeader)?;
+    write_blob(out, total, None, header, |rest| {
+        for (_, values) in spec.fields() {
+            let dst = take(rest, values.len().checked_mul(4)?)?;
+            // postcard encodes an f32 as its 4 little-endian IEEE-754 bytes.
+            for (d, v) in dst.chunks_exact_mut(4).zip(values) {
+                d.copy_from_slice(&v.to_le_bytes());
+            }
+        }
+        Some(())
+    })
 }
 
 /// Encodes a const-generic actor; see [`encode`].
@@ -625,7 +652,7 @@ fn check_body(fields: &[(Field, &[u8]); 10]) -> Result<(), Error> {
 /// A quantized blob is refused with [`Error::BlobDataTypeMismatch`] (after the checks of
 /// its structure); [`decode_any_header`] accepts both.
 pub fn decode_header(bytes: &[u8]) -> Result<Header, Error> {
-    let parsed = parse_f32(bytes)?;
+    let parsed = parse_as(bytes, DataType::F32, None)?;
     check_body(&body_fields(&parsed.header, parsed.body)?)?;
     Ok(parsed.header)
 }
@@ -656,16 +683,29 @@ pub fn any_body_offset(header: &Header, blob_len: usize) -> Option<usize> {
     }
 }
 
-/// [`parse`] for the float readers: a quantized blob is [`Error::BlobDataTypeMismatch`].
-fn parse_f32(bytes: &[u8]) -> Result<Parsed<'_>, Error> {
+/// [`parse`] for the readers of one data type: a blob of another is
+/// [`Error::BlobDataTypeMismatch`], and then, when `expected` is given, a blob of another
+/// shape is [`Error::BlobShapeMismatch`] naming both.
+pub(crate) fn parse_as(
+    bytes: &[u8],
+    data_type: DataType,
+    expected: Option<Shape>,
+) -> Result<Parsed<'_>, Error> {
     let parsed = parse(bytes)?;
-    if parsed.header.data_type != DataType::F32 {
+    let found = parsed.header.data_type;
+    if found != data_type {
         return Err(Error::BlobDataTypeMismatch {
-            expected: DataType::F32,
-            found: parsed.header.data_type,
+            expected: data_type,
+            found,
         });
     }
-    Ok(parsed)
+    match expected {
+        Some(expected) if parsed.header.shape != expected => Err(Error::BlobShapeMismatch {
+            expected,
+            found: parsed.header.shape,
+        }),
+        _ => Ok(parsed),
+    }
 }
 
 /// Validates a whole float blob exactly as [`decode_into`] does for an actor of shape
@@ -674,13 +714,7 @@ fn parse_f32(bytes: &[u8]) -> Result<Parsed<'_>, Error> {
 /// two are empty when the blob has none). Nothing is copied: this is the input of the
 /// zero-copy [`crate::view::ActorView`].
 pub fn validated_fields(bytes: &[u8], expected: Shape) -> Result<(Header, [&[u8]; 10]), Error> {
-    let parsed = parse_f32(bytes)?;
-    if parsed.header.shape != expected {
-        return Err(Error::BlobShapeMismatch {
-            expected,
-            found: parsed.header.shape,
-        });
-    }
+    let parsed = parse_as(bytes, DataType::F32, Some(expected))?;
     let fields = body_fields(&parsed.header, parsed.body)?;
     check_body(&fields)?;
     Ok((parsed.header, fields.map(|(_, b)| b)))
@@ -695,14 +729,7 @@ pub fn decode_into<const OBS: usize, const H1: usize, const H2: usize, const ACT
     bytes: &[u8],
     actor: &mut Actor<OBS, H1, H2, ACT>,
 ) -> Result<Header, Error> {
-    let parsed = parse_f32(bytes)?;
-    let expected = Actor::<OBS, H1, H2, ACT>::SHAPE;
-    if parsed.header.shape != expected {
-        return Err(Error::BlobShapeMismatch {
-            expected,
-            found: parsed.header.shape,
-        });
-    }
+    let parsed = parse_as(bytes, DataType::F32, Some(Actor::<OBS, H1, H2, ACT>::SHAPE))?;
     let fields = body_fields(&parsed.header, parsed.body)?;
     check_body(&fields)?;
 

@@ -25,8 +25,8 @@
 //! ([`Error::BlobUnsupportedActivation`]), and every layer input at most [`MAX_IN`].
 
 use super::{
-    CRC_LEN, CRC32, DataType, Field, Header, MAGIC, MAX_HEADER_LEN, Meta, NormalisationSpec,
-    PREFIX_LEN, VERSION_TYPED, WireHeader, check_value, parse, take, wire_dims, write_header,
+    CRC_LEN, DataType, Field, Header, MAX_HEADER_LEN, Meta, NormalisationSpec, PREFIX_LEN,
+    WireHeader, check_value, parse_as, take, wire_dims, write_blob, write_header,
 };
 use crate::Error;
 use crate::mlp::{Activation, Normalisation, Shape};
@@ -428,34 +428,17 @@ pub fn encoded_len(spec: &QuantSpec<'_>) -> Result<usize, Error> {
 pub fn encode(spec: &QuantSpec<'_>, out: &mut [u8]) -> Result<usize, Error> {
     let mut scratch = [0u8; MAX_HEADER_LEN];
     let (header_len, total) = prepare(spec, &mut scratch)?;
-    let too_small = Error::BlobBufferTooSmall {
-        needed: total,
-        available: out.len(),
-    };
-    let (blob, _) = out.split_at_mut_checked(total).ok_or(too_small)?;
-    let (covered, crc_bytes) = blob.split_last_chunk_mut::<CRC_LEN>().ok_or(too_small)?;
-    let mut rest = &mut *covered;
-    take(&mut rest, MAGIC.len())
-        .ok_or(too_small)?
-        .copy_from_slice(&MAGIC);
-    take(&mut rest, 2)
-        .ok_or(too_small)?
-        .copy_from_slice(&VERSION_TYPED.to_le_bytes());
-    take(&mut rest, 1)
-        .ok_or(too_small)?
-        .copy_from_slice(&[DataType::Int8.byte()]);
-    let header = scratch.get(..header_len).ok_or(too_small)?;
-    take(&mut rest, header_len)
-        .ok_or(too_small)?
-        .copy_from_slice(header);
-    let normalised = spec.normalisation.is_some();
-    let lens = layout(spec.shape, normalised).ok_or(too_small)?;
-    for ((_, elem, len), v) in lens.iter().zip(spec.values()) {
-        let bytes = len.checked_mul(elem.bytes()).ok_or(too_small)?;
-        v.write(take(&mut rest, bytes).ok_or(too_small)?);
-    }
-    *crc_bytes = CRC32.checksum(covered).to_le_bytes();
-    Ok(total)
+    let header = scratch
+        .get(..header_len)
+        .ok_or(Error::BlobMalformedHeader)?;
+    let lens = layout(spec.shape, spec.normalisation.is_some())
+        .ok_or(Error::BlobInvalidShape { shape: spec.shape })?;
+    write_blob(out, total, Some(DataType::Int8), header, |rest| {
+        for ((_, elem, len), v) in lens.iter().zip(spec.values()) {
+            v.write(take(rest, len.checked_mul(elem.bytes())?)?);
+        }
+        Some(())
+    })
 }
 
 /// Encodes a quantized actor; see [`encode`].
@@ -498,20 +481,9 @@ pub(crate) fn check(header: &Header, body: &[u8]) -> Result<(), Error> {
 /// [`QActor`] of `header.shape` succeeds; a float blob is
 /// [`Error::BlobDataTypeMismatch`].
 pub fn decode_header(bytes: &[u8]) -> Result<Header, Error> {
-    let parsed = parse_int8(bytes)?;
+    let parsed = parse_as(bytes, DataType::Int8, None)?;
     check(&parsed.header, parsed.body)?;
     Ok(parsed.header)
-}
-
-fn parse_int8(bytes: &[u8]) -> Result<super::Parsed<'_>, Error> {
-    let parsed = parse(bytes)?;
-    if parsed.header.data_type != DataType::Int8 {
-        return Err(Error::BlobDataTypeMismatch {
-            expected: DataType::Int8,
-            found: parsed.header.data_type,
-        });
-    }
-    Ok(parsed)
 }
 
 /// Offset of the body (the first 4-byte array) from the start of an int8 blob of
@@ -526,13 +498,7 @@ pub fn body_offset(header: &Header, blob_len: usize) -> Option<usize> {
 /// Every check of [`decode_into`] for an actor of shape `expected`, in its order; the
 /// header and the body's arrays as wire bytes (in [`layout`] order, lengths checked).
 pub(crate) fn validated(bytes: &[u8], expected: Shape) -> Result<(Header, [&[u8]; FIELDS]), Error> {
-    let parsed = parse_int8(bytes)?;
-    if parsed.header.shape != expected {
-        return Err(Error::BlobShapeMismatch {
-            expected,
-            found: parsed.header.shape,
-        });
-    }
+    let parsed = parse_as(bytes, DataType::Int8, Some(expected))?;
     let fields = body_fields(&parsed.header, parsed.body)?;
     check_fields(expected, parsed.header.activations, &fields)?;
     let wire = fields.map(|(_, v)| match v {

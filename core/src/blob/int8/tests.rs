@@ -1,5 +1,5 @@
 use super::*;
-use crate::blob::{self, VERSION, encode_actor as encode_f32_actor};
+use crate::blob::{self, CRC32, VERSION, VERSION_TYPED, encode_actor as encode_f32_actor};
 use crate::mlp::Actor;
 use std::string::ToString;
 use std::vec;
