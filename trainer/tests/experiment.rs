@@ -619,6 +619,34 @@ fn quick_task_grid_then_report() {
         assert_eq!(labels, want, "{task}");
         let test = table_rows(section, "| configuration | evaluation: P(PER sooner)");
         assert_eq!(test.len(), points.len(), "{task}");
+        // Final evaluations per replay: the mean over the configuration's own runs.
+        let finals = table_rows(section, "| configuration | PER: final evaluation");
+        assert_eq!(finals.len(), points.len(), "{task}");
+        for (row, point) in finals.iter().zip(&points) {
+            assert_eq!(&row[0], point, "{task}");
+            for (cell, replay) in [(&row[1], "PER"), (&row[2], "uniform")] {
+                let hash = &table[labels
+                    .iter()
+                    .position(|l| *l == format!("{replay}, {point}"))
+                    .unwrap()][1];
+                let of_point: Vec<f64> = runs
+                    .iter()
+                    .filter(|(name, _)| name.contains(&format!("__{}__", hash.trim_matches('`'))))
+                    .map(|(_, dir)| summary(dir)["final_eval"].as_f64().unwrap())
+                    .collect();
+                assert_eq!(of_point.len(), 2, "{task} {point} {replay}");
+                let mean = (of_point[0] + of_point[1]) / 2.0;
+                let want = format!("{} ± ", mean.round() as i64);
+                let mean_text = cell.split(" ± ").next().unwrap().replace(',', "");
+                assert_eq!(
+                    format!("{mean_text} ± "),
+                    want,
+                    "{task} {point} {replay}: {cell}"
+                );
+                assert!(cell.ends_with(" (2)"), "{cell}");
+            }
+            assert!(row[4].ends_with("(exact)"), "{row:?}");
+        }
         // Every run listed with its own numbers.
         let listed = table_rows(section, "| run | configuration | seed");
         assert_eq!(listed.len(), 4 * points.len(), "{task}");

@@ -11,6 +11,9 @@
 //!   it ran, without evaluations). Those times go through the pendulum page's censored
 //!   quantiles and Gehan test (`stats`, `comparison`), beside the training average's
 //!   first solve (`groups`' solve times).
+//! - Returns at the end of the budget are compared too: the final evaluations' mean ±
+//!   sample standard deviation per replay and the Mann–Whitney test on them, for tasks
+//!   where no run reaches the threshold (the time-to-reach test then has nothing to say).
 //! - Curves are drawn on environment steps: per step, the median over a group's runs and
 //!   a band from the 25th to the 75th percentile over them (R's type 7), since with 3-5
 //!   seeds a standard error would claim a spread the runs do not show. A run counts at a
@@ -20,7 +23,7 @@
 //!   `summary.json`'s, to 0.1.
 
 use super::comparison::{pairs, test_cells, write_smallest_p};
-use super::curves::trailing_means;
+use super::curves::{mean_and_se, trailing_means};
 use super::every_run::run_cell;
 use super::groups::{Group, group_runs_around};
 use super::runs::RunData;
@@ -109,6 +112,7 @@ fn write_task(
     );
     write_table(md, groups, threshold);
     write_test(md, groups, threshold);
+    write_final_test(md, groups);
     write_runs(md, groups, threshold);
     write_curves(md, task, groups, threshold, fig_dir, figures)
 }
@@ -198,6 +202,62 @@ fn write_test(md: &mut String, groups: &[Group<'_>], threshold: f64) {
         let _ = writeln!(md, "| {} | {es} | {ep} | {ts} | {tp} |", per.point_label());
     }
     md.push('\n');
+}
+
+/// PER against uniform at each configuration with both on the final evaluation return
+/// (every run of a configuration ends at the same budget): mean ± sample standard
+/// deviation per replay and the Mann–Whitney U test (Gehan's test with nothing censored,
+/// on the returns negated so that "sooner" reads "higher").
+fn write_final_test(md: &mut String, groups: &[Group<'_>]) {
+    let pairs = pairs(groups);
+    if pairs.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        md,
+        "PER vs uniform on the final evaluation (each run's last evaluation, at the end of its \
+         budget; the figures a paper's table at a fixed number of steps gives): mean ± sample \
+         standard deviation over the runs, and the Mann–Whitney U test, two-sided; *P(PER \
+         higher)* is the chance that a PER run ends higher than a uniform run (ties counted \
+         half). The smallest possible p is the one stated above.\n"
+    );
+    let _ = writeln!(
+        md,
+        "| configuration | PER: final evaluation, mean ± sd (runs) | uniform: final evaluation, mean ± sd (runs) | P(PER higher) | p |"
+    );
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- |");
+    for (per, uni) in pairs {
+        let (p, u) = (final_evals(per), final_evals(uni));
+        let negated = |v: &[f64]| v.iter().map(|x| Obs::solved(-x)).collect::<Vec<_>>();
+        let (higher, pv) = test_cells(&negated(&p), &negated(&u));
+        let _ = writeln!(
+            md,
+            "| {} | {} | {} | {higher} | {pv} |",
+            per.point_label(),
+            mean_sd(&p),
+            mean_sd(&u)
+        );
+    }
+    md.push('\n');
+}
+
+/// The final evaluations of a group's runs that have one.
+fn final_evals(g: &Group<'_>) -> Vec<f64> {
+    let finals = g.runs.iter().filter_map(|r| r.summary.as_ref()?.final_eval);
+    finals.filter(|v| v.is_finite()).collect()
+}
+
+/// `mean ± sd (n)`, the sample standard deviation (`—` for no values, no `± sd` for one).
+fn mean_sd(v: &[f64]) -> String {
+    match v.len() {
+        0 => "—".into(),
+        1 => format!("{} (1)", thousands(v[0])),
+        n => {
+            let (mean, se) = mean_and_se(v);
+            let sd = se * (n as f64).sqrt();
+            format!("{} ± {} ({n})", thousands(mean), thousands(sd))
+        }
+    }
 }
 
 /// Every finished run, one row each.
