@@ -1,7 +1,7 @@
 //! `perch-deploy`: the host side of deployment.
 //!
 //! - `perch-deploy sim BLOB [--task T] [--seconds T] [--seed N] [--realtime]
-//!   [--log FILE.csv] [--obs-out FILE]` runs the blob's actor in perch-deploy's control loop
+//!   [--log FILE.csv] [--obs-out FILE] [--force]` runs the blob's actor in perch-deploy's control loop
 //!   with MuJoCo as the plant (see `perch_deploy::sim`) and prints the time upright (not
 //!   terminated), falls, faults, overruns and compute-time percentiles. A float blob runs
 //!   through perch-core's float actor, an int8 blob (`perch export --quantize int8`)
@@ -13,11 +13,13 @@
 //! - the blob is read up to `perch_tasks::blob::max_blob_len()` bytes, never further;
 //! - the task is the blob's own; `--task`, if given, must name the same one;
 //! - an output path that is a folder, the blob itself, or the other output is refused in
-//!   words before anything is written; `--log` and `--obs-out` replace an existing file
-//!   (they are this run's records), `demo-blob` does not (the file may be a trained
-//!   policy) unless `--force`;
+//!   words before anything is written; no command replaces an existing file (it may be a
+//!   trained policy or another run's log) unless `--force`;
 //! - an environment step error (e.g. an unstable simulation) stops the run with a non-zero
 //!   exit status and the error on stderr.
+//!
+//! - an error is one line on stderr, `perch-deploy: error: ` and its chain of causes
+//!   (never a backtrace), and the exit status 1.
 //!
 //! anyhow is used only here, at the edge; the library returns typed errors.
 
@@ -70,13 +72,16 @@ enum Command {
         #[arg(long)]
         realtime: bool,
         /// Write a CSV row per tick (t, observation, action, fault flags) to this file
-        /// (an existing file is replaced).
+        /// (not overwritten unless --force).
         #[arg(long)]
         log: Option<PathBuf>,
-        /// Write the observations as read (raw little-endian f32) to this file (an existing
-        /// file is replaced).
+        /// Write the observations as read (raw little-endian f32) to this file (not
+        /// overwritten unless --force).
         #[arg(long)]
         obs_out: Option<PathBuf>,
+        /// Replace the --log and --obs-out files if they exist.
+        #[arg(long)]
+        force: bool,
     },
     /// Write the hand-made stabilising demo actor as a blob.
     DemoBlob {
@@ -97,8 +102,21 @@ enum Command {
     },
 }
 
-fn main() -> Result<()> {
-    match Cli::parse().command {
+fn main() -> std::process::ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            // `{:#}`: the message and its causes on one line; anyhow's `Debug` form (what
+            // returning the error from `main` prints) adds a backtrace when
+            // RUST_BACKTRACE is set, which is noise for a user's mistake.
+            eprintln!("perch-deploy: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    match cli.command {
         Command::Sim {
             blob,
             task,
@@ -107,14 +125,18 @@ fn main() -> Result<()> {
             realtime,
             log,
             obs_out,
+            force,
         } => sim_command(
             &blob,
             task.as_deref(),
             seconds,
             seed,
             realtime,
-            log,
-            obs_out,
+            OutputFiles {
+                log,
+                obs_out,
+                force,
+            },
         ),
         Command::DemoBlob {
             out,
@@ -155,7 +177,15 @@ fn main() -> Result<()> {
 }
 
 /// Refuses output paths that name the blob (it would be overwritten) or each other.
-fn check_outputs(blob: &Path, outputs: &[(&str, &Path)]) -> Result<()> {
+/// The files `perch-deploy sim` writes, as given.
+struct OutputFiles {
+    log: Option<PathBuf>,
+    obs_out: Option<PathBuf>,
+    /// Replace existing files.
+    force: bool,
+}
+
+fn check_outputs(blob: &Path, outputs: &[(&str, &Path)], force: bool) -> Result<()> {
     // Paths that do not exist yet have no canonical form; those are compared as written.
     let id = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
     let blob_id = id(blob);
@@ -171,6 +201,16 @@ fn check_outputs(blob: &Path, outputs: &[(&str, &Path)]) -> Result<()> {
         if let Some((other, _)) = outputs[..i].iter().find(|(_, o)| id(o) == path_id) {
             bail!(
                 "{other} and {flag} name the same file {}; give each its own",
+                path.display()
+            );
+        }
+        if path.is_dir() {
+            bail!("{flag} {}: is a folder; give a file name", path.display());
+        }
+        if !force && path.exists() {
+            bail!(
+                "{flag} {}: already exists (it may be another run's record or a policy); \
+                 give another file name, or --force to replace it",
                 path.display()
             );
         }
@@ -194,8 +234,7 @@ fn sim_command(
     seconds: f64,
     seed: u64,
     realtime: bool,
-    log: Option<PathBuf>,
-    obs_out: Option<PathBuf>,
+    files: OutputFiles,
 ) -> Result<()> {
     if !(seconds.is_finite() && seconds > 0.0) {
         bail!("--seconds {seconds}: must be a positive number");
@@ -217,8 +256,7 @@ fn sim_command(
         seconds,
         seed,
         realtime,
-        log,
-        obs_out,
+        files,
     };
     // Each task with its own guards, clamps and period (its definition in perch-tasks).
     perch_tasks::with_task_dims!(task, |OBS, ACT| simulate::<OBS, ACT>(run))
@@ -233,8 +271,7 @@ struct SimRun<'a> {
     seconds: f64,
     seed: u64,
     realtime: bool,
-    log: Option<PathBuf>,
-    obs_out: Option<PathBuf>,
+    files: OutputFiles,
 }
 
 /// Runs the blob's actor for `run.task` in the task's loop configuration.
@@ -247,9 +284,13 @@ fn simulate<const OBS: usize, const ACT: usize>(run: SimRun<'_>) -> Result<()> {
         seconds,
         seed,
         realtime,
+        files,
+    } = run;
+    let OutputFiles {
         log,
         obs_out,
-    } = run;
+        force,
+    } = files;
     let actor = perch_core::shipped::decode_boxed_any::<OBS, ACT>(bytes)
         .with_context(|| format!("decoding {}", blob.display()))?;
     let mut plant = MujocoPlant::<OBS, ACT>::new(task.name(), seed).map_err(anyhow::Error::msg)?;
@@ -261,7 +302,7 @@ fn simulate<const OBS: usize, const ACT: usize>(run: SimRun<'_>) -> Result<()> {
             .into_iter()
             .filter_map(|(flag, p)| Some((flag, p?)))
             .collect();
-    check_outputs(blob, &outputs)?;
+    check_outputs(blob, &outputs, force)?;
     let mut log_file = log
         .as_deref()
         .map(|p| create_output("--log", p))

@@ -47,12 +47,13 @@ fn demo_blob_then_sim_twice_gives_the_same_log() {
     let mut logs = Vec::new();
     for run in 0..2 {
         let log = scratch(&format!("run{run}.csv"));
-        // An existing log is replaced (as the help says): a leftover of an earlier run.
+        // An existing log is replaced with --force: a leftover of an earlier run.
         std::fs::write(&log, "stale").unwrap();
         let text = ok(bin()
             .arg("sim")
             .arg(&blob)
             .args([
+                "--force",
                 "--task",
                 "inverted-pendulum",
                 "--seconds",
@@ -205,9 +206,25 @@ fn output_paths_that_would_lose_something_are_refused_in_words() {
         let err = failure(&out);
         assert!(err.contains(flag) && err.contains("is a folder"), "{err}");
     }
-    // demo-blob does not overwrite an existing file (it may be a trained policy).
+    // Neither sim's outputs nor demo-blob overwrite an existing file without --force (it
+    // may be a trained policy).
     let policy = scratch("policy.perch");
     std::fs::write(&policy, b"a trained policy").unwrap();
+    for flag in ["--log", "--obs-out"] {
+        let out = bin()
+            .arg("sim")
+            .arg(&pendulum)
+            .args(["--seconds", "1", flag])
+            .arg(&policy)
+            .output()
+            .unwrap();
+        let err = failure(&out);
+        assert!(
+            err.contains(flag) && err.contains("already exists") && err.contains("--force"),
+            "{err}"
+        );
+        assert_eq!(std::fs::read(&policy).unwrap(), b"a trained policy");
+    }
     let out = bin().arg("demo-blob").arg(&policy).output().unwrap();
     let err = failure(&out);
     assert!(
@@ -364,6 +381,8 @@ fn an_int8_blob_runs_through_the_int8_actor_and_an_unknown_data_type_is_refused(
     let path = scratch("demo32-int8.blob");
     std::fs::write(&path, &int8).unwrap();
     let log = scratch("int8.csv");
+    // Left by an earlier run of this test; sim does not replace a file without --force.
+    let _ = std::fs::remove_file(&log);
     let text = ok(bin()
         .arg("sim")
         .arg(&path)
@@ -401,4 +420,22 @@ fn an_int8_blob_runs_through_the_int8_actor_and_an_unknown_data_type_is_refused(
     let out = bin().arg("sim").arg(&bad).output().unwrap();
     let err = failure(&out);
     assert!(err.contains("data type 7 unsupported"), "{err}");
+}
+
+/// A user's mistake is one line on stderr, also with RUST_BACKTRACE set (anyhow's debug
+/// form, what a `main` returning the error printed, adds a stack backtrace then).
+#[test]
+fn an_error_is_one_line_without_a_backtrace() {
+    let empty = scratch("empty.blob");
+    std::fs::write(&empty, b"").unwrap();
+    let out = bin()
+        .arg("sim")
+        .arg(&empty)
+        .env("RUST_BACKTRACE", "1")
+        .output()
+        .unwrap();
+    let err = failure(&out);
+    assert!(err.starts_with("perch-deploy: error: "), "{err}");
+    assert!(err.contains("truncated"), "{err}");
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
 }
