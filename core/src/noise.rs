@@ -16,7 +16,9 @@
 //! about `0.365`, and the correlation time is `1 / theta` time units (`667` steps).
 //!
 //! Invariants: parameters are validated at construction (finite; `theta, sigma >= 0`;
-//! `dt > 0`), so `x` stays finite. The state is `Copy` and serde-able for checkpoints;
+//! `dt > 0`). That keeps one step's arithmetic finite, not `x` forever: with
+//! `theta · dt >= 2` the Euler step amplifies the deviation from `mu` and `x` grows
+//! without bound, which callers exposing these parameters refuse (perch's trainer does). The state is `Copy` and serde-able for checkpoints;
 //! [`OrnsteinUhlenbeck::reset`] sets `x = mu` (call it at every episode start).
 //!
 //! Normal deviates come from the Box–Muller transform in `f32` with `libm` (no `std`,

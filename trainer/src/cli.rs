@@ -407,6 +407,10 @@ pub struct RolloutArgs {
 pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
     match cli.command {
         Command::Train(args) => {
+            if let Some(Quantize::Int8) = args.quantize {
+                // Before training: a bad value must not cost the run.
+                perch_trainer::quantize::check_calibration(args.calibration_episodes)?;
+            }
             if let Some(dir) = &args.resume {
                 let given = matches
                     .subcommand_matches("train")

@@ -412,6 +412,42 @@ impl TrainConfig {
         if !(self.ou_sigma >= 0.0 && self.ou_sigma.is_finite()) {
             return bad("--ou-sigma", format!("must be >= 0, got {}", self.ou_sigma));
         }
+        // The noise runs in f32: a value that is finite here but not there is refused by
+        // its own flag, not by the noise's constructor in the middle of a run.
+        for (flag, v) in [
+            ("--ou-theta", self.ou_theta),
+            ("--ou-dt", self.ou_dt),
+            ("--ou-sigma", self.ou_sigma),
+        ] {
+            if !(v as f32).is_finite() {
+                return bad(
+                    flag,
+                    format!("{v} is beyond the f32 range the noise runs in"),
+                );
+            }
+        }
+        // The Euler step multiplies the deviation from the mean by 1 − θ·dt, so it grows
+        // without bound (to infinity, then NaN actions) once θ·dt ≥ 2; and σ·√dt must be
+        // representable.
+        if self.ou_theta * self.ou_dt >= 2.0 {
+            return bad(
+                "--ou-theta",
+                format!(
+                    "--ou-theta {} × --ou-dt {} must be below 2, or the noise's Euler step \
+                     diverges",
+                    self.ou_theta, self.ou_dt
+                ),
+            );
+        }
+        if !((self.ou_sigma as f32) * (self.ou_dt as f32).sqrt()).is_finite() {
+            return bad(
+                "--ou-sigma",
+                format!(
+                    "--ou-sigma {} × √(--ou-dt {}) is beyond the f32 range",
+                    self.ou_sigma, self.ou_dt
+                ),
+            );
+        }
         if self.batch_size == 0 {
             return bad("--batch-size", "must be at least 1".into());
         }
@@ -572,6 +608,36 @@ mod tests {
         assert_eq!(resolved("inverted-double-pendulum", None), lillicrap);
         assert_eq!(resolved("hopper", None), lillicrap);
         assert_eq!(resolved("hopper", Some(Preset::Paper)), paper);
+    }
+
+    /// Noise settings that would make the exploration noise infinite (and the actions
+    /// NaN) in the middle of a run are refused before it, naming their flag.
+    #[test]
+    fn noise_settings_that_diverge_are_refused_before_the_run() {
+        let flag = |theta: f64, dt: f64, sigma: f64| {
+            let config = TrainConfig {
+                ou_theta: theta,
+                ou_dt: dt,
+                ou_sigma: sigma,
+                ..TrainConfig::default()
+            };
+            match config.validate() {
+                Err(Error::InvalidConfig { flag, .. }) => Some(flag),
+                Ok(()) => None,
+                Err(e) => panic!("{e}"),
+            }
+        };
+        assert_eq!(flag(0.15, 1e-2, 0.2), None, "the defaults");
+        assert_eq!(flag(1.9, 1.0, 0.2), None, "θ·dt below 2");
+        assert_eq!(flag(1e20, 1e-2, 0.2), Some("--ou-theta"));
+        assert_eq!(flag(0.15, 1e20, 0.2), Some("--ou-theta"), "θ·dt ≥ 2");
+        assert_eq!(flag(0.0, 1e39, 0.2), Some("--ou-dt"), "beyond f32");
+        assert_eq!(flag(0.15, 1e-2, 1e39), Some("--ou-sigma"), "beyond f32");
+        assert_eq!(
+            flag(0.0, 1e30, 1e30),
+            Some("--ou-sigma"),
+            "σ·√dt beyond f32"
+        );
     }
 
     /// Each ablation setting is refused where it means nothing, naming its flag.

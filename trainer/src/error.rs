@@ -62,6 +62,9 @@ pub enum Error {
     NonFinite {
         /// The update (from 1) that produced it.
         update: u64,
+        /// Whether the run folder holds a checkpoint (false: the run stopped before its
+        /// first, and the folder has nothing to resume from).
+        checkpoint: bool,
     },
     /// perch-core rejected something (a blob, a replay operation, noise parameters).
     Core(perch_core::Error),
@@ -180,9 +183,21 @@ impl fmt::Display for Error {
             Self::Checkpoint { path, why } => {
                 write!(f, "checkpoint {}: {why}", path.display())
             }
-            Self::NonFinite { update } => write!(
+            Self::NonFinite {
+                update,
+                checkpoint: true,
+            } => write!(
                 f,
                 "update {update} produced a non-finite loss or weight; stopped, keeping the last checkpoint and blobs"
+            ),
+            Self::NonFinite {
+                update,
+                checkpoint: false,
+            } => write!(
+                f,
+                "update {update} produced a non-finite loss or weight; stopped before the run's first \
+                 checkpoint, so its folder holds no checkpoint or blob to resume from: remove the \
+                 folder (or give another --out) to train again"
             ),
             // Transparent (see `source`).
             Self::Core(e) => write!(f, "{e}"),

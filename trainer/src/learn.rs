@@ -226,7 +226,11 @@ impl<const OBS: usize, const ACT: usize> Learner<OBS, ACT> {
         let out = step.outcome;
         let actor_ok = out.actor_loss.is_none_or(f32::is_finite);
         if !(out.critic_loss.is_finite() && actor_ok && step.finite) {
-            return Err(Error::NonFinite { update: update + 1 });
+            // The trainer, which knows the run folder, says whether it holds a checkpoint.
+            return Err(Error::NonFinite {
+                update: update + 1,
+                checkpoint: false,
+            });
         }
         // 3. New priorities |δ| + ε for the sampled slots.
         let eps = config.priority_eps as f32;

@@ -42,6 +42,21 @@ pub struct Quantized {
     pub task: perch_tasks::Task,
 }
 
+/// Checks a calibration length (`--calibration-episodes`): at least one episode. `perch
+/// train --quantize` calls it before training, so a bad value costs no run.
+///
+/// # Errors
+/// [`Error::InvalidConfig`] naming the flag.
+pub fn check_calibration(episodes: u64) -> Result<(), Error> {
+    if episodes == 0 {
+        return Err(Error::InvalidConfig {
+            flag: "--calibration-episodes",
+            why: "must be at least 1".to_owned(),
+        });
+    }
+    Ok(())
+}
+
 /// Quantizes the float `blob` to int8, calibrated on `episodes` evaluation episodes of
 /// its own actor from `seed` (module doc).
 ///
@@ -50,12 +65,7 @@ pub struct Quantized {
 /// `BlobDataTypeMismatch`); the task's; perch-core's quantisation errors (e.g. a layer
 /// whose every calibrated range is zero).
 pub fn quantize_int8(blob: &[u8], episodes: u64, seed: u64) -> Result<Quantized, Error> {
-    if episodes == 0 {
-        return Err(Error::InvalidConfig {
-            flag: "--calibration-episodes",
-            why: "must be at least 1".to_owned(),
-        });
-    }
+    check_calibration(episodes)?;
     let header = blob::decode_header(blob)?;
     let task = blob_task(&header, None)?;
     check_shape(&header, task)?;

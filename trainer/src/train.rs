@@ -310,7 +310,8 @@ fn refuse_used_folder(dir: &Path) -> Result<(), Error> {
     }
     if dir.join(CHECKPOINT).exists() {
         return refuse(format!(
-            "{} already holds a run; continue it with `perch train --resume {}`, or choose a new folder",
+            "{} already holds a run; continue it with `perch train --resume {}` (if it has not \
+             finished), or choose a new folder",
             dir.display(),
             dir.display()
         ));
@@ -687,6 +688,18 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             .rev()
             .collect();
         let steps_at_start = self.history.total_steps;
+        if self.finished()
+            && let Some(summary) = self.kept_summary()
+        {
+            // A resume of a run that had ended: its records stay as they are.
+            progress.note(&format!(
+                "{} holds a finished run ({} episodes, {} steps); nothing to do, nothing written",
+                self.dir.display(),
+                summary.episodes,
+                summary.total_steps
+            ));
+            return Ok(summary);
+        }
         progress.note(&self.opening_line());
         while !self.finished() {
             if stop_requested() {
@@ -703,7 +716,15 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 });
             }
             let episode = self.history.rows.len() as u64 + 1;
-            let result = self.episode(episode)?;
+            let result = match self.episode(episode) {
+                Err(Error::NonFinite { update, .. }) => {
+                    return Err(Error::NonFinite {
+                        update,
+                        checkpoint: self.dir.join(CHECKPOINT).is_file(),
+                    });
+                }
+                other => other?,
+            };
             if recent.len() == window {
                 recent.pop_front();
             }
@@ -791,6 +812,12 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
     }
 
     /// What the run is, printed as it starts or resumes.
+    /// The run's `summary.json`, if it has a readable one (a run that ended).
+    fn kept_summary(&self) -> Option<Summary> {
+        let text = std::fs::read_to_string(self.dir.join("summary.json")).ok()?;
+        serde_json::from_str(&text).ok()
+    }
+
     fn opening_line(&self) -> String {
         let c = &self.config;
         let verb = if self.history.rows.is_empty() {
@@ -1099,8 +1126,15 @@ mod tests {
             Some(Error::FolderBusy { dir: fresh.clone() })
         );
         drop((held, other));
-        // Released: the finished run resumes (and ends at once), the fresh one starts.
+        // Released: the finished run resumes (and ends at once, writing nothing), the
+        // fresh one starts.
+        let before = contents(&done);
         train(TrainConfig::default(), Some(&done)).unwrap();
+        assert_eq!(
+            contents(&done),
+            before,
+            "a resume of a finished run rewrote its records"
+        );
         train(small(&fresh, 12), None).unwrap();
         for d in [done, fresh] {
             let _ = std::fs::remove_dir_all(d);

@@ -159,6 +159,29 @@ fn a_calibration_with_all_zero_ranges_is_refused_and_writes_nothing() {
     assert!(err.contains("--calibration-episodes"), "{err}");
 }
 
+/// `perch train --quantize int8` with a calibration it cannot use fails before training:
+/// no run folder is made (the check used to come after the whole run).
+#[test]
+fn train_with_quantize_checks_the_calibration_before_training() {
+    let run = dir().join("train-quantize-bad-calibration");
+    let _ = std::fs::remove_dir_all(&run);
+    let err = stderr_of_failure(&perch(&[
+        "train",
+        "--hidden",
+        "16,16",
+        "--max-steps",
+        "300",
+        "--quantize",
+        "int8",
+        "--calibration-episodes",
+        "0",
+        "--out",
+        run.to_str().unwrap(),
+    ]));
+    assert!(err.contains("--calibration-episodes"), "{err}");
+    assert!(!run.exists(), "nothing written");
+}
+
 /// `perch train --quantize int8` writes `policy-int8.perch` (and, with evaluations,
 /// `best-int8.perch`) beside the float blobs: byte for byte what `perch export
 /// --quantize int8` makes of each with the same calibration flags.

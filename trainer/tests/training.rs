@@ -115,6 +115,31 @@ fn same_seed_gives_the_same_episodes_and_blob() {
     }
 }
 
+/// A run that fails before its first checkpoint says so (it has nothing to resume from)
+/// instead of claiming to keep a checkpoint.
+#[test]
+fn a_non_finite_update_before_the_first_checkpoint_says_there_is_none() {
+    let dir = scratch("non-finite-early");
+    let config = TrainConfig {
+        critic_lr: Some(1e38),
+        checkpoint_every: 1_000,
+        ..small(&dir, 4)
+    };
+    let err = train::train(config, None).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            Error::NonFinite {
+                update: 1,
+                checkpoint: false
+            }
+        ),
+        "got {err}"
+    );
+    assert!(err.to_string().contains("no checkpoint"), "{err}");
+    assert!(!dir.join(train::CHECKPOINT).exists());
+}
+
 /// An update that makes the networks non-finite stops the run with an error naming
 /// it, and what is on disk is the last good state: a blob perch-core decodes, with
 /// finite actions, and a checkpoint whose networks are finite.
@@ -130,7 +155,13 @@ fn a_non_finite_update_stops_the_run_and_keeps_the_last_good_files() {
     };
     let err = train::train(config, None).unwrap_err();
     assert!(
-        matches!(err, Error::NonFinite { update: 1 }),
+        matches!(
+            err,
+            Error::NonFinite {
+                update: 1,
+                checkpoint: true
+            }
+        ),
         "expected update 1 to be non-finite, got {err}"
     );
     let bytes = std::fs::read(dir.join("policy.perch")).unwrap();
