@@ -662,6 +662,13 @@ fn check_grid_out(out: &std::path::Path) -> anyhow::Result<()> {
 /// `perch experiment paper`: print the commands, or run the grid.
 fn experiment_paper(args: &PaperArgs) -> anyhow::Result<()> {
     use perch_trainer::lab::experiment;
+    check_counts(
+        &[
+            ("--seeds", args.seeds),
+            ("--sensitivity-seeds", args.sensitivity_seeds),
+        ],
+        args.run.jobs,
+    )?;
     check_grid_out(&args.run.out)?;
     let (main, sensitivity) = perch_trainer::lab::paper::SEEDS;
     let seeds = args.seeds.unwrap_or(if args.run.quick { 2 } else { main });
@@ -678,6 +685,7 @@ fn experiment_paper(args: &PaperArgs) -> anyhow::Result<()> {
 /// `perch experiment ablations`: print the commands, or run the grid.
 fn experiment_ablations(args: &AblationArgs) -> anyhow::Result<()> {
     use perch_trainer::lab::{ablations, experiment};
+    check_counts(&[("--seeds", args.seeds)], args.run.jobs)?;
     check_grid_out(&args.run.out)?;
     let plan = experiment::ablations(&experiment::AblationOptions {
         seeds: args
@@ -693,6 +701,7 @@ fn experiment_ablations(args: &AblationArgs) -> anyhow::Result<()> {
 /// `perch experiment tasks`: print the commands, or run the grid.
 fn experiment_tasks(args: &TasksArgs) -> anyhow::Result<()> {
     use perch_trainer::lab::experiment;
+    check_counts(&[("--seeds", args.seeds)], args.jobs)?;
     check_grid_out(&args.out)?;
     let plan = experiment::tasks_grid(&experiment::TasksOptions {
         tasks: args.tasks.clone(),
@@ -702,6 +711,16 @@ fn experiment_tasks(args: &TasksArgs) -> anyhow::Result<()> {
         out: args.out.clone(),
     })?;
     run_grid(&plan, args.print_commands, args.jobs)
+}
+
+/// Refuses a seed count or `--jobs` of 0 before anything else (a grid of no run would
+/// otherwise print nothing and succeed, and `--jobs 0` fail only once runs start).
+fn check_counts(seeds: &[(&str, Option<u64>)], jobs: Option<usize>) -> anyhow::Result<()> {
+    for (flag, n) in seeds {
+        ensure!(*n != Some(0), "{flag} must be at least 1");
+    }
+    ensure!(jobs != Some(0), "--jobs must be at least 1");
+    Ok(())
 }
 
 /// Prints a grid's commands (`print_commands`), or trains its unfinished runs `jobs` at

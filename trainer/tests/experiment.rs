@@ -705,3 +705,32 @@ fn quick_task_grid_then_report() {
     );
     let _ = std::fs::remove_dir_all(root);
 }
+
+/// A grid of no seed, or `--jobs 0`, is refused in words before anything is made (the
+/// first printed nothing and exited 0; the second failed only once runs started).
+#[test]
+fn zero_seeds_or_jobs_are_refused_before_anything() {
+    let out = std::env::temp_dir().join(format!("perch-zero-counts-{}", std::process::id()));
+    let out_s = out.to_str().unwrap();
+    for (grid, args) in [
+        ("paper", vec!["--seeds", "0", "--print-commands"]),
+        (
+            "paper",
+            vec!["--sensitivity-seeds", "0", "--print-commands"],
+        ),
+        ("paper", vec!["--jobs", "0", "--quick"]),
+        ("ablations", vec!["--seeds", "0", "--print-commands"]),
+        ("tasks", vec!["--seeds", "0", "--print-commands"]),
+        ("tasks", vec!["--jobs", "0", "--quick"]),
+    ] {
+        let result = Command::new(EXE)
+            .args(["experiment", grid, "--out", out_s])
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&result.stderr);
+        assert!(!result.status.success(), "{grid} {args:?} succeeded");
+        assert!(err.contains(args[0]) && err.contains("at least 1"), "{err}");
+        assert!(!out.exists(), "{grid} {args:?} made {out_s}");
+    }
+}
