@@ -662,13 +662,8 @@ fn check_grid_out(out: &std::path::Path) -> anyhow::Result<()> {
 /// `perch experiment paper`: print the commands, or run the grid.
 fn experiment_paper(args: &PaperArgs) -> anyhow::Result<()> {
     use perch_trainer::lab::experiment;
-    check_counts(
-        &[
-            ("--seeds", args.seeds),
-            ("--sensitivity-seeds", args.sensitivity_seeds),
-        ],
-        args.run.jobs,
-    )?;
+    // `--sensitivity-seeds 0` is a grid of the main comparison alone.
+    check_counts(&[("--seeds", args.seeds)], args.run.jobs)?;
     check_grid_out(&args.run.out)?;
     let (main, sensitivity) = perch_trainer::lab::paper::SEEDS;
     let seeds = args.seeds.unwrap_or(if args.run.quick { 2 } else { main });

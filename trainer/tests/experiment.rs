@@ -708,16 +708,14 @@ fn quick_task_grid_then_report() {
 
 /// A grid of no seed, or `--jobs 0`, is refused in words before anything is made (the
 /// first printed nothing and exited 0; the second failed only once runs started).
+/// `--sensitivity-seeds 0` stays a paper grid of the main comparison alone
+/// (`cli_outputs` uses it).
 #[test]
 fn zero_seeds_or_jobs_are_refused_before_anything() {
     let out = std::env::temp_dir().join(format!("perch-zero-counts-{}", std::process::id()));
     let out_s = out.to_str().unwrap();
     for (grid, args) in [
         ("paper", vec!["--seeds", "0", "--print-commands"]),
-        (
-            "paper",
-            vec!["--sensitivity-seeds", "0", "--print-commands"],
-        ),
         ("paper", vec!["--jobs", "0", "--quick"]),
         ("ablations", vec!["--seeds", "0", "--print-commands"]),
         ("tasks", vec!["--seeds", "0", "--print-commands"]),
