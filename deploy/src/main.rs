@@ -16,8 +16,7 @@
 //!   words before anything is written; no command replaces an existing file (it may be a
 //!   trained policy or another run's log) unless `--force`;
 //! - an environment step error (e.g. an unstable simulation) stops the run with a non-zero
-//!   exit status and the error on stderr.
-//!
+//!   exit status and the error on stderr;
 //! - an error is one line on stderr, `perch-deploy: error: ` and its chain of causes
 //!   (never a backtrace), and the exit status 1.
 //!
@@ -176,7 +175,6 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
-/// Refuses output paths that name the blob (it would be overwritten) or each other.
 /// The files `perch-deploy sim` writes, as given.
 struct OutputFiles {
     log: Option<PathBuf>,
@@ -185,6 +183,8 @@ struct OutputFiles {
     force: bool,
 }
 
+/// Refuses output paths that name the blob (it would be overwritten) or each other, a
+/// folder, or (without `force`) an existing file; the one check before `create_output`.
 fn check_outputs(blob: &Path, outputs: &[(&str, &Path)], force: bool) -> Result<()> {
     // Paths that do not exist yet have no canonical form; those are compared as written.
     let id = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
@@ -218,11 +218,8 @@ fn check_outputs(blob: &Path, outputs: &[(&str, &Path)], force: bool) -> Result<
     Ok(())
 }
 
-/// Creates an output file for `flag`, refusing a folder in words.
+/// Creates an output file for `flag` (its path passed `check_outputs`).
 fn create_output(flag: &str, path: &Path) -> Result<BufWriter<File>> {
-    if path.is_dir() {
-        bail!("{flag} {}: is a folder; give a file name", path.display());
-    }
     let file =
         File::create(path).with_context(|| format!("{flag}: creating {}", path.display()))?;
     Ok(BufWriter::new(file))
