@@ -115,6 +115,29 @@ pub enum Error {
         /// Each run folder, with why it was skipped.
         skipped: Vec<(std::path::PathBuf, String)>,
     },
+    /// `perch report` found no run it could read under its folder (none at all, or only
+    /// broken ones); nothing was written.
+    NoRuns {
+        /// The folder searched.
+        dir: std::path::PathBuf,
+        /// Each run folder found, with why it was skipped.
+        skipped: Vec<(std::path::PathBuf, String)>,
+    },
+    /// An output file (`perch report --out`) names an existing folder; nothing was
+    /// written.
+    OutputIsFolder(std::path::PathBuf),
+}
+
+/// Writes `; dir (why)` for each skipped run folder (no `;` before the first).
+fn write_skipped(
+    f: &mut core::fmt::Formatter<'_>,
+    skipped: &[(std::path::PathBuf, String)],
+) -> core::fmt::Result {
+    for (i, (dir, why)) in skipped.iter().enumerate() {
+        let sep = if i == 0 { "" } else { ";" };
+        write!(f, "{sep} {} ({why})", dir.display())?;
+    }
+    Ok(())
 }
 
 impl From<perch_tasks::Error> for Error {
@@ -239,12 +262,27 @@ impl fmt::Display for Error {
             ),
             Self::NoUsableRuns { skipped } => {
                 write!(f, "no run to draw:")?;
-                for (i, (dir, why)) in skipped.iter().enumerate() {
-                    let sep = if i == 0 { "" } else { ";" };
-                    write!(f, "{sep} {} ({why})", dir.display())?;
-                }
-                Ok(())
+                write_skipped(f, skipped)
             }
+            Self::NoRuns { dir, skipped } if skipped.is_empty() => write!(
+                f,
+                "no run folder under {}; nothing was written",
+                dir.display()
+            ),
+            Self::NoRuns { dir, skipped } => {
+                write!(
+                    f,
+                    "no run under {} could be read; nothing was written:",
+                    dir.display()
+                )?;
+                write_skipped(f, skipped)
+            }
+            Self::OutputIsFolder(out) => write!(
+                f,
+                "{} is a folder; --out names the page's file (e.g. {}); nothing was written",
+                out.display(),
+                out.join("results.md").display()
+            ),
         }
     }
 }

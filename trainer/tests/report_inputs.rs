@@ -16,6 +16,11 @@ const EXE: &str = env!("CARGO_BIN_EXE_perch");
 const PAPER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/runs/paper");
 const PER_MAIN: &str = "inverted-pendulum__rank__main__6b958e46__0";
 const UNIFORM_MAIN: &str = "inverted-pendulum__uniform__main__7bc28d67__0";
+/// A kept run with evaluations (`evals.csv`).
+const EVALUATED: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../docs/runs/paper-next/inverted-pendulum__rank__main__49b0ad5a__0"
+);
 
 /// Runs `perch args`, killing it (and failing) if it takes longer than a minute.
 fn perch(args: &[&Path]) -> Output {
@@ -329,6 +334,101 @@ fn broken_runs_are_skipped_with_a_warning_and_counted() {
     for (name, _) in bad {
         assert!(md.contains(&format!("- `{name}`: ")), "{name} not listed");
     }
+    let _ = std::fs::remove_dir_all(root);
+}
+
+#[test]
+fn a_summary_its_logs_disagree_with_is_skipped() {
+    let root = scratch("disagree");
+    copy_run(PER_MAIN, &root.join("good"));
+    // episodes.csv cut short: summary.json counts episodes it no longer holds.
+    let short = root.join("short-episodes");
+    copy_run(PER_MAIN, &short);
+    let episodes = std::fs::read_to_string(short.join("episodes.csv")).unwrap();
+    let kept: Vec<&str> = episodes.lines().collect();
+    let cut = kept[..kept.len() - 3].join("\n") + "\n";
+    std::fs::write(short.join("episodes.csv"), cut).unwrap();
+    // evals.csv of another run: its last mean is not summary.json's final_eval.
+    let other = root.join("other-eval");
+    let evals = |to: &Path| {
+        for f in [
+            "config.json",
+            "episodes.csv",
+            "sampling.csv",
+            "summary.json",
+            "evals.csv",
+        ] {
+            std::fs::copy(Path::new(EVALUATED).join(f), to.join(f)).unwrap();
+        }
+    };
+    std::fs::create_dir_all(&other).unwrap();
+    evals(&other);
+    let text = std::fs::read_to_string(other.join("evals.csv")).unwrap();
+    let (head, last) = text.trim_end().rsplit_once('\n').unwrap();
+    let last = last.replace(",1000,0,", ",999.5,0.5,");
+    std::fs::write(other.join("evals.csv"), format!("{head}\n{last}\n")).unwrap();
+    let gone = root.join("no-evals");
+    std::fs::create_dir_all(&gone).unwrap();
+    evals(&gone);
+    std::fs::remove_file(gone.join("evals.csv")).unwrap();
+    let page = root.join("page/results.md");
+    let (said, warned) = ok(&[Path::new("report"), &root, Path::new("--out"), &page]);
+    for (name, file) in [
+        ("short-episodes", "episodes.csv"),
+        ("other-eval", "evals.csv"),
+        ("no-evals", "evals.csv"),
+    ] {
+        let line = warned
+            .lines()
+            .find(|l| l.contains(name))
+            .unwrap_or_else(|| panic!("no warning naming {name}: {warned}"));
+        assert!(
+            line.contains(file) && line.contains("summary.json"),
+            "{line}"
+        );
+    }
+    assert!(
+        said.contains("from 1 finished runs") && said.contains("3 skipped"),
+        "{said}"
+    );
+    let _ = std::fs::remove_dir_all(root);
+}
+
+#[test]
+fn report_without_a_readable_run_or_onto_a_folder_writes_nothing() {
+    let root = scratch("nothing");
+    let empty = root.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let err = fails(&[Path::new("report"), &empty]);
+    assert!(err.contains("no run folder under"), "{err}");
+    assert!(snapshot(&root).is_empty() && !empty.join("figures").exists());
+    // Only broken runs: refused, naming each.
+    let broken = root.join("broken");
+    copy_run(PER_MAIN, &broken.join("a"));
+    std::fs::remove_file(broken.join("a/episodes.csv")).unwrap();
+    copy_run(PER_MAIN, &broken.join("b"));
+    std::fs::write(broken.join("b/config.json"), "{").unwrap();
+    let before = snapshot(&root);
+    let page = root.join("page.md");
+    let err = fails(&[Path::new("report"), &broken, Path::new("--out"), &page]);
+    assert!(
+        err.contains("could be read")
+            && err.contains("episodes.csv")
+            && err.contains("config.json"),
+        "{err}"
+    );
+    assert_eq!(snapshot(&root), before);
+    assert!(!root.join("figures").exists());
+    // --out an existing folder: refused before figures/ is made beside it.
+    let good = root.join("good");
+    copy_run(PER_MAIN, &good.join("run"));
+    let folder = root.join("pages");
+    std::fs::create_dir_all(&folder).unwrap();
+    let before = snapshot(&root);
+    let err = fails(&[Path::new("report"), &good, Path::new("--out"), &folder]);
+    assert!(err.contains("is a folder"), "{err}");
+    assert_eq!(snapshot(&root), before);
+    assert!(!root.join("figures").exists());
     let _ = std::fs::remove_dir_all(root);
 }
 

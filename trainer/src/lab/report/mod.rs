@@ -23,7 +23,10 @@
 //!   with its reason (`runs` says what is read, and how each run is visited once).
 //! - Nothing a user has is replaced: the page and its `figures/` folder must lie outside
 //!   every run folder found (links resolved), else [`report`] fails before writing
-//!   anything ([`Error::OutputInRun`]).
+//!   anything ([`Error::OutputInRun`]); so it does when a page would replace a folder
+//!   ([`Error::OutputIsFolder`]).
+//! - A page always has a run behind it: with no readable run under the folder, [`report`]
+//!   writes nothing and says what it skipped ([`Error::NoRuns`]).
 //! - The page is a pure function of the run folders (and of whether a font is found):
 //!   the same folders make the same bytes.
 
@@ -78,11 +81,17 @@ pub struct Written {
 
 /// Reads every run folder under `dir` and writes the results page `out` with its figures
 /// in `figures/` beside it; refuses (writing nothing) if either would lie inside a run
-/// folder. Runs of the paper's pendulum make the paper's page; runs of other tasks make
+/// folder, if `out` is a folder, or if no run under `dir` can be read. Runs of the
+/// paper's pendulum make the paper's page; runs of other tasks make
 /// the task page ([`Written::task_page`]): at `out` when there are no pendulum runs,
 /// else beside it as `{stem}-tasks.md`. Skipped folders are listed on the page at `out`.
 pub fn report(dir: &Path, out: &Path) -> Result<Written, Error> {
     let loaded = runs::load_runs(&[dir.to_path_buf()])?;
+    if loaded.runs.is_empty() {
+        let skipped = loaded.skipped.into_iter().map(|s| (s.dir, s.why)).collect();
+        let dir = dir.to_path_buf();
+        return Err(Error::NoRuns { dir, skipped });
+    }
     let base = out
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
@@ -99,6 +108,10 @@ pub fn report(dir: &Path, out: &Path) -> Result<Written, Error> {
         .chain(task_out.as_deref())
         .collect();
     outside_runs(&outputs, &folders)?;
+    let pages = [out].into_iter().chain(task_out.as_deref());
+    if let Some(folder) = pages.into_iter().find(|p| p.is_dir()) {
+        return Err(Error::OutputIsFolder(folder.to_path_buf()));
+    }
     std::fs::create_dir_all(&fig_dir).map_err(Error::io(&fig_dir))?;
     let mut written = Written {
         results: out.to_path_buf(),
@@ -122,15 +135,15 @@ pub fn report(dir: &Path, out: &Path) -> Result<Written, Error> {
 }
 
 /// The runs of the paper's pendulum and those of other tasks, each with what its page
-/// lists: the paper's when there are pendulum runs or no task runs at all (an empty
-/// folder still makes the paper's page), the tasks' when there are task runs. The
+/// lists: the paper's when there are pendulum runs, the tasks' when there are task runs
+/// ([`report`] refuses a folder with neither). The
 /// skipped folders go with the page written at `out`: the paper's if there is one.
 fn split_by_task(loaded: Loaded) -> (Option<Loaded>, Option<Loaded>) {
     let (pendulum, others): (Vec<RunData>, Vec<RunData>) = loaded
         .runs
         .into_iter()
         .partition(|r| r.task() == perch_tasks::Task::InvertedPendulum.name());
-    let has_paper = !pendulum.is_empty() || others.is_empty();
+    let has_paper = !pendulum.is_empty();
     let skipped = loaded.skipped;
     let page = |runs: Vec<RunData>, at_out: bool| Loaded {
         runs,

@@ -13,9 +13,10 @@
 //!   searched; runs are listed by path.
 //! - A *run folder* holds `config.json` or, without it, another file a run leaves
 //!   ([`RUN_FILES`]). A run folder that cannot be read whole (no or a broken
-//!   `config.json`, a broken `summary.json`, `sampling.csv` or `evals.csv`, no `episodes.csv`, a broken
-//!   one or one without episodes) is *skipped* with its reason ([`Loaded::skipped`]); it
-//!   never stops the others from loading. A run that loads has a configuration object
+//!   `config.json`, a broken `summary.json`, `sampling.csv` or `evals.csv`, no
+//!   `episodes.csv`, a broken one or one without episodes, or a `summary.json` its logs
+//!   disagree with: another episode count, or another final evaluation) is *skipped*
+//!   with its reason ([`Loaded::skipped`]); it never stops the others from loading. A run that loads has a configuration object
 //!   and at least one episode; without `summary.json` it is unfinished
 //!   ([`RunData::summary`] is `None`).
 
@@ -270,6 +271,9 @@ pub fn load_run(dir: &Path) -> Result<RunData, String> {
         Some(text) => parse_evals(&text).map_err(|why| format!("evals.csv: {why}"))?,
         None => Vec::new(),
     };
+    if let Some(summary) = &summary {
+        agrees(summary, &episodes, &evals)?;
+    }
     Ok(RunData {
         dir: dir.to_path_buf(),
         config,
@@ -278,6 +282,40 @@ pub fn load_run(dir: &Path) -> Result<RunData, String> {
         sampling,
         evals,
     })
+}
+
+/// Whether `summary.json` describes the logs beside it: as many episodes as
+/// `episodes.csv` holds (numbered to the last), none ending after the steps it counts,
+/// and its final evaluation the last row of `evals.csv`. A summary that disagrees (a log
+/// cut short, files from two runs) would put numbers on the page that no log backs.
+fn agrees(summary: &Summary, episodes: &[Episode], evals: &[EvalRow]) -> Result<(), String> {
+    let (rows, last) = (
+        episodes.len() as u64,
+        episodes.last().map_or(0, |e| e.episode),
+    );
+    if rows != summary.episodes || last != summary.episodes {
+        return Err(format!(
+            "episodes.csv: {rows} episodes (the last numbered {last}) where summary.json counts {}",
+            summary.episodes
+        ));
+    }
+    let steps = episodes.last().map_or(0, |e| e.total_steps);
+    if steps > summary.total_steps {
+        return Err(format!(
+            "episodes.csv: ends at step {steps}, after the {} steps summary.json counts",
+            summary.total_steps
+        ));
+    }
+    match (summary.final_eval, evals.last()) {
+        (Some(final_eval), Some(row)) if final_eval != row.mean_return => Err(format!(
+            "evals.csv: the last evaluation's mean return is {}, summary.json's final_eval {final_eval}",
+            row.mean_return
+        )),
+        (Some(_), None) => {
+            Err("evals.csv: no evaluation, where summary.json has a final_eval".into())
+        }
+        _ => Ok(()),
+    }
 }
 
 /// `dir/name`'s text; `None` if there is no such file.
