@@ -115,13 +115,51 @@ pub fn encode<const OBS: usize, const H1: usize, const H2: usize, const ACT: usi
     Ok(buf)
 }
 
-/// The demo blob for hidden sizes `(h1, h2)` (one of the shipped sizes), or `None` for
-/// another size.
-pub fn pendulum_blob(h1: usize, h2: usize, noise: f32, seed: u64) -> Option<Vec<u8>> {
-    fn build<const H1: usize, const H2: usize>(noise: f32, seed: u64) -> Option<Vec<u8>> {
+/// Why [`pendulum_blob`] made no blob.
+#[derive(Debug, Clone, PartialEq)]
+pub enum DemoError {
+    /// `(h1, h2)` is not one of perch-core's shipped hidden sizes.
+    NotShipped(usize, usize),
+    /// The noise scale is not a finite number.
+    Noise(f32),
+    /// perch-core refused to encode the actor.
+    Encode(perch_core::Error),
+}
+
+impl core::fmt::Display for DemoError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::NotShipped(h1, h2) => {
+                write!(f, "--hidden {h1},{h2} is not a shipped size (")?;
+                for (i, (a, b)) in perch_core::shipped::SHIPPED_HIDDEN.iter().enumerate() {
+                    write!(f, "{}{a},{b}", if i == 0 { "" } else { ", " })?;
+                }
+                write!(f, ")")
+            }
+            Self::Noise(noise) => write!(f, "--noise must be a finite number, got {noise}"),
+            Self::Encode(e) => write!(f, "encoding the demo actor: {e}"),
+        }
+    }
+}
+
+impl core::error::Error for DemoError {}
+
+/// The demo blob for hidden sizes `(h1, h2)` (one of the shipped sizes) and a finite
+/// `noise`.
+///
+/// # Errors
+/// [`DemoError`] names the size or the noise that is refused.
+pub fn pendulum_blob(h1: usize, h2: usize, noise: f32, seed: u64) -> Result<Vec<u8>, DemoError> {
+    fn build<const H1: usize, const H2: usize>(
+        noise: f32,
+        seed: u64,
+    ) -> Result<Vec<u8>, DemoError> {
         let mut a = perch_core::shipped::boxed_zeroed::<4, H1, H2, 1>();
         pendulum_actor(&mut a, PENDULUM_GAINS, noise, seed);
-        encode(&*a, seed).ok()
+        encode(&*a, seed).map_err(DemoError::Encode)
+    }
+    if !noise.is_finite() {
+        return Err(DemoError::Noise(noise));
     }
     match (h1, h2) {
         (400, 300) => build::<400, 300>(noise, seed),
@@ -129,7 +167,7 @@ pub fn pendulum_blob(h1: usize, h2: usize, noise: f32, seed: u64) -> Option<Vec<
         (64, 64) => build::<64, 64>(noise, seed),
         (32, 32) => build::<32, 32>(noise, seed),
         (16, 16) => build::<16, 16>(noise, seed),
-        _ => None,
+        _ => Err(DemoError::NotShipped(h1, h2)),
     }
 }
 
@@ -161,7 +199,15 @@ mod tests {
         let b = pendulum_blob(64, 64, 1e-3, 9).unwrap();
         assert_eq!(a, b);
         assert_ne!(a, pendulum_blob(64, 64, 1e-3, 10).unwrap());
-        assert!(pendulum_blob(48, 48, 1e-3, 9).is_none());
+        assert_eq!(
+            pendulum_blob(48, 48, 1e-3, 9),
+            Err(DemoError::NotShipped(48, 48))
+        );
+        for noise in [f32::NAN, f32::INFINITY] {
+            let err = pendulum_blob(64, 64, noise, 9).unwrap_err();
+            assert!(matches!(err, DemoError::Noise(_)), "{err}");
+            assert!(std::format!("{err}").contains("--noise"), "{err}");
+        }
         let h = blob::decode_header(&a).unwrap();
         assert_eq!(h.shape, perch_core::mlp::Shape::new(4, 64, 64, 1));
     }

@@ -161,9 +161,7 @@ fn run(cli: Cli) -> Result<()> {
                 .split_once(',')
                 .and_then(|(a, b)| Some((a.trim().parse().ok()?, b.trim().parse().ok()?)))
                 .with_context(|| format!("--hidden {hidden:?}: expected H1,H2"))?;
-            let Some(bytes) = perch_deploy::demo::pendulum_blob(h1, h2, noise, seed) else {
-                bail!("--hidden {h1},{h2} is not a shipped size (or --noise is not finite)");
-            };
+            let bytes = perch_deploy::demo::pendulum_blob(h1, h2, noise, seed)?;
             std::fs::write(&out, &bytes).with_context(|| format!("writing {}", out.display()))?;
             say!(
                 "wrote {} ({} bytes, 4-{h1}-{h2}-1)",

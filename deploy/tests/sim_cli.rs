@@ -234,6 +234,23 @@ fn output_paths_that_would_lose_something_are_refused_in_words() {
     assert_eq!(std::fs::read(&policy).unwrap(), b"a trained policy");
     let out = bin().arg("demo-blob").arg(&folder).output().unwrap();
     assert!(failure(&out).contains("is a folder"));
+    // A bad --noise is blamed on --noise, a bad size on --hidden; no file either way.
+    let fresh = scratch("never-written.perch");
+    let _ = std::fs::remove_file(&fresh);
+    for (args, flag, not) in [
+        (["--noise", "nan"], "--noise", "--hidden"),
+        (["--hidden", "48,48"], "--hidden", "--noise"),
+    ] {
+        let out = bin()
+            .arg("demo-blob")
+            .arg(&fresh)
+            .args(args)
+            .output()
+            .unwrap();
+        let err = failure(&out);
+        assert!(err.contains(flag) && !err.contains(not), "{err}");
+        assert!(!fresh.exists());
+    }
     ok(bin()
         .args(["demo-blob", "--force"])
         .arg(&policy)

@@ -85,19 +85,25 @@ pub fn read_blob(path: &Path) -> Result<Vec<u8>, Error> {
 /// The task to run a blob on: the blob's own (`header.meta.task`), or `requested` if given.
 ///
 /// # Errors
-/// [`Error::BlobTask`] if `requested` differs from the blob's task
-/// (naming both), or if neither names a task; [`Error::UnknownTask`] if the task is not
-/// one this build knows.
+/// [`Error::UnknownTask`] if the task (`requested`, else the blob's) is not one this
+/// build knows; [`Error::BlobTask`] if `requested` differs from the blob's task (naming
+/// both), or if neither names a task.
 pub fn blob_task(header: &Header, requested: Option<&str>) -> Result<Task, Error> {
     let own = header.meta.task.as_str();
     match requested {
-        Some(name) if !own.is_empty() && own != name => Err(Error::BlobTask {
-            why: format!(
-                "the blob was trained on `{own}`, not `{name}`; leave --task out to use the \
-                 blob's task"
-            ),
-        }),
-        Some(name) => Task::from_name(name),
+        Some(name) => {
+            // A name this build does not know is that, whatever the blob says.
+            let task = Task::from_name(name)?;
+            if !own.is_empty() && own != name {
+                return Err(Error::BlobTask {
+                    why: format!(
+                        "the blob was trained on `{own}`, not `{name}`; leave --task out to \
+                         use the blob's task"
+                    ),
+                });
+            }
+            Ok(task)
+        }
         None if own.is_empty() => Err(Error::BlobTask {
             why: "the blob names no task; give one with --task".to_owned(),
         }),
@@ -181,6 +187,11 @@ mod tests {
             blob_task(&other, None),
             Err(Error::UnknownTask { .. })
         ));
+        // An unknown --task is named as unknown, not as another task than the blob's.
+        for blob in [&own, &other] {
+            let e = blob_task(blob, Some("bogus")).unwrap_err();
+            assert!(matches!(e, Error::UnknownTask { .. }), "{e:?}");
+        }
         let nameless = header("");
         assert!(blob_task(&nameless, None).is_err());
         assert_eq!(

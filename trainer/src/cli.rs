@@ -97,7 +97,8 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Train DDPG with rank-based prioritized (or uniform) replay until solved or a limit.
+    /// Train DDPG (or TD3) with prioritized (rank-based or proportional) or uniform
+    /// replay until solved or a limit.
     Train(Box<TrainArgs>),
     /// Evaluate an exported blob through perch-core's deployed actor (float or int8, as
     /// the blob says), without noise.
@@ -411,11 +412,12 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
                 // Before training: a bad value must not cost the run.
                 perch_trainer::quantize::check_calibration(args.calibration_episodes)?;
             }
-            if let Some(dir) = &args.resume {
-                let given = matches
-                    .subcommand_matches("train")
-                    .map_or(Vec::new(), given_flags);
-                warn_resume_ignores(dir, &given)?;
+            let given = matches
+                .subcommand_matches("train")
+                .map_or(Vec::new(), given_flags);
+            match &args.resume {
+                Some(dir) => warn_resume_ignores(dir, &given)?,
+                None => refuse_unused_replay_flags(&args.config, &given)?,
             }
             perch_trainer::train::stop_on_signals()
                 .map_err(|e| anyhow::anyhow!("cannot handle signals: {e}"))?;
@@ -545,6 +547,41 @@ fn given_flags(matches: &clap::ArgMatches) -> Vec<String> {
         })
         .map(|id| format!("--{}", id.as_str().replace('_', "-")))
         .collect()
+}
+
+/// The flags that set how prioritized replay samples and weights; uniform replay reads
+/// none of them.
+const PRIORITIZED_ONLY: [&str; 7] = [
+    "--alpha",
+    "--beta0",
+    "--beta-steps",
+    "--is-weights",
+    "--is-norm",
+    "--priority-eps",
+    "--rebalance-every",
+];
+
+/// Refuses, before any work, a flag of [`PRIORITIZED_ONLY`] given with `--replay
+/// uniform`: the run would ignore it, and whoever gave it meant a prioritized run.
+fn refuse_unused_replay_flags(
+    config: &perch_trainer::config::TrainConfig,
+    given: &[String],
+) -> Result<(), perch_trainer::Error> {
+    if config.replay != perch_core::replay::ReplayKind::Uniform {
+        return Ok(());
+    }
+    match PRIORITIZED_ONLY
+        .iter()
+        .find(|f| given.iter().any(|g| g == *f))
+    {
+        Some(flag) => Err(perch_trainer::Error::InvalidConfig {
+            flag,
+            why: "sets prioritized replay, which --replay uniform does not use; give \
+                  --replay rank or proportional, or drop the flag"
+                .into(),
+        }),
+        None => Ok(()),
+    }
 }
 
 /// Warns, before a resume, about every setting it will not use: the flags given with

@@ -136,7 +136,8 @@ pub struct TrainConfig {
     /// Replay capacity in transitions.
     #[arg(long, default_value_t = 10_000)]
     pub buffer_size: usize,
-    /// Transitions stored before the first update (then one update per step).
+    /// Transitions stored before the first update, and at least --batch-size (then one
+    /// update per step).
     #[arg(long, default_value_t = 1_000)]
     pub learning_starts: u64,
     /// Critic-only updates before the actor's first step: the actor and its target stay

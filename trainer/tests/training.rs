@@ -424,6 +424,55 @@ fn a_resume_warns_about_every_setting_it_ignores() {
 }
 
 #[test]
+fn prioritized_replay_flags_with_uniform_replay_are_refused_before_any_file_is_written() {
+    let dir = scratch("uniform-alpha");
+    for (flag, value) in [
+        ("--alpha", "0.5"),
+        ("--beta0", "0.4"),
+        ("--beta-steps", "1000"),
+        ("--is-weights", "false"),
+        ("--is-norm", "buffer"),
+        ("--priority-eps", "0.01"),
+        ("--rebalance-every", "100"),
+    ] {
+        let mut args = small_flags(&dir);
+        args.extend(["--replay", "uniform", flag, value].map(String::from));
+        let out = perch_capturing(&args).wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{flag}: {stderr}");
+        assert!(
+            stderr.contains(flag) && stderr.contains("--replay uniform"),
+            "{flag}: {stderr}"
+        );
+        assert!(!dir.exists(), "{flag} wrote {}", dir.display());
+        // The same flag with prioritized replay is taken: a short run finishes.
+        let short = [
+            "train",
+            "--hidden",
+            "16,16",
+            "--max-steps",
+            "400",
+            "--learning-starts",
+            "300",
+            "--buffer-size",
+            "1000",
+            "--replay",
+            "rank",
+            flag,
+            value,
+            "--out",
+        ];
+        let mut args: Vec<String> = short.map(String::from).to_vec();
+        args.push(dir.display().to_string());
+        let out = perch_capturing(&args).wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{flag} with rank: {stderr}");
+        assert!(dir.join("summary.json").is_file(), "{flag}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
+
+#[test]
 fn returns_rise_well_above_a_random_policy_on_small_networks() {
     let dir = scratch("learn");
     let config = TrainConfig {

@@ -169,8 +169,22 @@ pub fn parse_train_flags(flags: &[String]) -> Result<TrainConfig, Error> {
         .map(|f| f.config)
         .map_err(|e| Error::InvalidConfig {
             flag: "perch train",
-            why: e.to_string().trim().to_string(),
+            why: train_flag_error(&e),
         })
+}
+
+/// clap's first line for a bad train flag (without its `error: `), and where the flags
+/// are listed: clap's usage and tips would describe this inner parser, not a command the
+/// user can run.
+fn train_flag_error(e: &clap::Error) -> String {
+    use clap::error::ErrorKind::{DisplayHelp, DisplayVersion};
+    if matches!(e.kind(), DisplayHelp | DisplayVersion) {
+        return "--help and --version are not train flags: `perch train --help` lists them".into();
+    }
+    let text = e.to_string();
+    let first = text.lines().next().unwrap_or_default();
+    let first = first.strip_prefix("error: ").unwrap_or(first);
+    format!("{first} (the flags after `--` are those of `perch train`: `perch train --help`)")
 }
 
 /// The configuration as a JSON object without `out` (and without `seed` unless
@@ -1457,6 +1471,27 @@ mod tests {
             assert!(ablation_plan(false, &[own, "1"]).is_err(), "{own}");
         }
         assert!(ablation_plan(false, &["--ou-sigma", "0.3"]).is_ok());
+    }
+
+    /// A bad flag after `--` is named, with where the flags are listed, and nothing of
+    /// the inner parser's own usage (a `perch-trainer` command no user can run).
+    #[test]
+    fn a_bad_train_flag_is_named_without_the_inner_parsers_usage() {
+        for (flags, says) in [
+            (&["--bogus", "1"][..], "unexpected argument '--bogus'"),
+            (&["--tau", "x"][..], "'x'"),
+            (&["--help"][..], "are not train flags"),
+        ] {
+            let flags: Vec<String> = flags.iter().map(|f| f.to_string()).collect();
+            let why = parse_train_flags(&flags).unwrap_err().to_string();
+            assert!(why.contains(says), "{why}");
+            assert!(why.contains("perch train --help"), "{why}");
+            assert!(
+                !why.contains("perch-trainer") && !why.contains("Usage"),
+                "{why}"
+            );
+            assert!(!why.contains('\n'), "{why}");
+        }
     }
 
     /// The ablation settings at their defaults change no configuration's hash.
