@@ -49,6 +49,18 @@ impl Preset {
             Task::InvertedDoublePendulum | Task::Hopper => Self::Lillicrap,
         }
     }
+
+    /// The actor learning rate `task` trains with when neither `--preset` nor
+    /// `--actor-lr` is given, where its default preset's does not serve: on the double
+    /// pendulum 1e-5, a tenth of Lillicrap's, at which DDPG reaches the ceiling and holds
+    /// it, where at 1e-4 most runs reach it and fall away again (docs/tasks.md).
+    pub fn task_actor_lr(task: perch_tasks::Task) -> Option<f64> {
+        use perch_tasks::Task;
+        match task {
+            Task::InvertedDoublePendulum => Some(1e-5),
+            Task::InvertedPendulum | Task::Hopper => None,
+        }
+    }
 }
 
 /// The `perch train` configuration.
@@ -99,7 +111,8 @@ pub struct TrainConfig {
     pub td3_delay: Option<u64>,
     /// Learning-rate preset; the flags below override single values [default: the
     /// task's: paper for inverted-pendulum, lillicrap for the others, which learn the
-    /// double pendulum far faster than the paper's rates; docs/tasks.md].
+    /// double pendulum far faster than the paper's rates, there with the actor's at 1e-5,
+    /// which holds what 1e-4 reaches; docs/tasks.md].
     #[arg(long, value_enum)]
     pub preset: Option<Preset>,
     /// Actor learning rate (Adam) (default: the preset's).
@@ -335,16 +348,24 @@ impl TrainConfig {
         self.max_episodes.unwrap_or(u64::MAX)
     }
 
-    /// The configuration with the preset's learning rates and L2 filled in.
+    /// The configuration with the preset's learning rates and L2 filled in (with the
+    /// task's own actor rate, [`Preset::task_actor_lr`], when no preset was given).
     pub fn resolved(mut self) -> Self {
         let task = perch_tasks::Task::from_name(&self.task).ok();
+        let task_default = self.preset.is_none();
         let preset = *self
             .preset
             .get_or_insert(task.map_or(Preset::Paper, Preset::of_task));
-        let (actor, critic, l2) = match preset {
+        let (mut actor, critic, l2) = match preset {
             Preset::Paper => (1e-3, 1e-4, 0.0),
             Preset::Lillicrap => (1e-4, 1e-3, 1e-2),
         };
+        if let Some(lr) = task
+            .filter(|_| task_default)
+            .and_then(Preset::task_actor_lr)
+        {
+            actor = lr;
+        }
         self.actor_lr.get_or_insert(actor);
         self.critic_lr.get_or_insert(critic);
         self.critic_l2.get_or_insert(l2);
@@ -591,7 +612,8 @@ impl Default for TrainConfig {
 mod tests {
     use super::*;
 
-    /// Without `--preset`, each task trains with its own; a given preset wins.
+    /// Without `--preset`, each task trains with its own (the double pendulum with its
+    /// own actor rate); a given preset wins, and `--actor-lr` over both.
     #[test]
     fn the_preset_defaults_to_the_tasks() {
         let resolved = |task: &str, preset: Option<Preset>| {
@@ -606,9 +628,19 @@ mod tests {
         let paper = (Some(Preset::Paper), Some(1e-3), Some(0.0));
         let lillicrap = (Some(Preset::Lillicrap), Some(1e-4), Some(1e-2));
         assert_eq!(resolved("inverted-pendulum", None), paper);
-        assert_eq!(resolved("inverted-double-pendulum", None), lillicrap);
+        let double = (Some(Preset::Lillicrap), Some(1e-5), Some(1e-2));
+        assert_eq!(resolved("inverted-double-pendulum", None), double);
+        let given = Some(Preset::Lillicrap);
+        assert_eq!(resolved("inverted-double-pendulum", given), lillicrap);
         assert_eq!(resolved("hopper", None), lillicrap);
         assert_eq!(resolved("hopper", Some(Preset::Paper)), paper);
+        let own_rate = TrainConfig {
+            task: "inverted-double-pendulum".into(),
+            actor_lr: Some(3e-4),
+            ..TrainConfig::default()
+        }
+        .resolved();
+        assert_eq!(own_rate.actor_lr, Some(3e-4));
     }
 
     /// Noise settings that would make the exploration noise infinite (and the actions

@@ -604,12 +604,16 @@ fn quick_task_grid_then_report() {
             assert!(section.contains(&format!("(figures/{stem}.svg)")), "{stem}");
         }
         // Each variant labelled by what it changes against the grid's main (DDPG) one.
+        // The double pendulum's variants run at the preset's actor rate, its main at the
+        // task's own.
         let td3 = "algo td3, td3_delay 2, td3_noise 0.2, td3_noise_clip 0.5";
         let mut points = vec!["main".to_string()];
         if task == "inverted-double-pendulum" {
-            points.push("actor_lr 0.00001".into());
+            points.push("actor_lr 0.0001".into());
+            points.push(format!("actor_lr 0.0001, {td3}"));
+        } else {
+            points.push(td3.into());
         }
-        points.push(td3.into());
         let want: Vec<String> = points
             .iter()
             .flat_map(|p| [format!("PER, {p}"), format!("uniform, {p}")])

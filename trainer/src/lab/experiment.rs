@@ -1289,7 +1289,11 @@ mod tests {
                 .name
                 .starts_with("inverted-double-pendulum__rank__td3__")
         );
-        assert_eq!(p.points[2].config.actor_lr, Some(1e-5));
+        // The double pendulum's main runs at its own actor rate, the variant and TD3 at
+        // the preset's.
+        assert_eq!(p.points[0].config.actor_lr, Some(1e-5));
+        assert_eq!(p.points[2].config.actor_lr, Some(1e-4));
+        assert_eq!(p.points[4].config.actor_lr, Some(1e-4));
         let dp = &p.points[0].config;
         assert_eq!(
             (dp.task.as_str(), dp.replay),

@@ -13,9 +13,10 @@
 //!   task's result is its evaluation returns over the whole budget.
 //!
 //! Why these settings (docs/experiments.md has the measured compute):
-//! - Both use the Lillicrap preset (actor 1e-4, critic 1e-3, critic L2 1e-2): the paper's
-//!   preset learns the double pendulum far more slowly (docs/tasks.md has the command
-//!   and its figures).
+//! - Both use the Lillicrap preset (actor 1e-4, critic 1e-3, critic L2 1e-2), the
+//!   hopper by its flag, the double pendulum as its default (`perch train`'s, with the
+//!   actor at 1e-5, `Preset::task_actor_lr`): the paper's preset learns the double
+//!   pendulum far more slowly (docs/tasks.md has the command and its figures).
 //! - Double pendulum: 64-64 networks, measured to reach evaluation ≥ 9,100 by 20-25k
 //!   steps (seeds 0-2), and the size the Cortex-M4F firmware runs; 400-300 is unmeasured
 //!   there and has about 26× the weights. The replay stays at the default
@@ -23,13 +24,15 @@
 //! - Hopper: the 400-300 networks, minibatch 64 and replay 10^6 of Lillicrap et al.'s
 //!   low-dimensional tasks (the settings the DDPG figures the issue compares with use,
 //!   give or take the minibatch), where 64-64 stays near 200-250 for 50k steps.
-//! - The double pendulum also runs DDPG with the actor's learning rate at 10^-5: at the
-//!   preset's 10^-4 the evaluations of most runs reach the ceiling and then fall away
-//!   from it again and again (docs/results-tasks.md); exploratory runs of seeds 2 and 3
-//!   at 10^-5 held it.
+//! - The double pendulum also runs DDPG with the preset's actor rate, 10^-4
+//!   (`lillicrap-actor`): there the evaluations of most runs reach the ceiling and then
+//!   fall away from it again and again, where at the task's 10^-5 every PER run holds it
+//!   (docs/results-tasks.md); that is why 10^-5 is the task's default.
 //! - Each task also runs TD3 (`--algo td3`, Fujimoto et al.'s defaults for its own three
 //!   settings) on the same flags, beside the paper's DDPG, so that a DDPG result that
-//!   falls short can be read against TD3 with the same replay, networks and budget.
+//!   falls short can be read against TD3 with the same replay, networks and budget; on
+//!   the double pendulum at the actor rate of 10^-4, beside `lillicrap-actor`, to see
+//!   whether TD3's changes alone stop the falling away.
 
 /// One algorithm (or other setting) the task's grid runs with both replays.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -46,16 +49,24 @@ pub const DDPG: Variant = Variant {
     flags: &[],
 };
 
-/// DDPG with the actor's learning rate a tenth of the Lillicrap preset's.
-pub const SLOW_ACTOR: Variant = Variant {
-    name: "slow-actor",
-    flags: &[("--actor-lr", "1e-5")],
+/// DDPG with the Lillicrap preset's actor learning rate where the task's default is
+/// another (the double pendulum's).
+pub const LILLICRAP_ACTOR: Variant = Variant {
+    name: "lillicrap-actor",
+    flags: &[("--actor-lr", "1e-4")],
 };
 
 /// TD3 with the task's flags.
 pub const TD3: Variant = Variant {
     name: "td3",
     flags: &[("--algo", "td3")],
+};
+
+/// TD3 with the task's flags at the Lillicrap preset's actor learning rate, beside
+/// [`LILLICRAP_ACTOR`]: whether TD3's changes alone stop what that rate does.
+pub const TD3_LILLICRAP_ACTOR: Variant = Variant {
+    name: "td3",
+    flags: &[("--algo", "td3"), ("--actor-lr", "1e-4")],
 };
 
 /// One task's grid: PER and uniform with the same flags.
@@ -93,14 +104,13 @@ pub const TASK_GRIDS: [TaskGrid; 2] = [
         seeds: 5,
         flags: &[
             ("--task", "inverted-double-pendulum"),
-            ("--preset", "lillicrap"),
             ("--hidden", "64,64"),
             ("--max-steps", "300000"),
             ("--eval-every", "5000"),
             ("--eval-episodes", "10"),
             ("--stop-at-solve", "false"),
         ],
-        variants: &[DDPG, SLOW_ACTOR, TD3],
+        variants: &[DDPG, LILLICRAP_ACTOR, TD3_LILLICRAP_ACTOR],
         quick: QUICK,
     },
     TaskGrid {
