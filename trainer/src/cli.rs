@@ -131,16 +131,34 @@ pub enum Command {
     Plot(PlotArgs),
 }
 
-/// `perch tasks`: one line per registered task, in registry order.
+/// `perch train`'s defaults for `task`: its preset and learning rates (actor, critic).
+fn task_rates(task: perch_tasks::Task) -> (&'static str, f64, f64) {
+    use perch_trainer::config::{Preset, TrainConfig};
+    let config = TrainConfig {
+        task: task.name().into(),
+        ..TrainConfig::default()
+    }
+    .resolved();
+    let preset = match config.preset {
+        Some(Preset::Paper) => "paper",
+        Some(Preset::Lillicrap) | None => "lillicrap",
+    };
+    let rate = |lr: Option<f64>| lr.unwrap_or(f64::NAN);
+    (preset, rate(config.actor_lr), rate(config.critic_lr))
+}
+
+/// `perch tasks`: one line per registered task, in registry order, with the sizes, limits
+/// and training defaults (`perch train --task T` without other flags).
 fn tasks_table() -> String {
     let mut out = String::from(
         "task                      gymnasium                  obs  act  period  time-limit  \
-         solved-at  max-steps\n",
+         solved-at  max-steps  preset     actor-lr  critic-lr\n",
     );
     for task in perch_tasks::Task::ALL {
         let s = task.spec();
+        let (preset, actor, critic) = task_rates(*task);
         out += &format!(
-            "{:<25} {:<26} {:>3}  {:>3}  {:>3} ms  {:>10}  {:>9}  {:>9}\n",
+            "{:<25} {:<26} {:>3}  {:>3}  {:>3} ms  {:>10}  {:>9}  {:>9}  {:<9}  {:>8}  {:>9}\n",
             s.name,
             s.gymnasium_id,
             s.obs_dim,
@@ -148,7 +166,10 @@ fn tasks_table() -> String {
             s.control_period_us / 1000,
             s.time_limit,
             s.solve_threshold,
-            s.default_max_steps
+            s.default_max_steps,
+            preset,
+            format!("{actor:e}"),
+            format!("{critic:e}"),
         );
     }
     out

@@ -1,5 +1,5 @@
 //! `perch tasks` lists every registered task, each with its sizes and its time limit as
-//! the registry defines them.
+//! the registry defines them, and the training defaults `perch train` resolves for it.
 
 use std::process::Command;
 
@@ -24,5 +24,20 @@ fn perch_tasks_lists_every_registered_task_with_its_sizes() {
         assert_eq!(row[2], spec.obs_dim.to_string());
         assert_eq!(row[3], spec.action_dim.to_string());
         assert_eq!(row[6], spec.time_limit.to_string());
+        assert_eq!(row[8], spec.default_max_steps.to_string());
     }
+    // The training defaults: the preset and the rates `perch train --task T` resolves to,
+    // the double pendulum's actor at its own 1e-5.
+    let rates: Vec<(&str, f64, f64)> = rows
+        .iter()
+        .map(|r| (r[9], r[10].parse().unwrap(), r[11].parse().unwrap()))
+        .collect();
+    assert_eq!(
+        rates,
+        [
+            ("paper", 1e-3, 1e-4),
+            ("lillicrap", 1e-5, 1e-3),
+            ("lillicrap", 1e-4, 1e-3)
+        ]
+    );
 }
