@@ -570,19 +570,7 @@ fn given_flags(matches: &clap::ArgMatches) -> Vec<String> {
         .collect()
 }
 
-/// The flags that set how prioritized replay samples and weights; uniform replay reads
-/// none of them.
-const PRIORITIZED_ONLY: [&str; 7] = [
-    "--alpha",
-    "--beta0",
-    "--beta-steps",
-    "--is-weights",
-    "--is-norm",
-    "--priority-eps",
-    "--rebalance-every",
-];
-
-/// Refuses, before any work, a flag of [`PRIORITIZED_ONLY`] given with `--replay
+/// Refuses, before any work, a flag of [`perch_trainer::config::PRIORITIZED_ONLY`] given with `--replay
 /// uniform`: the run would ignore it, and whoever gave it meant a prioritized run.
 fn refuse_unused_replay_flags(
     config: &perch_trainer::config::TrainConfig,
@@ -591,7 +579,7 @@ fn refuse_unused_replay_flags(
     if config.replay != perch_core::replay::ReplayKind::Uniform {
         return Ok(());
     }
-    match PRIORITIZED_ONLY
+    match perch_trainer::config::PRIORITIZED_ONLY
         .iter()
         .find(|f| given.iter().any(|g| g == *f))
     {

@@ -17,6 +17,19 @@ use std::path::PathBuf;
 /// bound on the memory a configuration (a flag or a checkpoint's) can ask for.
 pub const MAX_BUFFER_SIZE: usize = 100_000_000;
 
+/// The `perch train` flags that set how prioritized replay samples and weights; uniform
+/// replay reads none of them, so `perch train` refuses them with `--replay uniform`, and
+/// `perch experiment` as extra train flags (they would reach its uniform runs too).
+pub const PRIORITIZED_ONLY: [&str; 7] = [
+    "--alpha",
+    "--beta0",
+    "--beta-steps",
+    "--is-weights",
+    "--is-norm",
+    "--priority-eps",
+    "--rebalance-every",
+];
+
 /// Learning-rate presets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]

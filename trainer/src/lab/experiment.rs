@@ -306,6 +306,9 @@ pub fn tasks_grid(opts: &TasksOptions) -> Result<Plan, Error> {
         let flags = task_flags(grid, opts.quick);
         let mut own: Vec<&str> = RUNNER_FLAGS.to_vec();
         own.extend(flags.iter().step_by(2).map(String::as_str));
+        // The preset is part of each task's grid, by its flag or (the double pendulum's)
+        // as the task's default, which a given preset would replace.
+        own.push("--preset");
         let variant_flags = grid.variants.iter().flat_map(|v| v.flags.iter());
         own.extend(variant_flags.map(|(f, _)| *f));
         check_extra_flags(&opts.train_flags, &own)?;
@@ -410,17 +413,36 @@ fn merged(base: &[(&str, &str)], over: &[(&str, &str)]) -> Vec<String> {
 /// Refuses an extra train flag that is one of the grid's `own`, alone or as
 /// `--flag=value`.
 fn check_extra_flags(flags: &[String], own: &[&str]) -> Result<(), Error> {
-    let own = |f: &String| {
-        own.iter()
-            .any(|g| f == g || f.strip_prefix(g).is_some_and(|rest| rest.starts_with('=')))
-    };
-    match flags.iter().find(|f| own(f)) {
-        Some(flag) => Err(Error::InvalidConfig {
+    let bad = |why: String| {
+        Err(Error::InvalidConfig {
             flag: "perch experiment",
-            why: format!("{flag} is set by the grid itself; it cannot be an extra train flag"),
-        }),
-        None => Ok(()),
+            why,
+        })
+    };
+    if let Some(flag) = flags.iter().find(|f| names_one_of(f, own)) {
+        return bad(format!(
+            "{flag} is set by the grid itself; it cannot be an extra train flag"
+        ));
     }
+    // Extra flags go to every run, and every grid has uniform runs, which refuse these.
+    let prioritized = crate::config::PRIORITIZED_ONLY;
+    if let Some(flag) = flags.iter().find(|f| names_one_of(f, &prioritized)) {
+        return bad(format!(
+            "{flag} sets prioritized replay; as an extra train flag it would reach the \
+             grid's uniform runs too, which perch train refuses it for"
+        ));
+    }
+    Ok(())
+}
+
+/// Whether `arg` is one of the `flags`, alone or as `--flag=value`.
+fn names_one_of(arg: &str, flags: &[&str]) -> bool {
+    flags.iter().any(|g| {
+        arg == *g
+            || arg
+                .strip_prefix(g)
+                .is_some_and(|rest| rest.starts_with('='))
+    })
 }
 
 /// One replay's grid points: its main configuration first, then every sweep value that
@@ -1475,6 +1497,32 @@ mod tests {
             assert!(ablation_plan(false, &[own, "1"]).is_err(), "{own}");
         }
         assert!(ablation_plan(false, &["--ou-sigma", "0.3"]).is_ok());
+    }
+
+    /// Extra train flags that every run of a grid could not take are refused when the
+    /// grid is planned: prioritized-replay flags (the uniform runs refuse them) in every
+    /// grid, and `--preset` in the task grid (a task's preset is part of its grid).
+    #[test]
+    fn extra_flags_some_runs_would_refuse_are_refused_up_front() {
+        for flag in crate::config::PRIORITIZED_ONLY {
+            let why = |r: Result<Plan, Error>| r.err().map(|e| e.to_string()).unwrap_or_default();
+            let paper_err = why(paper(&PaperOptions {
+                seeds: 1,
+                sensitivity_seeds: 0,
+                quick: true,
+                train_flags: vec![flag.to_string(), "1".into()],
+                out: PathBuf::from("grid"),
+            }));
+            assert!(paper_err.contains("uniform runs"), "{flag}: {paper_err}");
+            let joined = format!("{flag}=1");
+            let task_err = why(task_plan(&[], None, true, &[&joined]));
+            assert!(task_err.contains(flag), "{flag}: {task_err}");
+        }
+        for task in ["inverted-double-pendulum", "hopper"] {
+            let err = task_plan(&[task], None, false, &["--preset", "paper"]).unwrap_err();
+            assert!(err.to_string().contains("--preset"), "{task}: {err}");
+        }
+        assert!(task_plan(&[], None, false, &["--ou-sigma", "0.3"]).is_ok());
     }
 
     /// A bad flag after `--` is named, with where the flags are listed, and nothing of
