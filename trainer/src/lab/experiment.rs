@@ -947,13 +947,14 @@ mod tests {
     #[test]
     fn the_committed_task_runs_are_runs_of_todays_grid() {
         let plan = task_plan(&[], Some(10), false, &[]).unwrap();
-        assert_kept_runs_are_of(&plan, "tasks", 10);
+        assert_kept_runs_are_of(&[&plan], "tasks", 10);
     }
 
-    /// Every run folder of `docs/runs/{folder}` is named as one of `plan`'s runs, and
+    /// Every run folder of `docs/runs/{folder}` is named as one of the `plans`' runs, and
     /// there are at least `min` of them.
-    fn assert_kept_runs_are_of(plan: &Plan, folder: &str, min: usize) {
-        let names: Vec<&str> = plan.runs.iter().map(|r| r.name.as_str()).collect();
+    fn assert_kept_runs_are_of(plans: &[&Plan], folder: &str, min: usize) {
+        let runs = plans.iter().flat_map(|p| p.runs.iter());
+        let names: Vec<&str> = runs.map(|r| r.name.as_str()).collect();
         let docs = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../docs/runs")
             .join(folder);
@@ -968,12 +969,12 @@ mod tests {
         assert!(seen >= min, "{seen} runs in docs/runs/{folder}");
     }
 
-    /// The records of the paper grid being re-made (docs/runs/paper-next) are runs of
-    /// today's `perch experiment paper`: a setting that changed their hash would orphan
-    /// them.
+    /// The records of the paper grid and its ablations being re-made in one folder
+    /// (docs/runs/paper-next) are runs of today's `perch experiment paper` or
+    /// `perch experiment ablations`: a setting that changed their hash would orphan them.
     #[test]
     fn the_kept_runs_of_the_new_paper_grid_are_runs_of_todays_grid() {
-        // Ten seeds everywhere: a superset of the grid's names (a name holds its seed).
+        // Ten seeds everywhere: a superset of the grids' names (a name holds its seed).
         let plan = paper(&PaperOptions {
             seeds: 10,
             sensitivity_seeds: 10,
@@ -982,7 +983,19 @@ mod tests {
             out: PathBuf::from("grid"),
         })
         .unwrap();
-        assert_kept_runs_are_of(&plan, "paper-next", 4);
+        let ablations = ablation_plan_seeds(10);
+        assert_kept_runs_are_of(&[&plan, &ablations], "paper-next", 4);
+    }
+
+    /// The full ablation grid with `seeds` seeds per point.
+    fn ablation_plan_seeds(seeds: u64) -> Plan {
+        ablations(&AblationOptions {
+            seeds,
+            quick: false,
+            train_flags: Vec::new(),
+            out: PathBuf::from("grid"),
+        })
+        .unwrap()
     }
 
     /// A fake `perch` that notes each start in `starts` and exits with `code`, and the
