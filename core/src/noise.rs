@@ -18,8 +18,9 @@
 //! Invariants: parameters are validated at construction (finite; `theta, sigma >= 0`;
 //! `dt > 0`). That keeps one step's arithmetic finite, not `x` forever: with
 //! `theta · dt >= 2` the Euler step amplifies the deviation from `mu` and `x` grows
-//! without bound, which callers exposing these parameters refuse (perch's trainer does). The state is `Copy` and serde-able for checkpoints;
-//! [`OrnsteinUhlenbeck::reset`] sets `x = mu` (call it at every episode start).
+//! without bound, which callers exposing these parameters refuse (perch's trainer does).
+//! The state is `Copy` and serde-able for checkpoints; [`OrnsteinUhlenbeck::reset`] sets
+//! `x = mu` (call it at every episode start).
 //!
 //! Normal deviates come from the Box–Muller transform in `f32` with `libm` (no `std`,
 //! no rejection loop): two 24-bit uniforms `u1 in (0, 1]`, `u2 in [0, 1)` give

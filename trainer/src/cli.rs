@@ -132,19 +132,21 @@ pub enum Command {
 }
 
 /// `perch train`'s defaults for `task`: its preset and learning rates (actor, critic).
-fn task_rates(task: perch_tasks::Task) -> (&'static str, f64, f64) {
-    use perch_trainer::config::{Preset, TrainConfig};
-    let config = TrainConfig {
+fn task_rates(task: perch_tasks::Task) -> (String, f64, f64) {
+    use clap::ValueEnum;
+    let config = perch_trainer::config::TrainConfig {
         task: task.name().into(),
-        ..TrainConfig::default()
+        ..perch_trainer::config::TrainConfig::default()
     }
     .resolved();
-    let preset = match config.preset {
-        Some(Preset::Paper) => "paper",
-        Some(Preset::Lillicrap) | None => "lillicrap",
-    };
+    // `resolved` fills all three; the preset is named as `--preset` names it.
+    let preset = config.preset.and_then(|p| p.to_possible_value());
     let rate = |lr: Option<f64>| lr.unwrap_or(f64::NAN);
-    (preset, rate(config.actor_lr), rate(config.critic_lr))
+    (
+        preset.map_or_else(String::new, |v| v.get_name().to_owned()),
+        rate(config.actor_lr),
+        rate(config.critic_lr),
+    )
 }
 
 /// `perch tasks`: one line per registered task, in registry order, with the sizes, limits

@@ -811,13 +811,13 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         Ok(summary)
     }
 
-    /// What the run is, printed as it starts or resumes.
     /// The run's `summary.json`, if it has a readable one (a run that ended).
     fn kept_summary(&self) -> Option<Summary> {
         let text = std::fs::read_to_string(self.dir.join("summary.json")).ok()?;
         serde_json::from_str(&text).ok()
     }
 
+    /// What the run is, printed as it starts or resumes.
     fn opening_line(&self) -> String {
         let c = &self.config;
         let verb = if self.history.rows.is_empty() {

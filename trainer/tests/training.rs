@@ -115,27 +115,32 @@ fn same_seed_gives_the_same_episodes_and_blob() {
     }
 }
 
+/// Trains `small(dir, 4)` with a critic rate of 1e38, checkpointing every
+/// `checkpoint_every` episodes, and asserts that it stops at update 1 as non-finite,
+/// with (`checkpoint`) or without a checkpoint in the folder; returns the error.
+fn first_update_non_finite(dir: &Path, checkpoint_every: u64, checkpoint: bool) -> Error {
+    let config = TrainConfig {
+        // Adam moves every weight by about the learning rate on its first step, so the
+        // first update's weights reach 1e38 and the next product overflows.
+        critic_lr: Some(1e38),
+        checkpoint_every,
+        ..small(dir, 4)
+    };
+    let err = train::train(config, None).unwrap_err();
+    let want = matches!(err, Error::NonFinite { update: 1, checkpoint: c } if c == checkpoint);
+    assert!(
+        want,
+        "expected update 1 non-finite (checkpoint {checkpoint}), got {err}"
+    );
+    err
+}
+
 /// A run that fails before its first checkpoint says so (it has nothing to resume from)
 /// instead of claiming to keep a checkpoint.
 #[test]
 fn a_non_finite_update_before_the_first_checkpoint_says_there_is_none() {
     let dir = scratch("non-finite-early");
-    let config = TrainConfig {
-        critic_lr: Some(1e38),
-        checkpoint_every: 1_000,
-        ..small(&dir, 4)
-    };
-    let err = train::train(config, None).unwrap_err();
-    assert!(
-        matches!(
-            err,
-            Error::NonFinite {
-                update: 1,
-                checkpoint: false
-            }
-        ),
-        "got {err}"
-    );
+    let err = first_update_non_finite(&dir, 1_000, false);
     assert!(err.to_string().contains("no checkpoint"), "{err}");
     assert!(!dir.join(train::CHECKPOINT).exists());
 }
@@ -147,23 +152,7 @@ fn a_non_finite_update_before_the_first_checkpoint_says_there_is_none() {
 fn a_non_finite_update_stops_the_run_and_keeps_the_last_good_files() {
     use perch_core::shipped::decode_boxed;
     let dir = scratch("non-finite");
-    let config = TrainConfig {
-        // Adam moves every weight by about the learning rate on its first step, so the
-        // first update's weights reach 1e38 and the next product overflows.
-        critic_lr: Some(1e38),
-        ..small(&dir, 4)
-    };
-    let err = train::train(config, None).unwrap_err();
-    assert!(
-        matches!(
-            err,
-            Error::NonFinite {
-                update: 1,
-                checkpoint: true
-            }
-        ),
-        "expected update 1 to be non-finite, got {err}"
-    );
+    first_update_non_finite(&dir, small(&dir, 4).checkpoint_every, true);
     let bytes = std::fs::read(dir.join("policy.perch")).unwrap();
     let actor = decode_boxed::<4, 1>(&bytes).unwrap();
     assert!(actor.forward(&[0.01, -0.02, 0.0, 0.03])[0].is_finite());

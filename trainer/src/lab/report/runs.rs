@@ -16,9 +16,9 @@
 //!   `config.json`, a broken `summary.json`, `sampling.csv` or `evals.csv`, no
 //!   `episodes.csv`, a broken one or one without episodes, or a `summary.json` its logs
 //!   disagree with: another episode count, or another final evaluation) is *skipped*
-//!   with its reason ([`Loaded::skipped`]); it never stops the others from loading. A run that loads has a configuration object
-//!   and at least one episode; without `summary.json` it is unfinished
-//!   ([`RunData::summary`] is `None`).
+//!   with its reason ([`Loaded::skipped`]); it never stops the others from loading. A
+//!   run that loads has a configuration object and at least one episode; without
+//!   `summary.json` it is unfinished ([`RunData::summary`] is `None`).
 
 use crate::error::Error;
 use crate::runlog::{
