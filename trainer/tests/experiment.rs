@@ -459,11 +459,11 @@ fn quick_ablation_grid_then_report() {
         &grid_s,
     ];
     let said = stdout(&perch(&[&args[..], &["--jobs", "2"]].concat()));
-    assert!(said.contains("18 runs of 18 configurations"), "{said}");
+    assert!(said.contains("19 runs of 19 configurations"), "{said}");
     let runs = run_folders(&grid);
-    assert_eq!(runs.len(), 18);
+    assert_eq!(runs.len(), 19);
     let printed = stdout(&perch(&[&args[..], &["--print-commands"]].concat()));
-    assert_eq!(printed.lines().count(), 18);
+    assert_eq!(printed.lines().count(), 19);
     for (name, dir) in &runs {
         assert!(printed.contains(&format!("/{name} ")) || printed.contains(&format!("/{name}\n")));
         assert_eq!(
@@ -495,6 +495,15 @@ fn quick_ablation_grid_then_report() {
     assert_eq!(config("actor-delay-0")["actor_delay"], 0);
     assert_eq!(config("clip-targets-false")["clip_targets"], false);
     assert_eq!(config("obs-norm")["obs_norm"], true);
+    let proportional = config("alpha-0.6-beta0-0.4");
+    assert_eq!(proportional["replay"], "proportional");
+    assert_eq!(
+        (
+            proportional["alpha"].as_f64(),
+            proportional["beta0"].as_f64()
+        ),
+        (Some(0.6), Some(0.4))
+    );
 
     perch(&["report", &grid_s]);
     let md = std::fs::read_to_string(grid.join("results.md")).unwrap();
@@ -514,10 +523,11 @@ fn quick_ablation_grid_then_report() {
         "uniform, falls drawn × 14.4",
         "PER, critic L2 0.01",
         "uniform, critic L2 0.01",
+        "PER (proportional), α 0.6, β₀ 0.4",
     ] {
         assert!(labels.contains(&want), "{want} not in {labels:?}");
     }
-    assert_eq!(table.len(), 18, "{labels:?}");
+    assert_eq!(table.len(), 19, "{labels:?}");
     let against = |label: &str| table.iter().find(|r| r[0] == label).unwrap()[3].clone();
     assert_eq!(
         against("PER, replay 10^6, sort every 10^3"),
@@ -525,6 +535,7 @@ fn quick_ablation_grid_then_report() {
     );
     assert_eq!(against("uniform, falls drawn × 14.4"), "uniform, main");
     assert_eq!(against("PER, α 0.4"), "PER, main");
+    assert_eq!(against("PER (proportional), α 0.6, β₀ 0.4"), "PER, main");
     for section in [
         "## PER vs uniform, paired by seed",
         "## After the first solve",
@@ -533,9 +544,9 @@ fn quick_ablation_grid_then_report() {
         assert!(md.contains(section), "{section}");
     }
     let compute = table_rows(&md, "## Compute");
-    assert_eq!(compute.len(), 19, "18 configurations and the total");
-    assert_eq!(compute[18][1], "18");
-    assert_eq!(compute[18][2], "97,200", "18 runs of 5,400 steps");
+    assert_eq!(compute.len(), 20, "19 configurations and the total");
+    assert_eq!(compute[19][1], "19");
+    assert_eq!(compute[19][2], "102,600", "19 runs of 5,400 steps");
     let _ = std::fs::remove_dir_all(root);
 }
 

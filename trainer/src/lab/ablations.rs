@@ -29,6 +29,11 @@
 //! - The deviations the README gives reasons for, each undone once (PER): no actor
 //!   warm-up (`--actor-delay 0`), TD targets not clipped, observations normalised by the
 //!   statistics of the first transitions (`--obs-norm`).
+//! - Schaul et al.'s other prioritisation, proportional (`P ∝ (|δ| + ε)^α`, sum tree), at
+//!   the values they chose for it (α 0.6, β₀ 0.4) where the rank-based main has theirs
+//!   for rank-based (0.7, 0.5): the sampling rule is the part changed, each at its own
+//!   published setting. Its *reference* is PER's main configuration
+//!   ([`Ablation::reference_replay`]). It runs last, so adding it moved no other run.
 
 #[cfg(doc)]
 use crate::lab::paper::BUDGET;
@@ -45,11 +50,22 @@ pub struct Ablation {
     pub flags: &'static [(&'static str, &'static str)],
 }
 
+impl Ablation {
+    /// The replay of the main configuration this point was changed from: its own, but
+    /// rank-based for proportional replay (a change of PER's sampling rule).
+    pub const fn reference_replay(&self) -> ReplayKind {
+        match self.replay {
+            ReplayKind::Proportional => ReplayKind::Rank,
+            other => other,
+        }
+    }
+}
+
 /// Seeds per point unless `--seeds` says otherwise.
 pub const SEEDS: u64 = 5;
 
 /// The ablation grid, in the order it runs and the report lists it.
-pub const ABLATIONS: [Ablation; 18] = [
+pub const ABLATIONS: [Ablation; 19] = [
     Ablation {
         label: "main",
         replay: ReplayKind::Rank,
@@ -140,11 +156,17 @@ pub const ABLATIONS: [Ablation; 18] = [
         replay: ReplayKind::Rank,
         flags: &[("--obs-norm", "true")],
     },
+    Ablation {
+        label: "alpha-0.6-beta0-0.4",
+        replay: ReplayKind::Proportional,
+        flags: &[("--alpha", "0.6"), ("--beta0", "0.4")],
+    },
 ];
 
 /// The `config.json` keys the ablations change, with the name the report gives each.
-pub const SETTING_NAMES: [(&str, &str); 12] = [
+pub const SETTING_NAMES: [(&str, &str); 13] = [
     ("is_weights", "IS weights"),
+    ("beta0", "β₀"),
     ("beta_steps", "β over steps"),
     ("alpha", "α"),
     ("insert_priority", "insertion at"),

@@ -1449,8 +1449,9 @@ mod tests {
             for (flag, _) in spec.flags {
                 assert!(!RUNNER_FLAGS.contains(flag) && !BUDGET.iter().any(|(f, _)| f == flag));
             }
-            // Only the point's own settings differ from its replay's main.
-            let base = config_key(&main(spec.replay), false);
+            // Only the point's own settings (and, for proportional replay, the
+            // replay) differ from the main configuration it was changed from.
+            let base = config_key(&main(spec.reference_replay()), false);
             let own = config_key(&point.config, false);
             let differ: Vec<&String> = own.keys().filter(|k| own.get(*k) != base.get(*k)).collect();
             let allowed: Vec<String> = spec
@@ -1458,6 +1459,7 @@ mod tests {
                 .iter()
                 .map(|(f, _)| f.trim_start_matches('-').replace('-', "_"))
                 .chain(["rebalance_every".to_string()]) // derived from the replay size
+                .chain((spec.replay != spec.reference_replay()).then(|| "replay".to_string()))
                 .collect();
             assert!(
                 differ.iter().all(|k| allowed.contains(k)),

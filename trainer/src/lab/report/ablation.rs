@@ -3,9 +3,10 @@
 //! ([`SETTING_NAMES`]), against the PER configuration it was changed from and against
 //! uniform's main configuration.
 //!
-//! Contract: an ablation's *reference* is the group of its replay whose differences are
-//! the ablation's swept ones alone (PER at replay 10^6 for an ablation there; the main
-//! configuration of its replay for the others); P(sooner) is the chance that a run of the ablation
+//! Contract: an ablation's *reference* is the group of its replay (rank-based PER for
+//! proportional replay, whose every configuration is an ablation of PER's sampling
+//! rule) whose differences are the ablation's swept ones alone (PER at replay 10^6 for
+//! an ablation there; the main configuration of its replay for the others); P(sooner) is the chance that a run of the ablation
 //! solves sooner than one of the reference ([`stats::sooner`]), with Gehan's test and
 //! the bootstrap interval of [`intervals`]. The section is left out when no group is an
 //! ablation, so pages of other grids are unchanged by it.
@@ -19,16 +20,21 @@ use crate::lab::paper::SWEEPS;
 use perch_core::replay::ReplayKind;
 use std::fmt::Write as _;
 
-/// Whether `g` changes a setting the ablation grid changes.
+/// Whether `g` changes a setting the ablation grid changes, or PER's sampling rule.
 fn is_ablation(g: &Group<'_>) -> bool {
-    g.diffs
-        .iter()
-        .any(|(k, _)| SETTING_NAMES.iter().any(|(name, _)| name == k))
+    g.replay == Some(ReplayKind::Proportional)
+        || g.diffs
+            .iter()
+            .any(|(k, _)| SETTING_NAMES.iter().any(|(name, _)| name == k))
 }
 
-/// The group an ablation was changed from: of its replay, with exactly the ablation's
-/// swept differences.
+/// The group an ablation was changed from: of its replay (rank-based for proportional),
+/// with exactly the ablation's swept differences.
 fn reference<'g, 'a>(groups: &'g [Group<'a>], g: &Group<'_>) -> Option<&'g Group<'a>> {
+    let replay = match g.replay {
+        Some(ReplayKind::Proportional) => Some(ReplayKind::Rank),
+        other => other,
+    };
     let swept: Vec<_> = g
         .diffs
         .iter()
@@ -37,7 +43,7 @@ fn reference<'g, 'a>(groups: &'g [Group<'a>], g: &Group<'_>) -> Option<&'g Group
         .collect();
     groups
         .iter()
-        .find(|r| r.replay == g.replay && r.diffs == swept)
+        .find(|r| r.replay == replay && r.diffs == swept)
 }
 
 /// The section (nothing when no group is an ablation).

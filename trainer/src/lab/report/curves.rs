@@ -8,6 +8,7 @@ use super::text::thousands;
 use crate::error::Error;
 use crate::lab::paper::{FIGURES, PaperFigure};
 use crate::lab::plot::{Figure, Series};
+use perch_core::replay::ReplayKind;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -104,7 +105,10 @@ impl PaperFigure {
     pub(super) fn members<'g, 'a>(&self, groups: &'g [Group<'a>]) -> Vec<&'g Group<'a>> {
         groups
             .iter()
-            .filter(|g| self.replay.is_none_or(|r| g.replay == Some(r)))
+            .filter(|g| match self.replay {
+                Some(r) => g.replay == Some(r),
+                None => g.replay.is_none_or(|r| ReplayKind::ALL.contains(&r)),
+            })
             .filter(|g| match self.sweep {
                 None => g.diffs.is_empty(),
                 Some(key) => g.diffs.iter().all(|(k, _)| k == key),

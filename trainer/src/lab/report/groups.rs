@@ -42,9 +42,13 @@ pub struct Group<'a> {
 }
 
 impl Group<'_> {
-    /// `PER` or `uniform`.
+    /// `PER` (rank-based), `PER (proportional)` or `uniform`.
     pub fn replay_name(&self) -> &'static str {
-        if self.is_per() { "PER" } else { "uniform" }
+        match self.replay {
+            Some(ReplayKind::Rank) => "PER",
+            Some(ReplayKind::Proportional) => "PER (proportional)",
+            _ => "uniform",
+        }
     }
 
     /// E.g. `PER, main` or `uniform, replay 10^5`.
@@ -180,9 +184,14 @@ pub fn group_runs_around<'a>(
     groups
 }
 
-/// Table order: main first, then each sweep by value, then anything else; PER first.
-fn sort_key(g: &Group<'_>) -> (usize, String, f64, bool, String) {
-    let replay_last = !g.is_per();
+/// Table order: main first, then each sweep by value, then anything else; PER first,
+/// then proportional PER, then uniform.
+fn sort_key(g: &Group<'_>) -> (usize, String, f64, u8, String) {
+    let replay_last = match g.replay {
+        Some(ReplayKind::Rank) => 0,
+        Some(ReplayKind::Proportional) => 1,
+        _ => 2,
+    };
     match g.diffs.as_slice() {
         [] => (0, String::new(), 0.0, replay_last, String::new()),
         [(k, v)] if sweep_index(k).is_some() => {

@@ -76,10 +76,11 @@ pub(super) fn write_solve_table(md: &mut String, groups: &[Group<'_>]) {
 }
 
 /// The paper's reported episodes to solve for a grid point (Hou et al. 2017), as text;
-/// `—` where it reports none.
+/// `—` where it reports none, and for proportional replay, which it did not run.
 pub fn paper_value(g: &Group<'_>) -> &'static str {
     EPISODES_TO_SOLVE
         .iter()
+        .filter(|_| g.replay != Some(ReplayKind::Proportional))
         .find(|r| (r.replay == ReplayKind::Rank) == g.is_per() && at_point(r.point, &g.diffs))
         .map_or("—", |r| r.episodes)
 }
