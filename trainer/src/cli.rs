@@ -242,6 +242,12 @@ pub struct PaperArgs {
     /// Seeds of each other configuration [default: 3, or --seeds if fewer].
     #[arg(long, value_name = "N")]
     pub sensitivity_seeds: Option<u64>,
+    /// Seeds of a sensitivity point whose verdict (which replay tends to solve sooner)
+    /// one more run could change, decided from its first --sensitivity-seeds runs once
+    /// they have finished: the grid then adds its next seeds of both replays, and
+    /// --print-commands lists them only once it has [default: 5; none with --quick].
+    #[arg(long, value_name = "N")]
+    pub close_seeds: Option<u64>,
     /// Where and how the grid runs.
     #[command(flatten)]
     pub run: PaperRunArgs,
@@ -715,14 +721,32 @@ fn experiment_paper(args: &PaperArgs) -> anyhow::Result<()> {
     check_grid_out(&args.run.out)?;
     let (main, sensitivity) = perch_trainer::lab::paper::SEEDS;
     let seeds = args.seeds.unwrap_or(if args.run.quick { 2 } else { main });
-    let plan = experiment::paper(&experiment::PaperOptions {
+    let opts = experiment::PaperOptions {
         seeds,
         sensitivity_seeds: args.sensitivity_seeds.unwrap_or(sensitivity.min(seeds)),
+        close_seeds: args.close_seeds.unwrap_or(if args.run.quick {
+            0
+        } else {
+            perch_trainer::lab::paper::CLOSE_SEEDS
+        }),
         quick: args.run.quick,
         train_flags: args.train_flags.clone(),
         out: args.run.out.clone(),
-    })?;
-    run_grid(&plan, args.run.print_commands, args.run.jobs)
+    };
+    let mut plan = experiment::paper(&opts)?;
+    // The close points' further seeds are planned from finished runs, so once a pass
+    // has run, the grid is planned again; it grows at most once per point.
+    loop {
+        run_grid(&plan, args.run.print_commands, args.run.jobs)?;
+        if args.run.print_commands {
+            return Ok(());
+        }
+        let next = experiment::paper(&opts)?;
+        if next.runs.len() == plan.runs.len() {
+            return Ok(());
+        }
+        plan = next;
+    }
 }
 
 /// `perch experiment ablations`: print the commands, or run the grid.

@@ -439,6 +439,53 @@ fn quick_grid_then_report_then_plot() {
     let _ = std::fs::remove_dir_all(root);
 }
 
+/// `--close-seeds`: once a sensitivity point's first runs have finished with a lean one
+/// more run could change, the same call plans the grid again and runs the point's next
+/// seeds of both replays. No quick run solves in 5,400 steps, so every sensitivity
+/// point is a tie that one run could break; the main pair has no further seed.
+#[test]
+fn close_points_get_their_further_seeds_in_the_same_call() {
+    let root = std::env::temp_dir().join(format!("perch-close-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let grid = root.join("grid");
+    let grid_s = grid.display().to_string();
+    let args = [
+        "experiment",
+        "paper",
+        "--quick",
+        "--seeds",
+        "1",
+        "--sensitivity-seeds",
+        "1",
+        "--close-seeds",
+        "2",
+        "--out",
+        &grid_s,
+    ];
+    let said = stdout(&perch(&[&args[..], &["--jobs", "2"]].concat()));
+    assert!(said.contains("14 runs of 14 configurations"), "{said}");
+    assert!(said.contains("26 runs of 14 configurations"), "{said}");
+    let runs = run_folders(&grid);
+    assert_eq!(runs.len(), 26);
+    assert!(runs.values().all(|d| summary(d)["solved"] == false));
+    let seeds_of = |point: &str| {
+        runs.keys()
+            .filter(|n| n.contains(&format!("__{point}__")))
+            .map(|n| n.rsplit("__").next().unwrap().to_string())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(seeds_of("main"), ["0", "0"]);
+    assert_eq!(seeds_of("tau-0.05"), ["0", "1", "0", "1"]);
+    let printed = stdout(&perch(&[&args[..], &["--print-commands"]].concat()));
+    assert_eq!(printed.lines().count(), 26);
+    let again = stdout(&perch(&args));
+    assert!(
+        again.contains("26 finished, 0 to resume, 0 to start"),
+        "{again}"
+    );
+    let _ = std::fs::remove_dir_all(root);
+}
+
 /// `perch experiment ablations --quick` → `perch report`: one folder per point and
 /// seed, every run to its budget with evaluations, `--print-commands` names the same
 /// folders, and the page's ablation table holds each point against the configuration it

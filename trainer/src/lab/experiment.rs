@@ -85,6 +85,10 @@ pub struct PaperOptions {
     pub seeds: u64,
     /// Seeds `0..sensitivity_seeds` of every other grid point.
     pub sensitivity_seeds: u64,
+    /// Seeds `0..close_seeds` of a sensitivity point whose first `sensitivity_seeds`
+    /// runs of both replays have finished in `out` with a lean that one more run could
+    /// change ([`close_points`]); at most `sensitivity_seeds` is never.
+    pub close_seeds: u64,
     /// Put [`QUICK`]'s values in place of the budget's (and add the others).
     pub quick: bool,
     /// More `perch train` flags for every run (e.g. `--preset lillicrap`); none of
@@ -288,11 +292,53 @@ pub fn paper(opts: &PaperOptions) -> Result<Plan, Error> {
             runs.push(make_run(&points, p, seed, &opts.out));
         }
     }
+    if opts.close_seeds > opts.sensitivity_seeds {
+        let close = close_points(&points, opts.sensitivity_seeds, |p, seed| {
+            crate::lab::report::episodes_to_solve(&make_run(&points, p, seed, &opts.out).dir)
+        });
+        for seed in opts.sensitivity_seeds..opts.close_seeds {
+            for &(per, uniform) in &close {
+                runs.push(make_run(&points, per, seed, &opts.out));
+                runs.push(make_run(&points, uniform, seed, &opts.out));
+            }
+        }
+    }
     Ok(Plan {
         points,
         runs,
         out: opts.out.clone(),
     })
+}
+
+/// The sensitivity points (PER's and uniform's point of one label, other than `main`)
+/// whose first `seeds` runs of both replays have all finished, by `time(point, seed)`,
+/// and lean one way or neither in a way that one more run could change
+/// ([`crate::lab::report::one_run_could_flip`]): the points whose verdict is within one
+/// run of flipping. In `points` order.
+pub fn close_points(
+    points: &[GridPoint],
+    seeds: u64,
+    time: impl Fn(usize, u64) -> Option<crate::lab::report::Obs>,
+) -> Vec<(usize, usize)> {
+    let of = |p: usize| (0..seeds).map(|s| time(p, s)).collect::<Option<Vec<_>>>();
+    let mut close = Vec::new();
+    for (per, point) in points.iter().enumerate() {
+        if point.label == "main" || point.config.replay != ReplayKind::Rank {
+            continue;
+        }
+        let Some(uniform) = points
+            .iter()
+            .position(|q| q.label == point.label && q.config.replay == ReplayKind::Uniform)
+        else {
+            continue;
+        };
+        if let (Some(a), Some(b)) = (of(per), of(uniform))
+            && crate::lab::report::one_run_could_flip(&a, &b)
+        {
+            close.push((per, uniform));
+        }
+    }
+    close
 }
 
 /// The task grid ([`TASK_GRIDS`], or the tasks `opts` names): per task, PER and
@@ -933,6 +979,7 @@ mod tests {
         paper(&PaperOptions {
             seeds: 3,
             sensitivity_seeds: 2,
+            close_seeds: 0,
             quick,
             train_flags: Vec::new(),
             out: PathBuf::from("grid"),
@@ -978,6 +1025,7 @@ mod tests {
         let plan = paper(&PaperOptions {
             seeds: 10,
             sensitivity_seeds: 10,
+            close_seeds: 0,
             quick: false,
             train_flags: Vec::new(),
             out: PathBuf::from("grid"),
@@ -985,6 +1033,71 @@ mod tests {
         .unwrap();
         let ablations = ablation_plan_seeds(10);
         assert_kept_runs_are_of(&[&plan, &ablations], "paper-next", 4);
+    }
+
+    /// A sensitivity point gets its further seeds only when all its first runs of both
+    /// replays have finished and one more run could change their lean; `main` never.
+    #[test]
+    fn close_points_are_the_finished_points_one_run_could_flip() {
+        use crate::lab::report::Obs;
+        let plan = plan(false);
+        let label = |p: usize| plan.points[p].label.as_str();
+        let of = |want: &str, replay: ReplayKind| {
+            plan.points
+                .iter()
+                .position(|g| g.label == want && g.config.replay == replay)
+                .unwrap()
+        };
+        let tau = (
+            of("tau-0.05", ReplayKind::Rank),
+            of("tau-0.05", ReplayKind::Uniform),
+        );
+        let big = (
+            of("buffer-size-1000000", ReplayKind::Rank),
+            of("buffer-size-1000000", ReplayKind::Uniform),
+        );
+        // Every run finished: PER solves at 500 + seed, uniform at 600 + seed, except at
+        // τ 0.05, where uniform's seed 0 solves at 400 (PER sooner in 6 of 9 pairs).
+        let time = |p: usize, seed: u64| {
+            let per = plan.points[p].config.replay == ReplayKind::Rank;
+            let v = if per {
+                500
+            } else if p == tau.1 && seed == 0 {
+                400
+            } else {
+                600
+            };
+            Some(Obs::solved((v + seed) as f64))
+        };
+        assert_eq!(close_points(&plan.points, 3, time), vec![tau]);
+        // A point with an unfinished run is not decided yet, whatever its others say.
+        let unfinished =
+            |p: usize, seed: u64| (p != tau.0 || seed != 2).then(|| time(p, seed)).flatten();
+        assert!(close_points(&plan.points, 3, unfinished).is_empty());
+        // Nothing solved anywhere: every sensitivity point is a tie one run could break,
+        // and `main` is never among them.
+        let never = |_: usize, _: u64| Some(Obs::censored(2000.0));
+        let all = close_points(&plan.points, 3, never);
+        assert_eq!(all.len(), 6);
+        assert!(all.contains(&big));
+        assert!(
+            all.iter()
+                .all(|&(a, b)| label(a) == label(b) && label(a) != "main")
+        );
+    }
+
+    /// A plan asks for no further seed when no run has finished in `out`.
+    #[test]
+    fn close_seeds_add_nothing_before_the_first_runs_finish() {
+        let opts = |close_seeds| PaperOptions {
+            seeds: 2,
+            sensitivity_seeds: 1,
+            close_seeds,
+            quick: true,
+            train_flags: Vec::new(),
+            out: PathBuf::from("no-such-grid-folder"),
+        };
+        assert_eq!(paper(&opts(5)).unwrap(), paper(&opts(0)).unwrap());
     }
 
     /// The full ablation grid with `seeds` seeds per point.
@@ -1207,6 +1320,7 @@ mod tests {
         let p = paper(&PaperOptions {
             seeds: 1,
             sensitivity_seeds: 1,
+            close_seeds: 0,
             quick: true,
             train_flags: Vec::new(),
             out: dir.clone(),
@@ -1264,6 +1378,7 @@ mod tests {
         let opts = |flags: &[&str]| PaperOptions {
             seeds: 1,
             sensitivity_seeds: 1,
+            close_seeds: 0,
             quick: false,
             train_flags: flags.iter().map(|f| f.to_string()).collect(),
             out: PathBuf::from("grid"),
@@ -1524,6 +1639,7 @@ mod tests {
             let paper_err = why(paper(&PaperOptions {
                 seeds: 1,
                 sensitivity_seeds: 0,
+                close_seeds: 0,
                 quick: true,
                 train_flags: vec![flag.to_string(), "1".into()],
                 out: PathBuf::from("grid"),

@@ -49,6 +49,15 @@ mod task_page;
 mod text;
 
 pub use plot_runs::{Metric, Plotted, XAxis, plot_runs};
+pub(crate) use stats::{Obs, one_run_could_flip};
+
+/// A finished run's episodes to solve (censored at the episodes it ran if it never
+/// solved), read as the page reads it; `None` if `dir` holds no finished run that the
+/// page would count (unfinished, unreadable, or a summary its logs contradict).
+pub(crate) fn episodes_to_solve(dir: &Path) -> Option<Obs> {
+    let run = runs::load_run(dir).ok()?;
+    run.summary.as_ref().map(|s| groups::solve_time(s, false))
+}
 
 use crate::error::Error;
 use groups::group_runs;

@@ -111,6 +111,34 @@ pub fn sooner(a: &[Obs], b: &[Obs]) -> Option<f64> {
     Some((w as f64 + pairs) / (2.0 * pairs))
 }
 
+/// Which way two samples lean: the sign of `W` in [`sooner`] (`1`: `a` tends to be
+/// sooner, `-1`: `b`, `0`: neither); `0` if either is empty.
+pub fn lean(a: &[Obs], b: &[Obs]) -> i64 {
+    a.iter()
+        .map(|&x| b.iter().map(|&y| score(x, y)).sum::<i64>())
+        .sum::<i64>()
+        .signum()
+}
+
+/// Whether one more run's outcome could change which way `a` and `b` lean ([`lean`]):
+/// some run of either sample, replaced by one that solves at once or by one that never
+/// solves, leans them otherwise (to the other side or to neither). Those two bound the
+/// score of every pair the run is in, so no other outcome reaches further. With 3 runs
+/// against 3, a lean of 7 of 9 pairs or fewer can flip; 8 or 9 cannot.
+pub fn one_run_could_flip(a: &[Obs], b: &[Obs]) -> bool {
+    let now = lean(a, b);
+    let extremes = [Obs::solved(0.0), Obs::censored(f64::INFINITY)];
+    let replaced = |sample: &[Obs], i: usize, by: Obs| {
+        let mut v = sample.to_vec();
+        v[i] = by;
+        v
+    };
+    extremes.iter().any(|&by| {
+        (0..a.len()).any(|i| lean(&replaced(a, i, by), b) != now)
+            || (0..b.len()).any(|i| lean(a, &replaced(b, i, by)) != now)
+    })
+}
+
 /// The order of [`ordered`] on two quantiles: values by value, then bounds by bound
 /// (a bound leans on a run that never solved, which ranks after every solved one).
 pub fn quantile_order(a: &Quantile, b: &Quantile) -> std::cmp::Ordering {
@@ -218,6 +246,46 @@ mod tests {
 
     fn solved(v: &[f64]) -> Vec<Obs> {
         v.iter().map(|&x| Obs::solved(x)).collect()
+    }
+
+    /// A lean of 7 of 9 pairs can flip with one run, one of 8 cannot; a tie of
+    /// unsolved runs breaks with any run that solves; a change to *neither* counts.
+    #[test]
+    fn one_run_could_flip_exactly_where_one_run_reaches_the_other_side() {
+        let never = |n: usize| vec![Obs::censored(3000.0); n];
+        // 9 of 9 pairs: PER all sooner.
+        assert!(!one_run_could_flip(
+            &solved(&[500.0, 510.0, 520.0]),
+            &solved(&[600.0, 610.0, 620.0])
+        ));
+        // 8 of 9 pairs, W = 7: still not.
+        let (a, b) = (
+            solved(&[500.0, 510.0, 605.0]),
+            solved(&[600.0, 610.0, 620.0]),
+        );
+        assert_eq!(sooner(&a, &b), Some(16.0 / 18.0));
+        assert!(!one_run_could_flip(&a, &b));
+        // 7 of 9, W = 5: the run at 500 never solving gives W = -1.
+        let (a, b) = (
+            solved(&[500.0, 510.0, 615.0]),
+            solved(&[600.0, 610.0, 620.0]),
+        );
+        assert_eq!(sooner(&a, &b), Some(14.0 / 18.0));
+        assert!(one_run_could_flip(&a, &b));
+        assert!(one_run_could_flip(&b, &a), "symmetric");
+        // Nothing solved: no lean, and one solving run makes one.
+        assert_eq!(lean(&never(3), &never(3)), 0);
+        assert!(one_run_could_flip(&never(3), &never(3)));
+        // 3 solved against 3 unsolved: W = 9, a replaced run moves at most 3 pairs.
+        assert_eq!(lean(&solved(&[500.0, 600.0, 700.0]), &never(3)), 1);
+        assert!(!one_run_could_flip(
+            &solved(&[500.0, 600.0, 700.0]),
+            &never(3)
+        ));
+        // 1 solved of 3 against none: W = 3, and that run never solving makes a tie.
+        let mut a = never(2);
+        a.push(Obs::solved(900.0));
+        assert!(one_run_could_flip(&a, &never(3)));
     }
 
     #[test]
