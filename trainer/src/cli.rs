@@ -243,9 +243,10 @@ pub struct PaperArgs {
     #[arg(long, value_name = "N")]
     pub sensitivity_seeds: Option<u64>,
     /// Seeds of a sensitivity point whose verdict (which replay tends to solve sooner)
-    /// one more run could change, decided from its first --sensitivity-seeds runs once
-    /// they have finished: the grid then adds its next seeds of both replays, and
-    /// --print-commands lists them only once it has [default: 5; none with --quick].
+    /// rests on one run (one of its first --sensitivity-seeds runs, gone otherwise,
+    /// would change it), decided once those have finished: the grid then adds its next
+    /// seeds of both replays, and --print-commands lists them only once it has
+    /// [default: 5; none with --quick].
     #[arg(long, value_name = "N")]
     pub close_seeds: Option<u64>,
     /// Where and how the grid runs.

@@ -86,8 +86,9 @@ pub struct PaperOptions {
     /// Seeds `0..sensitivity_seeds` of every other grid point.
     pub sensitivity_seeds: u64,
     /// Seeds `0..close_seeds` of a sensitivity point whose first `sensitivity_seeds`
-    /// runs of both replays have finished in `out` with a lean that one more run could
-    /// change ([`close_points`]); at most `sensitivity_seeds` is never.
+    /// runs of both replays have finished in `out` with a lean that rests on one run
+    /// (one of them, gone otherwise, would change it: [`close_points`]); at most
+    /// `sensitivity_seeds` is never.
     pub close_seeds: u64,
     /// Put [`QUICK`]'s values in place of the budget's (and add the others).
     pub quick: bool,
@@ -312,9 +313,9 @@ pub fn paper(opts: &PaperOptions) -> Result<Plan, Error> {
 
 /// The sensitivity points (PER's and uniform's point of one label, other than `main`)
 /// whose first `seeds` runs of both replays have all finished, by `time(point, seed)`,
-/// and lean one way or neither in a way that one more run could change
-/// ([`crate::lab::report::one_run_could_flip`]): the points whose verdict is within one
-/// run of flipping. In `points` order.
+/// and lean one way or neither in a way that one of those runs, gone otherwise, would
+/// change ([`crate::lab::report::one_run_could_flip`]): the points whose verdict is
+/// within one run of flipping. In `points` order.
 pub fn close_points(
     points: &[GridPoint],
     seeds: u64,
@@ -1036,7 +1037,8 @@ mod tests {
     }
 
     /// A sensitivity point gets its further seeds only when all its first runs of both
-    /// replays have finished and one more run could change their lean; `main` never.
+    /// replays have finished and one of them, gone otherwise, would change their lean;
+    /// `main` never.
     #[test]
     fn close_points_are_the_finished_points_one_run_could_flip() {
         use crate::lab::report::Obs;

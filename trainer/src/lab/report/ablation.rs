@@ -14,7 +14,7 @@
 use super::groups::Group;
 use super::intervals::{median_interval_text, sooner_text};
 use super::stats;
-use super::text::quantile_text;
+use super::text::{p_text, quantile_text};
 use crate::lab::ablations::SETTING_NAMES;
 use crate::lab::paper::SWEEPS;
 use perch_core::replay::ReplayKind;
@@ -58,8 +58,9 @@ pub(super) fn write_ablations(md: &mut String, groups: &[Group<'_>]) {
     let _ = writeln!(md, "## PER's parts, one at a time\n");
     let _ = writeln!(
         md,
-        "Each row changes one part of PER (or of uniform replay) and nothing else; *against* \
-         names the configuration it was changed from. *P(sooner)* is the chance that one of \
+        "Each row changes one part of PER (or of uniform replay) and nothing else (proportional \
+         PER: the sampling rule, at the α and β₀ chosen for it); *against* names the \
+         configuration it was changed from. *P(sooner)* is the chance that one of \
          its runs solves in fewer episodes than one of that configuration's, ties and \
          undecidable pairs counted half, with its 95% bootstrap interval; *p* is Gehan's \
          test, as in *PER vs uniform*. The last column is the same chance against uniform \
@@ -86,8 +87,7 @@ pub(super) fn write_ablations(md: &mut String, groups: &[Group<'_>]) {
         let (name, sooner, p) = match against {
             Some(r) => {
                 let theirs = r.times(false);
-                let p =
-                    stats::gehan(&times, &theirs).map_or("—".into(), |t| format!("{:.3}", t.p));
+                let p = stats::gehan(&times, &theirs).map_or("—".into(), |t| p_text(t.p));
                 (r.label(), sooner_text(&times, &theirs), p)
             }
             None => ("—".into(), "—".into(), "—".into()),

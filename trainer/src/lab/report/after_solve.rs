@@ -23,7 +23,7 @@ use super::comparison::section_pairs;
 use super::groups::Group;
 use super::runs::RunData;
 use super::stats::Obs;
-use super::text::thousands;
+use super::text::{p_text, thousands};
 use std::fmt::Write as _;
 
 /// One run's record after its first solve.
@@ -282,10 +282,10 @@ pub(super) fn write_paired(md: &mut String, groups: &[Group<'_>]) {
         };
         let _ = writeln!(
             md,
-            "| {} | {} | {p} | {u} | {undecided} | {:.3} | {diff} |",
+            "| {} | {} | {p} | {u} | {undecided} | {} | {diff} |",
             per.point_label(),
             seeds.len(),
-            sign_test_p(p, p + u)
+            p_text(sign_test_p(p, p + u))
         );
     }
     md.push('\n');

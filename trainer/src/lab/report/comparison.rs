@@ -3,6 +3,7 @@
 
 use super::groups::Group;
 use super::stats;
+use super::text::{p_text, smallest_p_text};
 use perch_core::replay::ReplayKind;
 use std::fmt::Write as _;
 
@@ -84,7 +85,12 @@ pub(super) fn write_smallest_p(md: &mut String, pairs: &[Pair<'_, '_>]) {
          level, however large the effect; read *P(PER sooner)* there.\n",
         sizes
             .iter()
-            .map(|&(a, b)| format!("{:.3} for {a} against {b} runs", stats::smallest_p(a, b)))
+            .map(|&(a, b)| {
+                format!(
+                    "{} for {a} against {b} runs",
+                    smallest_p_text(stats::smallest_p(a, b))
+                )
+            })
             .collect::<Vec<_>>()
             .join(", ")
     );
@@ -112,7 +118,11 @@ pub(super) fn test_cells(per: &[stats::Obs], uni: &[stats::Obs]) -> (String, Str
     match stats::gehan(per, uni) {
         Some(t) => (
             format!("{:.2}", t.sooner),
-            format!("{:.3} ({})", t.p, if t.exact { "exact" } else { "normal" }),
+            format!(
+                "{} ({})",
+                p_text(t.p),
+                if t.exact { "exact" } else { "normal" }
+            ),
         ),
         None => ("—".into(), "—".into()),
     }

@@ -15,7 +15,7 @@
 //!   `perch train` computes (`rebalance_every`, `beta_steps`) set apart from its computed
 //!   value is a difference (an ablation), judged against that value.
 //! - Groups come sorted: the main configuration, then each sweep by value, then the rest;
-//!   PER before uniform at each point.
+//!   PER, then proportional PER, then uniform at each point.
 
 use super::runs::RunData;
 use super::stats::Obs;

@@ -120,11 +120,12 @@ pub fn lean(a: &[Obs], b: &[Obs]) -> i64 {
         .signum()
 }
 
-/// Whether one more run's outcome could change which way `a` and `b` lean ([`lean`]):
-/// some run of either sample, replaced by one that solves at once or by one that never
-/// solves, leans them otherwise (to the other side or to neither). Those two bound the
-/// score of every pair the run is in, so no other outcome reaches further. With 3 runs
-/// against 3, a lean of 7 of 9 pairs or fewer can flip; 8 or 9 cannot.
+/// Whether the way `a` and `b` lean ([`lean`]) rests on one run: some run of either
+/// sample, had it gone otherwise (replaced by one that solves at once or by one that
+/// never solves), would lean them otherwise (to the other side or to neither). Those two
+/// bound the score of every pair the run is in, so no other outcome reaches further.
+/// One run moves `W` by at most twice the other sample's size: with 3 runs against 3, a
+/// `|W|` of 5 or less can flip (7 of 9 pairs sooner when none ties), 7 or more cannot.
 pub fn one_run_could_flip(a: &[Obs], b: &[Obs]) -> bool {
     let now = lean(a, b);
     let extremes = [Obs::solved(0.0), Obs::censored(f64::INFINITY)];

@@ -6,7 +6,7 @@ use super::groups::{Group, derived_keys, group_runs};
 use super::machines::{letter, write_machines};
 use super::runs::RunData;
 use super::solve::paper_value;
-use super::text::{median_iqr, thousands};
+use super::text::{median_iqr, p_text, smallest_p_text, thousands};
 use crate::lab::paper::FIGURES as PAPER_FIGURES;
 use crate::runlog::{Machine, Summary};
 use serde_json::{Value, json};
@@ -127,6 +127,13 @@ fn the_table_reports_censored_medians_as_bounds() {
     assert_eq!(median_iqr(&groups[0].times(false)), "705 [703 – 708]");
     assert_eq!(median_iqr(&groups[1].times(false)), "> 900 [> 900 – > 900]");
     assert_eq!(thousands(1_234_567.0), "1,234,567");
+    // A p-value never prints as zero: 10 runs against 10 can reach 2 / C(20, 10).
+    let tiny = super::stats::smallest_p(10, 10);
+    assert_eq!(smallest_p_text(tiny), "1.1e-5");
+    assert_eq!(p_text(tiny), "< 0.001");
+    assert_eq!(p_text(0.0005), "0.001");
+    assert_eq!(p_text(0.1), "0.100");
+    assert_eq!(smallest_p_text(2.0 / 252.0), "0.008");
     assert_eq!(thousands(-950.0), "-950");
 }
 

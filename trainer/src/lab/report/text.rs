@@ -17,6 +17,28 @@ pub fn thousands(v: f64) -> String {
     if n < 0 { format!("-{out}") } else { out }
 }
 
+/// A p-value to three decimals, or `< 0.001` where three decimals would print `0.000`
+/// (which would read as a p of zero); NaN as `—`.
+pub(super) fn p_text(p: f64) -> String {
+    if p.is_nan() {
+        "—".into()
+    } else if p < 0.0005 {
+        "< 0.001".into()
+    } else {
+        format!("{p:.3}")
+    }
+}
+
+/// The smallest p-value a test can give: to three decimals, or to two significant
+/// digits below 0.001 (`1.1e-5`), so a bound is never printed as `0.000`.
+pub(super) fn smallest_p_text(p: f64) -> String {
+    if p > 0.0 && p < 0.0005 {
+        format!("{p:.1e}")
+    } else {
+        format!("{p:.3}")
+    }
+}
+
 pub(super) fn quantile_text(q: Option<Quantile>) -> String {
     match q {
         None => "—".into(),
