@@ -17,7 +17,7 @@
 //! - Feature `clap` (host only, needs std): `clap::ValueEnum` for [`replay::ReplayKind`]
 //!   and [`replay::WeightNorm`], so host command lines take these enums themselves.
 #![no_std]
-// Panic-free gate (issue #7): outside tests, library code may not unwrap, expect, panic,
+// Panic-free gate: outside tests, library code may not unwrap, expect, panic,
 // index or slice unchecked, or do integer arithmetic that can overflow or divide by zero.
 // Each exception is a local `#[allow(.., reason = "..")]` saying why it cannot fire.
 #![cfg_attr(

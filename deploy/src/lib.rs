@@ -16,7 +16,7 @@
 //! - `sim` (feature `sim`): the MuJoCo host simulator behind the `perch-deploy` binary.
 //! - The Cortex-M4F firmware example is its own package in `deploy/firmware/`.
 #![no_std]
-// Panic-free gate (issue #7): outside tests, library code may not unwrap, expect, panic,
+// Panic-free gate: outside tests, library code may not unwrap, expect, panic,
 // index or slice unchecked, or do integer arithmetic that can overflow or divide by zero.
 // Each exception is a local `#[allow(.., reason = "..")]` saying why it cannot fire.
 #![cfg_attr(

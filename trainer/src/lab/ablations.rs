@@ -1,6 +1,6 @@
 //! PER's parts one at a time (`perch experiment ablations`), as data: the main PER and
 //! uniform configurations of the paper's grid, and PER's main configuration with one
-//! part changed in each other point (issue 18).
+//! part changed in each other point.
 //!
 //! Nothing here computes. [`crate::lab::experiment::ablations`] runs [`ABLATIONS`] (seeds
 //! `0..seeds` of each, every run at the paper grid's fixed budget [`BUDGET`]), and

@@ -991,7 +991,7 @@ mod tests {
     /// The committed task records' folder names are the names today's task grid gives
     /// its runs: a new setting (or a new default) changed no configuration's hash. (The
     /// paper grid's records predate `--eval-every`, whose keys changed every hash; the
-    /// experiments issue re-makes them.)
+    /// re-made grid's are checked below.)
     #[test]
     fn the_committed_task_runs_are_runs_of_todays_grid() {
         let plan = task_plan(&[], Some(10), false, &[]).unwrap();

@@ -55,11 +55,11 @@ pub const QUICK: &[(&str, &str)] = &[
 ];
 
 /// Seeds of the main pair and of every other point of the paper's grid, unless
-/// `--seeds` and `--sensitivity-seeds` say otherwise (issue 18: 10 and 3).
+/// `--seeds` and `--sensitivity-seeds` say otherwise.
 pub const SEEDS: (u64, u64) = (10, 3);
 
 /// Seeds of a sensitivity point whose verdict is within one run of flipping once its
-/// first [`SEEDS`] runs are in, unless `--close-seeds` says otherwise (issue 18: 5).
+/// first [`SEEDS`] runs are in, unless `--close-seeds` says otherwise.
 pub const CLOSE_SEEDS: u64 = 5;
 
 /// The paper's sensitivity grid (Figs. 3–8), in the order the page lists the sweeps.

@@ -22,7 +22,7 @@
 //!   there and has about 26× the weights. The replay stays at the default
 //!   10^4, as in the measured runs.
 //! - Hopper: the 400-300 networks, minibatch 64 and replay 10^6 of Lillicrap et al.'s
-//!   low-dimensional tasks (the settings the DDPG figures the issue compares with use,
+//!   low-dimensional tasks (the settings of the published DDPG figures for these tasks,
 //!   give or take the minibatch), where 64-64 stays near 200-250 for 50k steps.
 //! - The double pendulum also runs DDPG with the preset's actor rate, 10^-4
 //!   (`lillicrap-actor`): there the evaluations of most runs reach the ceiling and then
