@@ -11,6 +11,7 @@
 //! the bootstrap interval of [`intervals`]. The section is left out when no group is an
 //! ablation, so pages of other grids are unchanged by it.
 
+use super::after_solve::{seed_pairs, sign_counts, sign_test_p};
 use super::groups::Group;
 use super::intervals::{median_interval_text, sooner_text};
 use super::stats;
@@ -46,6 +47,20 @@ fn reference<'g, 'a>(groups: &'g [Group<'a>], g: &Group<'_>) -> Option<&'g Group
         .find(|r| r.replay == replay && r.diffs == swept)
 }
 
+/// `sooner / later / undecided (p)` of `g`'s runs against the same seeds of `r`
+/// ([`seed_pairs`], [`sign_counts`]), `—` when no seed ran in both.
+fn paired_text(g: &Group<'_>, r: &Group<'_>) -> String {
+    let pairs = seed_pairs(g, r, false);
+    if pairs.is_empty() {
+        return "—".into();
+    }
+    let (sooner, later, undecided) = sign_counts(&pairs);
+    format!(
+        "{sooner} / {later} / {undecided} ({})",
+        p_text(sign_test_p(sooner, sooner + later))
+    )
+}
+
 /// The section (nothing when no group is an ablation).
 pub(super) fn write_ablations(md: &mut String, groups: &[Group<'_>]) {
     let ablations: Vec<&Group<'_>> = groups.iter().filter(|g| is_ablation(g)).collect();
@@ -63,15 +78,18 @@ pub(super) fn write_ablations(md: &mut String, groups: &[Group<'_>]) {
          configuration it was changed from. *P(sooner)* is the chance that one of \
          its runs solves in fewer episodes than one of that configuration's, ties and \
          undecidable pairs counted half, with its 95% bootstrap interval; *p* is Gehan's \
-         test, as in *PER vs uniform*. The last column is the same chance against uniform \
-         replay's main configuration. Episodes to solve: the median with its 95% bootstrap \
-         interval.\n"
+         test, as in *PER vs uniform*. *Paired by seed*: the seeds run in both \
+         configurations (a seed fixes the initial networks and the transitions before \
+         learning starts, so a pair differs in the ablated part alone), counted as sooner / \
+         later / undecided for the row, with the exact sign test over the decided pairs. The \
+         last column is the chance of being sooner against uniform replay's main \
+         configuration. Episodes to solve: the median with its 95% bootstrap interval.\n"
     );
     let _ = writeln!(
         md,
-        "| configuration | solved / runs | episodes to solve: median [95% CI] | against | P(sooner) [95% CI] | p | P(sooner than uniform, main) [95% CI] |"
+        "| configuration | solved / runs | episodes to solve: median [95% CI] | against | P(sooner) [95% CI] | p | paired by seed: sooner / later / undecided (p) | P(sooner than uniform, main) [95% CI] |"
     );
-    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- |");
+    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- | --- |");
     let mut rows: Vec<&Group<'_>> = groups.iter().filter(|g| g.diffs.is_empty()).collect();
     for a in &ablations {
         if let Some(r) = reference(groups, a)
@@ -84,13 +102,18 @@ pub(super) fn write_ablations(md: &mut String, groups: &[Group<'_>]) {
     for g in rows {
         let times = g.times(false);
         let against = is_ablation(g).then(|| reference(groups, g)).flatten();
-        let (name, sooner, p) = match against {
+        let (name, sooner, p, paired) = match against {
             Some(r) => {
                 let theirs = r.times(false);
                 let p = stats::gehan(&times, &theirs).map_or("—".into(), |t| p_text(t.p));
-                (r.label(), sooner_text(&times, &theirs), p)
+                (
+                    r.label(),
+                    sooner_text(&times, &theirs),
+                    p,
+                    paired_text(g, r),
+                )
             }
-            None => ("—".into(), "—".into(), "—".into()),
+            None => ("—".into(), "—".into(), "—".into(), "—".into()),
         };
         let vs_uniform = match uniform_main {
             Some(u) if !std::ptr::eq(u, g) => sooner_text(&times, &u.times(false)),
@@ -98,7 +121,7 @@ pub(super) fn write_ablations(md: &mut String, groups: &[Group<'_>]) {
         };
         let _ = writeln!(
             md,
-            "| {} | {} / {} | {} {} | {name} | {sooner} | {p} | {vs_uniform} |",
+            "| {} | {} / {} | {} {} | {name} | {sooner} | {p} | {paired} | {vs_uniform} |",
             g.label(),
             g.solved(),
             g.runs.len(),

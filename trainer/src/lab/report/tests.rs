@@ -309,3 +309,49 @@ fn the_stability_measure_of_a_constructed_curve() {
         (0, 0.0, None)
     );
 }
+
+/// The ablation table on constructed runs: the paired-by-seed column counts each seed
+/// against the same seed of the reference, and proportional PER is read against PER's
+/// main configuration.
+#[test]
+fn ablation_rows_are_paired_by_seed_against_their_reference() {
+    let mut runs = Vec::new();
+    let main = |replay: &str| {
+        let mut c = config(replay, 10_000, 32, 0.01);
+        c["alpha"] = json!(0.7);
+        c["is_weights"] = json!(true);
+        c
+    };
+    for seed in 0..4 {
+        runs.push(run(main("rank"), seed, Some(500 + seed), 900));
+        runs.push(run(main("uniform"), seed, None, 900));
+        // IS weights off: sooner than PER's main in seeds 0 and 1, later in 2, and
+        // unsolved in 3 (later than a solved run).
+        let mut off = main("rank");
+        off["is_weights"] = json!(false);
+        let solved = [Some(400), Some(499), Some(600), None][seed as usize];
+        runs.push(run(off, seed, solved, 900));
+    }
+    let mut proportional = main("proportional");
+    proportional["alpha"] = json!(0.6);
+    runs.push(run(proportional, 0, Some(450), 900));
+    let groups = group_runs(&runs);
+    let mut md = String::new();
+    super::ablation::write_ablations(&mut md, &groups);
+    let row = |label: &str| {
+        md.lines()
+            .find(|l| l.starts_with(&format!("| {label} |")))
+            .unwrap_or_else(|| panic!("no row {label} in {md}"))
+            .trim_matches('|')
+            .split('|')
+            .map(|c| c.trim().to_string())
+            .collect::<Vec<_>>()
+    };
+    let off = row("PER, IS weights false");
+    assert_eq!(off[3], "PER, main");
+    assert_eq!(off[6], "2 / 2 / 0 (1.000)");
+    let prop = row("PER (proportional), α 0.6");
+    assert_eq!(prop[3], "PER, main");
+    assert_eq!(prop[6], "1 / 0 / 0 (1.000)");
+    assert_eq!(row("PER, main")[6], "—");
+}
