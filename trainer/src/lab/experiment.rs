@@ -28,6 +28,9 @@
 //! - While a child trains a run, the run's log `DIR/logs/{name}.log` is locked, and the
 //!   child holds the lock through its inherited stdout, so two experiments never train
 //!   one folder at once (a folder locked by another process is counted as busy and left).
+//! - A plan is a function of the options and, for the paper grid's further seeds of
+//!   close points ([`close_points`]), of the finished runs already in `out`; those
+//!   finished runs never change, so re-planning only ever adds runs.
 
 use crate::config::TrainConfig;
 use crate::error::{EXIT_ENVIRONMENT, Error};
