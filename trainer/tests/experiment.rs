@@ -575,7 +575,7 @@ fn quick_ablation_grid_then_report() {
         assert!(labels.contains(&want), "{want} not in {labels:?}");
     }
     assert_eq!(table.len(), 19, "{labels:?}");
-    let against = |label: &str| table.iter().find(|r| r[0] == label).unwrap()[3].clone();
+    let against = |label: &str| table.iter().find(|r| r[0] == label).unwrap()[4].clone();
     assert_eq!(
         against("PER, replay 10^6, sort every 10^3"),
         "PER, replay 10^6"

@@ -61,6 +61,29 @@ fn paired_text(g: &Group<'_>, r: &Group<'_>) -> String {
     )
 }
 
+/// The median of the runs' best 100-episode averages with their range, `—` when none
+/// has one: how near the threshold a configuration's runs came, which the censored
+/// times to solve do not say of a run that stopped short of it.
+fn best_text(g: &Group<'_>) -> String {
+    let mut best: Vec<f64> = g
+        .runs
+        .iter()
+        .filter_map(|r| r.summary.as_ref().map(|s| s.best_avg100))
+        .filter(|v| v.is_finite())
+        .collect();
+    best.sort_by(f64::total_cmp);
+    let (Some(lo), Some(hi)) = (best.first(), best.last()) else {
+        return "—".into();
+    };
+    let n = best.len();
+    let median = if n % 2 == 1 {
+        best[n / 2]
+    } else {
+        (best[n / 2 - 1] + best[n / 2]) / 2.0
+    };
+    format!("{median:.1} [{lo:.1} – {hi:.1}]")
+}
+
 /// The section (nothing when no group is an ablation).
 pub(super) fn write_ablations(md: &mut String, groups: &[Group<'_>]) {
     let ablations: Vec<&Group<'_>> = groups.iter().filter(|g| is_ablation(g)).collect();
@@ -83,13 +106,18 @@ pub(super) fn write_ablations(md: &mut String, groups: &[Group<'_>]) {
          learning starts, so a pair differs in the ablated part alone), counted as sooner / \
          later / undecided for the row, with the exact sign test over the decided pairs. The \
          last column is the chance of being sooner against uniform replay's main \
-         configuration. Episodes to solve: the median with its 95% bootstrap interval.\n"
+         configuration. Episodes to solve: the median with its 95% bootstrap interval. *Best \
+         avg100*: the highest 100-episode average each run reached, median [min – max] over \
+         the runs, which shows how near the threshold the runs that did not solve came.\n"
     );
     let _ = writeln!(
         md,
-        "| configuration | solved / runs | episodes to solve: median [95% CI] | against | P(sooner) [95% CI] | p | paired by seed: sooner / later / undecided (p) | P(sooner than uniform, main) [95% CI] |"
+        "| configuration | solved / runs | episodes to solve: median [95% CI] | best avg100: median [min – max] | against | P(sooner) [95% CI] | p | paired by seed: sooner / later / undecided (p) | P(sooner than uniform, main) [95% CI] |"
     );
-    let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- | --- |");
+    let _ = writeln!(
+        md,
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+    );
     let mut rows: Vec<&Group<'_>> = groups.iter().filter(|g| g.diffs.is_empty()).collect();
     for a in &ablations {
         if let Some(r) = reference(groups, a)
@@ -121,12 +149,13 @@ pub(super) fn write_ablations(md: &mut String, groups: &[Group<'_>]) {
         };
         let _ = writeln!(
             md,
-            "| {} | {} / {} | {} {} | {name} | {sooner} | {p} | {paired} | {vs_uniform} |",
+            "| {} | {} / {} | {} {} | {} | {name} | {sooner} | {p} | {paired} | {vs_uniform} |",
             g.label(),
             g.solved(),
             g.runs.len(),
             quantile_text(stats::quantile(&times, 0.5)),
             median_interval_text(&times),
+            best_text(g),
         );
     }
     md.push('\n');

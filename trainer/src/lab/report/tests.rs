@@ -323,7 +323,11 @@ fn ablation_rows_are_paired_by_seed_against_their_reference() {
         c
     };
     for seed in 0..4 {
-        runs.push(run(main("rank"), seed, Some(500 + seed), 900));
+        let mut per = run(main("rank"), seed, Some(500 + seed), 900);
+        if let Some(s) = per.summary.as_mut() {
+            s.best_avg100 = 900.0 + seed as f64;
+        }
+        runs.push(per);
         runs.push(run(main("uniform"), seed, None, 900));
         // IS weights off: sooner than PER's main in seeds 0 and 1, later in 2, and
         // unsolved in 3 (later than a solved run).
@@ -348,10 +352,12 @@ fn ablation_rows_are_paired_by_seed_against_their_reference() {
             .collect::<Vec<_>>()
     };
     let off = row("PER, IS weights false");
-    assert_eq!(off[3], "PER, main");
-    assert_eq!(off[6], "2 / 2 / 0 (1.000)");
+    assert_eq!(off[4], "PER, main");
+    assert_eq!(off[7], "2 / 2 / 0 (1.000)");
     let prop = row("PER (proportional), α 0.6");
-    assert_eq!(prop[3], "PER, main");
-    assert_eq!(prop[6], "1 / 0 / 0 (1.000)");
-    assert_eq!(row("PER, main")[6], "—");
+    assert_eq!(prop[4], "PER, main");
+    assert_eq!(prop[7], "1 / 0 / 0 (1.000)");
+    assert_eq!(row("PER, main")[7], "—");
+    // Best averages: the constructed runs' are 900 + seed (PER main), median 901.5.
+    assert_eq!(row("PER, main")[3], "901.5 [900.0 – 903.0]");
 }
