@@ -1258,7 +1258,14 @@ mod tests {
         let prefill = |config: TrainConfig| {
             let config = prepare(config).unwrap();
             let mut run = Run::<4, 1>::build(config, PathBuf::new(), None).unwrap();
-            let nets = run.learner.agent.networks().clone();
+            // The weights (the optimisers' settings, e.g. critic L2, are not a network).
+            let n = run.learner.agent.networks();
+            let nets = (
+                n.actor.clone(),
+                n.actor_target.clone(),
+                n.critic.clone(),
+                n.critic_target.clone(),
+            );
             let mut obs = run.reset(1);
             let mut episode = 1;
             while !run.learner.learning(&run.config) {
@@ -1271,7 +1278,7 @@ mod tests {
         };
         let base = small(Path::new("unused"), 10);
         let rank = prefill(base.clone());
-        for other in [
+        for (case, other) in [
             TrainConfig {
                 replay: ReplayKind::Uniform,
                 ..base.clone()
@@ -1286,12 +1293,56 @@ mod tests {
                 cap_terminal_priority: Some(crate::config::TerminalCap::Median),
                 ..base.clone()
             },
-        ] {
+            // The ablation grid's other settings (lab::ablations::ABLATIONS).
+            TrainConfig {
+                replay: ReplayKind::Proportional,
+                alpha: 0.6,
+                beta0: 0.4,
+                ..base.clone()
+            },
+            TrainConfig {
+                is_weights: false,
+                beta_steps: Some(100_000),
+                alpha: 0.4,
+                ..base.clone()
+            },
+            TrainConfig {
+                buffer_size: 1_000_000,
+                rebalance_every: Some(1_000),
+                ..base.clone()
+            },
+            TrainConfig {
+                critic_l2: Some(1e-2),
+                ..base.clone()
+            },
+            TrainConfig {
+                actor_delay: 0,
+                ..base.clone()
+            },
+            TrainConfig {
+                clip_targets: false,
+                ..base.clone()
+            },
+            TrainConfig {
+                obs_norm: true,
+                ..base.clone()
+            },
+        ]
+        .into_iter()
+        .enumerate()
+        {
             let got = prefill(other);
-            assert!(got.0 == rank.0, "the initial networks differ");
+            assert!(got.0 == rank.0, "case {case}: the initial networks differ");
             assert_eq!(got.1.len(), 300);
-            assert!(got.1 == rank.1, "the prefill differs");
+            assert!(got.1 == rank.1, "case {case}: the prefill differs");
         }
+        // Batch normalisation adds its own layers (so the networks are others), but the
+        // prefill, drawn before any network acts, is the same.
+        let bn = prefill(TrainConfig {
+            batch_norm: true,
+            ..base.clone()
+        });
+        assert!(bn.1 == rank.1, "batch norm's prefill differs");
         let seed1 = prefill(TrainConfig { seed: 1, ..base });
         assert!(seed1.1 != rank.1);
     }

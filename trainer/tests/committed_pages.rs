@@ -3,9 +3,11 @@
 //! `docs/runs/tasks`, and every figure they link in `docs/figures` (which holds no other).
 //!
 //! Contract checked: a page, a figure or a record changed without the others fails here,
-//! so no committed number or figure lacks the records that make it. Figures are
-//! compared where the font that drew the committed ones is the one `perch report` finds
-//! (`scripts/setup.sh` installs it; `PERCH_FONT` unset): their text is laid out with it.
+//! so no committed number or figure lacks the records that make it. The report runs
+//! with the font that drew the committed figures (`PERCH_FONT` set to DejaVu Sans,
+//! which `scripts/setup.sh` installs), and figure bytes are compared only where that
+//! font is there; without it the report runs with no font, whose one line of note is
+//! the page's only difference. Every figure a page makes must be committed either way.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -17,10 +19,11 @@ const FONT: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
 
 /// `perch report records --out dir/page` from the repository's root (the page names
 /// the folder as given), returning the page written.
-fn report(records: &str, dir: &Path, page: &str) -> PathBuf {
+fn report(records: &str, dir: &Path, page: &str, font: &str) -> PathBuf {
     let out = dir.join(page);
     let done = Command::new(EXE)
         .current_dir(ROOT)
+        .env("PERCH_FONT", font)
         .arg("report")
         .arg(records)
         .arg("--out")
@@ -40,16 +43,27 @@ fn the_committed_pages_and_figures_are_the_reports_of_the_committed_records() {
     let docs = Path::new(ROOT).join("docs");
     let tmp = std::env::temp_dir().join(format!("perch-committed-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&tmp);
-    let same_font = std::env::var_os("PERCH_FONT").is_none() && Path::new(FONT).is_file();
+    let same_font = Path::new(FONT).is_file();
+    let font = if same_font { FONT } else { "none" };
     let mut made_names = Vec::new();
     for (records, page) in [
         ("runs/paper", "results.md"),
         ("runs/tasks", "results-tasks.md"),
     ] {
         let dir = tmp.join(page.trim_end_matches(".md"));
-        let made = report(&format!("docs/{records}"), &dir, page);
+        let made = report(&format!("docs/{records}"), &dir, page, font);
         let committed = std::fs::read_to_string(docs.join(page)).unwrap();
-        let fresh = std::fs::read_to_string(&made).unwrap();
+        let mut fresh = std::fs::read_to_string(&made).unwrap();
+        if !same_font {
+            // The no-font note (a line and the blank line after it) is not on the page.
+            let note = fresh
+                .lines()
+                .find(|l| l.starts_with("**Note:** no TrueType font"))
+                .map(|l| format!("{l}\n\n"));
+            if let Some(note) = note {
+                fresh = fresh.replacen(&note, "", 1);
+            }
+        }
         assert!(
             fresh == committed,
             "docs/{page} is not what `perch report docs/{records} --out docs/{page}` makes"
@@ -68,9 +82,9 @@ fn the_committed_pages_and_figures_are_the_reports_of_the_committed_records() {
                     "{page} does not link {name}"
                 );
             }
+            let kept = std::fs::read(docs.join("figures").join(&name))
+                .unwrap_or_else(|_| panic!("docs/figures/{name} is not committed"));
             if same_font {
-                let kept = std::fs::read(docs.join("figures").join(&name))
-                    .unwrap_or_else(|_| panic!("docs/figures/{name} is not committed"));
                 assert!(
                     std::fs::read(&figure).unwrap() == kept,
                     "docs/figures/{name} is not what `perch report docs/{records}` draws"
@@ -81,6 +95,9 @@ fn the_committed_pages_and_figures_are_the_reports_of_the_committed_records() {
     // And no committed figure is one that no page makes any more.
     for entry in std::fs::read_dir(docs.join("figures")).unwrap() {
         let name = entry.unwrap().file_name().to_string_lossy().into_owned();
+        if name.starts_with('.') {
+            continue; // a file manager's or an editor's, not a figure
+        }
         assert!(
             made_names.contains(&name),
             "docs/figures/{name}: no page makes it"

@@ -102,9 +102,11 @@ pub(super) fn write_ablations(md: &mut String, groups: &[Group<'_>]) {
          its runs solves in fewer episodes than one of that configuration's, ties and \
          undecidable pairs counted half, with its 95% bootstrap interval; *p* is Gehan's \
          test, as in *PER vs uniform*. *Paired by seed*: the seeds run in both \
-         configurations (a seed fixes the initial networks and the transitions before \
-         learning starts, so a pair differs in the ablated part alone), counted as sooner / \
-         later / undecided for the row, with the exact sign test over the decided pairs. The \
+         configurations (a seed fixes the initial weights and, at the default random start, \
+         the transitions before learning starts, so a pair differs in the ablated part, and \
+         in the machine for runs made on two; batch normalisation's own layers are part of \
+         what it changes), counted as sooner / later / undecided for the row, with the exact \
+         sign test over the decided pairs. The \
          last column is the chance of being sooner against uniform replay's main \
          configuration. Episodes to solve: the median with its 95% bootstrap interval. *Best \
          avg100*: the highest 100-episode average each run reached, median [min – max] over \
@@ -118,7 +120,10 @@ pub(super) fn write_ablations(md: &mut String, groups: &[Group<'_>]) {
         md,
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"
     );
-    let mut rows: Vec<&Group<'_>> = groups.iter().filter(|g| g.diffs.is_empty()).collect();
+    let mut rows: Vec<&Group<'_>> = groups
+        .iter()
+        .filter(|g| g.diffs.is_empty() && !is_ablation(g))
+        .collect();
     for a in &ablations {
         if let Some(r) = reference(groups, a)
             && !rows.iter().any(|g| std::ptr::eq(*g, r))

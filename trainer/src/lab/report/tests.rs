@@ -134,6 +134,7 @@ fn the_table_reports_censored_medians_as_bounds() {
     assert_eq!(p_text(0.0005), "0.001");
     assert_eq!(p_text(0.1), "0.100");
     assert_eq!(smallest_p_text(2.0 / 252.0), "0.008");
+    assert_eq!(smallest_p_text(super::stats::smallest_p(7, 7)), "5.8e-4");
     assert_eq!(thousands(-950.0), "-950");
 }
 

@@ -32,7 +32,7 @@ pub(super) fn p_text(p: f64) -> String {
 /// The smallest p-value a test can give: to three decimals, or to two significant
 /// digits below 0.001 (`1.1e-5`), so a bound is never printed as `0.000`.
 pub(super) fn smallest_p_text(p: f64) -> String {
-    if p > 0.0 && p < 0.0005 {
+    if p > 0.0 && p < 0.001 {
         format!("{p:.1e}")
     } else {
         format!("{p:.3}")
