@@ -1293,7 +1293,7 @@ mod tests {
                 cap_terminal_priority: Some(crate::config::TerminalCap::Median),
                 ..base.clone()
             },
-            // The ablation grid's other settings (lab::ablations::ABLATIONS).
+            // The ablation grid's other settings (`perch experiment ablations`).
             TrainConfig {
                 replay: ReplayKind::Proportional,
                 alpha: 0.6,
