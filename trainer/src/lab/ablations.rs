@@ -51,13 +51,20 @@ pub struct Ablation {
 }
 
 impl Ablation {
-    /// The replay of the main configuration this point was changed from: its own, but
-    /// rank-based for proportional replay (a change of PER's sampling rule).
+    /// The replay of the main configuration this point was changed from
+    /// ([`reference_replay`]).
     pub const fn reference_replay(&self) -> ReplayKind {
-        match self.replay {
-            ReplayKind::Proportional => ReplayKind::Rank,
-            other => other,
-        }
+        reference_replay(self.replay)
+    }
+}
+
+/// The replay whose configurations a run of `replay` is read against: its own, but
+/// rank-based for proportional replay (a change of PER's sampling rule). The grid and
+/// the report's ablation table both use it.
+pub const fn reference_replay(replay: ReplayKind) -> ReplayKind {
+    match replay {
+        ReplayKind::Proportional => ReplayKind::Rank,
+        other => other,
     }
 }
 

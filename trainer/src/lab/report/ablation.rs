@@ -16,7 +16,7 @@ use super::groups::Group;
 use super::intervals::{median_interval_text, sooner_text};
 use super::stats;
 use super::text::{p_text, quantile_text};
-use crate::lab::ablations::SETTING_NAMES;
+use crate::lab::ablations::{SETTING_NAMES, reference_replay};
 use crate::lab::paper::SWEEPS;
 use perch_core::replay::ReplayKind;
 use std::fmt::Write as _;
@@ -32,10 +32,7 @@ fn is_ablation(g: &Group<'_>) -> bool {
 /// The group an ablation was changed from: of its replay (rank-based for proportional),
 /// with exactly the ablation's swept differences.
 fn reference<'g, 'a>(groups: &'g [Group<'a>], g: &Group<'_>) -> Option<&'g Group<'a>> {
-    let replay = match g.replay {
-        Some(ReplayKind::Proportional) => Some(ReplayKind::Rank),
-        other => other,
-    };
+    let replay = g.replay.map(reference_replay);
     let swept: Vec<_> = g
         .diffs
         .iter()
@@ -65,23 +62,21 @@ fn paired_text(g: &Group<'_>, r: &Group<'_>) -> String {
 /// has one: how near the threshold a configuration's runs came, which the censored
 /// times to solve do not say of a run that stopped short of it.
 fn best_text(g: &Group<'_>) -> String {
-    let mut best: Vec<f64> = g
+    let best: Vec<stats::Obs> = g
         .runs
         .iter()
         .filter_map(|r| r.summary.as_ref().map(|s| s.best_avg100))
         .filter(|v| v.is_finite())
+        .map(stats::Obs::solved)
         .collect();
-    best.sort_by(f64::total_cmp);
-    let (Some(lo), Some(hi)) = (best.first(), best.last()) else {
-        return "—".into();
+    let at = |q: f64| match stats::quantile(&best, q) {
+        Some(stats::Quantile::Value(v)) => Some(v),
+        _ => None,
     };
-    let n = best.len();
-    let median = if n % 2 == 1 {
-        best[n / 2]
-    } else {
-        (best[n / 2 - 1] + best[n / 2]) / 2.0
-    };
-    format!("{median:.1} [{lo:.1} – {hi:.1}]")
+    match (at(0.5), at(0.0), at(1.0)) {
+        (Some(median), Some(lo), Some(hi)) => format!("{median:.1} [{lo:.1} – {hi:.1}]"),
+        _ => "—".into(),
+    }
 }
 
 /// The section (nothing when no group is an ablation).

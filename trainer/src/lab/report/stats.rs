@@ -103,21 +103,21 @@ pub fn sooner(a: &[Obs], b: &[Obs]) -> Option<f64> {
     if a.is_empty() || b.is_empty() {
         return None;
     }
-    let w: i64 = a
-        .iter()
-        .map(|&x| b.iter().map(|&y| score(x, y)).sum::<i64>())
-        .sum();
     let pairs = (a.len() * b.len()) as f64;
-    Some((w as f64 + pairs) / (2.0 * pairs))
+    Some((cross_score(a, b) as f64 + pairs) / (2.0 * pairs))
+}
+
+/// `W`: the sum of [`score`] over every pair of a run of `a` and a run of `b`.
+fn cross_score(a: &[Obs], b: &[Obs]) -> i64 {
+    a.iter()
+        .map(|&x| b.iter().map(|&y| score(x, y)).sum::<i64>())
+        .sum()
 }
 
 /// Which way two samples lean: the sign of `W` in [`sooner`] (`1`: `a` tends to be
 /// sooner, `-1`: `b`, `0`: neither); `0` if either is empty.
 pub fn lean(a: &[Obs], b: &[Obs]) -> i64 {
-    a.iter()
-        .map(|&x| b.iter().map(|&y| score(x, y)).sum::<i64>())
-        .sum::<i64>()
-        .signum()
+    cross_score(a, b).signum()
 }
 
 /// Whether the way `a` and `b` lean ([`lean`]) rests on one run: some run of either
