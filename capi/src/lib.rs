@@ -538,6 +538,10 @@ fn core_status(e: perch_core::Error) -> PerchStatus {
         E::BlobUnsupportedVersion { .. } => PerchStatus::ErrBlobVersion,
         E::BlobTruncated => PerchStatus::ErrBlobTruncated,
         E::BlobBadCrc { .. } => PerchStatus::ErrBlobCrc,
+        E::BlobLengthMismatch { len, described } if len < described => {
+            PerchStatus::ErrBlobTruncated
+        }
+        E::BlobLengthMismatch { .. } => PerchStatus::ErrBlobTrailing,
         E::BlobMalformedHeader | E::BlobInvalidShape { .. } | E::BlobTaskTooLong { .. } => {
             PerchStatus::ErrBlobHeader
         }

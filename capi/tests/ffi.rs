@@ -338,7 +338,11 @@ fn bad_blobs_are_status_codes_and_leave_an_empty_controller() {
     let mut v3 = good.clone();
     v3[4] = 3;
     init_fails(&v3, PerchStatus::ErrBlobVersion);
-    init_fails(&good[..good.len() - 1], PerchStatus::ErrBlobCrc);
+    // Cut short or extended: the header tells either from corruption.
+    init_fails(&good[..good.len() - 1], PerchStatus::ErrBlobTruncated);
+    let mut longer = good.clone();
+    longer.push(0);
+    init_fails(&longer, PerchStatus::ErrBlobTrailing);
     let mut flipped = good.clone();
     flipped[100] ^= 0x10;
     init_fails(&flipped, PerchStatus::ErrBlobCrc);
@@ -567,7 +571,7 @@ fn body_offset_is_perch_core_s() {
         );
         assert_eq!(
             perch_blob_body_offset(good.as_ptr(), good.len() - 3, &mut off),
-            PerchStatus::ErrBlobCrc
+            PerchStatus::ErrBlobTruncated
         );
         assert_eq!(
             perch_blob_body_offset(good.as_ptr(), good.len(), ptr::null_mut()),
@@ -718,12 +722,12 @@ fn bad_int8_initialisation_is_a_status_and_leaves_an_empty_controller() {
             PerchStatus::ErrBlobDataType,
         ),
         (
-            // One byte short: the CRC no longer matches.
+            // One byte short.
             &store,
             INT8.len() - 1,
             Some(t),
             need,
-            PerchStatus::ErrBlobCrc,
+            PerchStatus::ErrBlobTruncated,
         ),
     ];
     for (k, (st, len, tab, tlen, want)) in cases.into_iter().enumerate() {

@@ -21,8 +21,11 @@
 //!   fixed prefix, magic, version, CRC, data type (version 2), header, body length, (for [`decode_into`]) the
 //!   shape against the destination's const generics, and every value; only then does it
 //!   write, so **on any error the destination actor is untouched**.
-//! - The CRC is read from the last four bytes of the slice: pass exactly the blob's bytes
-//!   (anything appended after the CRC shows up as [`Error::BlobBadCrc`]).
+//! - The CRC is read from the last four bytes of the slice: pass exactly the blob's bytes.
+//!   When it does not match, the unverified header tells a cut or extended file from a
+//!   corrupt one: a header that describes a blob of another length gives
+//!   [`Error::BlobLengthMismatch`], a header cut short [`Error::BlobTruncated`], anything
+//!   else [`Error::BlobBadCrc`]. No value of an unverified header is used otherwise.
 //!
 //! Versions: [`VERSION`] 1 is the float format above, which the float encoder still
 //! writes. [`VERSION_TYPED`] 2 adds one [`DataType`] byte after the version (before the
@@ -550,6 +553,71 @@ fn postcard_error(e: postcard::Error) -> Error {
     }
 }
 
+/// What follows a blob's prefix, read without the CRC check: the data type, the
+/// header, the body as given and the body's length by the header.
+struct Unsealed<'a> {
+    data_type: DataType,
+    wire: WireHeader<'a>,
+    meta: Meta,
+    shape: Shape,
+    body: &'a [u8],
+    expected: usize,
+}
+
+/// Reads `payload` (everything between the version and the CRC) of a blob of
+/// `version` (1 or 2): data type, header, meta, shape and the body length it implies.
+fn unseal(version: u16, payload: &[u8]) -> Result<Unsealed<'_>, Error> {
+    let (data_type, payload) = if version == VERSION {
+        (DataType::F32, payload)
+    } else {
+        let (b, rest) = payload.split_first().ok_or(Error::BlobTruncated)?;
+        (DataType::from_byte(*b)?, rest)
+    };
+    let (wire, body) =
+        postcard::take_from_bytes::<WireHeader<'_>>(payload).map_err(postcard_error)?;
+    let meta = Meta::new(wire.task, wire.seed, wire.training_steps)?;
+    let dim = |d: u32| usize::try_from(d).unwrap_or(usize::MAX);
+    let shape = Shape::new(dim(wire.obs), dim(wire.h1), dim(wire.h2), dim(wire.act));
+    wire_dims(shape)?;
+    let expected = match data_type {
+        DataType::F32 => body_len(shape, wire.normalised),
+        DataType::Int8 => int8::body_len(shape, wire.normalised),
+    }
+    .ok_or(Error::BlobInvalidShape { shape })?;
+    Ok(Unsealed {
+        data_type,
+        wire,
+        meta,
+        shape,
+        body,
+        expected,
+    })
+}
+
+/// The error for a blob of `len` bytes whose CRC does not match: when its (unverified)
+/// header can be read and describes a blob of another length, the file was cut short or
+/// extended ([`Error::BlobLengthMismatch`]); when the header itself is cut short in an
+/// input too short to hold the longest header, [`Error::BlobTruncated`]; otherwise the content is corrupt ([`Error::BlobBadCrc`]).
+fn crc_error(len: usize, version: u16, payload: &[u8], stored: u32, computed: u32) -> Error {
+    let bad_crc = Error::BlobBadCrc { stored, computed };
+    match unseal(version, payload) {
+        Ok(u) => {
+            // `len` less the body as given is the prefix, header and CRC.
+            let described = len
+                .checked_sub(u.body.len())
+                .and_then(|n| n.checked_add(u.expected));
+            match described {
+                Some(described) if described != len => Error::BlobLengthMismatch { len, described },
+                _ => bad_crc,
+            }
+        }
+        // Cut within its header: only an input shorter than the longest header can be
+        // (a corrupt string length runs past the end of longer ones too).
+        Err(Error::BlobTruncated) if payload.len() <= MAX_HEADER_LEN => Error::BlobTruncated,
+        Err(_) => bad_crc,
+    }
+}
+
 /// Checks everything but the values: prefix, magic, version, CRC, header, body length.
 pub(crate) fn parse(bytes: &[u8]) -> Result<Parsed<'_>, Error> {
     let (magic, rest) = bytes.split_first_chunk::<4>().ok_or(Error::BlobTruncated)?;
@@ -574,26 +642,10 @@ pub(crate) fn parse(bytes: &[u8]) -> Result<Parsed<'_>, Error> {
     digest.update(payload);
     let computed = digest.finalize();
     if stored != computed {
-        return Err(Error::BlobBadCrc { stored, computed });
+        return Err(crc_error(bytes.len(), version, payload, stored, computed));
     }
-    let (data_type, payload) = if version == VERSION {
-        (DataType::F32, payload)
-    } else {
-        let (b, rest) = payload.split_first().ok_or(Error::BlobTruncated)?;
-        (DataType::from_byte(*b)?, rest)
-    };
-    let (wire, body) =
-        postcard::take_from_bytes::<WireHeader<'_>>(payload).map_err(postcard_error)?;
-    let meta = Meta::new(wire.task, wire.seed, wire.training_steps)?;
-    let dim = |d: u32| usize::try_from(d).unwrap_or(usize::MAX);
-    let shape = Shape::new(dim(wire.obs), dim(wire.h1), dim(wire.h2), dim(wire.act));
-    wire_dims(shape)?;
-    let expected = match data_type {
-        DataType::F32 => body_len(shape, wire.normalised),
-        DataType::Int8 => int8::body_len(shape, wire.normalised),
-    }
-    .ok_or(Error::BlobInvalidShape { shape })?;
-    match body.len().checked_sub(expected) {
+    let u = unseal(version, payload)?;
+    match u.body.len().checked_sub(u.expected) {
         None => return Err(Error::BlobTruncated),
         Some(0) => {}
         Some(extra) => return Err(Error::BlobTrailingBytes { extra }),
@@ -601,13 +653,13 @@ pub(crate) fn parse(bytes: &[u8]) -> Result<Parsed<'_>, Error> {
     Ok(Parsed {
         header: Header {
             version,
-            data_type,
-            shape,
-            activations: wire.activations,
-            normalised: wire.normalised,
-            meta,
+            data_type: u.data_type,
+            shape: u.shape,
+            activations: u.wire.activations,
+            normalised: u.wire.normalised,
+            meta: u.meta,
         },
-        body,
+        body: u.body,
     })
 }
 
@@ -1071,6 +1123,7 @@ mod tests {
     #[test]
     fn every_single_bit_flip_is_an_error() {
         let b = tiny_blob();
+        let header_end = tiny_header_end(&b);
         // Under Miri every third byte (magic, version and body bytes all still flipped).
         for byte in (0..b.len()).step_by(if cfg!(miri) { 3 } else { 1 }) {
             for bit in 0..8 {
@@ -1080,9 +1133,17 @@ mod tests {
                 let mut dst = Tiny::zeroed();
                 assert_eq!(decode_into(&c, &mut dst), Err(e));
                 assert_eq!(dst, Tiny::zeroed());
+                // A flipped header bit may make the unverified header describe another
+                // length, or run past the input's end.
                 let expected_kind = match byte {
                     0..4 => matches!(e, Error::BlobBadMagic),
                     4..6 => matches!(e, Error::BlobUnsupportedVersion { .. }),
+                    _ if byte < header_end => matches!(
+                        e,
+                        Error::BlobBadCrc { .. }
+                            | Error::BlobTruncated
+                            | Error::BlobLengthMismatch { .. }
+                    ),
                     _ => matches!(e, Error::BlobBadCrc { .. }),
                 };
                 assert!(expected_kind, "byte {byte} bit {bit}: {e:?}");
@@ -1090,11 +1151,50 @@ mod tests {
         }
     }
 
+    /// Where the tiny blob's body starts (the end of its header).
+    fn tiny_header_end(b: &[u8]) -> usize {
+        let h = decode_header(b).unwrap();
+        b.len() - CRC_LEN - body_len(h.shape, h.normalised).unwrap()
+    }
+
     #[test]
-    fn appended_bytes_are_an_error() {
-        let mut b = tiny_blob();
-        b.push(0);
-        assert!(matches!(decode_header(&b), Err(Error::BlobBadCrc { .. })));
+    fn appended_bytes_are_named_with_both_lengths() {
+        let b = tiny_blob();
+        for extra in [1, 2, 4, 100] {
+            let mut c = b.clone();
+            c.resize(b.len() + extra, 0x5a);
+            assert_eq!(
+                decode_header(&c),
+                Err(Error::BlobLengthMismatch {
+                    len: c.len(),
+                    described: b.len()
+                })
+            );
+        }
+    }
+
+    /// A blob cut anywhere after its header names its own length; one cut within its
+    /// header (or before its CRC could follow the header) is truncated. Neither is
+    /// reported as a corrupt CRC.
+    #[test]
+    fn a_cut_blob_is_told_from_a_corrupt_one() {
+        let b = tiny_blob();
+        let header_end = tiny_header_end(&b);
+        for len in 0..b.len() {
+            let e = decode_header(&b[..len]).unwrap_err();
+            if len >= header_end + CRC_LEN {
+                assert_eq!(
+                    e,
+                    Error::BlobLengthMismatch {
+                        len,
+                        described: b.len()
+                    },
+                    "len {len}"
+                );
+            } else {
+                assert_eq!(e, Error::BlobTruncated, "len {len}");
+            }
+        }
     }
 
     #[test]

@@ -54,6 +54,14 @@ pub enum Error {
         /// Bytes beyond the last field.
         extra: usize,
     },
+    /// The CRC does not match, and the (unverified) header describes a blob of another
+    /// length: the input was cut short or has bytes appended (or its header is corrupt).
+    BlobLengthMismatch {
+        /// The input's length in bytes.
+        len: usize,
+        /// The length of the blob its header describes.
+        described: usize,
+    },
     /// The CRC-32 stored in the last four bytes does not match the content.
     BlobBadCrc {
         /// The CRC found in the blob.
@@ -273,6 +281,17 @@ impl fmt::Display for Error {
             Error::BlobTrailingBytes { extra } => {
                 write!(f, "blob: {extra} trailing bytes after the last field")
             }
+            Error::BlobLengthMismatch { len, described } if len < described => write!(
+                f,
+                "blob: truncated: {len} bytes of the {described} its header describes (or its \
+                 header is corrupt)"
+            ),
+            Error::BlobLengthMismatch { len, described } => write!(
+                f,
+                "blob: {len} bytes, {} more than the {described} its header describes (bytes \
+                 appended, or its header is corrupt)",
+                len.saturating_sub(described)
+            ),
             Error::BlobBadCrc { stored, computed } => write!(
                 f,
                 "blob: CRC mismatch (stored {stored:#010x}, computed {computed:#010x})"

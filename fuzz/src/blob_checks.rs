@@ -3,7 +3,9 @@
 //!
 //! What is checked, for every input:
 //! - nothing panics, and the first failing check of the documented order (length,
-//!   magic, version, CRC) is the error reported, with the stored and computed CRC;
+//!   magic, version, CRC) is the error reported, with the stored and computed CRC (or,
+//!   for a CRC mismatch, the input's length against the one its header describes, or a
+//!   header cut short in a short input);
 //! - `decode_header`, `decode_into` and `shipped::decode_boxed` agree: `Ok` from the
 //!   header means every actor of that shape decodes; a blob of another shape is
 //!   [`Error::BlobShapeMismatch`] naming both; a value error of the header is the same
@@ -66,6 +68,7 @@ fn is_decode_error(e: &Error) -> bool {
             | Error::BlobTruncated
             | Error::BlobTrailingBytes { .. }
             | Error::BlobBadCrc { .. }
+            | Error::BlobLengthMismatch { .. }
             | Error::BlobMalformedHeader
             | Error::BlobInvalidShape { .. }
             | Error::BlobTaskTooLong { .. }
@@ -124,11 +127,34 @@ pub(crate) fn prefix_error(bytes: &[u8]) -> Option<Error> {
     None
 }
 
+/// Asserts that a reader's answer `got` for `bytes` is the prefix check's error `want`.
+/// A CRC mismatch may instead be told apart as a cut or extended blob: by the
+/// unverified header's length, or as a header cut short in a short input.
+pub(crate) fn assert_prefix_answer<T: core::fmt::Debug + PartialEq>(
+    bytes: &[u8],
+    want: Error,
+    got: &Result<T, Error>,
+) {
+    match (want, got) {
+        (Error::BlobBadCrc { .. }, Err(Error::BlobLengthMismatch { len, described })) => {
+            assert_eq!(*len, bytes.len());
+            assert_ne!(described, len);
+            assert!(*described >= PREFIX_LEN + HEADER_LEN.start() + CRC_LEN);
+        }
+        (Error::BlobBadCrc { .. }, Err(Error::BlobTruncated)) => assert!(
+            bytes.len() < PREFIX_LEN + 1 + HEADER_LEN.end() + CRC_LEN,
+            "a CRC mismatch of {} bytes reported as a header cut short",
+            bytes.len()
+        ),
+        (want, got) => assert_eq!(*got, Err(want), "prefix check"),
+    }
+}
+
 /// Checks `decode_header`'s answer for `bytes` against the format's rules; returns it.
 fn checked_header(bytes: &[u8]) -> Result<Header, Error> {
     let result = blob::decode_header(bytes);
     match (prefix_error(bytes), &result) {
-        (Some(want), got) => assert_eq!(*got, Err(want), "prefix check"),
+        (Some(want), got) => assert_prefix_answer(bytes, want, got),
         (None, Err(e)) => assert!(
             is_decode_error(e)
                 && !matches!(

@@ -20,7 +20,7 @@
 //!   a 4-byte-aligned address, a view whose actions are the decoded actor's bits, and
 //!   `BlobMisaligned` naming the body offset at every other placement.
 
-use crate::blob_checks::{edit, prefix_error, reseal};
+use crate::blob_checks::{assert_prefix_answer, edit, prefix_error, reseal};
 use crate::input::{Input, rng};
 use perch_core::Error;
 use perch_core::blob::{
@@ -205,8 +205,8 @@ fn check_readers(bytes: &[u8]) {
     let float = blob::decode_header(bytes);
     match prefix_error(bytes) {
         Some(want) => {
-            assert_eq!(header, Err(want));
-            assert_eq!(any, Err(want));
+            assert_prefix_answer(bytes, want, &header);
+            assert_eq!(any, header);
         }
         None => {
             let is_int8 = bytes[4] == 2 && bytes[6] == DataType::Int8.byte();
