@@ -1,6 +1,8 @@
 //! Crash-safe file writes: write a temporary file beside the target, `fsync` it, rename
 //! it over the target, then `fsync` the folder. A reader sees either the old complete
 //! file or the new complete file, never a torn one, whatever moment the process dies.
+//! A process that dies mid-write may leave its temporary, `.{name}.tmp{pid}`, behind
+//! ([`is_temporary`] recognises one); it never replaces anything.
 
 use std::fs::{self, File};
 use std::io::{self, Write};
@@ -33,9 +35,35 @@ pub fn write(path: &Path, bytes: &[u8]) -> io::Result<()> {
     result
 }
 
+/// Whether `name` is a temporary [`write`] makes for target `target`:
+/// `.{target}.tmp{pid}`.
+pub fn is_temporary(name: &std::ffi::OsStr, target: &str) -> bool {
+    name.to_str()
+        .and_then(|n| n.strip_prefix('.'))
+        .and_then(|n| n.strip_prefix(target))
+        .and_then(|n| n.strip_prefix(".tmp"))
+        .is_some_and(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn temporaries_are_recognised_by_their_whole_name() {
+        let t = |n: &str| is_temporary(std::ffi::OsStr::new(n), "episodes.csv");
+        assert!(t(".episodes.csv.tmp4021"));
+        for other in [
+            "episodes.csv",
+            ".episodes.csv.tmp",
+            ".episodes.csv.tmp12x",
+            "episodes.csv.tmp12",
+            ".evals.csv.tmp12",
+            ".episodes.csv.tmp12.bak",
+        ] {
+            assert!(!t(other), "{other}");
+        }
+    }
 
     #[test]
     fn replaces_the_file_and_leaves_no_temporary_behind() {

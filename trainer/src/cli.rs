@@ -304,7 +304,9 @@ pub struct AblationArgs {
 pub struct ReportArgs {
     /// Folder holding run folders (searched recursively).
     pub dir: PathBuf,
-    /// The results page; figures go to figures/ beside it [default: DIR/results.md].
+    /// The results page; figures go to figures/ beside it, and the MuJoCo tasks' runs to a
+    /// second page, FILE's stem with `-tasks.md` [default: DIR/results.md, or ./results.md
+    /// when DIR is itself a run folder].
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
 }
@@ -457,7 +459,15 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
             }
             perch_trainer::train::stop_on_signals()
                 .map_err(|e| anyhow::anyhow!("cannot handle signals: {e}"))?;
-            let (dir, summary) = perch_trainer::train::train(args.config, args.resume.as_deref())?;
+            let sub = matches.subcommand_matches("train");
+            let repeat = sub.map_or(Vec::new(), |m| repeated_flags(&args, m));
+            let (dir, summary) =
+                match perch_trainer::train::train(args.config, args.resume.as_deref()) {
+                    Err(perch_trainer::Error::Interrupted { dir, .. }) => {
+                        return Err(perch_trainer::Error::Interrupted { dir, flags: repeat }.into());
+                    }
+                    other => other?,
+                };
             ensure!(summary.episodes > 0, "no episode ran in {}", dir.display());
             if let Some(Quantize::Int8) = args.quantize {
                 // The run's own configuration (a resume keeps its checkpoint's).
@@ -500,7 +510,14 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
             grid: Grid::Ablations(args),
         }) => experiment_ablations(&args),
         Command::Report(args) => {
-            let out = args.out.unwrap_or_else(|| args.dir.join("results.md"));
+            // A page inside a run folder is refused, so one run's default is here.
+            let out = args.out.unwrap_or_else(|| {
+                if args.dir.join("config.json").is_file() {
+                    PathBuf::from("results.md")
+                } else {
+                    args.dir.join("results.md")
+                }
+            });
             let written = perch_trainer::lab::report::report(&args.dir, &out)?;
             for warning in &written.warnings {
                 tell!("warning: {warning}");
@@ -538,9 +555,10 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
                 tell!("warning: {warning}");
             }
             say!(
-                "{}: {} runs, {} skipped",
+                "{}: {} run{}, {} skipped",
                 args.out.display(),
                 plotted.runs,
+                if plotted.runs == 1 { "" } else { "s" },
                 plotted.skipped
             )?;
             if matches!(perch_trainer::lab::plot::font(), Ok(None)) {
@@ -557,6 +575,30 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
             }
         }
     }
+}
+
+/// The flags of a `perch train` command line that act beside the run's configuration
+/// (`--threads`, `--quantize` and its calibration flags), as given, for the command that
+/// continues an interrupted run.
+fn repeated_flags(args: &TrainArgs, matches: &clap::ArgMatches) -> Vec<String> {
+    let given = |id: &str| matches.value_source(id) == Some(clap::parser::ValueSource::CommandLine);
+    let mut flags = Vec::new();
+    if given("threads") {
+        flags.push(format!("--threads {}", args.config.threads));
+    }
+    if let Some(Quantize::Int8) = args.quantize {
+        flags.push("--quantize int8".to_string());
+        if given("calibration_episodes") {
+            flags.push(format!(
+                "--calibration-episodes {}",
+                args.calibration_episodes
+            ));
+        }
+        if given("calibration_seed") {
+            flags.push(format!("--calibration-seed {}", args.calibration_seed));
+        }
+    }
+    flags
 }
 
 /// The flags given on the command line (not defaults), as `--name`, but `--resume` and
@@ -706,6 +748,14 @@ fn export(args: &ExportArgs) -> anyhow::Result<()> {
     );
     let bytes = perch_tasks::blob::read_blob(&args.blob)?;
     let Quantize::Int8 = args.quantize;
+    ensure!(
+        !matches!(
+            perch_core::blob::decode_any_header(&bytes),
+            Ok(h) if h.data_type == perch_core::blob::DataType::Int8
+        ),
+        "{} is already an int8 blob; export converts float blobs",
+        args.blob.display()
+    );
     let q = perch_trainer::quantize::quantize_int8(
         &bytes,
         args.calibration_episodes,

@@ -89,7 +89,7 @@ pub struct TrainConfig {
     /// Seed of every random number in the run (networks, noise, replay, resets).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Run folder (default: runs/{task}__{replay}__{seed}__{unix_time}).
+    /// Run folder, new or empty (default: runs/{task}__{replay}__{seed}__{unix_time}).
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Stop after this many episodes if not solved [default: the task's: 3000 for

@@ -56,6 +56,9 @@ pub enum Error {
     Interrupted {
         /// The run folder, to resume.
         dir: std::path::PathBuf,
+        /// Flags besides `--resume` that the continuing command repeats (they act
+        /// beside the configuration, e.g. `--quantize int8`, `--threads 2`).
+        flags: Vec<String>,
     },
     /// An update produced a non-finite loss or parameter; training stopped before
     /// writing anything, so the last checkpoint and blobs are intact.
@@ -205,11 +208,17 @@ impl fmt::Display for Error {
                 "{} is in use: another perch is training there",
                 dir.display()
             ),
-            Self::Interrupted { dir } => write!(
-                f,
-                "interrupted; the run is saved; continue it with `perch train --resume {}`",
-                dir.display()
-            ),
+            Self::Interrupted { dir, flags } => {
+                write!(
+                    f,
+                    "interrupted; the run is saved; continue it with `perch train --resume {}",
+                    dir.display()
+                )?;
+                for flag in flags {
+                    write!(f, " {flag}")?;
+                }
+                f.write_str("`")
+            }
             Self::Isa { requested, why } => write!(f, "PERCH_ISA={requested}: {why}"),
             Self::Io { path, message, .. } => write!(f, "{}: {message}", path.display()),
             Self::Checkpoint { path, why } => {

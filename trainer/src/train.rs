@@ -53,11 +53,16 @@ fn stop_requested() -> bool {
 
 /// Makes SIGINT, SIGTERM and SIGHUP stop [`train`] at the end of the episode in
 /// progress, with its logs, blobs and checkpoint written ([`Error::Interrupted`]); a
-/// second signal ends the process at once (exit status 130), which the atomic writes
-/// make safe too. For the `perch train` command; call it once per process.
+/// second signal ends the process at once (exit status 130) with one line saying so,
+/// which the atomic writes make safe too. For the `perch train` command; call it once per process.
 pub fn stop_on_signals() -> Result<(), String> {
     ctrlc::set_handler(|| {
         if STOP.swap(true, Ordering::Relaxed) {
+            let _ = writeln!(
+                std::io::stderr(),
+                "\nperch: stopped at once; the run folder keeps its last checkpoint, if the \
+                 run reached one (`perch train --resume` continues from it)"
+            );
             std::process::exit(130);
         }
         let _ = writeln!(
@@ -322,8 +327,11 @@ pub const RUN_FILES: &[&str] = &[
 /// `flock` on this file, released by the operating system when the process ends).
 pub const LOCK_FILE: &str = ".perch.lock";
 
-/// Refuses a folder `--out` names when it is a file or holds a file a run writes, so no
-/// record of another run is ever overwritten.
+/// Refuses a folder `--out` names unless it is new or empty (the lock file and a
+/// temporary of a run file, which a trainer that died may leave, aside), so no record of another run is
+/// ever overwritten and no folder of other files becomes a run. The message says what
+/// the folder holds: a run to resume, a run stopped before its first checkpoint, a
+/// record of a run, or other files.
 fn refuse_used_folder(dir: &Path) -> Result<(), Error> {
     let refuse = |why: String| Err(Error::InvalidConfig { flag: "--out", why });
     if dir.exists() && !dir.is_dir() {
@@ -337,10 +345,51 @@ fn refuse_used_folder(dir: &Path) -> Result<(), Error> {
             dir.display()
         ));
     }
-    if let Some(file) = RUN_FILES.iter().find(|f| dir.join(f).exists()) {
+    let records: Vec<&str> = RUN_FILES
+        .iter()
+        .copied()
+        .filter(|f| dir.join(f).exists())
+        .collect();
+    match records.as_slice() {
+        [] => {}
+        ["config.json"] => {
+            return refuse(format!(
+                "{} holds config.json of a run that stopped before its first checkpoint; \
+                 delete the folder to start that run again, or choose a new folder",
+                dir.display()
+            ));
+        }
+        [file, ..] => {
+            return refuse(format!(
+                "{} already holds {file} of another run; choose a new folder",
+                dir.display()
+            ));
+        }
+    }
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        // Not there yet (or unreadable, which creating the run's files reports).
+        return Ok(());
+    };
+    let mut others = entries
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name())
+        .filter(|name| {
+            name != LOCK_FILE
+                && !RUN_FILES
+                    .iter()
+                    .any(|f| crate::atomic::is_temporary(name, f))
+        });
+    if let Some(first) = others.next() {
+        let more = others.count();
         return refuse(format!(
-            "{} already holds {file} of another run; choose a new folder",
-            dir.display()
+            "{} is not empty (it holds {}{}); a run starts in a new or empty folder",
+            dir.display(),
+            first.to_string_lossy(),
+            match more {
+                0 => String::new(),
+                1 => " and 1 more entry".to_string(),
+                n => format!(" and {n} more entries"),
+            }
         ));
     }
     Ok(())
@@ -724,6 +773,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 ));
                 return Err(Error::Interrupted {
                     dir: self.dir.clone(),
+                    flags: Vec::new(),
                 });
             }
             let episode = self.history.rows.len() as u64 + 1;
@@ -1119,6 +1169,43 @@ mod tests {
             Err(Error::InvalidConfig { flag: "--out", .. })
         ));
         let _ = std::fs::remove_dir_all(done);
+    }
+
+    #[test]
+    fn a_folder_of_other_files_is_refused_and_a_new_or_empty_one_taken() {
+        let dir = scratch("notes");
+        std::fs::create_dir_all(dir.join("sub")).unwrap();
+        std::fs::write(dir.join("notes.txt"), "mine").unwrap();
+        let before = contents(&dir);
+        match train(small(&dir, 12), None) {
+            Err(Error::InvalidConfig { flag: "--out", why }) => {
+                assert!(
+                    why.contains("not empty") && why.contains("1 more entry"),
+                    "{why}"
+                )
+            }
+            other => panic!("expected a refusal, got {:?}", other.map(|r| r.0)),
+        }
+        assert_eq!(contents(&dir), before, "the folder changed");
+        // What a trainer that died before writing a record leaves: its lock and a
+        // temporary. Such a folder counts as empty.
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join(LOCK_FILE), "").unwrap();
+        std::fs::write(dir.join(".config.json.tmp77"), "{").unwrap();
+        train(small(&dir, 12), None).unwrap();
+        assert!(dir.join("summary.json").is_file());
+        let _ = std::fs::remove_dir_all(&dir);
+        // A run that stopped before its first checkpoint is named as such.
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("config.json"), "{}").unwrap();
+        match train(small(&dir, 12), None) {
+            Err(Error::InvalidConfig { why, .. }) => {
+                assert!(why.contains("before its first checkpoint"), "{why}")
+            }
+            other => panic!("expected a refusal, got {:?}", other.map(|r| r.0)),
+        }
+        let _ = std::fs::remove_dir_all(dir);
     }
 
     #[test]

@@ -122,7 +122,12 @@ fn an_int8_export_evaluates_through_the_int8_actor_like_the_float_one() {
         "--out",
         q3.to_str().unwrap(),
     ]));
-    assert!(err.contains("int8 blob given to the f32 decoder"), "{err}");
+    assert!(
+        err.contains(&format!(
+            "{qs} is already an int8 blob; export converts float blobs"
+        )),
+        "{err}"
+    );
     assert!(!q3.exists());
 }
 

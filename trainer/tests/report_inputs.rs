@@ -130,8 +130,14 @@ fn report_refuses_an_out_inside_a_run_folder() {
         );
         assert_eq!(snapshot(&root), before, "{out:?} wrote something");
     }
-    // DIR itself a run: the default page (DIR/results.md) would be inside it.
-    let err = fails(&[Path::new("report"), &a]);
+    // DIR itself a run, the page given inside it (its default is elsewhere:
+    // `a_report_of_one_run_folder_defaults_to_the_current_folder`).
+    let err = fails(&[
+        Path::new("report"),
+        &a,
+        Path::new("--out"),
+        &a.join("results.md"),
+    ]);
     assert!(err.contains("--out"), "{err}");
     assert_eq!(snapshot(&root), before);
     // A run folder where the figures would go.
@@ -194,7 +200,58 @@ fn links_never_loop_and_a_linked_run_counts_once() {
         Path::new("--out"),
         &plot,
     ]);
-    assert!(said.contains(": 1 runs"), "{said}");
+    assert!(said.contains(": 1 run,"), "{said}");
+    let _ = std::fs::remove_dir_all(root);
+}
+
+/// `perch report RUN_DIR` without `--out` writes `./results.md`: its other default,
+/// inside the run folder, is refused.
+#[test]
+fn a_report_of_one_run_folder_defaults_to_the_current_folder() {
+    let root = scratch("one");
+    copy_run(PER_MAIN, &root.join("run"));
+    let out = Command::new(EXE)
+        .args(["report", "run"])
+        .current_dir(&root)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out.stderr));
+    let md = std::fs::read_to_string(root.join("results.md")).unwrap();
+    assert!(md.contains("from 1 run folders"), "{md}");
+    assert!(!root.join("run/results.md").exists());
+    let _ = std::fs::remove_dir_all(root);
+}
+
+/// Runs of tasks with different solve thresholds get no solve line (one task's line over
+/// another's curves would mislead) and a warning naming the tasks; runs of one task get
+/// their threshold's line.
+#[test]
+fn a_plot_of_several_tasks_draws_no_single_solve_line() {
+    let root = scratch("tasks");
+    copy_run(PER_MAIN, &root.join("pendulum"));
+    let hopper = root.join("hopper");
+    std::fs::create_dir_all(&hopper).unwrap();
+    let kept = Path::new(PAPER).join("../tasks/hopper__rank__main__ee3abc6f__0");
+    for f in ["config.json", "episodes.csv", "evals.csv", "summary.json"] {
+        std::fs::copy(kept.join(f), hopper.join(f)).unwrap();
+    }
+    let plot = root.join("mixed.svg");
+    let (_, warned) = ok(&[Path::new("plot"), &root, Path::new("--out"), &plot]);
+    assert!(
+        warned.contains("different solve thresholds (tasks: hopper, inverted-pendulum)"),
+        "{warned}"
+    );
+    let svg = std::fs::read_to_string(&plot).unwrap();
+    assert!(!svg.contains("solved:"), "a solve line was drawn");
+    let (_, warned) = ok(&[
+        Path::new("plot"),
+        &root.join("pendulum"),
+        Path::new("--out"),
+        &plot,
+    ]);
+    assert!(!warned.contains("solve thresholds"), "{warned}");
+    let svg = std::fs::read_to_string(&plot).unwrap();
+    assert!(svg.contains("solved: 950"), "no solve line");
     let _ = std::fs::remove_dir_all(root);
 }
 
@@ -275,7 +332,7 @@ fn a_short_run_whose_summary_has_null_averages_is_reported() {
         Path::new("--out"),
         &root.join("short.svg"),
     ]);
-    assert!(said.contains(": 1 runs"), "{said}");
+    assert!(said.contains(": 1 run,"), "{said}");
     let _ = std::fs::remove_dir_all(root);
 }
 
@@ -477,7 +534,7 @@ fn plot_of_unusable_runs_fails_and_skips_them_beside_good_ones() {
         Path::new("--out"),
         &figure,
     ]);
-    assert!(said.contains(": 1 runs, 2 skipped"), "{said}");
+    assert!(said.contains(": 1 run, 2 skipped"), "{said}");
     for name in ["no-episodes", "no-config"] {
         assert!(
             warned

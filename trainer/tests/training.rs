@@ -384,6 +384,76 @@ fn ctrl_c_saves_the_run_and_names_the_resume_command() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// The command an interrupt prints repeats the flags that act beside the configuration,
+/// which a resume would otherwise drop without a word (`--quantize int8` and its
+/// calibration flags, `--threads`).
+#[test]
+fn the_resume_command_after_ctrl_c_repeats_quantize_and_threads() {
+    let dir = scratch("sigint-quantize");
+    let mut args = small_flags(&dir);
+    args.extend(
+        [
+            "--threads",
+            "1",
+            "--quantize",
+            "int8",
+            "--calibration-episodes",
+            "2",
+        ]
+        .map(String::from),
+    );
+    let child = perch_capturing(&args);
+    assert!(
+        wait_for(&dir.join(train::CHECKPOINT)),
+        "no first checkpoint"
+    );
+    signal(&child, "-INT");
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{stderr}");
+    let resume = format!(
+        "`perch train --resume {} --threads 1 --quantize int8 --calibration-episodes 2`",
+        dir.display()
+    );
+    assert!(stderr.contains(&resume), "{stderr}");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// A second signal stops at once and says so. The first arrives during an evaluation
+/// far longer than the test (a million episodes), which it waits for, so the second
+/// surely finds the run still going.
+#[test]
+fn a_second_signal_stops_at_once_and_says_what_is_left() {
+    let dir = scratch("sigint-twice");
+    let mut args = small_flags(&dir);
+    args.extend(["--eval-every", "100", "--eval-episodes", "1000000"].map(String::from));
+    let child = perch_capturing(&args);
+    assert!(wait_for(&dir.join("config.json")), "the run did not start");
+    std::thread::sleep(Duration::from_secs(2));
+    signal(&child, "-INT");
+    std::thread::sleep(Duration::from_millis(300));
+    signal(&child, "-INT");
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{stderr}");
+    assert!(
+        stderr.contains("stopping at the end of this episode"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("stopped at once"), "{stderr}");
+    assert!(!dir.join("summary.json").exists());
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+/// Sends `kill SIG` to `child`.
+fn signal(child: &std::process::Child, sig: &str) {
+    let status = std::process::Command::new("kill")
+        .args([sig, &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+}
+
 /// Flags given with `--resume` and keys of an edited `config.json` are named as
 /// ignored; the checkpoint's configuration is what the run continues with, and what its
 /// `config.json` says again afterwards (edited or deleted).

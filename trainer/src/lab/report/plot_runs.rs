@@ -117,9 +117,31 @@ pub fn plot_runs(
             ..Series::default()
         })
         .collect();
-    let threshold = all.first().and_then(|r| r.number("solve_threshold"));
+    // One solve line, where every run has the same threshold (runs of several tasks or
+    // thresholds get none, and a warning).
+    let mut warnings = loaded.warnings.clone();
+    let thresholds: Vec<Option<f64>> = all.iter().map(|r| r.number("solve_threshold")).collect();
+    let threshold = match thresholds.split_first() {
+        Some((first, rest)) if rest.iter().all(|t| t == first) => *first,
+        _ => {
+            let mut tasks: Vec<&str> = all.iter().map(|r| r.task()).collect();
+            tasks.sort();
+            tasks.dedup();
+            warnings.push(format!(
+                "the runs have different solve thresholds (tasks: {}); no solve line is drawn",
+                tasks.join(", ")
+            ));
+            None
+        }
+    };
     let fig = Figure {
-        title: title.map_or_else(|| format!("{} runs", all.len()), str::to_string),
+        title: title.map_or_else(
+            || match all.len() {
+                1 => "1 run".to_string(),
+                n => format!("{n} runs"),
+            },
+            str::to_string,
+        ),
         x_label: x.label().into(),
         y_label: metric.label().into(),
         series,
@@ -130,7 +152,7 @@ pub fn plot_runs(
     Ok(Plotted {
         runs: all.len(),
         skipped: loaded.skipped.len(),
-        warnings: loaded.warnings.clone(),
+        warnings,
     })
 }
 
