@@ -525,22 +525,27 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
             if matches!(perch_trainer::lab::plot::font(), Ok(None)) {
                 tell!("warning: {}", perch_trainer::lab::plot::NO_FONT);
             }
+            // The counts are of both pages together when there are two.
+            let pages = match written
+                .task_page
+                .as_ref()
+                .filter(|p| **p != written.results)
+            {
+                Some(tasks) => format!(
+                    "{} (the pendulum) and {} (the other tasks)",
+                    written.results.display(),
+                    tasks.display()
+                ),
+                None => written.results.display().to_string(),
+            };
             say!(
-                "{}: {} configurations from {} finished runs ({} unfinished, {} skipped), {} figures",
-                written.results.display(),
+                "{pages}: {} configurations from {} finished runs ({} unfinished, {} skipped), {} figures",
                 written.configurations,
                 written.finished,
                 written.unfinished,
                 written.skipped,
                 written.figures.len()
             )?;
-            if let Some(page) = written
-                .task_page
-                .as_ref()
-                .filter(|p| **p != written.results)
-            {
-                say!("{}: the task page", page.display())?;
-            }
             Ok(())
         }
         Command::Plot(args) => {

@@ -170,7 +170,15 @@ pub const ABLATIONS: [Ablation; 19] = [
     },
 ];
 
-/// The `config.json` keys the ablations change, with the name the report gives each.
+/// The names the report gives an ablated setting's values where the value's own word
+/// says little (`insert_priority: "td"` is insertion at the transition's own TD error).
+pub const VALUE_NAMES: [(&str, &str, &str); 2] = [
+    ("insert_priority", "td", "own TD error"),
+    ("insert_priority", "max", "max. priority"),
+];
+
+/// The `config.json` keys the ablations change, with the name the report gives each (a
+/// switch is labelled by its name when on, `no {name}` when off).
 pub const SETTING_NAMES: [(&str, &str); 13] = [
     ("is_weights", "IS weights"),
     ("beta0", "β₀"),
@@ -183,6 +191,6 @@ pub const SETTING_NAMES: [(&str, &str); 13] = [
     ("critic_l2", "critic L2"),
     ("batch_norm", "batch norm"),
     ("actor_delay", "actor delay"),
-    ("clip_targets", "TD targets clipped"),
-    ("obs_norm", "obs. normalised"),
+    ("clip_targets", "TD-target clipping"),
+    ("obs_norm", "obs. normalisation"),
 ];

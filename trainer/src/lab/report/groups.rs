@@ -19,7 +19,7 @@
 
 use super::runs::RunData;
 use super::stats::Obs;
-use crate::lab::ablations::SETTING_NAMES;
+use crate::lab::ablations::{SETTING_NAMES, VALUE_NAMES};
 use crate::lab::paper::SWEEPS;
 use crate::runlog::Summary;
 use perch_core::replay::ReplayKind;
@@ -115,20 +115,29 @@ fn sweep_index(key: &str) -> Option<usize> {
     SWEEPS.iter().position(|s| s.key == key)
 }
 
-/// `replay 10^5`, `minibatch 16`, `τ 0.05`, `α 0.4` (the ablations' names,
-/// [`SETTING_NAMES`]), or `key value`.
+/// `replay 10^5`, `minibatch 16`, `τ 0.05`, `α 0.4`, `no IS weights`, `insertion at own
+/// TD error` (the ablations' names, [`SETTING_NAMES`] and [`VALUE_NAMES`]), or
+/// `key value`.
 fn setting_label(key: &str, value: &Value) -> String {
     let ablation = SETTING_NAMES
         .iter()
         .find(|(k, _)| *k == key)
         .map(|(_, n)| *n);
     let name = sweep_index(key).map_or(ablation.unwrap_or(key), |i| SWEEPS[i].name);
-    let v = match value.as_u64() {
-        Some(n) if n >= 1000 && is_power_of_ten(n) => format!("10^{}", n.ilog10()),
-        _ => match value {
-            Value::String(s) => s.clone(),
-            other => other.to_string(),
-        },
+    let v = match (value.as_u64(), value) {
+        (Some(n), _) if n >= 1000 && is_power_of_ten(n) => format!("10^{}", n.ilog10()),
+        (_, Value::Bool(on)) if ablation.is_some() => {
+            return if *on {
+                name.to_string()
+            } else {
+                format!("no {name}")
+            };
+        }
+        (_, Value::String(s)) => VALUE_NAMES
+            .iter()
+            .find(|(k, v, _)| *k == key && v == s)
+            .map_or_else(|| s.clone(), |(_, _, n)| n.to_string()),
+        (_, other) => other.to_string(),
     };
     format!("{name} {v}")
 }

@@ -352,7 +352,7 @@ fn ablation_rows_are_paired_by_seed_against_their_reference() {
             .map(|c| c.trim().to_string())
             .collect::<Vec<_>>()
     };
-    let off = row("PER, IS weights false");
+    let off = row("PER, no IS weights");
     assert_eq!(off[4], "PER, main");
     assert_eq!(off[7], "2 / 2 / 0 (1.000)");
     let prop = row("PER (proportional), α 0.6");
@@ -371,7 +371,7 @@ fn ablation_rows_are_paired_by_seed_against_their_reference() {
     super::ablation::write_ablations(&mut twice, &groups);
     let line = twice
         .lines()
-        .find(|l| l.starts_with("| PER, IS weights false |"))
+        .find(|l| l.starts_with("| PER, no IS weights |"))
         .unwrap();
     assert_eq!(line.split('|').nth(8).unwrap().trim(), "2 / 1 / 0 (1.000)");
 }
