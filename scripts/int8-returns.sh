@@ -4,7 +4,8 @@
 # For each shipped hidden size it trains one pendulum run (seed 0; the paper preset for
 # 400-300, the Lillicrap preset for the microcontroller sizes, 300,000 steps at most,
 # stopping at the solve), and one double-pendulum run at 64-64 (seed 0, the README's
-# command: actor lr 1e-5, 300,000 steps, evaluated every 5,000). It exports each run's
+# command: actor lr 1e-5, 300,000 steps, evaluated every 5,000); β is annealed over the
+# 300,000 steps in every run, as when the README's figures were made. It exports each run's
 # best.perch as int8 (`perch export --quantize int8`, the default calibration),
 # evaluates both with `perch eval --episodes 100` (the same 100 episodes: seed 0) and
 # prints one Markdown row per run. Runs of OUT_DIR that have finished are reused, so a
@@ -32,7 +33,7 @@ for row in "${runs[@]}"; do
     rm -rf "$run"
     # shellcheck disable=SC2086 # $flags holds several flags
     "$perch" train --task "$task" --hidden "$hidden" $flags --seed 0 --max-steps 300000 \
-      --out "$run" > "$run.log" 2>&1
+      --beta-steps 300000 --out "$run" > "$run.log" 2>&1
   fi
   "$perch" export "$run/best.perch" --quantize int8 --out "$run/best-int8.perch" --force > /dev/null
   f=$("$perch" eval "$run/best.perch" --episodes 100 --json)

@@ -92,6 +92,7 @@ pub const SPEC: crate::TaskSpec = crate::TaskSpec {
     // The budget MuJoCo locomotion results are reported at (TD3's paper, Tianshou, CleanRL).
     default_max_steps: 1_000_000,
     default_max_episodes: 1_000_000,
+    default_beta_steps: 1_000_000,
     reset_noise_scale: RESET_NOISE_SCALE,
     control_period_us: 8_000,
     guard: crate::Guard {

@@ -73,6 +73,7 @@ pub const SPEC: crate::TaskSpec = crate::TaskSpec {
     solve_threshold: 9100.0,
     default_max_steps: 300_000,
     default_max_episodes: 1_000_000,
+    default_beta_steps: 300_000,
     reset_noise_scale: RESET_NOISE_SCALE,
     control_period_us: 50_000,
     guard: crate::Guard {

@@ -64,6 +64,7 @@ pub const SPEC: crate::TaskSpec = crate::TaskSpec {
     solve_threshold: 950.0,
     default_max_steps: 1_500_000,
     default_max_episodes: 3_000,
+    default_beta_steps: 400_000,
     reset_noise_scale: RESET_NOISE_SCALE,
     control_period_us: 40_000,
     guard: crate::Guard {

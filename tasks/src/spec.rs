@@ -29,6 +29,11 @@ pub struct TaskSpec {
     pub default_max_steps: u64,
     /// The default `--max-episodes`.
     pub default_max_episodes: u64,
+    /// The default `--beta-steps`: the environment steps over which prioritized replay's
+    /// IS exponent β goes from β0 to 1. Fixed, not the run's budget, so that a run's
+    /// schedule, and so the run up to any step, does not depend on `--max-steps`; it is
+    /// the budget the task's measured grid runs at (docs/experiments.md).
+    pub default_beta_steps: u64,
     /// Gymnasium's `reset_noise_scale`: the scale of the noise a reset adds to the rest
     /// state (each task's module says which distributions it scales).
     pub reset_noise_scale: f64,

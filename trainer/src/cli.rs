@@ -160,13 +160,13 @@ fn task_rates(task: perch_tasks::Task) -> (String, f64, f64) {
 fn tasks_table() -> String {
     let mut out = String::from(
         "task                      gymnasium                  obs  act  period  time-limit  \
-         solved-at  max-steps  preset     actor-lr  critic-lr\n",
+         solved-at  max-steps  beta-steps  preset     actor-lr  critic-lr\n",
     );
     for task in perch_tasks::Task::ALL {
         let s = task.spec();
         let (preset, actor, critic) = task_rates(*task);
         out += &format!(
-            "{:<25} {:<26} {:>3}  {:>3}  {:>3} ms  {:>10}  {:>9}  {:>9}  {:<9}  {:>8}  {:>9}\n",
+            "{:<25} {:<26} {:>3}  {:>3}  {:>3} ms  {:>10}  {:>9}  {:>9}  {:>10}  {:<9}  {:>8}  {:>9}\n",
             s.name,
             s.gymnasium_id,
             s.obs_dim,
@@ -175,6 +175,7 @@ fn tasks_table() -> String {
             s.time_limit,
             s.solve_threshold,
             s.default_max_steps,
+            s.default_beta_steps,
             preset,
             format!("{actor:e}"),
             format!("{critic:e}"),

@@ -207,9 +207,10 @@ pub struct TrainConfig {
     /// Initial importance-sampling exponent β0, annealed linearly to 1.
     #[arg(long, default_value_t = 0.5)]
     pub beta0: f64,
-    /// Environment steps over which β goes from β0 to 1 (default: --max-steps). A
-    /// number here fixes the schedule whatever the budget: β at step t is
-    /// β0 + (1 − β0) · min(1, t / --beta-steps).
+    /// Environment steps over which β goes from β0 to 1: β at step t is
+    /// β0 + (1 − β0) · min(1, t / --beta-steps). The default is the task's fixed horizon
+    /// (`perch tasks`; 400,000 for the pendulum), not --max-steps, so the budget never
+    /// changes a run's schedule.
     #[arg(long)]
     pub beta_steps: Option<u64>,
     /// Importance-sampling weights: with `false`, β = 0 at every step (every weight 1),
@@ -403,6 +404,7 @@ impl TrainConfig {
             self.solve_threshold.get_or_insert(spec.solve_threshold);
             self.max_steps.get_or_insert(spec.default_max_steps);
             self.max_episodes.get_or_insert(spec.default_max_episodes);
+            self.beta_steps.get_or_insert(spec.default_beta_steps);
         }
         if self.algo == Algo::Td3 {
             self.td3_noise.get_or_insert(0.2);
@@ -679,6 +681,41 @@ mod tests {
         }
         .resolved();
         assert_eq!(own_rate.actor_lr, Some(3e-4));
+    }
+
+    /// β's horizon is the task's fixed one whatever the budget, so a run with a longer or
+    /// shorter `--max-steps` anneals β the same; a given `--beta-steps` wins.
+    #[test]
+    fn the_beta_horizon_is_the_tasks_whatever_the_budget() {
+        let beta_steps = |task: &str, max_steps: Option<u64>, beta_steps: Option<u64>| {
+            TrainConfig {
+                task: task.into(),
+                max_steps,
+                beta_steps,
+                ..TrainConfig::default()
+            }
+            .resolved()
+            .beta_steps
+        };
+        for task in perch_tasks::Task::ALL {
+            let spec = task.spec();
+            for budget in [None, Some(50_000), Some(400_000), Some(5_000_000)] {
+                assert_eq!(
+                    beta_steps(spec.name, budget, None),
+                    Some(spec.default_beta_steps),
+                    "{} at {budget:?}",
+                    spec.name
+                );
+            }
+            assert_eq!(beta_steps(spec.name, Some(50_000), Some(7)), Some(7));
+        }
+        assert_eq!(
+            perch_tasks::Task::from_name("inverted-pendulum")
+                .unwrap()
+                .spec()
+                .default_beta_steps,
+            400_000
+        );
     }
 
     /// Noise settings that would make the exploration noise infinite (and the actions

@@ -25,12 +25,13 @@ fn perch_tasks_lists_every_registered_task_with_its_sizes() {
         assert_eq!(row[3], spec.action_dim.to_string());
         assert_eq!(row[6], spec.time_limit.to_string());
         assert_eq!(row[8], spec.default_max_steps.to_string());
+        assert_eq!(row[9], spec.default_beta_steps.to_string());
     }
     // The training defaults: the preset and the rates `perch train --task T` resolves to,
     // the double pendulum's actor at its own 1e-5.
     let rates: Vec<(&str, f64, f64)> = rows
         .iter()
-        .map(|r| (r[9], r[10].parse().unwrap(), r[11].parse().unwrap()))
+        .map(|r| (r[10], r[11].parse().unwrap(), r[12].parse().unwrap()))
         .collect();
     assert_eq!(
         rates,

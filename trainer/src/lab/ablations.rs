@@ -16,8 +16,8 @@
 //! Why these values:
 //! - β over a fixed 100,000 steps: about where PER's main configuration solves
 //!   (median 116,818 env steps in the committed records, docs/results.md), so β is 1
-//!   once the policy is learnt whatever the budget; the default anneals over the budget
-//!   (400,000 steps here).
+//!   once the policy is learnt; the default anneals over the task's fixed horizon, for
+//!   the pendulum 400,000 steps, the budget here.
 //! - α 0.4 and 1.0 around the default 0.7 (Schaul et al.'s rank-based value).
 //! - Rebalancing every 1,000 updates at replay 10^6, beside the default there (every
 //!   10^6 / 32 = 31,250 updates), both PER.
