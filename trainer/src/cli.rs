@@ -456,7 +456,12 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
                 .map_or(Vec::new(), given_flags);
             match &args.resume {
                 Some(dir) => warn_resume_ignores(dir, &given)?,
-                None => refuse_unused_replay_flags(&args.config, &given)?,
+                None => {
+                    refuse_unused_replay_flags(&args.config, &given)?;
+                    for why in args.config.clone().resolved().unreachable() {
+                        tell!("warning: {why}");
+                    }
+                }
             }
             perch_trainer::train::stop_on_signals()
                 .map_err(|e| anyhow::anyhow!("cannot handle signals: {e}"))?;
@@ -1042,7 +1047,12 @@ fn rollout(args: &RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
                 bounds_text(&bounds)
             );
         }
-        let step = env.step(action).with_context(|| format!("step {t}"))?;
+        // The simulator's error counts steps from 1 itself; say which action line it was.
+        let step = env.step(action).with_context(|| match &args.actions {
+            Some(path) if path.as_os_str() == "-" => format!("action {} of stdin", t + 1),
+            Some(path) => format!("action {} of {}", t + 1, path.display()),
+            None => "the zero action".to_string(),
+        })?;
         let record = StepRecord {
             t,
             obs: &step.obs,

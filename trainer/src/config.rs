@@ -417,6 +417,37 @@ impl TrainConfig {
         self
     }
 
+    /// Settings of a [resolved](Self::resolved) configuration that are valid but can never
+    /// take effect within the run's limits, one sentence each, for a warning before the
+    /// run starts (none for a configuration whose every setting can act).
+    pub fn unreachable(&self) -> Vec<String> {
+        let mut said = Vec::new();
+        let steps = self.step_limit();
+        if self.eval_every > steps {
+            said.push(format!(
+                "--eval-every {} is beyond --max-steps {steps}: no evaluation will run, and no \
+                 best.perch will be written",
+                self.eval_every
+            ));
+        }
+        if self.learning_starts >= steps {
+            said.push(format!(
+                "--learning-starts {} is not below --max-steps {steps}: the networks will never \
+                 be updated",
+                self.learning_starts
+            ));
+        }
+        let episodes = self.episode_limit();
+        if self.solve_window as u64 > episodes {
+            said.push(format!(
+                "--solve-window {} is longer than --max-episodes {episodes}: the run can never \
+                 count as solved",
+                self.solve_window
+            ));
+        }
+        said
+    }
+
     /// Checks every value before any work starts; the error names the flag.
     pub fn validate(&self) -> Result<(), Error> {
         let bad = |flag: &'static str, why: String| Err(Error::InvalidConfig { flag, why });
@@ -716,6 +747,38 @@ mod tests {
                 .default_beta_steps,
             400_000
         );
+    }
+
+    /// Settings that can never act within the run's limits are named; the defaults and
+    /// settings within the limits are not.
+    #[test]
+    fn settings_beyond_the_runs_limits_are_named() {
+        let resolved = |f: fn(&mut TrainConfig)| {
+            let mut c = TrainConfig::default();
+            f(&mut c);
+            c.resolved().unreachable()
+        };
+        assert!(resolved(|_| {}).is_empty());
+        assert!(
+            resolved(|c| {
+                c.max_steps = Some(20_000);
+                c.eval_every = 20_000;
+                c.learning_starts = 19_999;
+            })
+            .is_empty()
+        );
+        let said = resolved(|c| {
+            c.max_steps = Some(500);
+            c.eval_every = 5_000;
+        });
+        assert_eq!(said.len(), 2, "{said:?}");
+        assert!(said[0].starts_with("--eval-every 5000 is beyond --max-steps 500"));
+        assert!(said[1].starts_with("--learning-starts 1000 is not below --max-steps 500"));
+        let said = resolved(|c| {
+            c.max_episodes = Some(50);
+        });
+        assert_eq!(said.len(), 1, "{said:?}");
+        assert!(said[0].starts_with("--solve-window 100 is longer than --max-episodes 50"));
     }
 
     /// Noise settings that would make the exploration noise infinite (and the actions

@@ -395,6 +395,18 @@ fn refuse_used_folder(dir: &Path) -> Result<(), Error> {
     Ok(())
 }
 
+/// Whether another trainer holds the lock of `dir` (which is never created here: a
+/// folder without a lock file is held by no one).
+fn held_by_another(dir: &Path) -> bool {
+    let Ok(file) = std::fs::OpenOptions::new()
+        .write(true)
+        .open(dir.join(LOCK_FILE))
+    else {
+        return false;
+    };
+    matches!(file.try_lock(), Err(std::fs::TryLockError::WouldBlock))
+}
+
 /// Takes the run folder's lock, or says which folder another trainer holds.
 fn lock_folder(dir: &Path) -> Result<std::fs::File, Error> {
     let path = dir.join(LOCK_FILE);
@@ -581,8 +593,15 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
     fn start(config: TrainConfig) -> Result<Self, Error> {
         let dir = match &config.out {
             Some(dir) => {
+                // A folder a trainer is using is named as that, not as a run to resume.
+                if held_by_another(dir) {
+                    return Err(Error::FolderBusy { dir: dir.clone() });
+                }
                 refuse_used_folder(dir)?;
-                std::fs::create_dir_all(dir).map_err(Error::io(dir))?;
+                std::fs::create_dir_all(dir).map_err(|e| Error::InvalidConfig {
+                    flag: "--out",
+                    why: format!("cannot create the run folder {}: {e}", dir.display()),
+                })?;
                 dir.clone()
             }
             None => new_run_dir(Path::new("runs"), &config)?,
@@ -753,7 +772,8 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         {
             // A resume of a run that had ended: its records stay as they are.
             progress.note(&format!(
-                "{} holds a finished run ({} episodes, {} steps); nothing to do, nothing written",
+                "{} holds a finished run ({} episodes, {} steps); nothing to do, nothing \
+                 written (a finished run is not extended: a larger budget is a new run)",
                 self.dir.display(),
                 summary.episodes,
                 summary.total_steps
@@ -1214,6 +1234,11 @@ mod tests {
         let held = lock_folder(&done).unwrap();
         assert_eq!(
             train(TrainConfig::default(), Some(&done)).err(),
+            Some(Error::FolderBusy { dir: done.clone() })
+        );
+        // A start there too is told the folder is in use, not to resume it.
+        assert_eq!(
+            train(small(&done, 12), None).err(),
             Some(Error::FolderBusy { dir: done.clone() })
         );
         let fresh = scratch("busy-fresh");

@@ -276,6 +276,35 @@ fn bad_action_lines_are_reported_with_their_line_number() {
     }
 }
 
+/// An unstable step is named by its action's line, once: the simulator's error counts
+/// the step itself.
+#[test]
+fn an_unstable_step_names_its_action_line_once() {
+    let path = temp_file("one-action.txt", "0\n");
+    let out = perch(
+        &[
+            "rollout",
+            "--task",
+            "inverted-pendulum",
+            "--qpos",
+            "0,0",
+            "--qvel",
+            "1e300,0",
+            "--actions",
+            path.to_str().unwrap(),
+        ],
+        None,
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    let want = format!(
+        "action 1 of {}: the simulation became unstable at step 1",
+        path.display()
+    );
+    assert!(stderr.contains(&want), "{stderr}");
+    assert!(!stderr.contains("step 0"), "{stderr}");
+}
+
 #[test]
 fn unreadable_actions_file_is_reported() {
     let missing = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("no/such/actions.txt");

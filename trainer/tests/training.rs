@@ -445,6 +445,56 @@ fn a_second_signal_stops_at_once_and_says_what_is_left() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// Settings that can never act within the run's limits are warned about before the run,
+/// and a run folder that cannot be created is named as that.
+#[test]
+fn settings_beyond_the_limits_are_warned_about_and_an_uncreatable_folder_named() {
+    let dir = scratch("unreachable");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_perch"))
+        .args([
+            "train",
+            "--hidden",
+            "16,16",
+            "--max-steps",
+            "300",
+            "--eval-every",
+            "5000",
+        ])
+        .arg("--out")
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains(
+            "warning: --eval-every 5000 is beyond --max-steps 300: no evaluation will run"
+        ),
+        "{stderr}"
+    );
+    assert!(
+        stderr.contains("warning: --learning-starts 1000 is not below --max-steps 300"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_perch"))
+        .args([
+            "train",
+            "--max-steps",
+            "10",
+            "--out",
+            "/proc/perch-no-such/run",
+        ])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("cannot create the run folder /proc/perch-no-such/run"),
+        "{stderr}"
+    );
+}
+
 /// Sends `kill SIG` to `child`.
 fn signal(child: &std::process::Child, sig: &str) {
     let status = std::process::Command::new("kill")
