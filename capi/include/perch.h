@@ -36,13 +36,16 @@ typedef enum PerchStatus {
   PERCH_STATUS_ERR_BLOB_MAGIC = -10,
   // A blob format version this build does not read.
   PERCH_STATUS_ERR_BLOB_VERSION = -11,
-  // The blob is cut short.
+  // The blob is cut short: shorter than its header says (or a corrupt header says
+  // more than there is).
   PERCH_STATUS_ERR_BLOB_TRUNCATED = -12,
-  // The blob's CRC does not match its content.
+  // The blob's CRC does not match its content (a transfer error or corruption, where
+  // the header gives the length the input has).
   PERCH_STATUS_ERR_BLOB_CRC = -13,
   // The blob's header is malformed, names an invalid shape or a too long task.
   PERCH_STATUS_ERR_BLOB_HEADER = -14,
-  // The blob has bytes after its last field.
+  // The blob has bytes after its last field, or the input is longer than its header
+  // says (or a corrupt header says less than there is).
   PERCH_STATUS_ERR_BLOB_TRAILING = -15,
   // A value in the blob is NaN or infinite, or a std is not positive.
   PERCH_STATUS_ERR_BLOB_VALUE = -16,

@@ -77,13 +77,16 @@ pub enum PerchStatus {
     ErrBlobMagic = -10,
     /// A blob format version this build does not read.
     ErrBlobVersion = -11,
-    /// The blob is cut short.
+    /// The blob is cut short: shorter than its header says (or a corrupt header says
+    /// more than there is).
     ErrBlobTruncated = -12,
-    /// The blob's CRC does not match its content.
+    /// The blob's CRC does not match its content (a transfer error or corruption, where
+    /// the header gives the length the input has).
     ErrBlobCrc = -13,
     /// The blob's header is malformed, names an invalid shape or a too long task.
     ErrBlobHeader = -14,
-    /// The blob has bytes after its last field.
+    /// The blob has bytes after its last field, or the input is longer than its header
+    /// says (or a corrupt header says less than there is).
     ErrBlobTrailing = -15,
     /// A value in the blob is NaN or infinite, or a std is not positive.
     ErrBlobValue = -16,

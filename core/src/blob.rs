@@ -1173,6 +1173,20 @@ mod tests {
         }
     }
 
+    /// A corrupt task length that runs past the end of an input longer than any header
+    /// is a corrupt blob, not a cut one.
+    #[test]
+    fn a_string_length_past_the_end_of_a_long_input_is_a_bad_crc() {
+        let mut b = tiny_blob();
+        assert!(b.len() > PREFIX_LEN + MAX_HEADER_LEN + CRC_LEN, "{}", b.len());
+        // The task's length varint follows the four dims, three activations and the flag.
+        let at = PREFIX_LEN + 4 + 3 + 1;
+        assert_eq!(usize::from(b[at]), tiny_meta().task.len());
+        b[at] = 0xff;
+        b[at + 1] = 0x7f; // 16,383 bytes
+        assert!(matches!(decode_header(&b), Err(Error::BlobBadCrc { .. })));
+    }
+
     /// A blob cut anywhere after its header names its own length; one cut within its
     /// header (or before its CRC could follow the header) is truncated. Neither is
     /// reported as a corrupt CRC.

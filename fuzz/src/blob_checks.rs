@@ -135,17 +135,39 @@ pub(crate) fn assert_prefix_answer<T: core::fmt::Debug + PartialEq>(
     want: Error,
     got: &Result<T, Error>,
 ) {
+    // The same content sealed: what the checks behind the CRC say of it, which the
+    // length answers must agree with.
+    let sealed = || {
+        let mut b = bytes.to_vec();
+        reseal(&mut b);
+        blob::decode_any_header(&b)
+    };
     match (want, got) {
         (Error::BlobBadCrc { .. }, Err(Error::BlobLengthMismatch { len, described })) => {
             assert_eq!(*len, bytes.len());
             assert_ne!(described, len);
             assert!(*described >= PREFIX_LEN + HEADER_LEN.start() + CRC_LEN);
+            let expected = if len < described {
+                Error::BlobTruncated
+            } else {
+                Error::BlobTrailingBytes {
+                    extra: len - described,
+                }
+            };
+            assert_eq!(
+                sealed().err(),
+                Some(expected),
+                "sealed, {len} of {described}"
+            );
         }
-        (Error::BlobBadCrc { .. }, Err(Error::BlobTruncated)) => assert!(
-            bytes.len() < PREFIX_LEN + 1 + HEADER_LEN.end() + CRC_LEN,
-            "a CRC mismatch of {} bytes reported as a header cut short",
-            bytes.len()
-        ),
+        (Error::BlobBadCrc { .. }, Err(Error::BlobTruncated)) => {
+            assert!(
+                bytes.len() < PREFIX_LEN + 1 + HEADER_LEN.end() + CRC_LEN,
+                "a CRC mismatch of {} bytes reported as a header cut short",
+                bytes.len()
+            );
+            assert_eq!(sealed().err(), Some(Error::BlobTruncated), "sealed");
+        }
         (want, got) => assert_eq!(*got, Err(want), "prefix check"),
     }
 }
@@ -162,6 +184,7 @@ fn checked_header(bytes: &[u8]) -> Result<Header, Error> {
                     Error::BlobBadMagic
                         | Error::BlobUnsupportedVersion { .. }
                         | Error::BlobBadCrc { .. }
+                        | Error::BlobLengthMismatch { .. }
                 ),
             "unexpected error {e:?} after the prefix checks passed"
         ),

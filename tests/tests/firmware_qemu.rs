@@ -39,7 +39,8 @@
 //!   pendulum's;
 //! - the double pendulum blob is `best.perch` of `perch train --task
 //!   inverted-double-pendulum --preset lillicrap --hidden 64,64 --max-steps 20000
-//!   --eval-every 5000 --eval-episodes 5 --seed 0` at commit 2500ea3 (dev build, AMD EPYC
+//!   --eval-every 5000 --eval-episodes 5 --seed 0` (today with `--beta-steps 20000`: then
+//!   β's horizon was the budget) at commit 2500ea3 (dev build, AMD EPYC
 //!   with AVX2; a second run there gave the same bytes; its evaluation at 20,000 steps
 //!   averaged 3,025 over 5 episodes, and `perch eval` over 100 episodes gives 1,454). A
 //!   test cannot re-derive a trained blob, so it checks that the blob decodes to a

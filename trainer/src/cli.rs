@@ -458,8 +458,12 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
                 Some(dir) => warn_resume_ignores(dir, &given)?,
                 None => {
                     refuse_unused_replay_flags(&args.config, &given)?;
-                    for why in args.config.clone().resolved().unreachable() {
-                        tell!("warning: {why}");
+                    // Only for a configuration that is valid (else its error says more).
+                    let resolved = args.config.clone().resolved();
+                    if resolved.validate().is_ok() {
+                        for why in resolved.unreachable() {
+                            tell!("warning: {why}");
+                        }
                     }
                 }
             }
@@ -516,14 +520,21 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
             grid: Grid::Ablations(args),
         }) => experiment_ablations(&args),
         Command::Report(args) => {
-            // A page inside a run folder is refused, so one run's default is here.
-            let out = args.out.unwrap_or_else(|| {
-                if args.dir.join("config.json").is_file() {
-                    PathBuf::from("results.md")
-                } else {
-                    args.dir.join("results.md")
+            // A page inside a run folder is refused, so one run's default is here, where
+            // it must not replace a page of other runs.
+            let out = match args.out {
+                Some(out) => out,
+                None if args.dir.join("config.json").is_file() => {
+                    let here = PathBuf::from("results.md");
+                    ensure!(
+                        !here.exists(),
+                        "./results.md exists (the default page for one run folder is \
+                         ./results.md); give --out to say where the page goes"
+                    );
+                    here
                 }
-            });
+                None => args.dir.join("results.md"),
+            };
             let written = perch_trainer::lab::report::report(&args.dir, &out)?;
             for warning in &written.warnings {
                 tell!("warning: {warning}");
@@ -720,13 +731,14 @@ fn eval(args: &EvalArgs) -> anyhow::Result<()> {
         say!("{}", serde_json::to_string(&report)?)?;
     } else {
         say!(
-            "{} {} (task {}, {} training steps), {} episodes: return {:.1} (std {:.1}, min \
+            "{} {} (task {}, {} training steps), {} episode{}: return {:.1} (std {:.1}, min \
              {:.1}, max {:.1}), mean length {:.1}",
             report.shape,
             report.data_type,
             report.task,
             report.training_steps,
             report.episodes,
+            if report.episodes == 1 { "" } else { "s" },
             report.mean_return,
             report.std_return,
             report.min_return,

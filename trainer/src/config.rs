@@ -425,16 +425,18 @@ impl TrainConfig {
         let steps = self.step_limit();
         if self.eval_every > steps {
             said.push(format!(
-                "--eval-every {} is beyond --max-steps {steps}: no evaluation will run, and no \
-                 best.perch will be written",
+                "--eval-every {} is beyond --max-steps {steps}: no evaluation will run, and \
+                 best.perch will be the final policy",
                 self.eval_every
             ));
         }
-        if self.learning_starts >= steps {
+        // Updates start once the replay holds both (counted after each step's push).
+        let first_update = self.learning_starts.max(self.batch_size as u64);
+        if first_update > steps {
             said.push(format!(
-                "--learning-starts {} is not below --max-steps {steps}: the networks will never \
-                 be updated",
-                self.learning_starts
+                "--learning-starts {} and --batch-size {} need {first_update} transitions, more \
+                 than --max-steps {steps}: the networks will never be updated",
+                self.learning_starts, self.batch_size
             ));
         }
         let episodes = self.episode_limit();
@@ -759,11 +761,12 @@ mod tests {
             c.resolved().unreachable()
         };
         assert!(resolved(|_| {}).is_empty());
+        // At the limits (the 20,000th step's push makes the first update).
         assert!(
             resolved(|c| {
                 c.max_steps = Some(20_000);
                 c.eval_every = 20_000;
-                c.learning_starts = 19_999;
+                c.learning_starts = 20_000;
             })
             .is_empty()
         );
@@ -773,7 +776,14 @@ mod tests {
         });
         assert_eq!(said.len(), 2, "{said:?}");
         assert!(said[0].starts_with("--eval-every 5000 is beyond --max-steps 500"));
-        assert!(said[1].starts_with("--learning-starts 1000 is not below --max-steps 500"));
+        assert!(said[1].starts_with("--learning-starts 1000 and --batch-size 32 need 1000"));
+        let said = resolved(|c| {
+            c.max_steps = Some(40);
+            c.learning_starts = 10;
+            c.batch_size = 64;
+        });
+        assert_eq!(said.len(), 1, "{said:?}");
+        assert!(said[0].contains("need 64 transitions, more than --max-steps 40"));
         let said = resolved(|c| {
             c.max_episodes = Some(50);
         });

@@ -52,8 +52,9 @@ pub(crate) struct Learner<const OBS: usize, const ACT: usize> {
 }
 
 /// β, the exponent of the importance-sampling weights, after `total_steps` steps: linear
-/// from `--beta0` to 1 over `--beta-steps` (default: the run's step limit), then 1; 0
-/// throughout with `--is-weights false`.
+/// from `--beta0` to 1 over `--beta-steps` (which [`TrainConfig::resolved`] sets to the
+/// task's fixed horizon; the step limit only for a configuration never resolved), then 1;
+/// 0 throughout with `--is-weights false`.
 pub(crate) fn beta(config: &TrainConfig, total_steps: u64) -> f32 {
     if !config.is_weights {
         return 0.0;
@@ -387,7 +388,11 @@ mod tests {
             is_weights: false,
             ..on.clone()
         };
+        // The pendulum's horizon, 400,000 steps, whatever the 1.5 M budget.
         assert_eq!(beta(&on, 0), 0.5);
+        assert_eq!(beta(&on, 200_000), 0.75);
+        assert!(beta(&on, 399_999) < 1.0);
+        assert_eq!(beta(&on, 400_000), 1.0);
         assert!(beta(&on, on.step_limit()) == 1.0);
         for t in [0, 1_000, on.step_limit()] {
             assert_eq!(beta(&off, t), 0.0);

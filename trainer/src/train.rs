@@ -58,11 +58,13 @@ fn stop_requested() -> bool {
 pub fn stop_on_signals() -> Result<(), String> {
     ctrlc::set_handler(|| {
         if STOP.swap(true, Ordering::Relaxed) {
-            let _ = writeln!(
-                std::io::stderr(),
-                "\nperch: stopped at once; the run folder keeps its last checkpoint, if the \
-                 run reached one (`perch train --resume` continues from it)"
-            );
+            // write(2) itself, not std's stderr, whose lock the main thread may hold while
+            // blocked on a full pipe: "at once" must not wait for it.
+            const AT_ONCE: &[u8] = b"\nperch: stopped at once; the run folder keeps its last \
+                checkpoint, if the run reached one (`perch train --resume` continues from it)\n";
+            // SAFETY: fd 2 and a valid static buffer of the given length; a failed or short
+            // write only loses the line.
+            let _ = unsafe { libc::write(2, AT_ONCE.as_ptr().cast(), AT_ONCE.len()) };
             std::process::exit(130);
         }
         let _ = writeln!(
@@ -287,21 +289,25 @@ fn train_task<const OBS: usize, const ACT: usize>(
     Ok((run.dir, summary))
 }
 
-/// Writes `config.json` of run folder `dir` for `config` (with the perch version), unless
-/// it already holds exactly that.
-fn write_config(dir: &Path, config: &TrainConfig) -> Result<(), Error> {
+/// The text of `config.json` for `config` (with the perch version).
+fn config_text(config: &TrainConfig) -> std::io::Result<String> {
     #[derive(Serialize)]
     struct ConfigFile<'a> {
         perch_version: &'static str,
         #[serde(flatten)]
         config: &'a TrainConfig,
     }
-    let file = ConfigFile {
+    runlog::json_text(&ConfigFile {
         perch_version: env!("CARGO_PKG_VERSION"),
         config,
-    };
+    })
+}
+
+/// Writes `config.json` of run folder `dir` for `config` (with the perch version), unless
+/// it already holds exactly that.
+fn write_config(dir: &Path, config: &TrainConfig) -> Result<(), Error> {
     let path = dir.join("config.json");
-    let text = runlog::json_text(&file).map_err(Error::io(&path))?;
+    let text = config_text(config).map_err(Error::io(&path))?;
     if std::fs::read(&path).ok().as_deref() == Some(text.as_bytes()) {
         return Ok(());
     }
@@ -328,11 +334,16 @@ pub const RUN_FILES: &[&str] = &[
 pub const LOCK_FILE: &str = ".perch.lock";
 
 /// Refuses a folder `--out` names unless it is new or empty (the lock file and a
-/// temporary of a run file, which a trainer that died may leave, aside), so no record of another run is
-/// ever overwritten and no folder of other files becomes a run. The message says what
-/// the folder holds: a run to resume, a run stopped before its first checkpoint, a
-/// record of a run, or other files.
-fn refuse_used_folder(dir: &Path) -> Result<(), Error> {
+/// temporary of a run file, which a trainer that died may leave, aside), so no record of
+/// another run is ever overwritten and no folder of other files becomes a run. The
+/// message says what the folder holds: a run to resume, a run stopped before its first
+/// checkpoint, a record of a run, or other files.
+///
+/// One case is taken: the files of an attempt at this very run (its `config.json` is
+/// `config_text`, byte for byte) that stopped before its first checkpoint, as a killed
+/// scheduler task leaves them. The same seed re-makes them, so with `clear` (under the
+/// folder's lock) they are removed and the run starts afresh.
+fn refuse_used_folder(dir: &Path, config_text: &str, clear: bool) -> Result<(), Error> {
     let refuse = |why: String| Err(Error::InvalidConfig { flag: "--out", why });
     if dir.exists() && !dir.is_dir() {
         return refuse(format!("{} exists and is not a folder", dir.display()));
@@ -350,21 +361,34 @@ fn refuse_used_folder(dir: &Path) -> Result<(), Error> {
         .copied()
         .filter(|f| dir.join(f).exists())
         .collect();
-    match records.as_slice() {
-        [] => {}
-        ["config.json"] => {
-            return refuse(format!(
-                "{} holds config.json of a run that stopped before its first checkpoint; \
-                 delete the folder to start that run again, or choose a new folder",
+    let unfinished = records.contains(&"config.json") && !records.contains(&"summary.json");
+    if unfinished
+        && std::fs::read(dir.join("config.json")).ok().as_deref() == Some(config_text.as_bytes())
+    {
+        if clear {
+            for f in &records {
+                let path = dir.join(f);
+                std::fs::remove_file(&path).map_err(Error::io(&path))?;
+            }
+            let _ = writeln!(
+                std::io::stderr(),
+                "perch: note: {} held an attempt at this same run that stopped before its first \
+                 checkpoint; starting it again",
                 dir.display()
-            ));
+            );
         }
-        [file, ..] => {
-            return refuse(format!(
-                "{} already holds {file} of another run; choose a new folder",
-                dir.display()
-            ));
-        }
+    } else if unfinished {
+        return refuse(format!(
+            "{} holds {} of a run that stopped before its first checkpoint; delete them to \
+             start that run again, or choose a new folder",
+            dir.display(),
+            records.join(", ")
+        ));
+    } else if let Some(file) = records.first() {
+        return refuse(format!(
+            "{} already holds {file} of another run; choose a new folder",
+            dir.display()
+        ));
     }
     let Ok(entries) = std::fs::read_dir(dir) else {
         // Not there yet (or unreadable, which creating the run's files reports).
@@ -378,6 +402,7 @@ fn refuse_used_folder(dir: &Path) -> Result<(), Error> {
                 && !RUN_FILES
                     .iter()
                     .any(|f| crate::atomic::is_temporary(name, f))
+                && !(unfinished && !clear && RUN_FILES.iter().any(|f| name == *f))
         });
     if let Some(first) = others.next() {
         let more = others.count();
@@ -591,16 +616,23 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
     }
 
     fn start(config: TrainConfig) -> Result<Self, Error> {
+        let text = config_text(&config).map_err(|e| Error::Io {
+            path: PathBuf::from("config.json"),
+            message: e.to_string(),
+            kind: e.kind(),
+        })?;
         let dir = match &config.out {
             Some(dir) => {
                 // A folder a trainer is using is named as that, not as a run to resume.
                 if held_by_another(dir) {
                     return Err(Error::FolderBusy { dir: dir.clone() });
                 }
-                refuse_used_folder(dir)?;
-                std::fs::create_dir_all(dir).map_err(|e| Error::InvalidConfig {
-                    flag: "--out",
-                    why: format!("cannot create the run folder {}: {e}", dir.display()),
+                refuse_used_folder(dir, &text, false)?;
+                // An I/O error, so a full disk still reads as the machine's fault.
+                std::fs::create_dir_all(dir).map_err(|e| Error::Io {
+                    path: dir.clone(),
+                    message: format!("cannot create the run folder: {e}"),
+                    kind: e.kind(),
                 })?;
                 dir.clone()
             }
@@ -608,7 +640,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         };
         let lock = lock_folder(&dir)?;
         // Again under the lock: another trainer may have started here meanwhile.
-        refuse_used_folder(&dir)?;
+        refuse_used_folder(&dir, &text, true)?;
         write_config(&dir, &config)?;
         let mut run = Self::build(config, dir, None)?;
         run.lock = Some(lock);
@@ -1225,6 +1257,39 @@ mod tests {
             }
             other => panic!("expected a refusal, got {:?}", other.map(|r| r.0)),
         }
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    /// What a scheduler task killed before its first checkpoint leaves (the run's own
+    /// config.json and logs, no checkpoint) is cleared by the same command, which then
+    /// makes the same run.
+    #[test]
+    fn an_attempt_at_the_same_run_before_its_first_checkpoint_is_started_again() {
+        let dir = finished_run("attempt");
+        let policy = std::fs::read(dir.join("policy.perch")).unwrap();
+        for f in [CHECKPOINT, "summary.json"] {
+            std::fs::remove_file(dir.join(f)).unwrap();
+        }
+        std::fs::write(dir.join("episodes.csv"), "cut short").unwrap();
+        train(small(&dir, 12), None).unwrap();
+        assert_eq!(std::fs::read(dir.join("policy.perch")).unwrap(), policy);
+        assert!(dir.join("summary.json").is_file());
+        // Another seed's attempt is not this run's: refused, left as it was.
+        for f in [CHECKPOINT, "summary.json"] {
+            std::fs::remove_file(dir.join(f)).unwrap();
+        }
+        let before = contents(&dir);
+        let other = TrainConfig {
+            seed: 10,
+            ..small(&dir, 12)
+        };
+        match train(other, None) {
+            Err(Error::InvalidConfig { why, .. }) => {
+                assert!(why.contains("before its first checkpoint"), "{why}")
+            }
+            r => panic!("expected a refusal, got {:?}", r.map(|r| r.0)),
+        }
+        assert_eq!(contents(&dir), before);
         let _ = std::fs::remove_dir_all(dir);
     }
 

@@ -217,8 +217,40 @@ fn a_report_of_one_run_folder_defaults_to_the_current_folder() {
         .unwrap();
     assert!(out.status.success(), "{}", text(&out.stderr));
     let md = std::fs::read_to_string(root.join("results.md")).unwrap();
-    assert!(md.contains("from 1 run folders"), "{md}");
+    assert!(md.contains("from 1 run folder under"), "{md}");
     assert!(!root.join("run/results.md").exists());
+    // A page already there (another report's, say) is not replaced by the default.
+    let before = snapshot(&root);
+    let out = Command::new(EXE)
+        .args(["report", "run"])
+        .current_dir(&root)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    assert!(
+        text(&out.stderr).contains("give --out"),
+        "{}",
+        text(&out.stderr)
+    );
+    assert_eq!(snapshot(&root), before);
+    let _ = std::fs::remove_dir_all(root);
+}
+
+/// `perch plot --out` takes the extension in either case and makes a missing folder, as
+/// `perch report --out` does.
+#[test]
+fn a_plot_goes_into_a_new_folder_and_takes_an_upper_case_extension() {
+    let root = scratch("plot-out");
+    copy_run(PER_MAIN, &root.join("run"));
+    let figure = root.join("new/deeper/CURVES.SVG");
+    ok(&[
+        Path::new("plot"),
+        &root.join("run"),
+        Path::new("--out"),
+        &figure,
+    ]);
+    let svg = std::fs::read_to_string(&figure).unwrap();
+    assert!(svg.starts_with("<svg"), "{svg}");
     let _ = std::fs::remove_dir_all(root);
 }
 
@@ -280,6 +312,18 @@ fn two_folders_of_one_configuration_and_seed_are_warned_about() {
     );
     // The uniform run has no twin.
     assert!(!line.contains("uniform"), "{line}");
+    // A third copy: still one warning, naming all three.
+    copy_run(PER_MAIN, &root.join("third"));
+    let (_, warned) = ok(&[Path::new("report"), &root, Path::new("--out"), &page]);
+    let lines: Vec<&str> = warned
+        .lines()
+        .filter(|l| l.contains("same configuration and seed"))
+        .collect();
+    assert_eq!(lines.len(), 1, "{warned}");
+    for name in ["first", "second", "third"] {
+        assert!(lines[0].contains(name), "{name}: {warned}");
+    }
+    std::fs::remove_dir_all(root.join("third")).unwrap();
     let (_, warned) = ok(&[
         Path::new("plot"),
         &root,

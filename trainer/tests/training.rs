@@ -426,14 +426,17 @@ fn the_resume_command_after_ctrl_c_repeats_quantize_and_threads() {
 fn a_second_signal_stops_at_once_and_says_what_is_left() {
     let dir = scratch("sigint-twice");
     let mut args = small_flags(&dir);
-    args.extend(["--eval-every", "100", "--eval-episodes", "1000000"].map(String::from));
-    let child = perch_capturing(&args);
+    // An evaluation after every episode's step count (every step): the first episode
+    // ends in one, whenever the first signal comes once the handler is set (before
+    // config.json is written), so the second finds the run in it.
+    args.extend(["--eval-every", "1", "--eval-episodes", "1000000"].map(String::from));
+    let child = KillOnDrop(Some(perch_capturing(&args)));
     assert!(wait_for(&dir.join("config.json")), "the run did not start");
-    std::thread::sleep(Duration::from_secs(2));
-    signal(&child, "-INT");
+    std::thread::sleep(Duration::from_secs(1));
+    signal(child.get(), "-INT");
     std::thread::sleep(Duration::from_millis(300));
-    signal(&child, "-INT");
-    let out = child.wait_with_output().unwrap();
+    signal(child.get(), "-INT");
+    let out = child.take().wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(130), "{stderr}");
     assert!(
@@ -473,7 +476,7 @@ fn settings_beyond_the_limits_are_warned_about_and_an_uncreatable_folder_named()
         "{stderr}"
     );
     assert!(
-        stderr.contains("warning: --learning-starts 1000 is not below --max-steps 300"),
+        stderr.contains("warning: --learning-starts 1000 and --batch-size 32 need 1000"),
         "{stderr}"
     );
     let _ = std::fs::remove_dir_all(&dir);
@@ -490,9 +493,31 @@ fn settings_beyond_the_limits_are_warned_about_and_an_uncreatable_folder_named()
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(1), "{stderr}");
     assert!(
-        stderr.contains("cannot create the run folder /proc/perch-no-such/run"),
+        stderr.contains("/proc/perch-no-such/run: cannot create the run folder"),
         "{stderr}"
     );
+}
+
+/// A child that is killed if the test fails before waiting for it.
+struct KillOnDrop(Option<std::process::Child>);
+
+impl KillOnDrop {
+    fn get(&self) -> &std::process::Child {
+        self.0.as_ref().unwrap()
+    }
+
+    fn take(mut self) -> std::process::Child {
+        self.0.take().unwrap()
+    }
+}
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        if let Some(child) = self.0.as_mut() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
 }
 
 /// Sends `kill SIG` to `child`.
@@ -611,6 +636,8 @@ fn returns_rise_well_above_a_random_policy_on_small_networks() {
         hidden: HiddenSizes { h1: 64, h2: 64 },
         preset: Some(perch_trainer::config::Preset::Lillicrap),
         max_steps: Some(9_000),
+        // β over the run's own steps, as when the thresholds here were measured.
+        beta_steps: Some(9_000),
         learning_starts: 2_000,
         checkpoint_every: 0,
         ..TrainConfig::default()
@@ -692,6 +719,8 @@ fn learns_well_above_random(task_name: &str, seeds: &[u64], factor: f64) {
                 hidden: HiddenSizes { h1: 64, h2: 64 },
                 preset: Some(perch_trainer::config::Preset::Lillicrap),
                 max_steps: Some(20_000),
+                // β over the run's own steps, as when the figures here were measured.
+                beta_steps: Some(20_000),
                 eval_every: 5_000,
                 eval_episodes: 5,
                 checkpoint_every: 0,

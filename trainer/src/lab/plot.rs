@@ -150,7 +150,7 @@ const LEGEND_ROWS: usize = 50;
 const LEGEND_TOP: u32 = 48;
 
 impl Figure {
-    /// Draws the figure into `path`, as SVG or PNG by its extension.
+    /// Draws the figure into `path`, as SVG or PNG by its extension (in either case).
     pub fn write(&self, path: &Path) -> Result<(), Error> {
         let fail = |why: String| Error::Plot {
             path: path.to_path_buf(),
@@ -158,7 +158,11 @@ impl Figure {
         };
         let text = font().map_err(fail)?.is_some();
         let size = self.size(text);
-        match path.extension().and_then(|e| e.to_str()) {
+        let ext = path
+            .extension()
+            .and_then(|e| e.to_str())
+            .map(str::to_ascii_lowercase);
+        match ext.as_deref() {
             Some("svg") => {
                 let mut svg = String::new();
                 draw(

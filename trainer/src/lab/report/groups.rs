@@ -12,8 +12,9 @@
 //!   labelled by its replay and by what differs from the reference.
 //! - Settings *derived* from the swept ones (a default `perch train` computes from the
 //!   replay size) are part of their grid point, not a difference of their own; one that
-//!   `perch train` computes (`rebalance_every`, `beta_steps`) set apart from its computed
-//!   value is a difference (an ablation), judged against that value.
+//!   `perch train` computes from them (`rebalance_every`) set apart from its computed
+//!   value is a difference (an ablation), judged against that value. `beta_steps`, a
+//!   fixed horizon per task, is an ordinary setting.
 //! - Groups come sorted: the main configuration, then each sweep by value, then the rest;
 //!   PER, then proportional PER, then uniform at each point.
 
@@ -234,8 +235,8 @@ fn family(config: &Map<String, Value>, derived: &[String]) -> String {
 }
 
 /// For a setting whose default `perch train` computes from other settings
-/// (`rebalance_every` from the replay and minibatch sizes, `beta_steps` from the step
-/// budget): whether `config` has it at that default. `None` for other settings, or when
+/// (`rebalance_every` from the replay and minibatch sizes): whether `config` has it at
+/// that default. `None` for other settings, or when
 /// `config` lacks what the default needs.
 pub(super) fn at_computed_default(key: &str, config: &Map<String, Value>) -> Option<bool> {
     let number = |k: &str| config.get(k).and_then(Value::as_u64);
@@ -245,7 +246,6 @@ pub(super) fn at_computed_default(key: &str, config: &Map<String, Value>) -> Opt
             usize::try_from(number("buffer_size")?).ok()?,
             usize::try_from(number("batch_size")?).ok()?,
         ),
-        "beta_steps" => number("max_steps")?,
         _ => return None,
     };
     Some(value == default)

@@ -242,17 +242,19 @@ const TASKS_TITLE: &str = "perch: prioritized vs uniform replay on the MuJoCo ta
 fn write_header(md: &mut String, title: &str, dir: &Path, loaded: &Loaded, configurations: usize) {
     let all = &loaded.runs;
     let unfinished = all.iter().filter(|r| r.summary.is_none()).count();
+    let folders = all.len() + loaded.skipped.len();
     let _ = writeln!(md, "# {title}\n");
     let _ = writeln!(
         md,
-        "Made by `perch report` from {} run folders under `{}`: {} finished, {} unfinished, \
-         {} skipped, in {} configurations. Every number and figure below comes from those folders.\n",
-        all.len() + loaded.skipped.len(),
+        "Made by `perch report` from {folders} run folder{} under `{}`: {} finished, {} \
+         unfinished, {} skipped, in {configurations} configuration{}. Every number and figure \
+         below comes from those folders.\n",
+        text::plural(folders),
         dir.display(),
         all.len() - unfinished,
         unfinished,
         loaded.skipped.len(),
-        configurations
+        text::plural(configurations),
     );
 }
 

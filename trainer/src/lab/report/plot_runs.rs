@@ -148,6 +148,10 @@ pub fn plot_runs(
         reference: threshold.map(|t| (t, format!("solved: {}", thousands(t)))),
         ..Figure::default()
     };
+    // As `perch report` does for its page: the figure's folder is made if missing.
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).map_err(Error::io(parent))?;
+    }
     fig.write(out)?;
     Ok(Plotted {
         runs: all.len(),

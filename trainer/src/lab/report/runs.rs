@@ -226,13 +226,23 @@ pub fn load_runs(roots: &[PathBuf]) -> Result<Loaded, Error> {
         }
         loaded.folders.push(found);
     }
+    // One warning per configuration and seed held by several folders, naming them all.
     for (i, a) in loaded.runs.iter().enumerate() {
-        for b in loaded.runs[i + 1..].iter().filter(|b| b.config == a.config) {
+        if loaded.runs[..i].iter().any(|b| b.config == a.config) {
+            continue; // named with the first folder of its configuration
+        }
+        let twins: Vec<String> = loaded.runs[i..]
+            .iter()
+            .filter(|b| b.config == a.config)
+            .map(|b| b.dir.display().to_string())
+            .collect();
+        if let [first @ .., last] = twins.as_slice()
+            && !first.is_empty()
+        {
             loaded.warnings.push(format!(
-                "{} and {} hold runs of the same configuration and seed ({}); both are counted, but \
-                 the seed is left out of the paired-by-seed counts",
-                a.dir.display(),
-                b.dir.display(),
+                "{} and {last} hold runs of the same configuration and seed ({}); all are \
+                 counted, but the seed is left out of the paired-by-seed counts",
+                first.join(", "),
                 a.seed()
             ));
         }

@@ -19,7 +19,7 @@
 
 use super::groups::Group;
 use super::runs::RunData;
-use super::text::thousands;
+use super::text::{plural, thousands};
 use crate::error::Error;
 use crate::lab::paper::SEGMENTS;
 use crate::lab::plot::{Figure, Series};
@@ -327,10 +327,6 @@ impl<'s, 'a> Pooled<'s, 'a> {
 /// Largest total variation distance between measured and expected rank bins that still
 /// reads as agreement (sampling noise over 10^5 samples is about a tenth of it).
 const LAW_TOLERANCE: f64 = 0.01;
-
-fn plural(n: usize) -> &'static str {
-    if n == 1 { "" } else { "s" }
-}
 
 fn pct(v: f64) -> String {
     if v.is_finite() {

@@ -3,6 +3,11 @@
 
 use super::stats::{self, Obs, Quantile};
 
+/// The plural ending for a count: `""` for one, `"s"` otherwise.
+pub(super) fn plural(n: usize) -> &'static str {
+    if n == 1 { "" } else { "s" }
+}
+
 /// `1234.4` → `1,234`.
 pub fn thousands(v: f64) -> String {
     let n = v.round() as i64;
