@@ -1178,7 +1178,11 @@ mod tests {
     #[test]
     fn a_string_length_past_the_end_of_a_long_input_is_a_bad_crc() {
         let mut b = tiny_blob();
-        assert!(b.len() > PREFIX_LEN + MAX_HEADER_LEN + CRC_LEN, "{}", b.len());
+        assert!(
+            b.len() > PREFIX_LEN + MAX_HEADER_LEN + CRC_LEN,
+            "{}",
+            b.len()
+        );
         // The task's length varint follows the four dims, three activations and the flag.
         let at = PREFIX_LEN + 4 + 3 + 1;
         assert_eq!(usize::from(b[at]), tiny_meta().task.len());
