@@ -270,7 +270,7 @@ fn a_plot_of_several_tasks_draws_no_single_solve_line() {
     let plot = root.join("mixed.svg");
     let (_, warned) = ok(&[Path::new("plot"), &root, Path::new("--out"), &plot]);
     assert!(
-        warned.contains("different solve thresholds (tasks: hopper, inverted-pendulum)"),
+        warned.contains("different solve thresholds (3,800 for hopper, 950 for inverted-pendulum)"),
         "{warned}"
     );
     let svg = std::fs::read_to_string(&plot).unwrap();

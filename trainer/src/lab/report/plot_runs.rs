@@ -124,12 +124,19 @@ pub fn plot_runs(
     let threshold = match thresholds.split_first() {
         Some((first, rest)) if rest.iter().all(|t| t == first) => *first,
         _ => {
-            let mut tasks: Vec<&str> = all.iter().map(|r| r.task()).collect();
-            tasks.sort();
-            tasks.dedup();
+            let mut seen: Vec<String> = all
+                .iter()
+                .zip(&thresholds)
+                .map(|(r, t)| {
+                    let t = t.map_or_else(|| "none".to_string(), thousands);
+                    format!("{t} for {}", r.task())
+                })
+                .collect();
+            seen.sort();
+            seen.dedup();
             warnings.push(format!(
-                "the runs have different solve thresholds (tasks: {}); no solve line is drawn",
-                tasks.join(", ")
+                "the runs have different solve thresholds ({}); no solve line is drawn",
+                seen.join(", ")
             ));
             None
         }
