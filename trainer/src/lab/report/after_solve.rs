@@ -125,13 +125,14 @@ pub(super) fn write_after_solve(md: &mut String, groups: &[Group<'_>]) {
          average stayed over the episodes after the first solve. A *fall-back* is an episode \
          whose average is below the threshold when the one before was not; *below* is the \
          share of those episodes under it; *deepest* the most it went under. *Evaluations* \
-         are the deterministic evaluations made from the solve on (the mean of their mean \
-         returns, and the lowest). Medians over the configuration's runs that solved, \
-         [min – max] where given.\n"
+         are the deterministic evaluations made from the solve on: each run's mean of their \
+         mean returns, and its lowest. Medians over the configuration's runs that solved, \
+         [min – max] or [max] where given; for the evaluations [min]: the lowest run mean, \
+         and the lowest evaluation of any run.\n"
     );
     let _ = writeln!(
         md,
-        "| configuration | runs solved and trained on | episodes after the solve | fall-backs [min – max] | below | deepest [max] | evaluations: mean | evaluations: lowest |"
+        "| configuration | runs solved and trained on | episodes after the solve | fall-backs [min – max] | below | deepest [max] | evaluations: mean [min] | evaluations: lowest [min] |"
     );
     let _ = writeln!(md, "| --- | --- | --- | --- | --- | --- | --- | --- |");
     for (g, runs) in rows {
@@ -151,7 +152,12 @@ pub(super) fn write_after_solve(md: &mut String, groups: &[Group<'_>]) {
         } else {
             let mut means: Vec<f64> = evals.iter().map(|e| e.0).collect();
             let mut lows: Vec<f64> = evals.iter().map(|e| e.1).collect();
-            (thousands(median(&mut means)), thousands(median(&mut lows)))
+            let (mean_lo, _) = range(&means);
+            let (low_lo, _) = range(&lows);
+            (
+                format!("{} [{}]", thousands(median(&mut means)), thousands(mean_lo)),
+                format!("{} [{}]", thousands(median(&mut lows)), thousands(low_lo)),
+            )
         };
         let _ = writeln!(
             md,

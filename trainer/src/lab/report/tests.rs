@@ -309,6 +309,25 @@ fn the_stability_measure_of_a_constructed_curve() {
         (steady.fall_backs, steady.deepest, steady.evals),
         (0, 0.0, None)
     );
+    // The table: medians over runs, with the lowest run mean and the lowest evaluation of
+    // any run beside them (three runs: lows 600, 900, 950; means 800, 950, 975).
+    let runs: Vec<RunData> = [
+        (0, [(1_500, 1_000.0), (3_500, 600.0)]),
+        (1, [(1_500, 1_000.0), (3_500, 900.0)]),
+        (2, [(1_500, 1_000.0), (3_500, 950.0)]),
+    ]
+    .into_iter()
+    .map(|(seed, evals)| {
+        let mut r = curve(3, &avgs, &evals);
+        r.config.insert("seed".into(), json!(seed));
+        r.config.insert("replay".into(), json!("rank"));
+        r
+    })
+    .collect();
+    let mut md = String::new();
+    super::after_solve::write_after_solve(&mut md, &group_runs(&runs));
+    let row = md.lines().find(|l| l.starts_with("| PER, main |")).unwrap();
+    assert!(row.ends_with("| 950 [800] | 900 [600] |"), "{row}");
 }
 
 /// The ablation table on constructed runs: the paired-by-seed column counts each seed
