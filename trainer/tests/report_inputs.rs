@@ -78,6 +78,12 @@ fn copy_run(name: &str, to: &Path) {
     ] {
         std::fs::copy(Path::new(PAPER).join(name).join(f), to.join(f)).unwrap();
     }
+    // Runs evaluated as they trained have their evaluations too (summary.json names the
+    // last one).
+    let evals = Path::new(PAPER).join(name).join("evals.csv");
+    if evals.is_file() {
+        std::fs::copy(evals, to.join("evals.csv")).unwrap();
+    }
 }
 
 /// Every file under `dir` with its bytes, sorted.
