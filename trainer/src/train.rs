@@ -423,10 +423,13 @@ fn refuse_used_folder(dir: &Path, config_text: &str, clear: bool) -> Result<(), 
 /// Whether another trainer holds the lock of `dir` (which is never created here: a
 /// folder without a lock file is held by no one).
 fn held_by_another(dir: &Path) -> bool {
-    let Ok(file) = std::fs::OpenOptions::new()
-        .write(true)
-        .open(dir.join(LOCK_FILE))
-    else {
+    let path = dir.join(LOCK_FILE);
+    // Only a regular file (opening a FIFO of that name would wait for a reader);
+    // `lock_folder` refuses anything else.
+    if !std::fs::symlink_metadata(&path).is_ok_and(|m| m.file_type().is_file()) {
+        return false;
+    }
+    let Ok(file) = std::fs::OpenOptions::new().write(true).open(&path) else {
         return false;
     };
     matches!(file.try_lock(), Err(std::fs::TryLockError::WouldBlock))
@@ -435,6 +438,17 @@ fn held_by_another(dir: &Path) -> bool {
 /// Takes the run folder's lock, or says which folder another trainer holds.
 fn lock_folder(dir: &Path) -> Result<std::fs::File, Error> {
     let path = dir.join(LOCK_FILE);
+    if let Ok(meta) = std::fs::symlink_metadata(&path)
+        && !meta.file_type().is_file()
+    {
+        return Err(Error::InvalidConfig {
+            flag: "--out",
+            why: format!(
+                "{} is not a regular file (a trainer's lock is); remove it",
+                path.display()
+            ),
+        });
+    }
     let file = std::fs::OpenOptions::new()
         .create(true)
         .truncate(false)
@@ -1290,6 +1304,28 @@ mod tests {
             r => panic!("expected a refusal, got {:?}", r.map(|r| r.0)),
         }
         assert_eq!(contents(&dir), before);
+        let _ = std::fs::remove_dir_all(dir);
+    }
+
+    /// A lock file that is not a regular file (opening a FIFO for writing would wait for
+    /// a reader) is refused at once.
+    #[test]
+    fn a_lock_that_is_not_a_regular_file_is_refused_without_waiting() {
+        let dir = scratch("fifo-lock");
+        std::fs::create_dir_all(&dir).unwrap();
+        let made = std::process::Command::new("mkfifo")
+            .arg(dir.join(LOCK_FILE))
+            .status()
+            .unwrap();
+        assert!(made.success());
+        match train(small(&dir, 12), None) {
+            Err(Error::InvalidConfig { why, .. }) => {
+                assert!(why.contains("not a regular file"), "{why}")
+            }
+            other => panic!("expected a refusal, got {:?}", other.map(|r| r.0)),
+        }
+        // A resume there ends too (the folder holds no checkpoint), without waiting.
+        assert!(train(TrainConfig::default(), Some(&dir)).is_err());
         let _ = std::fs::remove_dir_all(dir);
     }
 
