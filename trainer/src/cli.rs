@@ -599,11 +599,17 @@ pub fn run(cli: Cli, matches: &clap::ArgMatches) -> anyhow::Result<()> {
     }
 }
 
+/// Whether the argument `id` was given on the command line (not a default or the
+/// environment).
+fn given_on_command_line(matches: &clap::ArgMatches, id: &str) -> bool {
+    matches.value_source(id) == Some(clap::parser::ValueSource::CommandLine)
+}
+
 /// The flags of a `perch train` command line that act beside the run's configuration
 /// (`--threads`, `--quantize` and its calibration flags), as given, for the command that
 /// continues an interrupted run.
 fn repeated_flags(args: &TrainArgs, matches: &clap::ArgMatches) -> Vec<String> {
-    let given = |id: &str| matches.value_source(id) == Some(clap::parser::ValueSource::CommandLine);
+    let given = |id: &str| given_on_command_line(matches, id);
     let mut flags = Vec::new();
     if given("threads") {
         flags.push(format!("--threads {}", args.config.threads));
@@ -642,9 +648,7 @@ fn given_flags(matches: &clap::ArgMatches) -> Vec<String> {
                     | "calibration_seed"
             )
         })
-        .filter(|id| {
-            matches.value_source(id.as_str()) == Some(clap::parser::ValueSource::CommandLine)
-        })
+        .filter(|id| given_on_command_line(matches, id.as_str()))
         .map(|id| format!("--{}", id.as_str().replace('_', "-")))
         .collect()
 }

@@ -333,17 +333,27 @@ pub const RUN_FILES: &[&str] = &[
 /// `flock` on this file, released by the operating system when the process ends).
 pub const LOCK_FILE: &str = ".perch.lock";
 
-/// Refuses a folder `--out` names unless it is new or empty (the lock file and a
-/// temporary of a run file, which a trainer that died may leave, aside), so no record of
-/// another run is ever overwritten and no folder of other files becomes a run. The
-/// message says what the folder holds: a run to resume, a run stopped before its first
-/// checkpoint, a record of a run, or other files.
+/// What a folder `--out` names may hold when a run starts there.
+#[derive(Debug, PartialEq, Eq)]
+enum OutFolder {
+    /// New, or empty (the lock file and temporaries of run files aside).
+    Empty,
+    /// The files (of [`RUN_FILES`]) of an attempt at this very run that stopped before
+    /// its first checkpoint; nothing else.
+    Attempt(Vec<&'static str>),
+}
+
+/// Classifies a folder `--out` names, refusing it unless it is new or empty (the lock
+/// file and a temporary of a run file, which a trainer that died may leave, aside), so no
+/// record of another run is ever overwritten and no folder of other files becomes a run.
+/// The message says what the folder holds: a run to resume, a run stopped before its
+/// first checkpoint, a record of a run, or other files.
 ///
 /// One case is taken: the files of an attempt at this very run (its `config.json` is
 /// `config_text`, byte for byte) that stopped before its first checkpoint, as a killed
-/// scheduler task leaves them. The same seed re-makes them, so with `clear` (under the
-/// folder's lock) they are removed and the run starts afresh.
-fn refuse_used_folder(dir: &Path, config_text: &str, clear: bool) -> Result<(), Error> {
+/// scheduler task leaves them. The same seed re-makes them, so the caller may clear them
+/// (under the folder's lock, [`clear_attempt`]) and start the run afresh.
+fn classify_out_folder(dir: &Path, config_text: &str) -> Result<OutFolder, Error> {
     let refuse = |why: String| Err(Error::InvalidConfig { flag: "--out", why });
     if dir.exists() && !dir.is_dir() {
         return refuse(format!("{} exists and is not a folder", dir.display()));
@@ -356,35 +366,23 @@ fn refuse_used_folder(dir: &Path, config_text: &str, clear: bool) -> Result<(), 
             dir.display()
         ));
     }
-    let records: Vec<&str> = RUN_FILES
+    let records: Vec<&'static str> = RUN_FILES
         .iter()
         .copied()
         .filter(|f| dir.join(f).exists())
         .collect();
     let unfinished = records.contains(&"config.json") && !records.contains(&"summary.json");
-    if unfinished
-        && std::fs::read(dir.join("config.json")).ok().as_deref() == Some(config_text.as_bytes())
-    {
-        if clear {
-            for f in &records {
-                let path = dir.join(f);
-                std::fs::remove_file(&path).map_err(Error::io(&path))?;
-            }
-            let _ = writeln!(
-                std::io::stderr(),
-                "perch: note: {} held an attempt at this same run that stopped before its first \
-                 checkpoint; starting it again",
-                dir.display()
-            );
-        }
-    } else if unfinished {
+    let same_run = unfinished
+        && std::fs::read(dir.join("config.json")).ok().as_deref() == Some(config_text.as_bytes());
+    if unfinished && !same_run {
         return refuse(format!(
             "{} holds {} of a run that stopped before its first checkpoint; delete them to \
              start that run again, or choose a new folder",
             dir.display(),
             records.join(", ")
         ));
-    } else if let Some(file) = records.first() {
+    }
+    if let (false, Some(file)) = (same_run, records.first()) {
         return refuse(format!(
             "{} already holds {file} of another run; choose a new folder",
             dir.display()
@@ -392,7 +390,7 @@ fn refuse_used_folder(dir: &Path, config_text: &str, clear: bool) -> Result<(), 
     }
     let Ok(entries) = std::fs::read_dir(dir) else {
         // Not there yet (or unreadable, which creating the run's files reports).
-        return Ok(());
+        return Ok(OutFolder::Empty);
     };
     let mut others = entries
         .filter_map(|e| e.ok())
@@ -402,7 +400,7 @@ fn refuse_used_folder(dir: &Path, config_text: &str, clear: bool) -> Result<(), 
                 && !RUN_FILES
                     .iter()
                     .any(|f| crate::atomic::is_temporary(name, f))
-                && !(unfinished && !clear && RUN_FILES.iter().any(|f| name == *f))
+                && !records.iter().any(|f| name == *f)
         });
     if let Some(first) = others.next() {
         let more = others.count();
@@ -417,6 +415,26 @@ fn refuse_used_folder(dir: &Path, config_text: &str, clear: bool) -> Result<(), 
             }
         ));
     }
+    Ok(if records.is_empty() {
+        OutFolder::Empty
+    } else {
+        OutFolder::Attempt(records)
+    })
+}
+
+/// Removes the files of an attempt at this run ([`OutFolder::Attempt`]) from `dir`, and
+/// says so. Called under the folder's lock.
+fn clear_attempt(dir: &Path, records: &[&str]) -> Result<(), Error> {
+    for f in records {
+        let path = dir.join(f);
+        std::fs::remove_file(&path).map_err(Error::io(&path))?;
+    }
+    let _ = writeln!(
+        std::io::stderr(),
+        "perch: note: {} held an attempt at this same run that stopped before its first \
+         checkpoint; starting it again",
+        dir.display()
+    );
     Ok(())
 }
 
@@ -641,7 +659,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
                 if held_by_another(dir) {
                     return Err(Error::FolderBusy { dir: dir.clone() });
                 }
-                refuse_used_folder(dir, &text, false)?;
+                classify_out_folder(dir, &text)?;
                 // An I/O error, so a full disk still reads as the machine's fault.
                 std::fs::create_dir_all(dir).map_err(|e| Error::Io {
                     path: dir.clone(),
@@ -654,7 +672,9 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
         };
         let lock = lock_folder(&dir)?;
         // Again under the lock: another trainer may have started here meanwhile.
-        refuse_used_folder(&dir, &text, true)?;
+        if let OutFolder::Attempt(records) = classify_out_folder(&dir, &text)? {
+            clear_attempt(&dir, &records)?;
+        }
         write_config(&dir, &config)?;
         let mut run = Self::build(config, dir, None)?;
         run.lock = Some(lock);
