@@ -3,7 +3,8 @@
 //! One module per section of the page, in page order: `solve` (the criterion and the
 //! table of times to solve), `comparison` (PER vs uniform), `after_solve` (PER vs
 //! uniform paired by seed; then, after `ablation`'s table of PER's parts one at a time,
-//! the stability measure after the first solve), `every_run`, `machines`,
+//! the stability measure after the first solve), `noise_free` (the evaluations without
+//! exploration noise), `every_run`, `machines`,
 //! `after_solve`'s compute, `curves` (learning curves), `sampling` (ranks and ages of sampled
 //! transitions), `falls` (terminal transitions in the buffers) and `configurations`
 //! (the main configuration); the unfinished and skipped runs close it. Below them:
@@ -40,6 +41,7 @@ mod falls;
 mod groups;
 mod intervals;
 mod machines;
+mod noise_free;
 mod plot_runs;
 mod runs;
 mod sampling;
@@ -199,6 +201,7 @@ fn paper_page(
     after_solve::write_paired(&mut md, &groups);
     ablation::write_ablations(&mut md, &groups);
     after_solve::write_after_solve(&mut md, &groups);
+    noise_free::write_noise_free(&mut md, &groups);
     every_run::write_every_run(&mut md, &groups);
     machines::write_machines(&mut md, &groups);
     after_solve::write_compute(&mut md, "## Compute", &groups);

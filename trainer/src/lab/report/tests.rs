@@ -394,3 +394,76 @@ fn ablation_rows_are_paired_by_seed_against_their_reference() {
         .unwrap();
     assert_eq!(line.split('|').nth(8).unwrap().trim(), "2 / 1 / 0 (1.000)");
 }
+
+/// The evaluations without noise on constructed runs: a run's time is the step of its
+/// first evaluation at the threshold (censored at its budget when none is), its share
+/// the fraction there; PER is compared with uniform by those times, and a page of runs
+/// without evaluations has no such section.
+#[test]
+fn noise_free_evaluations_are_timed_by_the_first_at_the_threshold() {
+    use super::noise_free::{noise_free, write_noise_free};
+    let evaluated = |replay: &str, seed: u64, returns: &[f64]| {
+        let mut r = run(config(replay, 10_000, 32, 0.01), seed, None, 900);
+        r.evals = returns
+            .iter()
+            .enumerate()
+            .map(|(i, &mean_return)| crate::runlog::EvalRow {
+                total_steps: 20_000 * (i as u64 + 1),
+                episode: 0,
+                mean_return,
+                std_return: 0.0,
+                min_return: mean_return,
+                max_return: mean_return,
+                mean_length: 0.0,
+            })
+            .collect();
+        r
+    };
+    let late = evaluated("rank", 0, &[100.0, 949.9, 950.0, 400.0]);
+    let (time, share) = noise_free(&late, 950.0).unwrap();
+    assert_eq!((time.value, time.censored, share), (60_000.0, false, 0.25));
+    // Never at the threshold: censored at the run's 450,000 steps (900 episodes of 500).
+    let never = evaluated("rank", 1, &[100.0, 200.0]);
+    let (time, share) = noise_free(&never, 950.0).unwrap();
+    assert_eq!((time.value, time.censored, share), (450_000.0, true, 0.0));
+    // Not evaluated, or not finished: no record.
+    assert_eq!(noise_free(&evaluated("rank", 2, &[]), 950.0), None);
+    let mut unfinished = evaluated("rank", 3, &[1000.0]);
+    unfinished.summary = None;
+    assert_eq!(noise_free(&unfinished, 950.0), None);
+
+    let runs = vec![
+        late,
+        never,
+        evaluated("uniform", 0, &[1000.0, 1000.0]),
+        evaluated("uniform", 1, &[990.0, 10.0]),
+    ];
+    let mut md = String::new();
+    write_noise_free(&mut md, &group_runs(&runs));
+    let cells = |label: &str| {
+        md.lines()
+            .find(|l| l.starts_with(&format!("| {label} |")))
+            .unwrap_or_else(|| panic!("no row {label} in {md}"))
+            .trim_matches('|')
+            .split('|')
+            .map(|c| c.trim().to_string())
+            .collect::<Vec<_>>()
+    };
+    let per = cells("PER, main");
+    assert_eq!(per[2], "1 / 2");
+    // Type-7 quantiles between a time and a censored one are bounds (`stats`).
+    assert_eq!(per[3], "> 255,000 [> 157,500 – > 352,500]");
+    assert_eq!(per[5], "12% [0% – 25%]");
+    let uniform = cells("uniform, main");
+    assert_eq!(uniform[2], "2 / 2");
+    assert_eq!(uniform[5], "75% [50% – 100%]");
+    // Both uniform runs first reach it at 20,000, before either PER run.
+    let main = cells("main");
+    assert_eq!(main[1], "0.00 [0.00 – 0.00]");
+    assert_eq!(main[3], "> 255,000");
+    assert_eq!(main[4], "20,000");
+
+    let mut none = String::new();
+    write_noise_free(&mut none, &group_runs(&grid()));
+    assert_eq!(none, "");
+}
