@@ -97,6 +97,27 @@ impl Group<'_> {
     }
 }
 
+/// The group's solve threshold, or the task's when its `config.json` has none.
+pub(super) fn threshold(g: &Group<'_>, task: &str) -> f64 {
+    g.number("solve_threshold").unwrap_or_else(|| {
+        perch_tasks::Task::find(task).map_or(f64::INFINITY, |t| t.spec().solve_threshold)
+    })
+}
+
+/// When `run`'s deterministic evaluations first reached `threshold`: the training steps
+/// at the first evaluation whose mean return is at or above it (a NaN mean never is),
+/// else censored at its last evaluation (at the steps it ran, if it has none), the last
+/// point at which it is known not to have reached it.
+pub(super) fn reach_time(run: &RunData, threshold: f64) -> Obs {
+    match run.evals.iter().find(|e| e.mean_return >= threshold) {
+        Some(e) => Obs::solved(e.total_steps as f64),
+        None => Obs::censored(run.evals.last().map_or_else(
+            || run.summary.as_ref().map_or(0, |s| s.total_steps),
+            |e| e.total_steps,
+        ) as f64),
+    }
+}
+
 /// A run's time to solve, in episodes (`steps == false`) or environment steps: censored
 /// at what it ran unless its summary says it solved and when.
 pub(super) fn solve_time(s: &Summary, steps: bool) -> Obs {

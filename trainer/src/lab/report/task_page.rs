@@ -25,7 +25,7 @@
 use super::comparison::{pairs, test_cells, write_smallest_p};
 use super::curves::{mean_and_se, trailing_means};
 use super::every_run::run_cell;
-use super::groups::{Group, group_runs_around};
+use super::groups::{Group, group_runs_around, reach_time, threshold};
 use super::runs::RunData;
 use super::stats::{Obs, Quantile, quantile};
 use super::text::{median_iqr, quantile_text, thousands};
@@ -116,24 +116,6 @@ fn write_task(
     write_runs(md, groups, threshold);
     super::after_solve::write_compute(md, &format!("### {task}: compute"), groups);
     write_curves(md, task, groups, threshold, fig_dir, figures)
-}
-
-/// The group's solve threshold, or the task's when its `config.json` has none.
-fn threshold(g: &Group<'_>, task: &str) -> f64 {
-    g.number("solve_threshold").unwrap_or_else(|| {
-        perch_tasks::Task::find(task).map_or(f64::INFINITY, |t| t.spec().solve_threshold)
-    })
-}
-
-/// When `run` first reached `threshold` in an evaluation (see the module doc).
-fn reach_time(run: &RunData, threshold: f64) -> Obs {
-    match run.evals.iter().find(|e| e.mean_return >= threshold) {
-        Some(e) => Obs::solved(e.total_steps as f64),
-        None => Obs::censored(run.evals.last().map_or_else(
-            || run.summary.as_ref().map_or(0, |s| s.total_steps),
-            |e| e.total_steps,
-        ) as f64),
-    }
 }
 
 fn reach_times(g: &Group<'_>, threshold: f64) -> Vec<Obs> {

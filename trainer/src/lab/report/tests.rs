@@ -396,9 +396,10 @@ fn ablation_rows_are_paired_by_seed_against_their_reference() {
 }
 
 /// The evaluations without noise on constructed runs: a run's time is the step of its
-/// first evaluation at the threshold (censored at its budget when none is), its share
-/// the fraction there; PER is compared with uniform by those times, and a page of runs
-/// without evaluations has no such section.
+/// first evaluation at the threshold (censored at its last evaluation when none is), its
+/// share the fraction there (a NaN mean below); a run never evaluated is left out; PER is
+/// compared with uniform by those times; a page of runs without evaluations has no such
+/// section.
 #[test]
 fn noise_free_evaluations_are_timed_by_the_first_at_the_threshold() {
     use super::noise_free::{noise_free, write_noise_free};
@@ -422,21 +423,25 @@ fn noise_free_evaluations_are_timed_by_the_first_at_the_threshold() {
     let late = evaluated("rank", 0, &[100.0, 949.9, 950.0, 400.0]);
     let (time, share) = noise_free(&late, 950.0).unwrap();
     assert_eq!((time.value, time.censored, share), (60_000.0, false, 0.25));
-    // Never at the threshold: censored at the run's 450,000 steps (900 episodes of 500).
-    let never = evaluated("rank", 1, &[100.0, 200.0]);
+    // Never at the threshold: censored at its last evaluation, 80,000.
+    let never = evaluated("rank", 1, &[100.0, 200.0, 300.0, 400.0]);
     let (time, share) = noise_free(&never, 950.0).unwrap();
-    assert_eq!((time.value, time.censored, share), (450_000.0, true, 0.0));
+    assert_eq!((time.value, time.censored, share), (80_000.0, true, 0.0));
     // Not evaluated, or not finished: no record.
     assert_eq!(noise_free(&evaluated("rank", 2, &[]), 950.0), None);
     let mut unfinished = evaluated("rank", 3, &[1000.0]);
     unfinished.summary = None;
     assert_eq!(noise_free(&unfinished, 950.0), None);
+    // A NaN mean is below the threshold and counts in the share.
+    let (time, share) = noise_free(&evaluated("uniform", 1, &[990.0, f64::NAN]), 950.0).unwrap();
+    assert_eq!((time.value, share), (20_000.0, 0.5));
 
     let runs = vec![
         late,
         never,
+        evaluated("rank", 2, &[]),
         evaluated("uniform", 0, &[1000.0, 1000.0]),
-        evaluated("uniform", 1, &[990.0, 10.0]),
+        evaluated("uniform", 1, &[990.0, f64::NAN]),
     ];
     let mut md = String::new();
     write_noise_free(&mut md, &group_runs(&runs));
@@ -450,18 +455,25 @@ fn noise_free_evaluations_are_timed_by_the_first_at_the_threshold() {
             .collect::<Vec<_>>()
     };
     let per = cells("PER, main");
-    assert_eq!(per[2], "1 / 2");
+    // Two of PER's three runs were evaluated.
+    assert_eq!((per[1].as_str(), per[2].as_str()), ("2", "1 / 2"));
     // Type-7 quantiles between a time and a censored one are bounds (`stats`).
-    assert_eq!(per[3], "> 255,000 [> 157,500 – > 352,500]");
-    assert_eq!(per[5], "12% [0% – 25%]");
+    assert_eq!(per[3], "> 70,000 [> 65,000 – > 75,000]");
+    assert_eq!(per[5], "12.5% [0.0% – 25.0%]");
+    // Neither evaluated run solved by its training average: censored at 450,000 steps.
+    assert_eq!(per[6], "> 450,000");
     let uniform = cells("uniform, main");
     assert_eq!(uniform[2], "2 / 2");
-    assert_eq!(uniform[5], "75% [50% – 100%]");
-    // Both uniform runs first reach it at 20,000, before either PER run.
+    assert_eq!(uniform[3], "20,000 [20,000 – 20,000]");
+    assert_eq!(uniform[4], "[20,000 – 20,000]");
+    assert_eq!(uniform[5], "75.0% [50.0% – 100.0%]");
+    // Both uniform runs first reach it at 20,000, before either PER run: P = 0, and with
+    // 2 runs against 2 no p below 1/3.
     let main = cells("main");
-    assert_eq!(main[1], "0.00 [0.00 – 0.00]");
-    assert_eq!(main[3], "> 255,000");
-    assert_eq!(main[4], "20,000");
+    assert_eq!(main[1], "2, 2");
+    assert_eq!(main[2], "0.00 [0.00 – 0.00]");
+    assert_eq!(main[4], "0.333");
+    assert_eq!((main[5].as_str(), main[6].as_str()), ("> 70,000", "20,000"));
 
     let mut none = String::new();
     write_noise_free(&mut none, &group_runs(&grid()));
