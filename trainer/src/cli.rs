@@ -369,9 +369,21 @@ pub struct EvalArgs {
     /// Episodes to run.
     #[arg(long, default_value_t = 100)]
     pub episodes: u64,
-    /// Seed of the episodes' reset noise.
+    /// Seed of the episodes' reset noise (and of the action noise, with --ou-sigma).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Act under Ornstein–Uhlenbeck noise of this volatility (action units), added to
+    /// each action and clamped to the task's bounds, as `perch train`'s episodes act:
+    /// how well the controller holds under actuator noise [default: no noise].
+    #[arg(long, value_name = "SIGMA")]
+    pub ou_sigma: Option<f64>,
+    /// The noise's mean-reversion rate θ (with --ou-sigma; `perch train`'s default).
+    #[arg(long, default_value_t = 0.15, requires = "ou_sigma")]
+    pub ou_theta: f64,
+    /// The noise's time step per environment step (with --ou-sigma; `perch train`'s
+    /// default).
+    #[arg(long, default_value_t = 1.0, requires = "ou_sigma")]
+    pub ou_dt: f64,
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,
@@ -722,21 +734,37 @@ fn warn_resume_ignores(dir: &std::path::Path, given: &[String]) -> anyhow::Resul
 /// `perch eval`: the blob's statistics on its task (module doc).
 fn eval(args: &EvalArgs) -> anyhow::Result<()> {
     ensure!(args.episodes > 0, "--episodes must be at least 1");
+    let noise = args.ou_sigma.map(|sigma| perch_trainer::eval::Noise {
+        theta: args.ou_theta,
+        sigma,
+        dt: args.ou_dt,
+    });
+    if let Some(noise) = &noise {
+        // Before the blob is read: a bad flag is the command line's fault, not the blob's.
+        noise.validate()?;
+    }
     let bytes = perch_tasks::blob::read_blob(&args.blob)?;
     let report = perch_trainer::eval::evaluate_with(
         &bytes,
         args.task.as_deref(),
         args.episodes,
         args.seed,
+        noise,
         |_| {},
     )
     .with_context(|| format!("evaluating {}", args.blob.display()))?;
     if args.json {
         say!("{}", serde_json::to_string(&report)?)?;
     } else {
+        let noise = report.noise.map_or(String::new(), |n| {
+            format!(
+                ", under OU noise σ {} (θ {}, dt {})",
+                n.sigma, n.theta, n.dt
+            )
+        });
         say!(
-            "{} {} (task {}, {} training steps), {} episode{}: return {:.1} (std {:.1}, min \
-             {:.1}, max {:.1}), mean length {:.1}",
+            "{} {} (task {}, {} training steps), {} episode{}{noise}: return {:.1} (std {:.1}, \
+             min {:.1}, max {:.1}), mean length {:.1}",
             report.shape,
             report.data_type,
             report.task,

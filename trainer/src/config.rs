@@ -489,51 +489,7 @@ impl TrainConfig {
                 format!("must be >= 0, got {}", self.priority_eps),
             );
         }
-        if !(self.ou_theta >= 0.0 && self.ou_theta.is_finite()) {
-            return bad("--ou-theta", format!("must be >= 0, got {}", self.ou_theta));
-        }
-        if !(self.ou_dt > 0.0 && self.ou_dt.is_finite()) {
-            return bad("--ou-dt", format!("must be > 0, got {}", self.ou_dt));
-        }
-        if !(self.ou_sigma >= 0.0 && self.ou_sigma.is_finite()) {
-            return bad("--ou-sigma", format!("must be >= 0, got {}", self.ou_sigma));
-        }
-        // The noise runs in f32: a value that is finite here but not there is refused by
-        // its own flag, not by the noise's constructor in the middle of a run.
-        for (flag, v) in [
-            ("--ou-theta", self.ou_theta),
-            ("--ou-dt", self.ou_dt),
-            ("--ou-sigma", self.ou_sigma),
-        ] {
-            if !(v as f32).is_finite() {
-                return bad(
-                    flag,
-                    format!("{v} is beyond the f32 range the noise runs in"),
-                );
-            }
-        }
-        // The Euler step multiplies the deviation from the mean by 1 − θ·dt, so it grows
-        // without bound (to infinity, then NaN actions) once θ·dt ≥ 2; and σ·√dt must be
-        // representable.
-        if self.ou_theta * self.ou_dt >= 2.0 {
-            return bad(
-                "--ou-theta",
-                format!(
-                    "--ou-theta {} × --ou-dt {} must be below 2, or the noise's Euler step \
-                     diverges",
-                    self.ou_theta, self.ou_dt
-                ),
-            );
-        }
-        if !((self.ou_sigma as f32) * (self.ou_dt as f32).sqrt()).is_finite() {
-            return bad(
-                "--ou-sigma",
-                format!(
-                    "--ou-sigma {} × √(--ou-dt {}) is beyond the f32 range",
-                    self.ou_sigma, self.ou_dt
-                ),
-            );
-        }
+        validate_ou(self.ou_theta, self.ou_sigma, self.ou_dt)?;
         if self.batch_size == 0 {
             return bad("--batch-size", "must be at least 1".into());
         }
@@ -679,6 +635,60 @@ impl Default for TrainConfig {
         }
         Flags::parse_from(["perch"]).config
     }
+}
+
+/// Checks Ornstein–Uhlenbeck parameters as the flags `--ou-theta`, `--ou-sigma` and
+/// `--ou-dt` give them (of `perch train` and of `perch eval`): finite, θ and σ ≥ 0, dt > 0,
+/// representable in the f32 the noise runs in, and θ·dt < 2 (where the Euler step stops
+/// diverging). The error names the flag.
+pub fn validate_ou(theta: f64, sigma: f64, dt: f64) -> Result<(), Error> {
+    let bad = |flag: &'static str, why: String| Err(Error::InvalidConfig { flag, why });
+    if !(theta >= 0.0 && theta.is_finite()) {
+        return bad("--ou-theta", format!("must be >= 0, got {}", theta));
+    }
+    if !(dt > 0.0 && dt.is_finite()) {
+        return bad("--ou-dt", format!("must be > 0, got {}", dt));
+    }
+    if !(sigma >= 0.0 && sigma.is_finite()) {
+        return bad("--ou-sigma", format!("must be >= 0, got {}", sigma));
+    }
+    // The noise runs in f32: a value that is finite here but not there is refused by
+    // its own flag, not by the noise's constructor in the middle of a run.
+    for (flag, v) in [
+        ("--ou-theta", theta),
+        ("--ou-dt", dt),
+        ("--ou-sigma", sigma),
+    ] {
+        if !(v as f32).is_finite() {
+            return bad(
+                flag,
+                format!("{v} is beyond the f32 range the noise runs in"),
+            );
+        }
+    }
+    // The Euler step multiplies the deviation from the mean by 1 − θ·dt, so it grows
+    // without bound (to infinity, then NaN actions) once θ·dt ≥ 2; and σ·√dt must be
+    // representable.
+    if theta * dt >= 2.0 {
+        return bad(
+            "--ou-theta",
+            format!(
+                "--ou-theta {} × --ou-dt {} must be below 2, or the noise's Euler step \
+                 diverges",
+                theta, dt
+            ),
+        );
+    }
+    if !((sigma as f32) * (dt as f32).sqrt()).is_finite() {
+        return bad(
+            "--ou-sigma",
+            format!(
+                "--ou-sigma {} × √(--ou-dt {}) is beyond the f32 range",
+                sigma, dt
+            ),
+        );
+    }
+    Ok(())
 }
 
 #[cfg(test)]

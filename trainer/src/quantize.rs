@@ -73,7 +73,7 @@ pub fn quantize_int8(blob: &[u8], episodes: u64, seed: u64) -> Result<Quantized,
         let actor = decode_boxed::<OBS, ACT>(blob)?;
         let mut seen: Vec<[f32; OBS]> = Vec::new();
         let mut env = task.make(seed)?;
-        let policy = |obs: &[f64]| {
+        let policy = |obs: &[f64], _step: usize| {
             let mut x = [0.0f32; OBS];
             for (xi, o) in x.iter_mut().zip(obs) {
                 *xi = *o as f32;

@@ -336,7 +336,8 @@ pub const LOCK_FILE: &str = ".perch.lock";
 /// What a folder `--out` names may hold when a run starts there.
 #[derive(Debug, PartialEq, Eq)]
 enum OutFolder {
-    /// New, or empty (the lock file and temporaries of run files aside).
+    /// New, or empty (the lock file and temporaries of run files aside); or a folder
+    /// that cannot be listed and holds none of the run's files.
     Empty,
     /// The files (of [`RUN_FILES`]) of an attempt at this very run that stopped before
     /// its first checkpoint; nothing else.
@@ -388,9 +389,15 @@ fn classify_out_folder(dir: &Path, config_text: &str) -> Result<OutFolder, Error
             dir.display()
         ));
     }
+    let found = if records.is_empty() {
+        OutFolder::Empty
+    } else {
+        OutFolder::Attempt(records.clone())
+    };
     let Ok(entries) = std::fs::read_dir(dir) else {
-        // Not there yet (or unreadable, which creating the run's files reports).
-        return Ok(OutFolder::Empty);
+        // Not there yet, or not listable (which creating the run's files reports): what
+        // could be seen of it is all there is to say.
+        return Ok(found);
     };
     let mut others = entries
         .filter_map(|e| e.ok())
@@ -415,11 +422,7 @@ fn classify_out_folder(dir: &Path, config_text: &str) -> Result<OutFolder, Error
             }
         ));
     }
-    Ok(if records.is_empty() {
-        OutFolder::Empty
-    } else {
-        OutFolder::Attempt(records)
-    })
+    Ok(found)
 }
 
 /// Removes the files of an attempt at this run ([`OutFolder::Attempt`]) from `dir`, and
@@ -759,7 +762,7 @@ impl<const OBS: usize, const ACT: usize> Run<OBS, ACT> {
             return Ok(());
         };
         let agent = &mut self.learner.agent;
-        let policy = |obs: &[f64]| {
+        let policy = |obs: &[f64], _step: usize| {
             let mut action = [0.0f32; ACT];
             for (a, m) in action.iter_mut().zip(agent.act(&to_array::<OBS>(obs))) {
                 *a = *m;

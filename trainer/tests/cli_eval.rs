@@ -1,7 +1,8 @@
 //! `perch eval` end to end: runs the real binary on blobs written here with perch-core and
 //! checks what it prints (the blob's task, shape and training steps; the spread labelled as
-//! the standard deviation), and its refusals (unbounded input, a blob of another task, a
-//! truncated blob whose cause is printed once).
+//! the standard deviation, the action noise when asked for), and its refusals (unbounded
+//! input, a blob of another task, a truncated blob whose cause is printed once, bad noise
+//! flags).
 
 use std::io::Read;
 use std::path::PathBuf;
@@ -227,4 +228,50 @@ fn a_huge_episode_count_does_not_crash() {
         .read_to_string(&mut err)
         .unwrap();
     assert!(status.is_none(), "exited with {status:?}: {err}");
+}
+
+/// `--ou-sigma` says the noise in the text and the JSON (null without it); its other
+/// flags need it, and a bad value is refused naming its flag before the blob is read.
+#[test]
+fn noise_is_shown_when_asked_for_and_its_flags_are_checked() {
+    let path = temp_file("noisy.perch", &blob("inverted-pendulum", 1));
+    let path = path.to_str().unwrap();
+    let text = stdout_of(&perch(&[
+        "eval",
+        path,
+        "--episodes",
+        "2",
+        "--ou-sigma",
+        "0.5",
+    ]));
+    assert!(
+        text.contains("under OU noise σ 0.5 (θ 0.15, dt 1)"),
+        "{text}"
+    );
+    let json = |extra: &[&str]| -> serde_json::Value {
+        let args = [&["eval", path, "--episodes", "2", "--json"], extra].concat();
+        serde_json::from_str(&stdout_of(&perch(&args))).unwrap()
+    };
+    assert_eq!(json(&[])["noise"], serde_json::Value::Null);
+    let noisy = json(&["--ou-sigma", "0.5", "--ou-theta", "0.3"]);
+    assert_eq!(noisy["noise"]["sigma"], 0.5);
+    assert_eq!(noisy["noise"]["theta"], 0.3);
+    // The same seed, the same noisy episodes.
+    assert_eq!(noisy, json(&["--ou-sigma", "0.5", "--ou-theta", "0.3"]));
+
+    let out = perch(&["eval", path, "--ou-theta", "0.3"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--ou-sigma"));
+    let missing = "no-such-blob.perch";
+    let err = failure(&perch(&["eval", missing, "--ou-sigma", "-1"]));
+    assert!(err.contains("--ou-sigma: must be >= 0"), "{err}");
+    let err = failure(&perch(&[
+        "eval",
+        path,
+        "--ou-sigma",
+        "0.2",
+        "--ou-dt",
+        "20",
+    ]));
+    assert!(err.contains("--ou-theta"), "{err}");
 }
