@@ -107,7 +107,7 @@ pub enum Command {
     /// replay until solved or a limit.
     Train(Box<TrainArgs>),
     /// Evaluate an exported blob through perch-core's deployed actor (float or int8, as
-    /// the blob says), without noise.
+    /// the blob says), without noise (or with `--ou-sigma`).
     Eval(EvalArgs),
     /// Convert an exported float blob: `--quantize int8` writes an int8 blob, its
     /// activation ranges calibrated on evaluation episodes of the float policy.
