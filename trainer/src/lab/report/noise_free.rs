@@ -28,7 +28,7 @@ use super::groups::{Group, reach_time, solve_time, threshold};
 use super::intervals::{median_interval_text, sooner_text};
 use super::runs::RunData;
 use super::stats::{Obs, quantile, smallest_p};
-use super::text::{median_iqr, p_text, quantile_text};
+use super::text::{median_iqr, quantile_text, smallest_p_text};
 use std::fmt::Write as _;
 
 /// One run's record against `threshold`: the time to its first evaluation at the
@@ -159,7 +159,7 @@ pub(super) fn write_noise_free(md: &mut String, groups: &[Group<'_>]) {
             p.len(),
             u.len(),
             sooner_text(&p, &u),
-            p_text(smallest_p(p.len(), u.len())),
+            smallest_p_text(smallest_p(p.len(), u.len())),
             quantile_text(quantile(&p, 0.5)),
             quantile_text(quantile(&u, 0.5)),
         );
