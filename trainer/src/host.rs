@@ -2,10 +2,10 @@
 //! ([`Machine`], the record, belongs to the run folder: [`crate::runlog`]): the CPU's
 //! model name, the instruction set the numeric kernels dispatch to and the cache sizes.
 //!
-//! Why it is recorded: the same seed and configuration give the same run bit for bit on
-//! the same machine, but not across CPUs that differ in instruction set (gemm picks a
-//! 512-bit or a 256-bit kernel at run time) or, possibly, in cache sizes (gemm's blocking
-//! is derived from them).
+//! Why it is recorded: perch's fixed-order kernels make the same run bit for bit on
+//! every x86-64 CPU with FMA, so the record is what shows a grid's runs came from several
+//! machines without differing; runs of earlier versions (gemm's kernels, picked by CPU)
+//! did differ across instruction sets, and the record tells those apart.
 //!
 //! Invariant: [`Machine::this`] never fails. What cannot be read (no `/proc/cpuinfo`, no
 //! cache entries in sysfs) is recorded as `unknown` or left out, never guessed.

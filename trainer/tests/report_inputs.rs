@@ -14,13 +14,8 @@ use std::time::{Duration, Instant};
 
 const EXE: &str = env!("CARGO_BIN_EXE_perch");
 const PAPER: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/runs/paper");
-const PER_MAIN: &str = "inverted-pendulum__rank__main__6b958e46__0";
-const UNIFORM_MAIN: &str = "inverted-pendulum__uniform__main__7bc28d67__0";
-/// A kept run with evaluations (`evals.csv`).
-const EVALUATED: &str = concat!(
-    env!("CARGO_MANIFEST_DIR"),
-    "/../docs/runs/paper-next/inverted-pendulum__rank__main__49b0ad5a__0"
-);
+const PER_MAIN: &str = "inverted-pendulum__rank__main__49b0ad5a__0";
+const UNIFORM_MAIN: &str = "inverted-pendulum__uniform__main__a8285264__0";
 
 /// Runs `perch args`, killing it (and failing) if it takes longer than a minute.
 fn perch(args: &[&Path]) -> Output {
@@ -457,26 +452,13 @@ fn a_summary_its_logs_disagree_with_is_skipped() {
     std::fs::write(short.join("episodes.csv"), cut).unwrap();
     // evals.csv of another run: its last mean is not summary.json's final_eval.
     let other = root.join("other-eval");
-    let evals = |to: &Path| {
-        for f in [
-            "config.json",
-            "episodes.csv",
-            "sampling.csv",
-            "summary.json",
-            "evals.csv",
-        ] {
-            std::fs::copy(Path::new(EVALUATED).join(f), to.join(f)).unwrap();
-        }
-    };
-    std::fs::create_dir_all(&other).unwrap();
-    evals(&other);
+    copy_run(PER_MAIN, &other); // it was evaluated as it trained: it has evals.csv
     let text = std::fs::read_to_string(other.join("evals.csv")).unwrap();
     let (head, last) = text.trim_end().rsplit_once('\n').unwrap();
     let last = last.replace(",1000,0,", ",999.5,0.5,");
     std::fs::write(other.join("evals.csv"), format!("{head}\n{last}\n")).unwrap();
     let gone = root.join("no-evals");
-    std::fs::create_dir_all(&gone).unwrap();
-    evals(&gone);
+    copy_run(PER_MAIN, &gone);
     std::fs::remove_file(gone.join("evals.csv")).unwrap();
     let page = root.join("page/results.md");
     let (said, warned) = ok(&[Path::new("report"), &root, Path::new("--out"), &page]);

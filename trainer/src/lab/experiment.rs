@@ -1076,9 +1076,8 @@ mod tests {
     }
 
     /// The committed task records' folder names are the names today's task grid gives
-    /// its runs: a new setting (or a new default) changed no configuration's hash. (The
-    /// paper grid's records predate `--eval-every`, whose keys changed every hash; the
-    /// re-made grid's are checked below.)
+    /// its runs: a new setting (or a new default) changed no configuration's hash (the
+    /// paper grid's are checked below).
     #[test]
     fn the_committed_task_runs_are_runs_of_todays_grid() {
         let plan = task_plan(&[], Some(10), false, &[]).unwrap();
@@ -1104,8 +1103,8 @@ mod tests {
         assert!(seen >= min, "{seen} runs in docs/runs/{folder}");
     }
 
-    /// The records of the paper grid and its ablations being re-made in one folder
-    /// (docs/runs/paper-next) are runs of today's `perch experiment paper` or
+    /// The records of the paper grid and its ablations, kept in one folder
+    /// (docs/runs/paper), are runs of today's `perch experiment paper` or
     /// `perch experiment ablations`: a setting that changed their hash would orphan them.
     #[test]
     fn the_kept_runs_of_the_new_paper_grid_are_runs_of_todays_grid() {
@@ -1120,7 +1119,7 @@ mod tests {
         })
         .unwrap();
         let ablations = ablation_plan_seeds(10);
-        assert_kept_runs_are_of(&[&plan, &ablations], "paper-next", 4);
+        assert_kept_runs_are_of(&[&plan, &ablations], "paper", 119);
     }
 
     /// A sensitivity point gets its further seeds only when all its first runs of both

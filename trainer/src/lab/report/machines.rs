@@ -64,9 +64,10 @@ pub(super) fn write_machines(md: &mut String, groups: &[Group<'_>]) {
     let _ = writeln!(
         md,
         "The finished runs come from {} machines (as each run's `summary.json` records it). \
-         The same seed makes a different run on CPUs that differ in instruction set, so a \
-         seed's run is reproducible only on its own kind of machine; each run is still a fair \
-         sample of its configuration.\n",
+         perch's fixed-order kernels make the same run bit for bit on every x86-64 CPU with \
+         FMA, whatever its instruction set, so for their runs the machine is a record, not a \
+         difference; runs of earlier versions (gemm's kernels, chosen by CPU) differ between \
+         CPUs that differ in instruction set, each still a fair sample of its configuration.\n",
         machines.len()
     );
     let _ = writeln!(md, "| | machine | finished runs |");
