@@ -20,7 +20,9 @@
 //! - an environment step error ends the evaluation with that error.
 
 use crate::error::Error;
+use crate::learn::with_noise;
 use crate::train::episode_seed;
+use crate::train::to_array;
 use perch_core::blob;
 use perch_core::noise::{OrnsteinUhlenbeck, OuParams};
 use perch_core::shipped::{ShippedActor, decode_boxed_any};
@@ -216,27 +218,23 @@ fn run<const OBS: usize, const ACT: usize>(
 ) -> Result<Running, Error> {
     let mut env = task.make(seed)?;
     let bounds = env.action_bounds();
+    let (low, high): ([f32; ACT], [f32; ACT]) = (to_array(&bounds.low), to_array(&bounds.high));
     let mut ou = match noise {
         Some(n) => Some(OrnsteinUhlenbeck::<ACT>::new(n.params())?),
         None => None,
     };
     let mut rng = rand_pcg::Pcg64::seed_from_u64(episode_seed(seed, NOISE_STREAM));
     let policy = |obs: &[f64], step: usize| {
-        let mut x = [0.0f32; OBS];
-        for (xi, o) in x.iter_mut().zip(obs) {
-            *xi = *o as f32;
-        }
-        let mut action = actor.forward(&x);
-        if let Some(ou) = ou.as_mut() {
-            if step == 0 {
-                ou.reset();
+        let action = actor.forward(&to_array(obs));
+        match ou.as_mut() {
+            Some(ou) => {
+                if step == 0 {
+                    ou.reset();
+                }
+                with_noise(&action, &ou.sample(&mut rng), &low, &high)
             }
-            let n = ou.sample(&mut rng);
-            for (i, a) in action.iter_mut().enumerate() {
-                *a = (*a + n[i]).clamp(bounds.low[i] as f32, bounds.high[i] as f32);
-            }
+            None => action,
         }
-        action
     };
     rollouts(&mut *env, episodes, seed, false, policy, on_episode)
 }

@@ -64,6 +64,21 @@ pub(crate) fn beta(config: &TrainConfig, total_steps: u64) -> f32 {
     (config.beta0 + (1.0 - config.beta0) * frac) as f32
 }
 
+/// An exploring action: `mu` plus `noise`, each component clamped to its bounds. Training
+/// episodes act so, and `perch eval --ou-sigma` acts as they do.
+pub(crate) fn with_noise<const ACT: usize>(
+    mu: &[f32],
+    noise: &[f32; ACT],
+    low: &[f32; ACT],
+    high: &[f32; ACT],
+) -> [f32; ACT] {
+    let mut action = [0.0f32; ACT];
+    for i in 0..ACT {
+        action[i] = (mu[i] + noise[i]).clamp(low[i], high[i]);
+    }
+    action
+}
+
 /// Whether the actor (and its target) take a step in update `update` (from 0): not during
 /// the critic-only warm-up of `--actor-delay` updates.
 pub(crate) fn actor_trains(config: &TrainConfig, update: u64) -> bool {
@@ -138,10 +153,7 @@ impl<const OBS: usize, const ACT: usize> Learner<OBS, ACT> {
             }
         } else {
             let noise = self.noise.sample(&mut self.explore_rng);
-            let mu = self.agent.act(obs);
-            for i in 0..ACT {
-                action[i] = (mu[i] + noise[i]).clamp(low[i], high[i]);
-            }
+            action = with_noise(self.agent.act(obs), &noise, low, high);
         }
         action
     }

@@ -572,7 +572,8 @@ fn streams(seed: u64) -> [Pcg64; 4] {
     [0, 1, 2, 3].map(|k| Pcg64::seed_from_u64(episode_seed(seed, u64::MAX - k)))
 }
 
-fn to_array<const N: usize>(v: &[f64]) -> [f32; N] {
+/// The first `N` values of `v` (zeros past its end) as f32.
+pub(crate) fn to_array<const N: usize>(v: &[f64]) -> [f32; N] {
     let mut out = [0.0f32; N];
     for (o, x) in out.iter_mut().zip(v) {
         *o = *x as f32;

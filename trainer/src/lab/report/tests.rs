@@ -50,6 +50,17 @@ fn run(config: Value, seed: u64, solved: Option<u64>, episodes: u64) -> RunData 
     }
 }
 
+/// The cells of the markdown table row of `md` whose first cell is `label`, trimmed.
+fn table_row(md: &str, label: &str) -> Vec<String> {
+    md.lines()
+        .find(|l| l.starts_with(&format!("| {label} |")))
+        .unwrap_or_else(|| panic!("no row {label} in {md}"))
+        .trim_matches('|')
+        .split('|')
+        .map(|c| c.trim().to_string())
+        .collect()
+}
+
 fn config(replay: &str, buffer: u64, batch: u64, tau: f64) -> Value {
     json!({"replay": replay, "buffer_size": buffer, "batch_size": batch, "tau": tau,
            "gamma": 0.99, "solve_threshold": 950.0, "solve_window": 100})
@@ -362,15 +373,7 @@ fn ablation_rows_are_paired_by_seed_against_their_reference() {
     let groups = group_runs(&runs);
     let mut md = String::new();
     super::ablation::write_ablations(&mut md, &groups);
-    let row = |label: &str| {
-        md.lines()
-            .find(|l| l.starts_with(&format!("| {label} |")))
-            .unwrap_or_else(|| panic!("no row {label} in {md}"))
-            .trim_matches('|')
-            .split('|')
-            .map(|c| c.trim().to_string())
-            .collect::<Vec<_>>()
-    };
+    let row = |label: &str| table_row(&md, label);
     let off = row("PER, no IS weights");
     assert_eq!(off[4], "PER, main");
     assert_eq!(off[7], "2 / 2 / 0 (1.000)");
@@ -445,15 +448,7 @@ fn noise_free_evaluations_are_timed_by_the_first_at_the_threshold() {
     ];
     let mut md = String::new();
     write_noise_free(&mut md, &group_runs(&runs));
-    let cells = |label: &str| {
-        md.lines()
-            .find(|l| l.starts_with(&format!("| {label} |")))
-            .unwrap_or_else(|| panic!("no row {label} in {md}"))
-            .trim_matches('|')
-            .split('|')
-            .map(|c| c.trim().to_string())
-            .collect::<Vec<_>>()
-    };
+    let cells = |label: &str| table_row(&md, label);
     let per = cells("PER, main");
     // Two of PER's three runs were evaluated.
     assert_eq!((per[1].as_str(), per[2].as_str()), ("2", "1 / 2"));
